@@ -1,0 +1,1 @@
+"""Bridges to the outside world: ROS 1 bag I/O and the rospy bridge."""

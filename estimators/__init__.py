@@ -1,0 +1,1 @@
+"""Built-in estimator plugins, registered through the `testbed.estimators` entry points."""

@@ -1,0 +1,38 @@
+"""The `testbed` command line: one click group, one module per command under testbed/commands."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from testbed import __version__
+from testbed.commands.worlds import worlds
+from testbed.errors import InputError
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="testbed")
+def cli() -> None:
+    """Testbed for recognising a teleoperator's navigational intent."""
+
+
+cli.add_command(worlds)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: bad input prints one line and exits 2, never a traceback."""
+    try:
+        cli.main(args=argv, prog_name="testbed", standalone_mode=False)
+    except InputError as exc:
+        click.echo(f"testbed: error: {exc}", err=True)
+        sys.exit(2)
+    except click.exceptions.Abort:
+        click.echo("testbed: interrupted", err=True)
+        sys.exit(130)
+    except click.ClickException as exc:
+        exc.show()
+        sys.exit(exc.exit_code)
+    except click.exceptions.Exit as exc:
+        sys.exit(exc.exit_code)
+    sys.exit(0)

@@ -1,0 +1,334 @@
+"""World files: load, validate and look up the YAML worlds (see docs/worlds.md)."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable
+
+import yaml
+
+from testbed.errors import InputError
+
+TOP_LEVEL_FIELDS = {"name", "description", "arena", "obstacles", "goals", "start", "task"}
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned-then-rotated box obstacle: centre [x, y], size [sx, sy], yaw, height."""
+
+    center: tuple[float, float]
+    size: tuple[float, float]
+    yaw: float = 0.0
+    height: float = 1.0
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """An upright cylinder obstacle."""
+
+    center: tuple[float, float]
+    radius: float
+    height: float = 1.0
+
+
+@dataclass(frozen=True)
+class UrdfObstacle:
+    """A URDF model placed at pose [x, y, yaw]; its footprint comes from its collision AABB."""
+
+    path: str
+    pose: tuple[float, float, float]
+    scale: float = 1.0
+
+
+Obstacle = Box | Cylinder | UrdfObstacle
+
+
+@dataclass(frozen=True)
+class Task:
+    """The operator's task: the intended goals in order and when the intent moves on.
+
+    `goals` is a tuple of goal names, or empty with `random` > 0 for a random ordered tuple of
+    that many distinct goals. `switch` is "reach" (move on when the goal is reached) or a
+    fraction in (0, 1): move on once that fraction of the path to the current goal is covered.
+    """
+
+    goals: tuple[str, ...] = ()
+    random: int = 0
+    switch: str | float = "reach"
+
+
+@dataclass(frozen=True)
+class Start:
+    """Start pose [x, y, yaw] and uniform +- jitter on each component."""
+
+    pose: tuple[float, float, float]
+    jitter: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class World:
+    """A validated world: arena, obstacles, ordered goals, start pose and task."""
+
+    name: str
+    description: str
+    arena_min: tuple[float, float]
+    arena_max: tuple[float, float]
+    walls: bool
+    obstacles: tuple[Obstacle, ...]
+    goals: dict[str, tuple[float, float]]
+    start: Start
+    task: Task
+    source: str = ""
+    digest: str = field(default="", compare=False)
+
+    @property
+    def goal_names(self) -> list[str]:
+        return list(self.goals)
+
+    @property
+    def goal_array(self) -> "Any":
+        import numpy as np
+
+        return np.array([self.goals[g] for g in self.goals], dtype=float)
+
+    def summary(self) -> dict[str, Any]:
+        """Name, description and goals, as `testbed worlds --json` prints them."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "goals": {k: list(v) for k, v in self.goals.items()},
+        }
+
+
+class _Fields:
+    """Validation helpers that name the file and the field in every error."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, where: str, problem: str) -> InputError:
+        return InputError(f"{self.source}: {where}: {problem}")
+
+    def mapping(self, value: Any, where: str) -> dict:
+        if not isinstance(value, dict):
+            raise self.fail(where, f"expected a mapping, got {_show(value)}")
+        return value
+
+    def number(self, value: Any, where: str, *, positive: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.fail(where, f"expected a finite number, got {_show(value)}")
+        if positive and value <= 0:
+            raise self.fail(where, f"expected a positive number, got {_show(value)}")
+        return float(value)
+
+    def vector(self, value: Any, where: str, n: int, names: str) -> tuple[float, ...]:
+        ok = isinstance(value, (list, tuple)) and len(value) == n and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
+        )
+        if not ok:
+            raise self.fail(where, f"expected [{names}] numbers, got {_show(value)}")
+        return tuple(float(v) for v in value)
+
+    def text(self, value: Any, where: str) -> str:
+        if not isinstance(value, str) or not value.strip():
+            raise self.fail(where, f"expected a non-empty string, got {_show(value)}")
+        return value
+
+    def only(self, value: dict, where: str, allowed: set[str]) -> None:
+        for key in value:
+            if key not in allowed:
+                prefix = f"{where}." if where else ""
+                raise self.fail(f"{prefix}{key}", f"unknown field (expected one of {', '.join(sorted(allowed))})")
+
+
+def _show(value: Any) -> str:
+    text = yaml.safe_dump(value, default_flow_style=True, width=1_000_000).strip()
+    text = text.removesuffix("...").strip()
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def parse_world(document: Any, source: str) -> World:
+    """Validate a parsed YAML document and build a World; raise InputError naming the field."""
+    f = _Fields(source)
+    doc = f.mapping(document, "document")
+    f.only(doc, "", TOP_LEVEL_FIELDS)
+    for required in ("name", "arena", "goals", "start"):
+        if required not in doc:
+            raise f.fail(required, "missing required field")
+    name = f.text(doc["name"], "name")
+    description = doc.get("description", "")
+    if not isinstance(description, str):
+        raise f.fail("description", f"expected a string, got {_show(description)}")
+
+    arena = f.mapping(doc["arena"], "arena")
+    f.only(arena, "arena", {"min", "max", "walls"})
+    for key in ("min", "max"):
+        if key not in arena:
+            raise f.fail(f"arena.{key}", "missing required field")
+    amin = f.vector(arena["min"], "arena.min", 2, "x, y")
+    amax = f.vector(arena["max"], "arena.max", 2, "x, y")
+    if not (amax[0] > amin[0] and amax[1] > amin[1]):
+        raise f.fail("arena", f"max {list(amax)} must exceed min {list(amin)} in x and y")
+    walls = arena.get("walls", True)
+    if not isinstance(walls, bool):
+        raise f.fail("arena.walls", f"expected true or false, got {_show(walls)}")
+
+    obstacles = tuple(_parse_obstacle(f, o, f"obstacles[{i}]", source) for i, o in enumerate(_list(f, doc.get("obstacles", []), "obstacles")))
+
+    goals_doc = f.mapping(doc["goals"], "goals")
+    if len(goals_doc) < 2:
+        raise f.fail("goals", f"expected at least 2 goals, got {len(goals_doc)}")
+    goals: dict[str, tuple[float, float]] = {}
+    for key, value in goals_doc.items():
+        if not isinstance(key, str) or not key.isidentifier():
+            raise f.fail(f"goals.{key}", "goal names must be short identifiers such as a, b, c")
+        goals[key] = f.vector(value, f"goals.{key}", 2, "x, y")  # type: ignore[assignment]
+        _inside(f, goals[key], amin, amax, f"goals.{key}")
+
+    start_doc = f.mapping(doc["start"], "start")
+    f.only(start_doc, "start", {"pose", "jitter"})
+    if "pose" not in start_doc:
+        raise f.fail("start.pose", "missing required field")
+    pose = f.vector(start_doc["pose"], "start.pose", 3, "x, y, yaw")
+    _inside(f, pose[:2], amin, amax, "start.pose")
+    jitter = f.vector(start_doc.get("jitter", [0, 0, 0]), "start.jitter", 3, "dx, dy, dyaw")
+    if any(j < 0 for j in jitter):
+        raise f.fail("start.jitter", f"expected non-negative ranges, got {list(jitter)}")
+
+    task = _parse_task(f, doc.get("task", {"random": 1}), goals)
+    text = yaml.safe_dump(document, sort_keys=True)
+    return World(
+        name=name,
+        description=description.strip(),
+        arena_min=amin,  # type: ignore[arg-type]
+        arena_max=amax,  # type: ignore[arg-type]
+        walls=walls,
+        obstacles=obstacles,
+        goals=goals,
+        start=Start(pose, jitter),  # type: ignore[arg-type]
+        task=task,
+        source=source,
+        digest=hashlib.sha256(text.encode()).hexdigest()[:16],
+    )
+
+
+def _list(f: _Fields, value: Any, where: str) -> list:
+    if value is None:
+        return []
+    if not isinstance(value, list):
+        raise f.fail(where, f"expected a list, got {_show(value)}")
+    return value
+
+
+def _inside(f: _Fields, xy: tuple[float, ...], amin: tuple, amax: tuple, where: str) -> None:
+    if not (amin[0] <= xy[0] <= amax[0] and amin[1] <= xy[1] <= amax[1]):
+        raise f.fail(where, f"{list(xy[:2])} lies outside the arena {list(amin)}..{list(amax)}")
+
+
+def _parse_obstacle(f: _Fields, value: Any, where: str, source: str) -> Obstacle:
+    o = f.mapping(value, where)
+    kind = o.get("type")
+    if kind == "box":
+        f.only(o, where, {"type", "center", "size", "yaw", "height"})
+        size = f.vector(o.get("size"), f"{where}.size", 2, "sx, sy")
+        if min(size) <= 0:
+            raise f.fail(f"{where}.size", f"expected positive sizes, got {list(size)}")
+        return Box(
+            center=f.vector(o.get("center"), f"{where}.center", 2, "x, y"),  # type: ignore[arg-type]
+            size=size,  # type: ignore[arg-type]
+            yaw=f.number(o.get("yaw", 0.0), f"{where}.yaw"),
+            height=f.number(o.get("height", 1.0), f"{where}.height", positive=True),
+        )
+    if kind == "cylinder":
+        f.only(o, where, {"type", "center", "radius", "height"})
+        return Cylinder(
+            center=f.vector(o.get("center"), f"{where}.center", 2, "x, y"),  # type: ignore[arg-type]
+            radius=f.number(o.get("radius"), f"{where}.radius", positive=True),
+            height=f.number(o.get("height", 1.0), f"{where}.height", positive=True),
+        )
+    if kind == "urdf":
+        f.only(o, where, {"type", "path", "pose", "scale"})
+        path = f.text(o.get("path"), f"{where}.path")
+        if source and not Path(path).is_absolute() and (Path(source).parent / path).exists():
+            path = str(Path(source).parent / path)
+        return UrdfObstacle(
+            path=path,
+            pose=f.vector(o.get("pose"), f"{where}.pose", 3, "x, y, yaw"),  # type: ignore[arg-type]
+            scale=f.number(o.get("scale", 1.0), f"{where}.scale", positive=True),
+        )
+    raise f.fail(f"{where}.type", f"expected box, cylinder or urdf, got {_show(kind)}")
+
+
+def _parse_task(f: _Fields, value: Any, goals: dict) -> Task:
+    t = f.mapping(value, "task")
+    f.only(t, "task", {"goals", "random", "switch"})
+    switch = t.get("switch", "reach")
+    if switch != "reach":
+        s = f.number(switch, "task.switch") if not isinstance(switch, str) else None
+        if s is None or not 0.0 < s < 1.0:
+            raise f.fail("task.switch", f"expected 'reach' or a fraction in (0, 1), got {_show(switch)}")
+        switch = s
+    if "goals" in t and "random" in t:
+        raise f.fail("task", "give either goals or random, not both")
+    if "goals" in t:
+        names = t["goals"]
+        if not isinstance(names, list) or not names:
+            raise f.fail("task.goals", f"expected a non-empty list of goal names, got {_show(names)}")
+        for i, g in enumerate(names):
+            if g not in goals:
+                raise f.fail(f"task.goals[{i}]", f"unknown goal {_show(g)} (goals are {', '.join(goals)})")
+        return Task(goals=tuple(names), switch=switch)
+    count = t.get("random", 1)
+    if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= len(goals):
+        raise f.fail("task.random", f"expected a whole number from 1 to {len(goals)}, got {_show(count)}")
+    return Task(random=count, switch=switch)
+
+
+def load_world_file(path: str | Path) -> World:
+    """Read and validate one YAML world file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read world file ({exc.__class__.__name__}: {exc})") from None
+    try:
+        document = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "document"
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise InputError(f"{path}: {where}: invalid YAML ({problem})") from None
+    return parse_world(document, str(path))
+
+
+WorldSource = Callable[[], World]
+
+
+def packaged_world_files() -> dict[str, Path]:
+    """The world files shipped in the `worlds` package, by file stem."""
+    root = resources.files("worlds")
+    return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".yaml")}
+
+
+def world_files() -> dict[str, Path]:
+    """Every known world file by name: the packaged ones plus those plugins register."""
+    from testbed import plugins
+
+    found = packaged_world_files()
+    found.update(plugins.registered_worlds())
+    return found
+
+
+def load_world(name_or_path: str | Path) -> World:
+    """Load a world by packaged/plugin name or by path to a YAML file."""
+    text = str(name_or_path)
+    if text.endswith((".yaml", ".yml")) or Path(text).exists():
+        return load_world_file(text)
+    known = world_files()
+    if text not in known:
+        raise InputError(f"unknown world {text!r} (known worlds: {', '.join(sorted(known))})")
+    return load_world_file(known[text])

@@ -1,0 +1,1 @@
+"""World files shipped with testbed (YAML), found with importlib.resources."""
