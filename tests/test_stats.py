@@ -1,0 +1,39 @@
+"""Pairwise tests of the compare table: normality check, then paired t or Wilcoxon."""
+
+import math
+
+import numpy as np
+from scipy import stats as sps
+
+from testbed.stats import paired_test, stars
+
+
+def test_stars_thresholds():
+    assert [stars(p) for p in (0.2, 0.05, 0.049, 0.009, 0.0009, None)] == ["N.S.", "N.S.", "*", "**", "***", "N.S."]
+
+
+def test_normal_differences_use_paired_t_with_df():
+    rng = np.random.default_rng(1)
+    a = rng.normal(90, 3, 20)
+    b = a - rng.normal(5, 1, 20)
+    t = paired_test("mloii", "boir", "accuracy", a, b)
+    assert t.test == "paired-t" and t.df == 19
+    ref = sps.ttest_rel(a, b)
+    assert math.isclose(t.statistic, ref.statistic) and math.isclose(t.p, ref.pvalue)
+    assert t.stars == "***" and t.statistic_text().startswith("t(19) = ")
+
+
+def test_skewed_differences_use_wilcoxon_z():
+    a = np.array([1.0] * 15 + [30.0, 40.0, 55.0, 70.0, 90.0])
+    b = np.zeros(20)
+    t = paired_test("a", "b", "log_loss", a, b)
+    assert t.normality_p < 0.05 and t.test == "wilcoxon" and t.df is None
+    # Z from the normal approximation agrees with the two-sided p-value scipy reports.
+    assert math.isclose(t.p, 2 * sps.norm.sf(abs(t.statistic)), rel_tol=1e-6)
+    assert t.statistic > 0 and t.stars == "***"
+
+
+def test_identical_values_are_not_significant():
+    a = np.full(20, 50.0)
+    t = paired_test("a", "b", "accuracy", a, a.copy())
+    assert t.stars == "N.S." and t.statistic is None
