@@ -1,8 +1,303 @@
-"""Plugin registry (pluggy). Placeholder until the plugin issue lands: no world plugins yet."""
+"""The plugin registry: estimators and worlds from `testbed.estimators` entry points (pluggy).
 
+Each entry point is loaded on its own. One that fails to import, or whose hook raises, is
+recorded with its error and distribution (`errors()`, and a status line in `estimator_infos()`);
+every other one still loads. The built-in estimators are entry points of this project's own
+distribution ("testbed"), registered exactly as a third party's are.
+
+`TESTBED_PLUGINS=name1,name2` restricts the third-party distributions loaded to those named;
+`TESTBED_PLUGINS=` (empty) loads only the built-ins.
+
+While a trial runs, `run_reset` / `run_update` call an estimator and turn anything it raises,
+or any invalid output, into an `EstimatorFailure` naming it, so a runner can drop that one
+estimator and carry on with the rest.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import re
+from dataclasses import dataclass, field
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import pluggy
+
+from testbed import hookspecs
+from testbed.errors import InputError
+from testbed.estimator import Context, Estimator, constructor_params
+
+ENTRY_POINT_GROUP = "testbed.estimators"
+BUILTIN_DISTRIBUTION = "testbed"
+ENV_PLUGINS = "TESTBED_PLUGINS"
+SUM_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class Source:
+    """Who registered something: the entry point and its distribution."""
+
+    entry_point: str
+    distribution: str
+    version: str
+
+
+@dataclass(frozen=True)
+class Registered:
+    """One registered estimator factory."""
+
+    name: str
+    factory: Callable[..., Estimator]
+    source: Source
+
+
+@dataclass(frozen=True)
+class PluginError:
+    """An entry point that failed to load or whose hook raised (or registered a taken name)."""
+
+    name: str
+    source: Source
+    error: str
+
+
+@dataclass
+class Registry:
+    """Everything the loaded plugins registered, and what went wrong."""
+
+    estimators: dict[str, Registered] = field(default_factory=dict)
+    worlds: dict[str, Path] = field(default_factory=dict)
+    errors: list[PluginError] = field(default_factory=list)
+
+
+class EstimatorFailure(Exception):
+    """An estimator that cannot be built, or that raised or returned nonsense while running."""
+
+    def __init__(self, name: str, problem: str):
+        super().__init__(f"estimator {name!r} {problem}")
+        self.name = name
+        self.problem = problem
+
+
+def _normalise(distribution: str) -> str:
+    return re.sub(r"[-_.]+", "-", distribution).lower()
+
+
+def _describe(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}".splitlines()[0]
+
+
+def _selected(points: Sequence[EntryPoint]) -> list[EntryPoint]:
+    """Built-ins first, then the third-party entry points TESTBED_PLUGINS allows."""
+    allowed = os.environ.get(ENV_PLUGINS)
+    names = None if allowed is None else {_normalise(n) for n in allowed.split(",") if n.strip()}
+
+    def distribution(ep: EntryPoint) -> str:
+        return _normalise(ep.dist.name) if ep.dist is not None else ""
+
+    chosen = [
+        ep for ep in points
+        if distribution(ep) == BUILTIN_DISTRIBUTION or names is None or distribution(ep) in names
+    ]
+    return sorted(chosen, key=lambda ep: (distribution(ep) != BUILTIN_DISTRIBUTION, distribution(ep), ep.name))
+
+
+def _source(ep: EntryPoint) -> Source:
+    dist = ep.dist
+    return Source(ep.name, dist.name if dist else "?", dist.version if dist else "?")
+
+
+def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: Registry) -> None:
+    """Import one entry point and run its hooks; all or nothing for what it registers."""
+    source = _source(ep)
+    try:
+        module = ep.load()
+        manager.register(module, name=f"{source.distribution}:{ep.name}")
+    except Exception as exc:  # noqa: BLE001 - any import-time failure is the plugin's
+        registry.errors.append(PluginError(ep.name, source, f"failed to load: {_describe(exc)}"))
+        return
+    estimators: dict[str, Registered] = {}
+    worlds: dict[str, Path] = {}
+
+    def register_estimator(name: str, factory: Callable[..., Estimator]) -> None:
+        if name in registry.estimators or name in estimators:
+            taken = registry.estimators.get(name) or estimators[name]
+            raise ValueError(f"estimator name {name!r} already registered by {taken.source.distribution}")
+        if not callable(factory):
+            raise TypeError(f"estimator {name!r}: factory is not callable")
+        estimators[name] = Registered(name, factory, source)
+
+    def register_world(name: str, path: str | Path) -> None:
+        from testbed.world import packaged_world_files
+
+        path = Path(path)
+        if name in registry.worlds or name in worlds or name in packaged_world_files():
+            raise ValueError(f"world name {name!r} already taken")
+        if not path.is_file():
+            raise FileNotFoundError(f"world {name!r}: no file {path}")
+        worlds[name] = path
+
+    callbacks = {"register_estimators": register_estimator, "register_worlds": register_world}
+    for caller in manager.get_hookcallers(module) or []:
+        for impl in caller.get_hookimpls():
+            if impl.plugin is not module:
+                continue
+            try:
+                impl.function(**{arg: callbacks[caller.name] for arg in impl.argnames})
+            except Exception as exc:  # noqa: BLE001 - a hook's failure is the plugin's
+                registry.errors.append(PluginError(ep.name, source, f"{caller.name} raised {_describe(exc)}"))
+                return
+    registry.estimators.update(estimators)
+    registry.worlds.update(worlds)
+
+
+def load_registry() -> Registry:
+    """Load every selected entry point afresh (`registry()` is the cached version)."""
+    manager = pluggy.PluginManager(hookspecs.PROJECT)
+    manager.add_hookspecs(hookspecs)
+    registry = Registry()
+    for ep in _selected(list(entry_points(group=ENTRY_POINT_GROUP))):
+        _load_entry_point(ep, manager, registry)
+    return registry
+
+
+_cache: dict[str | None, Registry] = {}
+
+
+def registry() -> Registry:
+    """The registry for the current TESTBED_PLUGINS setting, loaded once per process."""
+    key = os.environ.get(ENV_PLUGINS)
+    if key not in _cache:
+        _cache[key] = load_registry()
+    return _cache[key]
+
+
+def clear_cache() -> None:
+    """Forget the loaded registry (after installing a plugin in the same process)."""
+    _cache.clear()
 
 
 def registered_worlds() -> dict[str, Path]:
     """World files registered by plugins, by name."""
-    return {}
+    return dict(registry().worlds)
+
+
+def errors() -> list[PluginError]:
+    """Entry points that failed to load or whose hooks raised."""
+    return list(registry().errors)
+
+
+def _jsonable(value: Any) -> Any:
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if value is inspect.Parameter.empty:
+        return "<required>"
+    return repr(value)
+
+
+def _summary(factory: Callable) -> str:
+    doc = inspect.getdoc(factory) or ""
+    return doc.strip().splitlines()[0] if doc.strip() else ""
+
+
+def estimator_infos() -> list[dict[str, Any]]:
+    """One dict per estimator (and per failed entry point): name, distribution, version,
+    entry_point, summary, parameters (name -> default), status ("ok" or the error)."""
+    infos = []
+    for entry in registry().estimators.values():
+        status = "ok"
+        try:
+            params = entry.factory().get_params()
+        except Exception as exc:  # noqa: BLE001 - reported as the estimator's status
+            status = f"error: cannot construct with defaults: {_describe(exc)}"
+            params = constructor_params(entry.factory) if inspect.isclass(entry.factory) else {}
+        infos.append({
+            "name": entry.name, "distribution": entry.source.distribution,
+            "version": entry.source.version, "entry_point": entry.source.entry_point,
+            "summary": _summary(entry.factory),
+            "parameters": {k: _jsonable(v) for k, v in params.items()}, "status": status,
+        })
+    for failure in registry().errors:
+        infos.append({
+            "name": failure.name, "distribution": failure.source.distribution,
+            "version": failure.source.version, "entry_point": failure.source.entry_point,
+            "summary": "", "parameters": {}, "status": f"error: {failure.error}",
+        })
+    return infos
+
+
+def make_estimator(name: str, **params: Any) -> Estimator:
+    """A new estimator by registered name.
+
+    Raises InputError for an unknown name or parameter, EstimatorFailure when the name belongs
+    to a plugin that failed to load or the constructor raises.
+    """
+    reg = registry()
+    if name not in reg.estimators:
+        for failure in reg.errors:
+            if failure.name == name:
+                raise EstimatorFailure(name, f"is unavailable ({failure.source.distribution}: {failure.error})")
+        raise InputError(f"--estimator: unknown estimator {name!r} (known estimators: {', '.join(sorted(reg.estimators))})")
+    factory = reg.estimators[name].factory
+    if inspect.isclass(factory):
+        known = constructor_params(factory)
+        unknown = sorted(set(params) - set(known))
+        if unknown:
+            raise InputError(f"--estimator {name}: unknown parameter {unknown[0]!r} (parameters: {', '.join(known)})")
+    try:
+        estimator = factory(**params)
+    except Exception as exc:  # noqa: BLE001 - reported against this estimator only
+        raise EstimatorFailure(name, f"cannot be constructed: {_describe(exc)}") from exc
+    if not isinstance(estimator, Estimator):
+        raise EstimatorFailure(name, f"factory returned {type(estimator).__name__}, not an Estimator")
+    return estimator
+
+
+def check_probabilities(probs: Any, n_goals: int) -> np.ndarray:
+    """`probs` as a float64 array if it is a valid distribution over `n_goals`; else ValueError."""
+    try:
+        p = np.asarray(probs, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"not a float array ({type(probs).__name__})") from None
+    if p.shape != (n_goals,):
+        raise ValueError(f"shape {p.shape}, expected ({n_goals},)")
+    if not np.isfinite(p).all():
+        raise ValueError("not finite")
+    if p.min() < 0.0:
+        raise ValueError("negative probability")
+    total = float(p.sum())
+    if abs(total - 1.0) > SUM_TOLERANCE:
+        raise ValueError(f"sums to {total:.9g}, not 1")
+    return p
+
+
+def run_prepare(name: str, estimator: Estimator, world: Any, **options: Any) -> None:
+    """`estimator.prepare(world, **options)`; failures other than bad input -> EstimatorFailure."""
+    try:
+        estimator.prepare(world, **options)
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        raise EstimatorFailure(name, f"failed in prepare: {_describe(exc)}") from exc
+
+
+def run_reset(name: str, estimator: Estimator, goals: Sequence[str], context: Context) -> None:
+    """`estimator.reset(goals, context)`; anything it raises -> EstimatorFailure."""
+    try:
+        estimator.reset(tuple(goals), context)
+    except Exception as exc:  # noqa: BLE001
+        raise EstimatorFailure(name, f"failed in reset: {_describe(exc)}") from exc
+
+
+def run_update(name: str, estimator: Estimator, step: Any) -> np.ndarray:
+    """`estimator.update(step)`, checked; a raise or an invalid output -> EstimatorFailure."""
+    try:
+        probs = estimator.update(step)
+    except Exception as exc:  # noqa: BLE001
+        raise EstimatorFailure(name, f"failed in update at t={step.t:g}: {_describe(exc)}") from exc
+    try:
+        return check_probabilities(probs, len(step.goals))
+    except ValueError as exc:
+        raise EstimatorFailure(name, f"returned invalid probabilities at t={step.t:g}: {exc}") from None

@@ -1,0 +1,89 @@
+"""Baseline estimators: uniform, nearest, min-angle and dragan."""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from estimators.boir import posterior, predict
+from testbed.estimator import Context, Estimator
+from testbed.features import Step
+from testbed.hookspecs import hookimpl
+
+
+def softmax(logits: np.ndarray) -> np.ndarray:
+    """exp(logits) normalised, shifted by the maximum so it cannot overflow."""
+    e = np.exp(logits - logits.max())
+    return e / e.sum()
+
+
+class Uniform(Estimator):
+    """Probability 1/n for every goal: the floor every method must beat."""
+
+    def reset(self, goals: Sequence[str], context: Context) -> None:
+        self.probs_ = np.full(len(goals), 1.0 / len(goals))
+
+    def update(self, step: Step) -> np.ndarray:
+        return self.probs_.copy()
+
+
+class Nearest(Estimator):
+    """Proximity only: BOIR's transition model with likelihood exp(-c * distance)."""
+
+    def __init__(self, switch_prob: float = 0.2, c: float = 5.5):
+        self.switch_prob = switch_prob
+        self.c = c
+
+    def reset(self, goals: Sequence[str], context: Context) -> None:
+        self.belief_ = np.full(len(goals), 1.0 / len(goals))
+
+    def update(self, step: Step) -> np.ndarray:
+        self.belief_ = posterior(predict(self.belief_, self.switch_prob), -self.c * step.distance)
+        return self.belief_.copy()
+
+
+class MinAngle(Estimator):
+    """The goal straight ahead: softmax(-angle / tau), angle in radians."""
+
+    def __init__(self, tau: float = 1.0):
+        self.tau = tau
+
+    def reset(self, goals: Sequence[str], context: Context) -> None:
+        pass
+
+    def update(self, step: Step) -> np.ndarray:
+        return softmax(-step.angle / self.tau)
+
+
+class Dragan(Estimator):
+    """Maximum-entropy goal prediction (Dragan & Srinivasa 2013), path length as cost.
+
+    P(g | path so far) ~ P(g) exp(-beta (C + V_g(now) - V_g(start))), uniform P(g), C the length
+    travelled, V_g the geodesic path length to g. C is the same for every goal, so it cancels
+    when normalising over goals and is not tracked: P(g) ~ exp(-beta (V_g(now) - V_g(start))).
+    """
+
+    def __init__(self, beta: float = 1.0):
+        self.beta = beta
+
+    def reset(self, goals: Sequence[str], context: Context) -> None:
+        self.start_: np.ndarray | None = None
+
+    def update(self, step: Step) -> np.ndarray:
+        if self.start_ is None:
+            self.start_ = step.path_length.copy()
+        progress = step.path_length - self.start_
+        # Unreachable goals (infinite path length) get probability 0 unless all are.
+        progress = np.where(np.isfinite(progress), progress, np.inf)
+        if not np.isfinite(progress).any():
+            return np.full(progress.shape, 1.0 / progress.size)
+        return softmax(-self.beta * progress)
+
+
+@hookimpl
+def register_estimators(register) -> None:
+    register("uniform", Uniform)
+    register("nearest", Nearest)
+    register("min-angle", MinAngle)
+    register("dragan", Dragan)

@@ -1,0 +1,132 @@
+"""BOIR: the recursive Bayesian filter over per-goal path length and angle, with its action model.
+
+State: the intended goal among n goals, uniform prior. Each update predicts with the transition
+T[i][i] = 1 - D, T[i][j] = D / (n - 1), then weighs the prediction with the likelihood
+
+    L_g = exp(-(A_g / max_angle) / w_angle) * exp(-(P_g / max_path) / w_path)
+
+(A_g the unsigned angle to goal g in degrees, P_g its path length in metres) and normalises.
+
+AIRM, the optional action model: an explicit indication (an `Indication` event in the step)
+whose nearest goal lies within `airm_radius` sets the belief to `airm_belief` for that goal
+(the rest share what is left) and that update returns it. For the next `airm_steps` updates,
+k = 1 .. airm_steps, the posterior is further multiplied by a term giving that goal
+d_k = airm_start - (airm_start - airm_end) * k / airm_steps and every other goal
+(1 - d_k) / (n - 1). An indication farther than `airm_radius` from every goal is ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from testbed.estimator import Context, Estimator
+from testbed.features import Indication, Step
+from testbed.hookspecs import hookimpl
+
+
+def predict(belief: np.ndarray, switch_prob: float) -> np.ndarray:
+    """T b for T[i][i] = 1 - D, T[i][j] = D / (n - 1): the chance the intent moved on."""
+    n = belief.shape[0]
+    if n == 1:
+        return belief.copy()
+    stay = (1.0 - switch_prob) * belief
+    return stay + (switch_prob / (n - 1)) * (belief.sum() - belief)
+
+
+def posterior(predicted: np.ndarray, log_likelihood: np.ndarray) -> np.ndarray:
+    """Normalised predicted * exp(log_likelihood), computed without underflow.
+
+    When every goal has zero likelihood (e.g. all unreachable) the prediction is returned.
+    """
+    top = log_likelihood.max()
+    if not math.isfinite(top):
+        return predicted / predicted.sum()
+    weighted = predicted * np.exp(log_likelihood - top)
+    return weighted / weighted.sum()
+
+
+def goal_positions(step: Step, context_positions: dict | None) -> np.ndarray:
+    """(n, 2) goal positions: from the context, else from the robot pose, distance and bearing."""
+    if context_positions is not None:
+        return np.array([context_positions[g] for g in step.goals], dtype=float)
+    if step.pose is None:
+        raise ValueError("an indication needs goal positions (a world or pose columns)")
+    x, y, yaw = step.pose
+    heading = yaw + step.bearing
+    return np.column_stack([x + step.distance * np.cos(heading), y + step.distance * np.sin(heading)])
+
+
+class BOIR(Estimator):
+    """Bayesian filter over path length and angle per goal (BOIR), with optional AIRM."""
+
+    def __init__(
+        self,
+        switch_prob: float = 0.2,
+        max_angle: float = 180.0,
+        w_angle: float = 0.6,
+        max_path: float = 25.0,
+        w_path: float = 0.4,
+        airm: bool = True,
+        airm_radius: float = 4.0,
+        airm_belief: float = 0.95,
+        airm_start: float = 0.95,
+        airm_end: float = 0.35,
+        airm_steps: int = 10,
+    ):
+        self.switch_prob = switch_prob
+        self.max_angle = max_angle
+        self.w_angle = w_angle
+        self.max_path = max_path
+        self.w_path = w_path
+        self.airm = airm
+        self.airm_radius = airm_radius
+        self.airm_belief = airm_belief
+        self.airm_start = airm_start
+        self.airm_end = airm_end
+        self.airm_steps = airm_steps
+
+    def reset(self, goals: Sequence[str], context: Context) -> None:
+        n = len(goals)
+        self.belief_ = np.full(n, 1.0 / n)
+        self.positions_ = context.positions
+        self.airm_goal_: int | None = None
+        self.airm_k_ = 0
+
+    def _indicated_goal(self, step: Step, event: Indication) -> int | None:
+        positions = goal_positions(step, self.positions_)
+        gaps = np.hypot(positions[:, 0] - event.x, positions[:, 1] - event.y)
+        nearest = int(np.argmin(gaps))
+        return nearest if gaps[nearest] <= self.airm_radius else None
+
+    def _spread(self, goal: int, share: float, n: int) -> np.ndarray:
+        term = np.full(n, (1.0 - share) / (n - 1)) if n > 1 else np.ones(1)
+        term[goal] = share if n > 1 else 1.0
+        return term
+
+    def update(self, step: Step) -> np.ndarray:
+        n = self.belief_.shape[0]
+        if self.airm and step.events:
+            goal = self._indicated_goal(step, step.events[-1])
+            if goal is not None:
+                self.airm_goal_, self.airm_k_ = goal, 0
+                self.belief_ = self._spread(goal, self.airm_belief, n)
+                return self.belief_.copy()
+        log_l = -(np.degrees(step.angle) / self.max_angle) / self.w_angle - (step.path_length / self.max_path) / self.w_path
+        belief = posterior(predict(self.belief_, self.switch_prob), log_l)
+        if self.airm_goal_ is not None:
+            self.airm_k_ += 1
+            d_k = self.airm_start - (self.airm_start - self.airm_end) * self.airm_k_ / self.airm_steps
+            belief = belief * self._spread(self.airm_goal_, d_k, n)
+            belief /= belief.sum()
+            if self.airm_k_ >= self.airm_steps:
+                self.airm_goal_ = None
+        self.belief_ = belief
+        return belief.copy()
+
+
+@hookimpl
+def register_estimators(register) -> None:
+    register("boir", BOIR)

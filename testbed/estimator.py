@@ -1,0 +1,74 @@
+"""The estimator interface every intent estimator (built in or plugin) implements.
+
+scikit-learn style: every parameter is an explicit keyword argument of `__init__`, stored
+unchanged on an attribute of the same name, so `get_params()` can read them back; no work is
+done in `__init__`. A trial then runs `reset(goals, context)` once and `update(step)` once per
+update step; learned estimators load or train their model in `prepare(world, ...)`.
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from testbed.features import Step
+    from testbed.maps import WorldMaps
+    from testbed.world import World
+
+
+@dataclass(frozen=True)
+class Context:
+    """What an estimator may know about a trial before it starts.
+
+    `positions`: goal name -> (x, y) in goal order, or None when unknown (a feature log
+    without pose columns scored without a world). `world` and `maps` when there is a world.
+    """
+
+    positions: dict[str, tuple[float, float]] | None = None
+    world: World | None = None
+    maps: WorldMaps | None = None
+
+
+def constructor_params(cls: type) -> dict[str, Any]:
+    """The keyword parameters of `cls.__init__` with their defaults (`inspect._empty` if none)."""
+    signature = inspect.signature(cls.__init__)
+    return {
+        name: p.default
+        for name, p in signature.parameters.items()
+        if name != "self" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+    }
+
+
+class Estimator:
+    """Base class: probabilities over goals, in goal order, from a stream of feature steps."""
+
+    def get_params(self) -> dict[str, Any]:
+        """The constructor parameters and their current values (as scikit-learn does)."""
+        return {name: getattr(self, name) for name in constructor_params(type(self))}
+
+    def prepare(
+        self,
+        world: World | None,
+        *,
+        model_path: str | Path | None = None,
+        retrain: bool = False,
+        quiet: bool = False,
+    ) -> None:
+        """Load or train whatever the estimator needs for `world`, once, before any trial."""
+
+    def reset(self, goals: Sequence[str], context: Context) -> None:
+        """Start a trial over `goals` (names, in order)."""
+        raise NotImplementedError
+
+    def update(self, step: Step) -> np.ndarray:
+        """One update: a finite float array over the goals, in goal order, summing to 1."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        params = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"{type(self).__name__}({params})"

@@ -1,0 +1,88 @@
+"""The shared per-goal feature stage: computed once per update step, handed to every estimator.
+
+Angles are radians; `bearing` is the signed angle of the goal in the robot frame (positive to
+the left, in [-pi, pi)), `angle` its absolute value. `approach_speed` is the world-frame
+velocity projected on the unit vector robot -> goal (positive when closing in; 0 at the goal).
+`path_length` is the geodesic (obstacle-avoiding) distance from the world's maps, or the
+straight-line distance when there are no maps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Iterable
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from testbed.maps import WorldMaps
+
+TWO_PI = 2.0 * math.pi
+
+
+@dataclass(frozen=True, slots=True)
+class Indication:
+    """An explicit indication by the operator: a point (x, y) in the world frame."""
+
+    x: float
+    y: float
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """The features of one update step; per-goal arrays are float64, in goal order."""
+
+    t: float
+    goals: tuple[str, ...]
+    distance: np.ndarray
+    bearing: np.ndarray
+    angle: np.ndarray
+    approach_speed: np.ndarray
+    path_length: np.ndarray
+    pose: tuple[float, float, float] | None = None
+    velocity: tuple[float, float, float] | None = None
+    scan: np.ndarray | None = None
+    events: tuple[Indication, ...] = ()
+
+
+def world_velocity(yaw: float, v: float, omega: float) -> tuple[float, float, float]:
+    """Body-frame twist (forward speed v, yaw rate omega) -> world velocity (vx, vy, omega)."""
+    return (v * math.cos(yaw), v * math.sin(yaw), omega)
+
+
+class FeatureStage:
+    """Per-goal features from the robot's pose and velocity, for a fixed ordered set of goals."""
+
+    def __init__(self, goals: dict[str, tuple[float, float]], maps: WorldMaps | None = None):
+        if not goals:
+            raise ValueError("FeatureStage needs at least one goal")
+        self.goals = tuple(goals)
+        self.maps = maps
+        xy = np.array([goals[g] for g in self.goals], dtype=float)
+        self._gx = xy[:, 0].copy()
+        self._gy = xy[:, 1].copy()
+
+    def step(
+        self,
+        t: float,
+        pose: tuple[float, float, float],
+        velocity: tuple[float, float, float],
+        scan: np.ndarray | None = None,
+        events: Iterable[Indication] = (),
+    ) -> Step:
+        """Features at time `t` for robot `pose` (x, y, yaw) and world `velocity` (vx, vy, omega)."""
+        x, y, yaw = pose
+        vx, vy = velocity[0], velocity[1]
+        dx = self._gx - x
+        dy = self._gy - y
+        distance = np.hypot(dx, dy)
+        bearing = (np.arctan2(dy, dx) - (yaw - math.pi)) % TWO_PI - math.pi
+        # At a goal dx = dy = 0, so the projection is 0 whatever the floor on the divisor.
+        approach = (dx * vx + dy * vy) / np.maximum(distance, 1e-12)
+        path_length = distance if self.maps is None else self.maps.path_lengths(x, y)
+        return Step(
+            float(t), self.goals, distance, bearing, np.abs(bearing), approach, path_length,
+            (float(x), float(y), float(yaw)), (float(vx), float(vy), float(velocity[2])),
+            scan, tuple(events),
+        )

@@ -1,0 +1,29 @@
+"""The plugin hooks (pluggy project "testbed"). Plugins mark implementations with `hookimpl`.
+
+Every hook takes a `register` callback (the simonw/llm pattern), so a plugin only says what it
+adds; the registry records who added it. Each hook is documented in docs/plugins.md.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import pluggy
+
+PROJECT = "testbed"
+hookspec = pluggy.HookspecMarker(PROJECT)
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+
+@hookspec
+def register_estimators(register: Callable) -> None:
+    """Add estimators: call `register(name, factory)` for each one.
+
+    `factory` is an `testbed.estimator.Estimator` subclass (or any callable taking the
+    estimator's keyword parameters and returning an Estimator).
+    """
+
+
+@hookspec
+def register_worlds(register: Callable) -> None:
+    """Add worlds: call `register(name, path)` with the path of each world's YAML file."""

@@ -1,0 +1,88 @@
+"""Scores shared by every command: accuracy and log-loss per trial, mean and SD over trials.
+
+`probs` is an (N, n_goals) array of the probabilities an estimator gave at each of N update
+steps; `labels` the (N,) true goal indices.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable
+
+import numpy as np
+
+CLIP = 1e-15
+TIE_TOLERANCE = 1e-12
+
+
+def _check(probs: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    probs = np.asarray(probs, dtype=float)
+    labels = np.asarray(labels, dtype=int)
+    if probs.ndim != 2 or labels.shape != (probs.shape[0],) or probs.shape[0] == 0:
+        raise ValueError(f"need probs (N, n) and labels (N,) with N > 0, got {probs.shape} and {labels.shape}")
+    if labels.min() < 0 or labels.max() >= probs.shape[1]:
+        raise ValueError("labels must be goal indices in [0, n_goals)")
+    return probs, labels
+
+
+def accuracy(probs: np.ndarray, labels: np.ndarray) -> float:
+    """Fraction of steps whose most probable goal is the true goal (0..1).
+
+    A tie for the maximum (within 1e-12) counts 1/k when the true goal is one of the k tied
+    goals: the expected score of breaking the tie at random, so `uniform` scores exactly 1/n
+    whatever the goal order.
+    """
+    probs, labels = _check(probs, labels)
+    top = probs >= probs.max(axis=1, keepdims=True) - TIE_TOLERANCE
+    hit = top[np.arange(len(labels)), labels]
+    return float(np.mean(hit / top.sum(axis=1)))
+
+
+def log_loss(probs: np.ndarray, labels: np.ndarray) -> float:
+    """Mean over steps of -log10 p(true goal), p clipped to [1e-15, 1] (the papers' metric)."""
+    probs, labels = _check(probs, labels)
+    p = np.clip(probs[np.arange(len(labels)), labels], CLIP, 1.0)
+    return float(np.mean(-np.log10(p)))
+
+
+def mean_sd(values: Iterable[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation (ddof=1) over trials.
+
+    With a single trial the SD is undefined and returned as NaN (JSON writers emit null).
+    """
+    data = np.asarray(list(values), dtype=float)
+    if data.size == 0:
+        raise ValueError("mean_sd needs at least one value")
+    sd = float(np.std(data, ddof=1)) if data.size > 1 else math.nan
+    return float(np.mean(data)), sd
+
+
+@dataclass(frozen=True)
+class TrialScore:
+    """One trial's scores: accuracy as a fraction 0..1, log-loss in log10 units."""
+
+    accuracy: float
+    log_loss: float
+    steps: int
+
+
+def score_trial(probs: np.ndarray, labels: np.ndarray) -> TrialScore:
+    """Accuracy and log-loss of one trial."""
+    return TrialScore(accuracy(probs, labels), log_loss(probs, labels), int(len(labels)))
+
+
+def json_number(value: float) -> float | None:
+    """A float for JSON: NaN (an undefined SD) becomes None."""
+    return None if math.isnan(value) else value
+
+
+def summarise(scores: Iterable[TrialScore]) -> dict:
+    """Mean and SD over trials, accuracy in percent: {"accuracy": {"mean", "sd"}, "log_loss": ...}."""
+    scores = list(scores)
+    acc = mean_sd(100.0 * s.accuracy for s in scores)
+    loss = mean_sd(s.log_loss for s in scores)
+    return {
+        "accuracy": {"mean": acc[0], "sd": json_number(acc[1])},
+        "log_loss": {"mean": loss[0], "sd": json_number(loss[1])},
+    }
