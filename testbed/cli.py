@@ -7,6 +7,8 @@ import sys
 import click
 
 from testbed import __version__
+from testbed.commands.compare import compare
+from testbed.commands.run import run
 from testbed.commands.worlds import worlds
 from testbed.errors import InputError
 
@@ -18,6 +20,8 @@ def cli() -> None:
 
 
 cli.add_command(worlds)
+cli.add_command(run)
+cli.add_command(compare)
 
 
 def main(argv: list[str] | None = None) -> None:

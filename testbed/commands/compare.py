@@ -1,0 +1,44 @@
+"""`testbed compare`: the MLOII paper's Table 1 over several worlds and estimators."""
+
+from __future__ import annotations
+
+import click
+
+from testbed.commands.run import check_trial_options, report_failures, run_world, trial_options
+
+DEFAULT_WORLDS = ("scenario1", "scenario2", "scenario3", "scenario4")
+DEFAULT_ESTIMATORS = ("mloii", "boir")
+
+
+@click.command()
+@click.option("--world", "worlds", multiple=True, help="World (repeatable; default: scenario1-4).")
+@click.option("--estimator", "estimators", multiple=True,
+              help="Estimator (repeatable, or 'all'; default: mloii and boir).")
+@trial_options
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Write compare.md, compare.json and the two figures here.")
+def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
+            retrain, as_json, quiet, out_dir):
+    """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
+    from testbed.compare import comparison_dict, markdown_table, write_comparison
+    from testbed.report import ensure_writable, to_json
+    from testbed.runner import protocol_specs, resolve_estimators
+    from testbed.world import load_world
+
+    ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
+    names = resolve_estimators(estimators or DEFAULT_ESTIMATORS)
+    loaded = [load_world(w) for w in (worlds or DEFAULT_WORLDS)]
+    if out_dir:
+        ensure_writable(out_dir)
+    results = []
+    for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):
+        specs = protocol_specs(ref, ops, trials_per_operator, seed)
+        result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
+                           model_path=model_path, retrain=retrain, quiet=quiet, world=world)
+        report_failures(result)
+        results.append(result)
+    if out_dir:
+        written = write_comparison(results, out_dir)
+        if not quiet and not as_json:
+            click.echo(f"wrote {', '.join(p.name for p in written)} to {out_dir}", err=True)
+    click.echo(to_json(comparison_dict(results)).rstrip() if as_json else markdown_table(results).rstrip())

@@ -1,0 +1,179 @@
+"""`testbed run`: every estimator on the same replayed trials of one world."""
+
+from __future__ import annotations
+
+import functools
+import os
+from pathlib import Path
+
+import click
+
+from testbed.errors import InputError
+
+
+def _operators(value: str) -> list[str]:
+    names = [v.strip() for v in value.split(",") if v.strip()]
+    if not names:
+        raise InputError("--operators: expected a comma-separated list of operator profiles")
+    return names
+
+
+def trial_options(fn):
+    """The trial options `run` and `compare` share."""
+    options = [
+        click.option("--operators", default="p1,p2,p3,p4", show_default=True,
+                     help="Comma-separated synthetic operator profiles."),
+        click.option("--trials-per-operator", type=int, default=5, show_default=True,
+                     help="Trials each operator drives (the published protocol: 4 x 5)."),
+        click.option("--seed", type=int, default=0, show_default=True, help="Seed of the evaluation trials."),
+        click.option("--rate", type=float, default=10.0, show_default=True, help="Estimator update rate (Hz)."),
+        click.option("--jobs", type=int, default=None, help="Trials run in parallel (default: all cores)."),
+        click.option("--backend", type=click.Choice(["loky", "dask"]), default="loky", show_default=True,
+                     help="joblib backend; dask runs trials on a Dask cluster."),
+        click.option("--scheduler", default=None, help="Dask scheduler address (with --backend dask)."),
+        click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
+                     help="Use this model file for learned estimators."),
+        click.option("--retrain", is_flag=True, help="Retrain learned estimators' models."),
+        click.option("--json", "as_json", is_flag=True, help="Print the results as JSON."),
+        click.option("--quiet", is_flag=True, help="No progress bars."),
+    ]
+    return functools.reduce(lambda f, opt: opt(f), reversed(options), fn)
+
+
+def check_trial_options(operators: str, trials_per_operator: int, rate: float, jobs: int | None) -> tuple[list[str], int]:
+    """Validate the shared options; returns (operator names, jobs)."""
+    from testbed.operators import get_profile
+
+    names = _operators(operators)
+    for name in names:
+        get_profile(name)
+    if trials_per_operator < 1:
+        raise InputError(f"--trials-per-operator: expected at least 1, got {trials_per_operator}")
+    if not 0 < rate <= 50:
+        raise InputError(f"--rate: expected a rate in (0, 50] Hz, got {rate:g}")
+    if jobs is None:
+        jobs = os.cpu_count() or 1
+    if jobs < 1:
+        raise InputError(f"--jobs: expected at least 1, got {jobs}")
+    return names, jobs
+
+
+def progress_bar(total: int, desc: str, quiet: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="trial", disable=quiet, leave=False, dynamic_ncols=True)
+
+
+def run_world(world_name: str, names: list[str], specs, *, rate: float, jobs: int, backend: str,
+              scheduler: str | None, model_path: str | None, retrain: bool, quiet: bool,
+              save_bags: str | None = None, world=None):
+    """Prepare the estimators for one world and run its trials; returns a RunResult."""
+    from testbed.runner import RunResult, prepare_estimators, run_trials
+    from testbed.world import load_world
+
+    world = world or load_world(world_name)
+    estimators = prepare_estimators(names, world, model_path=model_path, retrain=retrain, quiet=quiet)
+    result = RunResult(world=world.name, estimators=names)
+    bar = progress_bar(len(specs), f"{world.name} trials", quiet)
+    with _backend(backend, scheduler):
+        for trial in run_trials(specs, estimators, rate=rate, jobs=jobs, save_bags=save_bags,
+                                backend=backend, progress=lambda _: bar.update(1)):
+            result.trials.append(trial)
+    bar.close()
+    return result
+
+
+class _backend:
+    """Route joblib through a Dask cluster when asked to."""
+
+    def __init__(self, backend: str, scheduler: str | None):
+        self.backend, self.scheduler, self.ctx, self.client = backend, scheduler, None, None
+
+    def __enter__(self):
+        if self.backend != "dask":
+            return self
+        try:
+            from dask.distributed import Client
+            from joblib import parallel_backend
+        except ImportError:
+            raise InputError("--backend dask: dask is not installed (pip install 'testbed[dask]')") from None
+        if not self.scheduler:
+            raise InputError("--backend dask: give the scheduler address with --scheduler tcp://HOST:PORT")
+        try:
+            self.client = Client(self.scheduler, timeout=10)
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"--scheduler: cannot reach {self.scheduler} ({exc})") from None
+        self.ctx = parallel_backend("dask")
+        self.ctx.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        if self.ctx is not None:
+            self.ctx.__exit__(*exc)
+        if self.client is not None:
+            self.client.close()
+        return False
+
+
+def report_failures(result) -> None:
+    for name, trial, error in result.failures():
+        click.echo(f"testbed: estimator {name!r} failed in trial {trial}: {error}", err=True)
+
+
+@click.command()
+@click.option("--world", "world_name", default=None, help="World name or path to a YAML world file.")
+@click.option("--estimator", "estimators", multiple=True, help="Estimator name (repeatable), or 'all'.")
+@trial_options
+@click.option("--bags", "bags_dir", type=click.Path(file_okay=False), default=None,
+              help="Score the trials recorded earlier in this folder instead of simulating.")
+@click.option("--save-bags", type=click.Path(file_okay=False), default=None, help="Keep the simulated trials as bags here.")
+@click.option("--bag", "bag_file", type=click.Path(dir_okay=False), default=None,
+              help="Score one bag recorded elsewhere (goals from --world).")
+@click.option("--odom-topic", default="/odom", show_default=True, help="Odometry topic of --bag.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+              help="Write results.json, per-trial CSVs and plots here.")
+def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
+        retrain, as_json, quiet, bags_dir, save_bags, bag_file, odom_topic, out_dir):
+    """Run estimators on the same trials of one world and score them.
+
+    Example: testbed run --world scenario2 --estimator mloii
+    """
+    from testbed.report import ensure_writable, run_table, to_json, write_run
+    from testbed.runner import bag_specs, protocol_specs, resolve_estimators
+    from testbed.world import load_world
+
+    ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
+    names = resolve_estimators(estimators)
+    if bags_dir and bag_file:
+        raise InputError("--bags and --bag: give one or the other")
+    if world_name is None and not bags_dir:
+        raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
+    for folder in (out_dir, save_bags):
+        if folder:
+            ensure_writable(folder)
+    world = load_world(world_name) if world_name else None
+    if bag_file:
+        if world is None:
+            raise InputError("--bag: give --world too; the goals come from the world")
+        specs = bag_specs(world_name, [bag_file], odom_topic)
+    elif bags_dir:
+        paths = sorted(Path(bags_dir).glob("*.bag"))
+        if not paths:
+            raise InputError(f"{bags_dir}: no .bag files in this folder")
+        if world is None:
+            from bridges.bag import read_trial_metadata
+
+            world_name = read_trial_metadata(paths[0])["world"]
+            world = load_world(world_name)
+        specs = bag_specs(world_name, paths, odom_topic)
+    else:
+        specs = protocol_specs(world_name, ops, trials_per_operator, seed)
+    result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
+                       model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world)
+    report_failures(result)
+    if out_dir:
+        written = write_run(result, out_dir)
+        if not quiet and not as_json:
+            click.echo(f"wrote {len(written)} files to {out_dir}", err=True)
+    click.echo(to_json(result.as_dict()).rstrip() if as_json else run_table(result))
+

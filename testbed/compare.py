@@ -1,0 +1,113 @@
+"""`testbed compare`: the MLOII paper's Table 1 over several scenarios, with pairwise tests."""
+
+from __future__ import annotations
+
+import io
+import itertools
+from pathlib import Path
+
+import numpy as np
+
+from testbed.report import ensure_writable, fmt, to_json, write_atomic
+from testbed.runner import RunResult
+from testbed.stats import PairedTest, paired_test
+
+METRICS = ("accuracy", "log_loss")
+
+
+def pairwise_tests(result: RunResult) -> list[PairedTest]:
+    """Every pair of estimators on both metrics, over the trials where both succeeded."""
+    tests = []
+    for a, b in itertools.combinations(result.estimators, 2):
+        for metric in METRICS:
+            va, vb = result.metric_values(a, metric), result.metric_values(b, metric)
+            keep = np.isfinite(va) & np.isfinite(vb)
+            tests.append(paired_test(a, b, metric, va[keep], vb[keep]))
+    return tests
+
+
+def comparison_dict(results: list[RunResult]) -> dict:
+    """The JSON of `testbed compare --json`."""
+    scenarios = {}
+    for r in results:
+        summary = {n: {m: r.summary(n)[m] for m in METRICS} for n in r.estimators}
+        scenarios[r.world] = {
+            "trials": len(r.trials),
+            "estimators": summary,
+            "tests": [t.as_dict() for t in pairwise_tests(r)],
+        }
+    return {"scenarios": scenarios}
+
+
+def markdown_table(results: list[RunResult]) -> str:
+    """Table 1's layout: per scenario, each estimator's M and SD, then each pair's tests."""
+    lines = [
+        "| Scenario & method | accuracy (%) | test statistic | p-value (accuracy) | log-loss | test statistic | p-value (log-loss) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        lines.append(f"| **{r.world}** ({len(r.trials)} trials) | | | | | | |")
+        for n in r.estimators:
+            s = r.summary(n)
+            lines.append(
+                f"| {n} | M = {fmt(s['accuracy']['mean'], 2)}, SD = {fmt(s['accuracy']['sd'], 2)} | - | - "
+                f"| M = {fmt(s['log_loss']['mean'], 3)}, SD = {fmt(s['log_loss']['sd'], 3)} | - | - |"
+            )
+        tests = pairwise_tests(r)
+        for acc, loss in zip(tests[0::2], tests[1::2]):
+            lines.append(
+                f"| {acc.a} vs {acc.b} | - | {acc.statistic_text()} | {acc.p_text()} "
+                f"| - | {loss.statistic_text()} | {loss.p_text()} |"
+            )
+    lines.append("")
+    lines.append("N.S. non-significant, * p < .05, ** p < .01, *** p < .001. Paired t-test where the "
+                 "differences pass Shapiro-Wilk (p >= .05), otherwise Wilcoxon signed-rank (Z).")
+    return "\n".join(lines) + "\n"
+
+
+def plot_comparison(results: list[RunResult], out: Path) -> list[Path]:
+    """Accuracy and log-loss per scenario: grouped bars with SD and significance marks."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    names = results[0].estimators if results else []
+    width = 0.8 / max(len(names), 1)
+    for metric, ylabel in (("accuracy", "accuracy (%)"), ("log_loss", "log-loss (-log10 p)")):
+        fig, ax = plt.subplots(figsize=(2.2 * len(results) + 2, 4))
+        top = 0.0
+        for k, name in enumerate(names):
+            means = [r.summary(name)[metric]["mean"] for r in results]
+            sds = [r.summary(name)[metric]["sd"] for r in results]
+            xs = np.arange(len(results)) + (k - (len(names) - 1) / 2) * width
+            ax.bar(xs, np.nan_to_num(means), width, yerr=np.nan_to_num(sds), capsize=3, label=name)
+            top = max(top, float(np.nanmax(np.nan_to_num(means) + np.nan_to_num(sds))))
+        for i, r in enumerate(results):
+            marks = [t for t in pairwise_tests(r) if t.metric == metric]
+            text = "\n".join(f"{t.a}-{t.b}: {t.stars}" for t in marks)
+            ax.text(i, top * 1.04, text, ha="center", va="bottom", fontsize=7)
+        ax.set_xticks(np.arange(len(results)), [r.world for r in results])
+        ax.set_ylim(0, top * (1.25 + 0.07 * len(names) * (len(names) - 1) / 2) if top > 0 else 1)
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{metric.replace('_', '-')} per scenario (M, SD; pairwise significance)")
+        ax.legend(fontsize=8, loc="lower right" if metric == "accuracy" else "upper left")
+        ax.grid(axis="y", alpha=0.3)
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110)
+        plt.close(fig)
+        path = out / f"compare-{metric}.png"
+        write_atomic(path, buf.getvalue())
+        written.append(path)
+    return written
+
+
+def write_comparison(results: list[RunResult], folder: str | Path) -> list[Path]:
+    out = ensure_writable(folder)
+    md = out / "compare.md"
+    write_atomic(md, markdown_table(results))
+    js = out / "compare.json"
+    write_atomic(js, to_json(comparison_dict(results)))
+    return [md, js, *plot_comparison(results, out)]

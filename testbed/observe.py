@@ -1,0 +1,83 @@
+"""From a trial to the observation stream every estimator sees: steps at the update rate."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from testbed.errors import InputError
+from testbed.features import FeatureStage, Indication, Step
+
+
+@dataclass(frozen=True)
+class Observations:
+    """The steps of one trial at the estimator rate, with the true goal index of each (-1: unknown)."""
+
+    steps: list[Step]
+    labels: np.ndarray
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.array([s.t for s in self.steps])
+
+    def digest(self) -> str:
+        """A hash of everything the estimators are shown, to prove streams are identical."""
+        return stream_digest(self.steps)
+
+
+def update_indices(t: np.ndarray, rate: float) -> np.ndarray:
+    """Indices of the samples at which estimators update: the latest sample at or before each
+    multiple of 1/rate from the first sample on."""
+    if not rate > 0:
+        raise InputError(f"--rate: expected a positive rate in Hz, got {rate}")
+    if t.size == 0:
+        return np.zeros(0, dtype=int)
+    # Integer nanoseconds keep the grid exact, whatever the sample rate of the source.
+    ns = np.round((t - t[0]) * 1e9).astype(np.int64)
+    period = int(round(1e9 / rate))
+    grid = np.arange(0, int(ns[-1]) + 1, period, dtype=np.int64)
+    return np.unique(np.searchsorted(ns, grid, side="right") - 1)
+
+
+def observe(trial, maps, rate: float = 10.0) -> Observations:
+    """Run the shared feature stage over a trial at `rate` Hz."""
+    stage = FeatureStage(trial.goals, maps)
+    idx = update_indices(trial.t, rate)
+    scan_t = getattr(trial, "scan_t", None)
+    scans = getattr(trial, "scans", None)
+    has_scans = scans is not None and len(scans) > 0
+    events = sorted(getattr(trial, "events", ()) or (), key=lambda e: e[0])
+    steps: list[Step] = []
+    previous_t = -np.inf
+    cursor = 0
+    for i in idx:
+        t = float(trial.t[i])
+        scan = None
+        if has_scans:
+            k = int(np.searchsorted(scan_t, t, side="right")) - 1
+            scan = scans[k] if k >= 0 else None
+        fired: list[Indication] = []
+        while cursor < len(events) and events[cursor][0] <= t:
+            if events[cursor][0] > previous_t:
+                fired.append(Indication(float(events[cursor][1]), float(events[cursor][2])))
+            cursor += 1
+        steps.append(stage.step(t, trial.pose[i], trial.velocity[i], scan=scan, events=tuple(fired)))
+        previous_t = t
+    labels = np.asarray(trial.true_goal, dtype=int)[idx] if trial.true_goal is not None else np.full(len(idx), -1)
+    return Observations(steps, labels)
+
+
+def stream_digest(steps: list[Step]) -> str:
+    """SHA-256 over the time and per-goal features of every step, in order."""
+    h = hashlib.sha256()
+    for s in steps:
+        h.update(np.float64(s.t).tobytes())
+        for name in ("distance", "bearing", "angle", "approach_speed", "path_length"):
+            h.update(np.ascontiguousarray(getattr(s, name), dtype=np.float64).tobytes())
+        if s.pose is not None:
+            h.update(np.ascontiguousarray(s.pose, dtype=np.float64).tobytes())
+        for e in s.events:
+            h.update(np.array([e.x, e.y], dtype=np.float64).tobytes())
+    return h.hexdigest()

@@ -1,0 +1,171 @@
+"""Reports of a run: the printed table, results.json, per-trial CSVs and PNG plots."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from testbed.errors import InputError
+from testbed.runner import RunResult
+
+
+def fmt(value: float, digits: int) -> str:
+    return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def run_table(result: RunResult) -> str:
+    """estimator | accuracy M (SD) % | log-loss M (SD), one row per estimator."""
+    header = ("estimator", "accuracy M (SD) %", "log-loss M (SD)")
+    rows = []
+    for name in result.estimators:
+        s = result.summary(name)
+        rows.append((
+            name,
+            f"{fmt(s['accuracy']['mean'], 2)} ({fmt(s['accuracy']['sd'], 2)})",
+            f"{fmt(s['log_loss']['mean'], 3)} ({fmt(s['log_loss']['sd'], 3)})",
+        ))
+    widths = [max(len(r[i]) for r in (header, *rows)) for i in range(3)]
+    line = "  ".join("{:<%d}" % w for w in widths)
+    out = [f"{result.world}: {len(result.trials)} trials", line.format(*header), line.format(*("-" * w for w in widths))]
+    out += [line.format(*r) for r in rows]
+    return "\n".join(out)
+
+
+def ensure_writable(folder: str | Path) -> Path:
+    """Create the output folder and check it can be written, before any work is done."""
+    path = Path(folder)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".testbed-check-"):
+            pass
+    except OSError as exc:
+        raise InputError(f"{folder}: output folder cannot be written ({exc.strerror or exc})") from None
+    return path
+
+
+def write_atomic(path: Path, data: bytes | str) -> None:
+    """Write a file under a temporary name in the same folder, then rename it into place."""
+    raw = data.encode() if isinstance(data, str) else data
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(raw)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def trial_csv(result: RunResult, index: int) -> str:
+    """t, true goal, then each estimator's probability of each goal (empty where it failed)."""
+    tr = result.trials[index]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["t", "true_goal", *[f"{n}.{g}" for n in result.estimators for g in tr.goals]])
+    for i, t in enumerate(tr.t):
+        row = [f"{t:.3f}", tr.goals[tr.labels[i]] if tr.labels[i] >= 0 else ""]
+        for n in result.estimators:
+            p = tr.outcomes[n].probabilities
+            row += [f"{v:.6g}" for v in p[i]] if p is not None else [""] * len(tr.goals)
+        w.writerow(row)
+    return buf.getvalue()
+
+
+def write_run(result: RunResult, folder: str | Path) -> list[Path]:
+    """results.json, one CSV per trial, and the plots; returns what was written."""
+    out = ensure_writable(folder)
+    written = []
+    path = out / "results.json"
+    write_atomic(path, to_json(result.as_dict()))
+    written.append(path)
+    for i, tr in enumerate(result.trials):
+        path = out / f"trial-{tr.label}.csv"
+        write_atomic(path, trial_csv(result, i))
+        written.append(path)
+    written += plot_run(result, out)
+    return written
+
+
+def to_json(obj) -> str:
+    """JSON text with NaN and infinities (e.g. the SD of a single trial) as null."""
+    return json.dumps(_finite(obj), indent=2, allow_nan=False) + "\n"
+
+
+def _finite(obj):
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (np.floating, np.integer)):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _bars(ax, names, means, sds, ylabel, title):
+    xs = np.arange(len(names))
+    ax.bar(xs, np.nan_to_num(means), yerr=np.nan_to_num(sds), capsize=4, color="#4c72b0", alpha=0.85)
+    ax.set_xticks(xs, names, rotation=20)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+
+
+def plot_run(result: RunResult, out: Path) -> list[Path]:
+    """Accuracy and log-loss bars with SD error bars, and probabilities over time per trial."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    names = result.estimators
+    for metric, ylabel in (("accuracy", "accuracy (%)"), ("log_loss", "log-loss (-log10 p)")):
+        summaries = [result.summary(n)[metric] for n in names]
+        fig, ax = plt.subplots(figsize=(1.4 * len(names) + 2.5, 3.6))
+        _bars(ax, names, [s["mean"] for s in summaries], [s["sd"] for s in summaries], ylabel,
+              f"{result.world}: {metric.replace('_', '-')} over {len(result.trials)} trials (M, SD)")
+        fig.tight_layout()
+        path = out / f"{metric}.png"
+        _save(fig, path)
+        written.append(path)
+    for tr in result.trials:
+        fig, axes = plt.subplots(len(names), 1, figsize=(8, 1.9 * len(names) + 0.6), sharex=True, squeeze=False)
+        for ax, name in zip(axes[:, 0], names):
+            p = tr.outcomes[name].probabilities
+            if p is None:
+                ax.text(0.5, 0.5, f"failed: {tr.outcomes[name].error}", ha="center", transform=ax.transAxes, fontsize=8)
+            else:
+                for j, g in enumerate(tr.goals):
+                    ax.plot(tr.t, p[:, j], label=g, lw=1.4)
+            if tr.has_truth:
+                ax.scatter(tr.t, np.full_like(tr.t, 1.04), c=[f"C{k}" for k in tr.labels], s=4, marker="s",
+                           clip_on=False)
+            ax.set_ylim(0, 1.08)
+            ax.set_ylabel(name)
+            ax.grid(alpha=0.3)
+        axes[0, 0].legend(loc="upper right", ncol=len(tr.goals), fontsize=8, title="goal", title_fontsize=8)
+        axes[0, 0].set_title(f"{result.world} {tr.label}: p(goal) over time (top strip: true goal colour)")
+        axes[-1, 0].set_xlabel("time (s)")
+        fig.tight_layout()
+        path = out / f"trial-{tr.label}.png"
+        _save(fig, path)
+        written.append(path)
+    return written
+
+
+def _save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    write_atomic(path, buf.getvalue())

@@ -1,0 +1,242 @@
+"""The scenario runner: simulate (or read) each trial once, feed every estimator the identical
+observation stream, and score the probabilities."""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Iterator
+
+import numpy as np
+
+from testbed.errors import InputError
+from testbed.metrics import accuracy, log_loss, mean_sd
+
+PROTOCOL_OPERATORS = ("p1", "p2", "p3", "p4")
+PROTOCOL_TRIALS_PER_OPERATOR = 5
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial to run: simulate `operator` in `world` with `seed`, or read `bag`."""
+
+    world: str
+    label: str
+    operator: str = ""
+    seed: int = 0
+    bag: str | None = None
+    odom_topic: str = "/odom"
+
+
+@dataclass
+class EstimatorOutcome:
+    """One estimator on one trial: probabilities per step, or the error that stopped it."""
+
+    probabilities: np.ndarray | None
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+@dataclass
+class TrialResult:
+    """One trial scored by every estimator."""
+
+    label: str
+    operator: str
+    seed: int
+    goals: list[str]
+    t: np.ndarray
+    labels: np.ndarray
+    digest: str
+    outcomes: dict[str, EstimatorOutcome]
+    duration: float
+    bag: str | None = None
+
+    @property
+    def has_truth(self) -> bool:
+        return bool(self.labels.size) and bool((self.labels >= 0).all())
+
+    def scores(self, name: str) -> tuple[float, float] | None:
+        """(accuracy in percent, log-loss) of one estimator, or None if it failed here."""
+        outcome = self.outcomes[name]
+        if not outcome.ok or not self.has_truth:
+            return None
+        return 100.0 * accuracy(outcome.probabilities, self.labels), log_loss(outcome.probabilities, self.labels)
+
+
+@dataclass
+class RunResult:
+    """All trials of one world, with the estimators in the order they were asked for."""
+
+    world: str
+    estimators: list[str]
+    trials: list[TrialResult] = field(default_factory=list)
+
+    def failures(self) -> list[tuple[str, str, str]]:
+        """(estimator, trial, error) for every failed estimator run."""
+        return [(n, tr.label, tr.outcomes[n].error) for tr in self.trials for n in self.estimators
+                if not tr.outcomes[n].ok]
+
+    def per_trial(self, name: str) -> list[dict]:
+        rows = []
+        for tr in self.trials:
+            s = tr.scores(name)
+            row = {"trial": tr.label, "operator": tr.operator, "seed": tr.seed}
+            if tr.bag:
+                row["bag"] = tr.bag
+            if s is not None:
+                row.update(accuracy=s[0], log_loss=s[1])
+            else:
+                row["error"] = tr.outcomes[name].error or "no ground truth in this trial"
+            rows.append(row)
+        return rows
+
+    def summary(self, name: str) -> dict:
+        """{"accuracy": {"mean", "sd"}, "log_loss": {"mean", "sd"}, "trials": [...]}."""
+        scored = [tr.scores(name) for tr in self.trials]
+        scored = [s for s in scored if s is not None]
+        acc = mean_sd([s[0] for s in scored])
+        loss = mean_sd([s[1] for s in scored])
+        return {
+            "accuracy": {"mean": acc[0], "sd": acc[1]},
+            "log_loss": {"mean": loss[0], "sd": loss[1]},
+            "trials": self.per_trial(name),
+        }
+
+    def as_dict(self) -> dict:
+        return {
+            "world": self.world,
+            "trials": len(self.trials),
+            "estimators": {n: self.summary(n) for n in self.estimators},
+        }
+
+    def metric_values(self, name: str, metric: str) -> np.ndarray:
+        """Per-trial values of one metric, NaN where the estimator failed."""
+        k = 0 if metric == "accuracy" else 1
+        return np.array([np.nan if (s := tr.scores(name)) is None else s[k] for tr in self.trials])
+
+
+def trial_seed(seed: int, operator: str, index: int) -> int:
+    """The evaluation seed of trial `index` of `operator`: below 2**31, so it never meets the
+    training namespace (see testbed.training)."""
+    digest = hashlib.sha256(f"evaluation:{seed}:{operator}:{index}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+
+
+def protocol_specs(world: str, operators: Iterable[str], trials_per_operator: int, seed: int) -> list[TrialSpec]:
+    """The published protocol: every operator drives `trials_per_operator` trials."""
+    return [
+        TrialSpec(world=world, label=f"{op}-{k:02d}", operator=op, seed=trial_seed(seed, op, k))
+        for op in operators
+        for k in range(trials_per_operator)
+    ]
+
+
+def bag_specs(world: str, paths: Iterable[Path], odom_topic: str = "/odom") -> list[TrialSpec]:
+    return [TrialSpec(world=world, label=Path(p).stem, bag=str(p), odom_topic=odom_topic) for p in paths]
+
+
+def run_estimator(estimator, steps, goals, context) -> EstimatorOutcome:
+    """Run one estimator over one trial; an exception or invalid output becomes its error."""
+    from testbed.plugins import checked_probabilities
+
+    n = len(goals)
+    out = np.empty((len(steps), n))
+    try:
+        estimator.reset(list(goals), context)
+        for i, step in enumerate(steps):
+            out[i] = checked_probabilities(estimator.update(step), n)
+    except Exception as exc:  # noqa: BLE001 - a plugin's failure is reported, never fatal
+        where = f"step {i}" if steps else "reset"
+        return EstimatorOutcome(None, f"{exc.__class__.__name__}: {exc} (at {where})")
+    return EstimatorOutcome(out)
+
+
+def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = True,
+                  save_bags: str | None = None) -> TrialResult:
+    """Simulate or read one trial, observe it once and hand the same steps to every estimator."""
+    from testbed.estimator import Context
+    from testbed.maps import maps_for
+    from testbed.observe import observe
+    from testbed.world import load_world
+
+    if spec.bag is None:
+        from testbed.driving import simulate_trial
+
+        world = load_world(spec.world)
+        trial = simulate_trial(world, spec.operator, spec.seed, lidar=lidar)
+        if save_bags:
+            from bridges.bag import write_trial_bag
+
+            write_trial_bag(trial, Path(save_bags) / f"{world.name}-{spec.label}.bag", scan=lidar)
+    else:
+        from bridges.bag import read_any_bag
+
+        world = load_world(spec.world)
+        trial = read_any_bag(spec.bag, world=world, odom_topic=spec.odom_topic)
+    maps = maps_for(world)
+    obs = observe(trial, maps, rate)
+    goals = list(trial.goals)
+    context = Context(positions=dict(trial.goals), world=world, maps=maps)
+    outcomes = {name: run_estimator(est, obs.steps, goals, context) for name, est in estimators.items()}
+    return TrialResult(
+        label=spec.label, operator=spec.operator or getattr(trial, "operator", ""), seed=spec.seed,
+        goals=goals, t=obs.t, labels=obs.labels, digest=obs.digest(), outcomes=outcomes,
+        duration=float(trial.t[-1] - trial.t[0]) if len(trial.t) else 0.0, bag=spec.bag,
+    )
+
+
+def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, jobs: int = 1,
+               lidar: bool = True, save_bags: str | None = None, backend: str = "loky",
+               progress: Callable[[TrialResult], None] | None = None) -> Iterator[TrialResult]:
+    """Run trials in parallel through joblib; results come back in the order of `specs`, and
+    are identical whatever `jobs` is (each trial is seeded on its own)."""
+    from joblib import Parallel, delayed
+
+    if jobs == 1 or len(specs) <= 1:
+        for spec in specs:
+            result = execute_trial(spec, estimators, rate, lidar, save_bags)
+            if progress:
+                progress(result)
+            yield result
+        return
+    parallel = Parallel(n_jobs=jobs, backend=None if backend == "dask" else backend, return_as="generator")
+    for result in parallel(delayed(execute_trial)(s, estimators, rate, lidar, save_bags) for s in specs):
+        if progress:
+            progress(result)
+        yield result
+
+
+def prepare_estimators(names: list[str], world, *, model_path: str | None = None, retrain: bool = False,
+                       quiet: bool = False) -> dict:
+    """Build every estimator by name and let learned ones load or train what they need."""
+    from testbed.plugins import make_estimator
+
+    built = {}
+    for name in names:
+        est = make_estimator(name)
+        est.prepare(world, model_path=model_path, retrain=retrain, quiet=quiet)
+        built[name] = est
+    return built
+
+
+def resolve_estimators(requested: tuple[str, ...]) -> list[str]:
+    """Expand `all` and check every name; unknown names list the known ones."""
+    from testbed.plugins import estimator_infos
+
+    infos = estimator_infos()
+    ok = [n for n, info in infos.items() if info.status == "ok"]
+    names: list[str] = []
+    for name in requested or ("all",):
+        for n in ok if name == "all" else [name]:
+            if n not in infos:
+                raise InputError(f"--estimator: unknown estimator {n!r} (known: {', '.join(sorted(infos))})")
+            if infos[n].status != "ok":
+                raise InputError(f"--estimator: estimator {n!r} cannot load: {infos[n].status}")
+            if n not in names:
+                names.append(n)
+    return names
