@@ -1,0 +1,505 @@
+"""Maps of a world: an inflated occupancy grid and one geodesic distance field per goal.
+
+`maps_for(world)` builds (or loads from the cache) a `WorldMaps`:
+
+* `grid`: `OccupancyGrid` at `resolution` (default 0.05 m): a cell is occupied when its
+  centre lies within `ROBOT_RADIUS` of an obstacle or of the arena walls, or outside the arena.
+* `fields`: one `GeodesicField` per goal on a coarser navigation grid (default 0.1 m): the
+  length of the shortest obstacle-avoiding path from each cell centre to the goal. It is
+  computed with Dijkstra over a 32-neighbour grid graph (every move (dr, dc) with
+  max(|dr|, |dc|) <= 3 and gcd 1, allowed when every cell the move crosses is free), whose
+  worst-case direction error is 1.3 % (against up to 8 % for 8 neighbours).
+  Cells the robot cannot stand on (inside the inflation) or cannot reach get the value of the
+  nearest reachable cell plus the distance to it, so every lookup is finite.
+* `path_lengths(x, y)`: O(1) bilinear lookups; `route(goal, x, y)`: a shortcut polyline
+  that follows the field downhill.
+
+The cache lives in memory and under `platformdirs.user_cache_dir("testbed")/maps` (this
+honours XDG_CACHE_HOME), keyed by the world digest, the map parameters and FORMAT_VERSION.
+Files are written atomically; an unreadable or mismatching file is rebuilt, never fatal.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from testbed.errors import InputError
+from testbed.world import Box, Cylinder, UrdfObstacle, World
+
+# The Husky's footprint is 0.99 m x 0.67 m. The robot drives forward through gaps, so the
+# inflation uses its half-width (0.335 m) plus a 0.115 m margin rather than the 0.60 m
+# circumscribed radius: a 1.8 m doorway keeps a 0.9 m wide free corridor.
+ROBOT_RADIUS = 0.45
+DEFAULT_RESOLUTION = 0.05
+DEFAULT_FIELD_RESOLUTION = 0.1
+NEIGHBOUR_REACH = 3
+FORMAT_VERSION = 1
+
+
+# --------------------------------------------------------------------------- grids
+
+
+@dataclass(frozen=True, eq=False)
+class OccupancyGrid:
+    """A bool grid over the arena, `occupied[row, col]` for the cell centred at
+    (origin[0] + (col + 0.5) * resolution, origin[1] + (row + 0.5) * resolution)."""
+
+    origin: tuple[float, float]
+    resolution: float
+    occupied: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.occupied.shape  # type: ignore[return-value]
+
+    def cell_of(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Row and column indices of the cells containing points `xy` (..., 2); may be outside."""
+        xy = np.asarray(xy, dtype=float)
+        col = np.floor((xy[..., 0] - self.origin[0]) / self.resolution).astype(np.int64)
+        row = np.floor((xy[..., 1] - self.origin[1]) / self.resolution).astype(np.int64)
+        return row, col
+
+    def centre(self, row: np.ndarray, col: np.ndarray) -> np.ndarray:
+        """Cell centres (..., 2) of the given cells."""
+        x = self.origin[0] + (np.asarray(col) + 0.5) * self.resolution
+        y = self.origin[1] + (np.asarray(row) + 0.5) * self.resolution
+        return np.stack([x, y], axis=-1)
+
+    def free_at(self, xy: np.ndarray) -> np.ndarray:
+        """Bool array: points `xy` (..., 2) lie in free cells (outside the grid is not free)."""
+        row, col = self.cell_of(xy)
+        rows, cols = self.shape
+        inside = (row >= 0) & (row < rows) & (col >= 0) & (col < cols)
+        out = np.zeros(row.shape, dtype=bool)
+        out[inside] = ~self.occupied[row[inside], col[inside]]
+        return out
+
+    def is_free(self, x: float, y: float) -> bool:
+        """The point (x, y) lies in a free cell."""
+        return bool(self.free_at(np.array([x, y])))
+
+    def line_of_sight(self, p: np.ndarray, q: np.ndarray) -> bool:
+        """Every cell along the segment p-q (sampled at half a cell) is free."""
+        p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
+        n = max(2, int(math.ceil(2.0 * float(np.hypot(*(q - p))) / self.resolution)) + 1)
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        return bool(self.free_at(p + t * (q - p)).all())
+
+
+def _footprints(world: World) -> list[tuple]:
+    """Obstacle footprints: ("box", cx, cy, hx, hy, yaw) or ("circle", cx, cy, r)."""
+    shapes: list[tuple] = []
+    urdfs = [o for o in world.obstacles if isinstance(o, UrdfObstacle)]
+    boxes = dict(zip(map(id, urdfs), _urdf_boxes(urdfs, world.source))) if urdfs else {}
+    for o in world.obstacles:
+        if isinstance(o, Box):
+            shapes.append(("box", o.center[0], o.center[1], o.size[0] / 2, o.size[1] / 2, o.yaw))
+        elif isinstance(o, Cylinder):
+            shapes.append(("circle", o.center[0], o.center[1], o.radius))
+        else:
+            x0, y0, x1, y1 = boxes[id(o)]
+            shapes.append(("box", (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0))
+    return shapes
+
+
+def _urdf_boxes(urdfs: list[UrdfObstacle], source: str) -> list[tuple[float, float, float, float]]:
+    """World-frame x-y AABBs of URDF obstacles, from a throwaway pybullet DIRECT client."""
+    import pybullet as p
+    import pybullet_data
+
+    client = p.connect(p.DIRECT)
+    try:
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
+        out = []
+        for i, o in enumerate(urdfs):
+            orientation = p.getQuaternionFromEuler((0.0, 0.0, o.pose[2]))
+            try:
+                body = p.loadURDF(o.path, (o.pose[0], o.pose[1], 0.0), orientation, useFixedBase=True,
+                                  globalScaling=o.scale, physicsClientId=client)
+            except p.error:
+                raise InputError(f"{source}: obstacles: cannot load URDF {o.path!r}") from None
+            lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+            for link in range(-1, p.getNumJoints(body, physicsClientId=client)):
+                a, b = p.getAABB(body, link, physicsClientId=client)
+                lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+            out.append((float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])))
+        return out
+    finally:
+        p.disconnect(client)
+
+
+def rasterise(world: World, resolution: float, radius: float = ROBOT_RADIUS,
+              shapes: list[tuple] | None = None) -> OccupancyGrid:
+    """The occupancy grid of `world`: cells within `radius` of an obstacle or wall are occupied."""
+    amin, amax = np.array(world.arena_min), np.array(world.arena_max)
+    cols, rows = np.ceil((amax - amin) / resolution - 1e-9).astype(int)
+    occupied = np.zeros((rows, cols), dtype=bool)
+    xs = amin[0] + (np.arange(cols) + 0.5) * resolution
+    ys = amin[1] + (np.arange(rows) + 0.5) * resolution
+    # cells poking out of the arena at the max edges, and the inflated walls
+    margin = radius if world.walls else 0.0
+    occupied |= (ys[:, None] < amin[1] + margin) | (ys[:, None] > amax[1] - margin)
+    occupied |= (xs[None, :] < amin[0] + margin) | (xs[None, :] > amax[0] - margin)
+    for shape in _footprints(world) if shapes is None else shapes:
+        if shape[0] == "box":
+            _, cx, cy, hx, hy, yaw = shape
+            reach = math.hypot(hx, hy) + radius
+        else:
+            _, cx, cy, r = shape
+            reach = r + radius
+        c0, c1 = np.searchsorted(xs, [cx - reach, cx + reach])
+        r0, r1 = np.searchsorted(ys, [cy - reach, cy + reach])
+        if c0 >= c1 or r0 >= r1:
+            continue
+        dx = xs[None, c0:c1] - cx
+        dy = ys[r0:r1, None] - cy
+        if shape[0] == "box":
+            cos, sin = math.cos(yaw), math.sin(yaw)
+            qx = np.abs(cos * dx + sin * dy) - hx
+            qy = np.abs(-sin * dx + cos * dy) - hy
+            dist = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0)
+        else:
+            dist = np.hypot(dx, dy) - r
+        occupied[r0:r1, c0:c1] |= dist < radius
+    return OccupancyGrid((float(amin[0]), float(amin[1])), float(resolution), occupied)
+
+
+# --------------------------------------------------------------------------- geodesic fields
+
+
+def _moves(reach: int = NEIGHBOUR_REACH) -> list[tuple[int, int]]:
+    """Grid moves (drow, dcol) with max(|drow|, |dcol|) <= reach and gcd 1 (32 for reach 3)."""
+    return [(dr, dc) for dr in range(-reach, reach + 1) for dc in range(-reach, reach + 1)
+            if (dr, dc) != (0, 0) and math.gcd(dr, dc) == 1]
+
+
+def _crossed(dr: int, dc: int) -> set[tuple[int, int]]:
+    """Cells a straight move from cell (0, 0) to cell (dr, dc) passes through."""
+    n = 32 * max(abs(dr), abs(dc))
+    t = (np.arange(n) + 0.5) / n
+    cells = zip(np.floor(t * dr + 0.5).astype(int), np.floor(t * dc + 0.5).astype(int))
+    return set(cells) | {(0, 0), (dr, dc)}
+
+
+def move_masks(free: np.ndarray, reach: int = NEIGHBOUR_REACH) -> tuple[list[tuple[int, int]], np.ndarray]:
+    """The moves and, per move, the bool mask of cells from which that move stays in free cells."""
+    rows, cols = free.shape
+    padded = np.zeros((rows + 2 * reach, cols + 2 * reach), dtype=bool)
+    padded[reach:reach + rows, reach:reach + cols] = free
+    moves = _moves(reach)
+    masks = np.empty((len(moves), rows, cols), dtype=bool)
+    for k, (dr, dc) in enumerate(moves):
+        ok = free.copy()
+        for i, j in _crossed(dr, dc):
+            ok &= padded[reach + i:reach + i + rows, reach + j:reach + j + cols]
+        masks[k] = ok
+    return moves, masks
+
+
+def geodesic_values(nav: OccupancyGrid, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Path lengths (n_goals, rows, cols) from every cell centre to each goal, and the bool
+    mask (n_goals, rows, cols) of free cells connected to the goal. Unreached cells get the
+    value of the nearest reached cell plus the distance to it (straight-line distance to the
+    goal when nothing is reached)."""
+    from scipy import ndimage
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    free = ~nav.occupied
+    rows, cols = free.shape
+    n = rows * cols
+    res = nav.resolution
+    moves, masks = move_masks(free)
+    src, dst, weight = [], [], []
+    for (dr, dc), mask in zip(moves, masks):
+        s = np.flatnonzero(mask)
+        src.append(s)
+        dst.append(s + dr * cols + dc)
+        weight.append(np.full(s.size, res * math.hypot(dr, dc)))
+    # one extra node per goal, linked to the free cells around it with their exact distances
+    centres = nav.centre(*np.indices((rows, cols)))
+    nearest_free = ndimage.distance_transform_edt(~free, return_distances=False, return_indices=True)
+    for g, goal in enumerate(goals):
+        d = np.hypot(centres[..., 0] - goal[0], centres[..., 1] - goal[1])
+        link = free & (d <= 1.5 * res)
+        if not link.any() and free.any():
+            r, c = nav.cell_of(np.clip(goal, centres[0, 0], centres[-1, -1]))
+            r, c = nearest_free[0][r, c], nearest_free[1][r, c]
+            link = np.zeros_like(free)
+            link[r, c] = True
+        s = np.flatnonzero(link)
+        src.append(np.full(s.size, n + g))
+        dst.append(s)
+        weight.append(d.ravel()[s])
+    graph = csr_matrix((np.concatenate(weight), (np.concatenate(src), np.concatenate(dst))),
+                       shape=(n + len(goals), n + len(goals)))
+    dist = dijkstra(graph, directed=True, indices=np.arange(n, n + len(goals)))[:, :n]
+    values = dist.reshape(len(goals), rows, cols)
+    reached = np.isfinite(values)
+    for g, goal in enumerate(goals):
+        if not reached[g].any():
+            values[g] = np.hypot(centres[..., 0] - goal[0], centres[..., 1] - goal[1])
+            continue
+        gap, (ri, ci) = ndimage.distance_transform_edt(~reached[g], return_indices=True)
+        values[g] = values[g][ri, ci] + gap * res
+    return values, reached
+
+
+@dataclass(frozen=True, eq=False)
+class GeodesicField:
+    """Shortest obstacle-avoiding path length to one goal, sampled at the navigation grid's
+    cell centres (`values[row, col]`), with `reached` marking free cells connected to it."""
+
+    goal: str
+    position: tuple[float, float]
+    grid: OccupancyGrid
+    values: np.ndarray
+    reached: np.ndarray
+
+    def at(self, xy: np.ndarray) -> np.ndarray:
+        """Bilinearly interpolated path lengths at points `xy` (..., 2)."""
+        return _bilinear(self.grid, self.values[None], np.asarray(xy, dtype=float))[..., 0]
+
+    def __call__(self, x: float, y: float) -> float:
+        return float(self.at(np.array([x, y])))
+
+    def reachable(self, x: float, y: float) -> bool:
+        """The navigation cell containing (x, y) is free and connected to the goal."""
+        r, c = self.grid.cell_of(np.array([x, y]))
+        rows, cols = self.reached.shape
+        return bool(0 <= r < rows and 0 <= c < cols and self.reached[r, c])
+
+
+def _bilinear(grid: OccupancyGrid, values: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Interpolate stacked fields `values` (n, rows, cols) at points `xy` (..., 2) -> (..., n).
+    Points beyond the outermost cell centres take the edge value plus the distance to it."""
+    rows, cols = values.shape[1:]
+    fx = (xy[..., 0] - grid.origin[0]) / grid.resolution - 0.5
+    fy = (xy[..., 1] - grid.origin[1]) / grid.resolution - 0.5
+    cx, cy = np.clip(fx, 0, cols - 1), np.clip(fy, 0, rows - 1)
+    beyond = np.hypot(fx - cx, fy - cy) * grid.resolution
+    c0 = np.minimum(np.floor(cx).astype(np.int64), max(cols - 2, 0))
+    r0 = np.minimum(np.floor(cy).astype(np.int64), max(rows - 2, 0))
+    c1, r1 = np.minimum(c0 + 1, cols - 1), np.minimum(r0 + 1, rows - 1)
+    tx, ty = (cx - c0)[..., None], (cy - r0)[..., None]
+    v = np.moveaxis(values, 0, -1)
+    top = v[r0, c0] * (1 - tx) + v[r0, c1] * tx
+    bottom = v[r1, c0] * (1 - tx) + v[r1, c1] * tx
+    return top * (1 - ty) + bottom * ty + beyond[..., None]
+
+
+# --------------------------------------------------------------------------- world maps
+
+
+@dataclass(frozen=True, eq=False)
+class WorldMaps:
+    """The occupancy grid and the per-goal geodesic fields of one world."""
+
+    world: str
+    digest: str
+    grid: OccupancyGrid
+    nav: OccupancyGrid
+    values: np.ndarray
+    reached: np.ndarray
+    goals: dict[str, tuple[float, float]]
+
+    @property
+    def goal_names(self) -> list[str]:
+        return list(self.goals)
+
+    @property
+    def fields(self) -> list[GeodesicField]:
+        """One field per goal, in goal order."""
+        return [GeodesicField(g, xy, self.nav, self.values[i], self.reached[i])
+                for i, (g, xy) in enumerate(self.goals.items())]
+
+    def field(self, goal: str) -> GeodesicField:
+        return self.fields[self._index(goal)]
+
+    def path_lengths(self, x: float, y: float) -> np.ndarray:
+        """Path lengths (n_goals,) from (x, y) to every goal, in goal order."""
+        return _bilinear(self.nav, self.values, np.array([x, y], dtype=float))
+
+    def path_lengths_at(self, xy: np.ndarray) -> np.ndarray:
+        """Path lengths (..., n_goals) from points `xy` (..., 2) to every goal."""
+        return _bilinear(self.nav, self.values, np.asarray(xy, dtype=float))
+
+    def path_length(self, goal: str, x: float, y: float) -> float:
+        return float(self.path_lengths(x, y)[self._index(goal)])
+
+    def reachable(self, goal: str, x: float, y: float) -> bool:
+        """(x, y) lies in a free navigation cell connected to `goal`."""
+        return self.field(goal).reachable(x, y)
+
+    def route(self, goal: str, x: float, y: float) -> np.ndarray:
+        """An obstacle-avoiding polyline (k, 2) from (x, y) to the goal: steepest descent of the
+        goal's field over the 32-neighbour moves, then shortcut wherever the (inflated)
+        navigation grid has line of sight. Starts at (x, y) and ends at the goal."""
+        g = self._index(goal)
+        target = np.array(self.goals[goal], dtype=float)
+        cells = self._descent(g, np.array([x, y], dtype=float))
+        points = np.vstack([[x, y], self.nav.centre(cells[:, 0], cells[:, 1]), target])
+        return _shortcut(self.nav, points)
+
+    def _descent(self, g: int, start: np.ndarray) -> np.ndarray:
+        from scipy import ndimage
+
+        rows, cols = self.nav.shape
+        reached = self.reached[g]
+        if not reached.any():
+            return np.empty((0, 2), dtype=np.int64)
+        r, c = self.nav.cell_of(start)
+        r, c = int(np.clip(r, 0, rows - 1)), int(np.clip(c, 0, cols - 1))
+        if not reached[r, c]:
+            idx = ndimage.distance_transform_edt(~reached, return_distances=False, return_indices=True)
+            r, c = int(idx[0][r, c]), int(idx[1][r, c])
+        moves, masks = self._moves()
+        step = np.array(moves)
+        cost = self.nav.resolution * np.hypot(step[:, 0], step[:, 1])
+        values = self.values[g]
+        goal = np.array(list(self.goals.values())[g])
+        path = [(r, c)]
+        for _ in range(reached.size):
+            here = self.nav.centre(r, c)
+            if float(np.hypot(*(here - goal))) <= 1.5 * self.nav.resolution:
+                break
+            ok = masks[:, r, c]
+            if not ok.any():
+                break
+            nr, nc = r + step[ok, 0], c + step[ok, 1]
+            total = values[nr, nc] + cost[ok]
+            best = int(np.argmin(total))
+            if values[nr[best], nc[best]] >= values[r, c]:
+                break
+            r, c = int(nr[best]), int(nc[best])
+            path.append((r, c))
+        return np.array(path, dtype=np.int64)
+
+    def _moves(self) -> tuple[list[tuple[int, int]], np.ndarray]:
+        cached = self.__dict__.get("_move_cache")
+        if cached is None:
+            cached = move_masks(~self.nav.occupied)
+            object.__setattr__(self, "_move_cache", cached)
+        return cached
+
+    def _index(self, goal: str) -> int:
+        try:
+            return self.goal_names.index(goal)
+        except ValueError:
+            raise InputError(f"unknown goal {goal!r} (goals are {', '.join(self.goals)})") from None
+
+
+def _shortcut(grid: OccupancyGrid, points: np.ndarray) -> np.ndarray:
+    """Line-of-sight shortcutting: a greedy forward pass (jump while the next point is still
+    visible) thins the dense descent path, then each kept point links to the farthest later
+    one it sees. A step without line of sight (a start inside the inflation) is kept as is."""
+    keep = [0]
+    i, last = 0, len(points) - 1
+    while i < last:
+        j = i + 1
+        while j < last and grid.line_of_sight(points[i], points[j + 1]):
+            j += 1
+        keep.append(j)
+        i = j
+    thin = points[keep]
+    out, i = [thin[0]], 0
+    while i < len(thin) - 1:
+        j = next((j for j in range(len(thin) - 1, i + 1, -1) if grid.line_of_sight(thin[i], thin[j])), i + 1)
+        out.append(thin[j])
+        i = j
+    out = np.array(out)
+    return out[np.r_[True, np.any(np.diff(out, axis=0) != 0, axis=1)]]
+
+
+def build_maps(world: World, *, resolution: float = DEFAULT_RESOLUTION,
+               field_resolution: float = DEFAULT_FIELD_RESOLUTION, radius: float = ROBOT_RADIUS) -> WorldMaps:
+    """Rasterise `world` and compute its geodesic fields (no caching)."""
+    shapes = _footprints(world)
+    grid = rasterise(world, resolution, radius, shapes)
+    nav = rasterise(world, field_resolution, radius, shapes)
+    values, reached = geodesic_values(nav, world.goal_array)
+    return WorldMaps(world.name, world.digest, grid, nav, values, reached, dict(world.goals))
+
+
+# --------------------------------------------------------------------------- caching
+
+_MEMORY: dict[str, WorldMaps] = {}
+
+
+def cache_dir() -> Path:
+    """Where map files are cached: user_cache_dir("testbed")/maps (honours XDG_CACHE_HOME)."""
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("testbed")) / "maps"
+
+
+def cache_key(world: World, resolution: float, field_resolution: float, radius: float) -> str:
+    params = f"v{FORMAT_VERSION}|{world.digest}|{resolution!r}|{field_resolution!r}|{radius!r}|{NEIGHBOUR_REACH}"
+    return f"{world.name}-{hashlib.sha256(params.encode()).hexdigest()[:16]}"
+
+
+def maps_for(world: World, *, resolution: float = DEFAULT_RESOLUTION,
+             field_resolution: float = DEFAULT_FIELD_RESOLUTION, radius: float = ROBOT_RADIUS,
+             use_disk: bool = True) -> WorldMaps:
+    """The maps of `world`, from the in-memory cache, the disk cache or built (and cached)."""
+    key = cache_key(world, resolution, field_resolution, radius)
+    if key in _MEMORY:
+        return _MEMORY[key]
+    path = cache_dir() / f"{key}.npz"
+    maps = _load(path, key, world) if use_disk else None
+    if maps is None:
+        maps = build_maps(world, resolution=resolution, field_resolution=field_resolution, radius=radius)
+        if use_disk:
+            _save(path, key, maps)
+    _MEMORY[key] = maps
+    return maps
+
+
+def clear_memory_cache() -> None:
+    _MEMORY.clear()
+
+
+def _save(path: Path, key: str, maps: WorldMaps) -> None:
+    """Write the maps atomically; a cache that cannot be written is skipped silently."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez_compressed(
+                    fh, key=np.array(key), occupied=maps.grid.occupied, nav=maps.nav.occupied,
+                    values=maps.values, reached=maps.reached,
+                    grid_geometry=np.array([*maps.grid.origin, maps.grid.resolution]),
+                    nav_geometry=np.array([*maps.nav.origin, maps.nav.resolution]),
+                )
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    except OSError:
+        pass
+
+
+def _load(path: Path, key: str, world: World) -> WorldMaps | None:
+    """Read a cache file; None when it is missing, corrupt or for other parameters."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if str(data["key"]) != key:
+                return None
+            g, v = data["grid_geometry"], data["nav_geometry"]
+            grid = OccupancyGrid((float(g[0]), float(g[1])), float(g[2]), data["occupied"].astype(bool))
+            nav = OccupancyGrid((float(v[0]), float(v[1])), float(v[2]), data["nav"].astype(bool))
+            values, reached = data["values"].astype(float), data["reached"].astype(bool)
+    except Exception:  # any unreadable file (truncated zip, bad pickle-free array...) is rebuilt
+        return None
+    n = len(world.goals)
+    if values.shape != (n, *nav.shape) or reached.shape != values.shape or not np.isfinite(values).all():
+        return None
+    return WorldMaps(world.name, world.digest, grid, nav, values, reached, dict(world.goals))
