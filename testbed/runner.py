@@ -41,6 +41,13 @@ class EstimatorOutcome:
         return self.error is None
 
 
+@dataclass(frozen=True)
+class Unavailable:
+    """Stands in for an estimator that could not be built or prepared."""
+
+    problem: str
+
+
 @dataclass
 class TrialResult:
     """One trial scored by every estimator."""
@@ -144,6 +151,8 @@ def run_estimator(estimator, steps, goals, context) -> EstimatorOutcome:
     """Run one estimator over one trial; an exception or invalid output becomes its error."""
     from testbed.plugins import checked_probabilities
 
+    if isinstance(estimator, Unavailable):
+        return EstimatorOutcome(None, estimator.problem)
     n = len(goals)
     out = np.empty((len(steps), n))
     try:
@@ -213,13 +222,17 @@ def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, 
 
 def prepare_estimators(names: list[str], world, *, model_path: str | None = None, retrain: bool = False,
                        quiet: bool = False) -> dict:
-    """Build every estimator by name and let learned ones load or train what they need."""
-    from testbed.plugins import make_estimator
+    """Build every estimator by name and let learned ones load or train what they need; one
+    that fails here stays in the result as Unavailable, reported in every trial."""
+    from testbed.plugins import EstimatorFailure, make_estimator, run_prepare
 
     built = {}
     for name in names:
-        est = make_estimator(name)
-        est.prepare(world, model_path=model_path, retrain=retrain, quiet=quiet)
+        try:
+            est = make_estimator(name)
+            run_prepare(name, est, world, model_path=model_path, retrain=retrain, quiet=quiet)
+        except EstimatorFailure as failure:
+            est = Unavailable(failure.problem)
         built[name] = est
     return built
 

@@ -1,0 +1,177 @@
+"""The scenario runner: identical streams, bag round trip, parallel determinism, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from testbed.estimator import Estimator
+from testbed.observe import stream_digest
+from testbed.runner import RunResult, TrialSpec, execute_trial, protocol_specs, run_trials
+
+
+class Spy(Estimator):
+    """Records a digest of every step it is shown; answers uniformly."""
+
+    def reset(self, goals, context):
+        self.n = len(goals)
+        self.seen = []
+
+    def update(self, step):
+        self.seen.append(step)
+        return np.full(self.n, 1.0 / self.n)
+
+
+class Broken(Estimator):
+    """Raises on the third update."""
+
+    def reset(self, goals, context):
+        self.n, self.k = len(goals), 0
+
+    def update(self, step):
+        self.k += 1
+        if self.k == 3:
+            raise RuntimeError("boom")
+        return np.full(self.n, 1.0 / self.n)
+
+
+def testbed_cli(*args: str, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True, **kw)
+
+
+def test_every_estimator_sees_the_identical_stream():
+    spies = {"spy1": Spy(), "spy2": Spy()}
+    spec = protocol_specs("scenario1", ["p1"], 1, seed=3)[0]
+    result = execute_trial(spec, spies, rate=10.0, lidar=False)
+    d1, d2 = stream_digest(spies["spy1"].seen), stream_digest(spies["spy2"].seen)
+    assert d1 == d2 == result.digest
+    assert len(spies["spy1"].seen) == len(result.t) > 50
+
+
+def test_failing_estimator_is_reported_and_others_still_score():
+    from testbed.plugins import make_estimator
+
+    spec = protocol_specs("scenario1", ["p2"], 1, seed=0)[0]
+    result = execute_trial(spec, {"boir": make_estimator("boir"), "broken": Broken()}, rate=10.0, lidar=False)
+    run = RunResult("scenario1", ["boir", "broken"], [result])
+    assert run.failures() and run.failures()[0][0] == "broken" and "boom" in run.failures()[0][2]
+    summary = run.as_dict()["estimators"]
+    assert np.isfinite(summary["boir"]["accuracy"]["mean"])
+    assert "error" in summary["broken"]["trials"][0]
+
+
+def test_parallel_results_equal_serial(tmp_path):
+    from testbed.plugins import make_estimator
+
+    specs = protocol_specs("scenario1", ["p1", "p3"], 1, seed=11)
+    ests = {"boir": make_estimator("boir"), "nearest": make_estimator("nearest")}
+    serial = list(run_trials(specs, ests, jobs=1, lidar=False))
+    parallel = list(run_trials(specs, ests, jobs=2, lidar=False))
+    for a, b in zip(serial, parallel):
+        assert a.digest == b.digest
+        for name in ests:
+            assert np.array_equal(a.outcomes[name].probabilities, b.outcomes[name].probabilities)
+
+
+def test_saved_bags_score_like_the_live_run(tmp_path):
+    live = testbed_cli("run", "--world", "scenario1", "--estimator", "boir", "--estimator", "nearest",
+                       "--operators", "p1,p4", "--trials-per-operator", "1", "--seed", "5", "--jobs", "1",
+                       "--save-bags", str(tmp_path / "bags"), "--json", "--quiet")
+    assert live.returncode == 0, live.stderr
+    replayed = testbed_cli("run", "--bags", str(tmp_path / "bags"), "--estimator", "boir", "--estimator", "nearest",
+                           "--jobs", "1", "--json", "--quiet")
+    assert replayed.returncode == 0, replayed.stderr
+    a, b = json.loads(live.stdout), json.loads(replayed.stdout)
+    assert a["trials"] == b["trials"] == 2
+    for name in ("boir", "nearest"):
+        assert a["estimators"][name]["accuracy"] == b["estimators"][name]["accuracy"]
+        assert a["estimators"][name]["log_loss"] == b["estimators"][name]["log_loss"]
+
+
+def test_out_folder_has_results_csvs_and_plots(tmp_path):
+    out = tmp_path / "out"
+    r = testbed_cli("run", "--world", "scenario1", "--estimator", "boir", "--estimator", "uniform",
+                    "--operators", "p1", "--trials-per-operator", "2", "--jobs", "1", "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "boir" in r.stdout and "accuracy M (SD) %" in r.stdout
+    data = json.loads((out / "results.json").read_text())
+    assert data["world"] == "scenario1" and data["trials"] == 2
+    assert data["estimators"]["uniform"]["log_loss"]["mean"] == pytest.approx(-np.log10(1 / 3))
+    csvs = sorted(out.glob("trial-*.csv"))
+    assert len(csvs) == 2
+    header = csvs[0].read_text().splitlines()[0].split(",")
+    assert header[:2] == ["t", "true_goal"] and "boir.a" in header and "uniform.c" in header
+    for name in ("accuracy.png", "log_loss.png", "trial-p1-00.png"):
+        assert (out / name).read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--world", "nowhere", "--estimator", "boir"], "unknown world 'nowhere' (known worlds:"),
+        (["--world", "scenario1", "--estimator", "nope"], "unknown estimator 'nope' (known:"),
+        (["--world", "scenario1", "--estimator", "boir", "--jobs", "0"], "--jobs: expected at least 1"),
+        (["--world", "scenario1", "--estimator", "boir", "--out", "/proc/testbed-no"], "/proc/testbed-no: output folder cannot be written"),
+        (["--world", "scenario1", "--estimator", "boir", "--operators", "zz"], "zz"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(args, needle):
+    r = testbed_cli("run", *args, "--quiet")
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr
+
+
+def test_bag_without_odometry_is_refused(tmp_path):
+    from bridges.bag import write_trial_bag
+    from testbed.driving import simulate_trial
+    from testbed.world import load_world
+
+    trial = simulate_trial(load_world("scenario1"), "p1", 1, lidar=False)
+    path = tmp_path / "t.bag"
+    write_trial_bag(trial, path, scan=False)
+    r = testbed_cli("run", "--world", "scenario1", "--bag", str(path), "--odom-topic", "/nope", "--estimator", "boir", "--quiet")
+    assert r.returncode == 2 and "/nope" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_compare_json_has_table_layout():
+    r = testbed_cli("compare", "--world", "scenario1", "--estimator", "boir", "--estimator", "nearest",
+                    "--estimator", "uniform", "--operators", "p1,p2,p3", "--trials-per-operator", "1",
+                    "--jobs", "2", "--json", "--quiet")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)["scenarios"]["scenario1"]
+    assert s["trials"] == 3 and set(s["estimators"]) == {"boir", "nearest", "uniform"}
+    assert len(s["tests"]) == 3 * 2
+    for t in s["tests"]:
+        assert t["metric"] in ("accuracy", "log_loss") and t["stars"] in ("N.S.", "*", "**", "***")
+        assert t["test"] in ("paired-t", "wilcoxon", "none")
+
+
+def test_dask_backend_runs_a_small_sweep():
+    distributed = pytest.importorskip("dask.distributed", reason="the optional dask extra is not installed")
+    from testbed.plugins import make_estimator
+
+    specs = protocol_specs("scenario1", ["p1", "p2"], 1, seed=2)
+    ests = {"boir": make_estimator("boir")}
+    serial = list(run_trials(specs, ests, jobs=1, lidar=False))
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+                                  processes=True) as cluster:
+        r = testbed_cli("run", "--world", "scenario1", "--estimator", "boir", "--operators", "p1,p2",
+                        "--trials-per-operator", "1", "--seed", "2", "--backend", "dask",
+                        "--scheduler", cluster.scheduler_address, "--jobs", "2", "--json", "--quiet")
+    assert r.returncode == 0, r.stderr
+    from testbed.metrics import accuracy
+
+    expected = [100 * accuracy(t.outcomes["boir"].probabilities, t.labels) for t in serial]
+    got = [t["accuracy"] for t in json.loads(r.stdout)["estimators"]["boir"]["trials"]]
+    assert got == pytest.approx(expected, abs=1e-12)
+
+
+def test_trial_spec_seeds_are_below_the_training_namespace():
+    specs = protocol_specs("scenario4", ["p1", "p2", "p3", "p4"], 5, seed=0)
+    assert len({s.seed for s in specs}) == 20 and all(0 <= s.seed < 2**31 for s in specs)
+    assert isinstance(specs[0], TrialSpec)
