@@ -8,7 +8,9 @@ import click
 
 from testbed import __version__
 from testbed.commands.compare import compare
+from testbed.commands.estimators import estimators
 from testbed.commands.run import run
+from testbed.commands.score import score
 from testbed.commands.worlds import worlds
 from testbed.errors import InputError
 
@@ -22,6 +24,8 @@ def cli() -> None:
 cli.add_command(worlds)
 cli.add_command(run)
 cli.add_command(compare)
+cli.add_command(estimators)
+cli.add_command(score)
 
 
 def main(argv: list[str] | None = None) -> None:

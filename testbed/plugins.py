@@ -18,7 +18,7 @@ from __future__ import annotations
 import inspect
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -202,10 +202,26 @@ def _summary(factory: Callable) -> str:
     return doc.strip().splitlines()[0] if doc.strip() else ""
 
 
-def estimator_infos() -> list[dict[str, Any]]:
-    """One dict per estimator (and per failed entry point): name, distribution, version,
-    entry_point, summary, parameters (name -> default), status ("ok" or the error)."""
-    infos = []
+@dataclass(frozen=True)
+class EstimatorInfo:
+    """What `testbed estimators` lists for one estimator (or one failed entry point)."""
+
+    name: str
+    distribution: str
+    version: str
+    entry_point: str
+    summary: str
+    parameters: dict[str, Any]
+    status: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def estimator_infos() -> dict[str, EstimatorInfo]:
+    """Every estimator by name, then every failed entry point by entry point name; status is
+    "ok" or "error: ..."; parameters map each constructor parameter to its default."""
+    infos: dict[str, EstimatorInfo] = {}
     for entry in registry().estimators.values():
         status = "ok"
         try:
@@ -213,18 +229,16 @@ def estimator_infos() -> list[dict[str, Any]]:
         except Exception as exc:  # noqa: BLE001 - reported as the estimator's status
             status = f"error: cannot construct with defaults: {_describe(exc)}"
             params = constructor_params(entry.factory) if inspect.isclass(entry.factory) else {}
-        infos.append({
-            "name": entry.name, "distribution": entry.source.distribution,
-            "version": entry.source.version, "entry_point": entry.source.entry_point,
-            "summary": _summary(entry.factory),
-            "parameters": {k: _jsonable(v) for k, v in params.items()}, "status": status,
-        })
+        infos[entry.name] = EstimatorInfo(
+            entry.name, entry.source.distribution, entry.source.version, entry.source.entry_point,
+            _summary(entry.factory), {k: _jsonable(v) for k, v in params.items()}, status,
+        )
     for failure in registry().errors:
-        infos.append({
-            "name": failure.name, "distribution": failure.source.distribution,
-            "version": failure.source.version, "entry_point": failure.source.entry_point,
-            "summary": "", "parameters": {}, "status": f"error: {failure.error}",
-        })
+        key = failure.name if failure.name not in infos else f"{failure.name} ({failure.source.distribution})"
+        infos[key] = EstimatorInfo(
+            failure.name, failure.source.distribution, failure.source.version,
+            failure.source.entry_point, "", {}, f"error: {failure.error}",
+        )
     return infos
 
 
@@ -255,7 +269,7 @@ def make_estimator(name: str, **params: Any) -> Estimator:
     return estimator
 
 
-def check_probabilities(probs: Any, n_goals: int) -> np.ndarray:
+def checked_probabilities(probs: Any, n_goals: int) -> np.ndarray:
     """`probs` as a float64 array if it is a valid distribution over `n_goals`; else ValueError."""
     try:
         p = np.asarray(probs, dtype=float)
@@ -298,6 +312,6 @@ def run_update(name: str, estimator: Estimator, step: Any) -> np.ndarray:
     except Exception as exc:  # noqa: BLE001
         raise EstimatorFailure(name, f"failed in update at t={step.t:g}: {_describe(exc)}") from exc
     try:
-        return check_probabilities(probs, len(step.goals))
+        return checked_probabilities(probs, len(step.goals))
     except ValueError as exc:
         raise EstimatorFailure(name, f"returned invalid probabilities at t={step.t:g}: {exc}") from None

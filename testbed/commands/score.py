@@ -1,0 +1,97 @@
+"""`testbed score`: score estimators on feature logs (docs/feature-logs.md)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Any
+
+import click
+
+
+def score_logs(logs: list, names: list[str], world=None, maps=None,
+               prepare_options: dict[str, Any] | None = None) -> dict[str, dict]:
+    """Score every estimator on every log: {name: {"accuracy", "log_loss", "trials"} or {"error"}}.
+
+    An estimator that cannot be built or fails on any log is reported by its error; the
+    others are scored as if it were not there. Unknown names raise InputError.
+    """
+    import numpy as np
+
+    from testbed.estimator import Context
+    from testbed.metrics import score_trial, summarise
+    from testbed.plugins import EstimatorFailure, make_estimator, run_prepare, run_reset, run_update
+
+    steps = [list(log.steps()) for log in logs]
+    results: dict[str, dict] = {}
+    for name in names:
+        try:
+            estimator = make_estimator(name)
+            run_prepare(name, estimator, world, **(prepare_options or {}))
+            trials = []
+            for log, log_steps in zip(logs, steps):
+                positions = dict(world.goals) if world is not None else log.positions()
+                run_reset(name, estimator, log.goals, Context(positions=positions, world=world, maps=maps))
+                probs = np.array([run_update(name, estimator, step) for step in log_steps])
+                trials.append((log.path, score_trial(probs, log.labels)))
+        except EstimatorFailure as exc:
+            results[name] = {"error": str(exc)}
+            continue
+        summary = summarise(s for _, s in trials)
+        summary["trials"] = [{"file": f, "accuracy": 100.0 * s.accuracy, "log_loss": s.log_loss} for f, s in trials]
+        results[name] = summary
+    return results
+
+
+def _sd(value: float | None, fmt: str) -> str:
+    return "-" if value is None else format(value, fmt)
+
+
+@click.command()
+@click.option("--features", "features", multiple=True, required=True, metavar="FILE.csv",
+              help="A feature log to score (repeat, or list more files after it).")
+@click.argument("more_features", nargs=-1, metavar="[FILE.csv ...]")
+@click.option("--estimator", "-e", "names", multiple=True, required=True,
+              help="An estimator to score (repeat for more; see `testbed estimators`).")
+@click.option("--world", default=None, help="The logs' world: goal positions, maps and learned models.")
+@click.option("--json", "as_json", is_flag=True, help="Print the scores as JSON.")
+def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tuple[str, ...],
+          world: str | None, as_json: bool) -> None:
+    """Score estimators on feature logs: accuracy and log-loss per file, mean and SD."""
+    from testbed.errors import InputError
+    from testbed.featurelog import read_feature_log
+
+    logs = [read_feature_log(path) for path in (*features, *more_features)]
+    loaded = maps = None
+    if world is not None:
+        from testbed.maps import maps_for
+        from testbed.world import load_world
+
+        loaded = load_world(world)
+        for log in logs:
+            if set(log.goals) != set(loaded.goals):
+                raise InputError(f"{log.path}: goals {', '.join(log.goals)} are not world "
+                                 f"{loaded.name}'s goals ({', '.join(loaded.goals)})")
+        maps = maps_for(loaded)
+    # Learned estimators' options (model file, retraining) are passed to prepare() from here.
+    prepare_options: dict[str, Any] = {"quiet": as_json}
+    results = score_logs(logs, list(dict.fromkeys(names)), loaded, maps, prepare_options)
+    if as_json:
+        click.echo(json.dumps({"estimators": results}, indent=2))
+    else:
+        for name, result in results.items():
+            click.echo(name)
+            if "error" in result:
+                click.echo(f"  error: {result['error']}")
+                continue
+            width = max(len(t["file"]) for t in result["trials"])
+            for t in result["trials"]:
+                click.echo(f"  {t['file']:<{width}}  accuracy {t['accuracy']:6.2f} %  log-loss {t['log_loss']:.4f}")
+            acc, loss = result["accuracy"], result["log_loss"]
+            n = len(result["trials"])
+            click.echo(f"  mean over {n} log{'s' if n > 1 else ''}: accuracy {acc['mean']:.2f} % "
+                       f"(SD {_sd(acc['sd'], '.2f')}), log-loss {loss['mean']:.4f} (SD {_sd(loss['sd'], '.4f')})")
+    failed = [n for n, r in results.items() if "error" in r]
+    if failed:
+        click.echo(f"testbed: {len(failed)} estimator(s) failed: {', '.join(failed)}", err=True)
+        sys.exit(1)

@@ -1,0 +1,209 @@
+"""Feature logs: CSV files of per-goal features, one row per update step (docs/feature-logs.md).
+
+Columns: `t` (s), `label` (the true goal's name), for each goal G `G.distance`, `G.bearing`,
+`G.angle`, `G.approach_speed`, `G.path_length`; optional `x`, `y`, `yaw` (together), `vx`, `vy`
+(together), `omega` (with vx, vy) and `indication_x`, `indication_y` (together; both empty on
+rows without an explicit indication). Goal names and their order come from the header.
+Reading is strict: any problem is an InputError naming file, row (a line of the file, the header
+is row 1) and column.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import numpy as np
+
+from testbed.errors import InputError
+from testbed.features import Indication, Step
+
+FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
+POSE = ("x", "y", "yaw")
+VELOCITY = ("vx", "vy")
+OMEGA = "omega"
+INDICATION = ("indication_x", "indication_y")
+PLAIN = ("t", "label", *POSE, *VELOCITY, OMEGA, *INDICATION)
+
+
+@dataclass(frozen=True)
+class FeatureLog:
+    """A validated feature log; per-goal arrays are (N, n_goals) in goal order."""
+
+    path: str
+    goals: tuple[str, ...]
+    t: np.ndarray
+    labels: np.ndarray
+    features: dict[str, np.ndarray]
+    pose: np.ndarray | None
+    velocity: np.ndarray | None
+    events: tuple[tuple[Indication, ...], ...]
+
+    def steps(self) -> Iterator[Step]:
+        """The rows as feature steps, in order."""
+        f = self.features
+        for i in range(len(self.t)):
+            yield Step(
+                float(self.t[i]), self.goals, f["distance"][i], f["bearing"][i], f["angle"][i],
+                f["approach_speed"][i], f["path_length"][i],
+                None if self.pose is None else tuple(map(float, self.pose[i])),
+                None if self.velocity is None else tuple(map(float, self.velocity[i])),
+                None, self.events[i],
+            )
+
+    def positions(self) -> dict[str, tuple[float, float]] | None:
+        """Goal positions implied by the first row's pose, distance and bearing (None without pose)."""
+        if self.pose is None:
+            return None
+        x, y, yaw = self.pose[0]
+        heading = yaw + self.features["bearing"][0]
+        d = self.features["distance"][0]
+        gx, gy = x + d * np.cos(heading), y + d * np.sin(heading)
+        return {g: (float(gx[k]), float(gy[k])) for k, g in enumerate(self.goals)}
+
+
+def _header(path: str, header: list[str]) -> tuple[tuple[str, ...], dict[str, int]]:
+    where = f"{path}: row 1"
+    index: dict[str, int] = {}
+    goals: list[str] = []
+    for i, name in enumerate(header):
+        if name in index:
+            raise InputError(f"{where}: column {name!r}: duplicate column")
+        index[name] = i
+        if name in PLAIN:
+            continue
+        goal, dot, feature = name.rpartition(".")
+        if not dot or not goal or feature not in FEATURES:
+            raise InputError(f"{where}: column {name!r}: unknown column (expected t, label, "
+                             f"GOAL.{{{','.join(FEATURES)}}} or {', '.join(PLAIN[2:])})")
+        if goal not in goals:
+            goals.append(goal)
+    required = ["t", "label"] + [f"{g}.{f}" for g in goals for f in FEATURES]
+    groups = [POSE, VELOCITY, INDICATION] + ([(OMEGA, *VELOCITY)] if OMEGA in index else [])
+    for group in groups:
+        if any(c in index for c in group):
+            required += group
+    for name in required:
+        if name not in index:
+            raise InputError(f"{where}: column {name!r}: missing column")
+    if not goals:
+        raise InputError(f"{where}: no goal columns (GOAL.distance, ...)")
+    return tuple(goals), index
+
+
+def _number(path: str, row: int, column: str, text: str, allow_inf: bool = False) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{path}: row {row}: column {column!r}: not a number ({text!r})") from None
+    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+        raise InputError(f"{path}: row {row}: column {column!r}: not a finite number ({text!r})")
+    return value
+
+
+def read_feature_log(path: str | Path) -> FeatureLog:
+    """Read and validate one feature log."""
+    name = str(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{name}: cannot read feature log ({exc.__class__.__name__}: {exc})") from None
+    if not rows:
+        raise InputError(f"{name}: row 1: empty file (no header)")
+    goals, index = _header(name, [c.strip() for c in rows[0]])
+    body = [(r, cells) for r, cells in enumerate(rows[1:], start=2) if any(c.strip() for c in cells)]
+    if not body:
+        raise InputError(f"{name}: no data rows")
+    goal_index = {g: k for k, g in enumerate(goals)}
+    n, m = len(body), len(goals)
+    t = np.empty(n)
+    labels = np.empty(n, dtype=int)
+    features = {f: np.empty((n, m)) for f in FEATURES}
+    pose = np.empty((n, 3)) if "x" in index else None
+    velocity = np.empty((n, 3)) if "vx" in index else None
+    events: list[tuple[Indication, ...]] = []
+    for i, (r, cells) in enumerate(body):
+        if len(cells) != len(index):
+            raise InputError(f"{name}: row {r}: {len(cells)} cells, the header has {len(index)}")
+        cell = [c.strip() for c in cells]
+        t[i] = _number(name, r, "t", cell[index["t"]])
+        label = cell[index["label"]]
+        if label not in goal_index:
+            raise InputError(f"{name}: row {r}: column 'label': {label!r} is no goal (goals: {', '.join(goals)})")
+        labels[i] = goal_index[label]
+        for f in FEATURES:
+            for k, g in enumerate(goals):
+                column = f"{g}.{f}"
+                features[f][i, k] = _number(name, r, column, cell[index[column]], allow_inf=f == "path_length")
+        if pose is not None:
+            pose[i] = [_number(name, r, c, cell[index[c]]) for c in POSE]
+        if velocity is not None:
+            velocity[i, :2] = [_number(name, r, c, cell[index[c]]) for c in VELOCITY]
+            velocity[i, 2] = _number(name, r, OMEGA, cell[index[OMEGA]]) if OMEGA in index else math.nan
+        events.append(_indication(name, r, cell, index))
+    return FeatureLog(name, goals, t, labels, features, pose, velocity, tuple(events))
+
+
+def _indication(path: str, row: int, cell: list[str], index: dict[str, int]) -> tuple[Indication, ...]:
+    if INDICATION[0] not in index:
+        return ()
+    texts = [cell[index[c]] for c in INDICATION]
+    if not any(texts):
+        return ()
+    x, y = (_number(path, row, c, s) for c, s in zip(INDICATION, texts))
+    return (Indication(x, y),)
+
+
+def _format(value: float, precision: int | None) -> str:
+    return repr(float(value)) if precision is None else f"{value:.{precision}g}"
+
+
+def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[str],
+                      precision: int | None = None) -> None:
+    """Write steps and their true goal names as a feature log, atomically.
+
+    Pose / velocity (/ omega) columns are written when every step has them, indication columns
+    when any step has an event (one per row: the last). `precision` significant digits (default: exact).
+    """
+    if not steps or len(steps) != len(labels):
+        raise ValueError("need one label per step and at least one step")
+    goals = steps[0].goals
+    with_pose = all(s.pose is not None for s in steps)
+    with_velocity = all(s.velocity is not None for s in steps)
+    with_omega = with_velocity and all(math.isfinite(s.velocity[2]) for s in steps)
+    with_events = any(s.events for s in steps)
+    header = ["t", "label"] + (list(POSE) if with_pose else []) + (list(VELOCITY) if with_velocity else [])
+    header += [OMEGA] if with_omega else []
+    header += [f"{g}.{f}" for g in goals for f in FEATURES] + (list(INDICATION) if with_events else [])
+    rows = []
+    for step, label in zip(steps, labels):
+        if step.goals != goals:
+            raise ValueError("every step must have the same goals")
+        row = [_format(step.t, precision), label]
+        row += [_format(v, precision) for v in step.pose] if with_pose else []
+        row += [_format(v, precision) for v in step.velocity[:2]] if with_velocity else []
+        row += [_format(step.velocity[2], precision)] if with_omega else []
+        for k in range(len(goals)):
+            row += [_format(getattr(step, f)[k], precision) for f in FEATURES]
+        if with_events:
+            last = step.events[-1] if step.events else None
+            row += [_format(last.x, precision), _format(last.y, precision)] if last else ["", ""]
+        rows.append(row)
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=target.parent or ".", prefix=f".{target.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh, lineterminator="\n")
+            writer.writerow(header)
+            writer.writerows(rows)
+        os.replace(tmp, target)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
