@@ -7,10 +7,12 @@ import sys
 import click
 
 from testbed import __version__
+from testbed.commands.bridge import bridge
 from testbed.commands.compare import compare
 from testbed.commands.estimators import estimators
 from testbed.commands.run import run
 from testbed.commands.score import score
+from testbed.commands.show import show
 from testbed.commands.worlds import worlds
 from testbed.errors import InputError
 
@@ -22,10 +24,12 @@ def cli() -> None:
 
 
 cli.add_command(worlds)
+cli.add_command(bridge)
 cli.add_command(run)
 cli.add_command(compare)
 cli.add_command(estimators)
 cli.add_command(score)
+cli.add_command(show)
 
 
 def main(argv: list[str] | None = None) -> None:

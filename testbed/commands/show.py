@@ -1,0 +1,32 @@
+"""`testbed show`: draw a world top-down to a PNG."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command()
+@click.option("--world", "world_name", required=True, metavar="NAME_OR_PATH",
+              help="A packaged world name or a path to a YAML world file.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="PNG file to write.")
+@click.option("--field", "field_goal", metavar="GOAL", default=None,
+              help="Colour the map by the geodesic distance to this goal, with contours.")
+@click.option("--routes/--no-routes", default=False, help="Draw the route from the start to every goal.")
+def show(world_name: str, out: str, field_goal: str | None, routes: bool) -> None:
+    """Draw a world from above: obstacles, inflated free-space boundary, goals and start pose."""
+    from testbed.draw import draw_world, save_figure
+    from testbed.errors import InputError
+    from testbed.maps import maps_for
+    from testbed.world import load_world
+
+    world = load_world(world_name)
+    if field_goal is not None and field_goal not in world.goals:
+        raise InputError(f"--field: unknown goal {field_goal!r} (goals of {world.name} are {', '.join(world.goals)})")
+    if not out.lower().endswith(".png"):
+        raise InputError(f"--out: expected a .png file name, got {out!r}")
+    fig = draw_world(world, maps_for(world), field=field_goal, routes=routes)
+    try:
+        save_figure(fig, out)
+    except OSError as exc:
+        raise InputError(f"--out: cannot write {out} ({exc.strerror or exc})") from None
+    click.echo(out)
