@@ -73,11 +73,13 @@ class Dragan(Estimator):
     def update(self, step: Step) -> np.ndarray:
         if self.start_ is None:
             self.start_ = step.path_length.copy()
-        progress = step.path_length - self.start_
-        # Unreachable goals (infinite path length) get probability 0 unless all are.
-        progress = np.where(np.isfinite(progress), progress, np.inf)
-        if not np.isfinite(progress).any():
-            return np.full(progress.shape, 1.0 / progress.size)
+        # Unreachable goals (infinite path length, now or at the start) get probability 0,
+        # unless all are.
+        finite = np.isfinite(step.path_length) & np.isfinite(self.start_)
+        if not finite.any():
+            return np.full(finite.shape, 1.0 / finite.size)
+        progress = np.full(finite.shape, np.inf)
+        np.subtract(step.path_length, self.start_, out=progress, where=finite)
         return softmax(-self.beta * progress)
 
 

@@ -1,0 +1,92 @@
+"""The shared feature stage: per-goal geometry, frames and signs, maps or straight lines."""
+
+import math
+
+import numpy as np
+import pytest
+
+from testbed.features import FeatureStage, Indication, Step, world_velocity
+
+GOALS = {"ahead": (10.0, 0.0), "left": (0.0, 5.0), "behind_right": (-3.0, -4.0)}
+
+
+def test_distance_bearing_angle_in_robot_frame():
+    step = FeatureStage(GOALS).step(1.5, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert step.goals == ("ahead", "left", "behind_right")
+    np.testing.assert_allclose(step.distance, [10.0, 5.0, 5.0])
+    np.testing.assert_allclose(step.bearing, [0.0, math.pi / 2, math.atan2(-4.0, -3.0)])
+    np.testing.assert_allclose(step.angle, np.abs(step.bearing))
+    assert step.t == 1.5
+
+
+def test_bearing_is_relative_to_yaw_and_wrapped():
+    # Facing +y (yaw 90 deg): the goal on +x is 90 deg to the right (negative), the +y one ahead.
+    step = FeatureStage(GOALS).step(0.0, (0.0, 0.0, math.pi / 2), (0.0, 0.0, 0.0))
+    np.testing.assert_allclose(step.bearing[:2], [-math.pi / 2, 0.0], atol=1e-12)
+    # Facing -x: atan2(-4, -3) - pi wraps into [-pi, pi).
+    step = FeatureStage(GOALS).step(0.0, (0.0, 0.0, math.pi), (0.0, 0.0, 0.0))
+    assert -math.pi <= step.bearing.min() and step.bearing.max() < math.pi
+    assert step.bearing[2] == pytest.approx(math.atan2(-4.0, -3.0) + math.pi)
+
+
+def test_approach_speed_is_world_velocity_projected_towards_each_goal():
+    step = FeatureStage(GOALS).step(0.0, (0.0, 0.0, 1.0), (2.0, 0.0, 0.3))
+    np.testing.assert_allclose(step.approach_speed, [2.0, 0.0, -2.0 * 3.0 / 5.0], atol=1e-12)
+    assert step.velocity == (2.0, 0.0, 0.3)
+
+
+def test_approach_speed_is_zero_at_a_goal():
+    step = FeatureStage({"here": (1.0, 1.0)}).step(0.0, (1.0, 1.0, 0.0), (1.0, 1.0, 0.0))
+    assert step.distance[0] == 0.0 and step.approach_speed[0] == 0.0
+
+
+def test_path_length_is_straight_line_without_maps_and_geodesic_with_maps():
+    stage = FeatureStage(GOALS)
+    step = stage.step(0.0, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0))
+    np.testing.assert_array_equal(step.path_length, step.distance)
+
+    class Maps:
+        def path_lengths(self, x, y):
+            return np.array([x, y, x + y]) * 10.0
+
+    step = FeatureStage(GOALS, Maps()).step(0.0, (1.0, 2.0, 0.0), (0.0, 0.0, 0.0))
+    np.testing.assert_allclose(step.path_length, [10.0, 20.0, 30.0])
+
+
+def test_path_length_comes_from_the_world_maps():
+    from testbed.maps import maps_for
+    from testbed.world import load_world
+
+    world = load_world("scenario1")
+    maps = maps_for(world)
+    x, y = world.start.pose[:2]
+    step = FeatureStage(dict(world.goals), maps).step(0.0, world.start.pose, (0.0, 0.0, 0.0))
+    np.testing.assert_allclose(step.path_length, maps.path_lengths(x, y))
+    assert np.all(step.path_length >= step.distance - 0.2)  # geodesic >= straight line (grid error)
+
+
+def test_scan_and_events_are_carried_through():
+    scan = np.full(720, np.inf)
+    step = FeatureStage(GOALS).step(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), scan=scan,
+                                    events=[Indication(1.0, 2.0)])
+    assert step.scan is scan and step.events == (Indication(1.0, 2.0),)
+    with pytest.raises(AttributeError):
+        step.t = 3.0  # frozen
+
+
+def test_world_velocity_rotates_the_body_twist():
+    vx, vy, omega = world_velocity(math.pi / 2, 2.0, 0.5)
+    assert (vx, vy, omega) == (pytest.approx(0.0, abs=1e-12), pytest.approx(2.0), 0.5)
+
+
+def test_step_arrays_are_float_and_in_goal_order():
+    step = FeatureStage({"b": (0.0, 1.0), "a": (0.0, 2.0)}).step(0, (0, 0, 0), (0, 0, 0))
+    assert isinstance(step, Step) and step.goals == ("b", "a")
+    for name in ("distance", "bearing", "angle", "approach_speed", "path_length"):
+        assert getattr(step, name).dtype == np.float64 and getattr(step, name).shape == (2,)
+    np.testing.assert_allclose(step.distance, [1.0, 2.0])
+
+
+def test_needs_a_goal():
+    with pytest.raises(ValueError):
+        FeatureStage({})
