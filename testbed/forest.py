@@ -1,0 +1,400 @@
+"""A random forest as plain node arrays: export from scikit-learn, a safe model file, fast evaluation.
+
+The model file is an `.npz` archive read with `allow_pickle=False`, so loading it cannot run
+code. It holds the trees' node arrays, concatenated in tree order (`tree_offsets[k]` is the
+first node of tree k; child indices are local to their tree, -1 at leaves), and a JSON
+`metadata` document stored as UTF-8 bytes:
+
+    tree_offsets    int64  (n_trees + 1,)
+    children_left   int32  (n_nodes,)    child index within the tree, -1 at a leaf
+    children_right  int32  (n_nodes,)
+    feature         int32  (n_nodes,)    feature tested at the node, -2 at a leaf
+    threshold       float64 (n_nodes,)   go left when x[feature] <= threshold (x as float32)
+    value           float64 (n_nodes, n_classes)  class fractions per node (rows sum to 1)
+    metadata        uint8  (n_bytes,)    JSON: format, format_version, classes, features, ...
+
+`load_model` checks everything before use: keys, dtypes, shapes, that every tree is a tree
+(children come after their parent, as scikit-learn numbers them, and every node but the root
+has exactly one parent), feature indices, finite thresholds and probability rows. Any problem
+is an `InputError` naming the file and what is wrong.
+
+`CompiledForest` evaluates the forest exactly as scikit-learn's `predict_proba` does (inputs
+rounded to float32, `x <= threshold` goes left, per-tree leaf fractions averaged in tree
+order), vectorised over all trees at once: one row descends four levels per step through
+"super nodes" (the 15 tests below a node gathered, compared and packed into one code that a
+table turns into the node four levels down); a batch descends level by level over every
+(row, tree) pair still above a leaf.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from testbed.errors import InputError
+
+FORMAT = "testbed-forest"
+FORMAT_VERSION = 1
+ARRAY_KEYS = ("tree_offsets", "children_left", "children_right", "feature", "threshold", "value", "metadata")
+LEAF = -1
+LEAF_FEATURE = -2
+SUPER_DEPTH = 4
+_SLOTS = 2**SUPER_DEPTH  # 15 node tests per super node, plus one always-false pad slot
+
+
+@dataclass(frozen=True)
+class ForestModel:
+    """A validated forest: node arrays (see the module docstring) and its metadata."""
+
+    tree_offsets: np.ndarray
+    children_left: np.ndarray
+    children_right: np.ndarray
+    feature: np.ndarray
+    threshold: np.ndarray
+    value: np.ndarray
+    metadata: dict[str, Any]
+
+    @property
+    def n_trees(self) -> int:
+        return len(self.tree_offsets) - 1
+
+    @property
+    def n_classes(self) -> int:
+        return self.value.shape[1]
+
+    @property
+    def n_features(self) -> int:
+        return int(self.metadata["n_features"])
+
+    @property
+    def classes(self) -> list[str]:
+        return list(self.metadata["classes"])
+
+
+def export_forest(forest, classes: list[str], features: list[str], metadata: dict[str, Any] | None = None) -> ForestModel:
+    """The node arrays of a fitted `RandomForestClassifier` whose labels are 0 .. n_classes - 1.
+
+    `classes` names the labels in order, `features` the columns; `metadata` is added as is.
+    """
+    if not np.array_equal(forest.classes_, np.arange(len(classes))):
+        raise ValueError(f"the forest's classes {forest.classes_.tolist()} are not 0 .. {len(classes) - 1}")
+    if forest.n_features_in_ != len(features):
+        raise ValueError(f"the forest has {forest.n_features_in_} features, {len(features)} are named")
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ARRAY_KEYS[1:-1]}
+    offsets = [0]
+    for tree in forest.estimators_:
+        t = tree.tree_
+        if t.n_outputs != 1:
+            raise ValueError("only single-output forests can be exported")
+        value = t.value[:, 0, :].astype(np.float64)
+        total = value.sum(axis=1, keepdims=True)
+        total[total == 0.0] = 1.0
+        parts["children_left"].append(t.children_left.astype(np.int32))
+        parts["children_right"].append(t.children_right.astype(np.int32))
+        parts["feature"].append(np.where(t.children_left == LEAF, LEAF_FEATURE, t.feature).astype(np.int32))
+        parts["threshold"].append(np.where(t.children_left == LEAF, LEAF_FEATURE, t.threshold).astype(np.float64))
+        parts["value"].append(value / total)
+        offsets.append(offsets[-1] + t.node_count)
+    meta = {
+        **(metadata or {}),
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "classes": list(classes),
+        "features": list(features),
+        "n_features": len(features),
+        "n_trees": len(forest.estimators_),
+    }
+    arrays = {k: np.concatenate(v) for k, v in parts.items()}
+    model = ForestModel(tree_offsets=np.array(offsets, dtype=np.int64), metadata=meta, **arrays)
+    validate_model(model, "<exported forest>")
+    return model
+
+
+def save_model(model: ForestModel, path: str | Path) -> Path:
+    """Write `model` to `path` atomically (a temporary file in the same folder, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = np.frombuffer(json.dumps(model.metadata, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as out:
+            np.savez_compressed(
+                out, tree_offsets=model.tree_offsets, children_left=model.children_left,
+                children_right=model.children_right, feature=model.feature, threshold=model.threshold,
+                value=model.value, metadata=meta,
+            )
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_model(path: str | Path) -> ForestModel:
+    """Read and validate a model file; any problem raises a one-line `InputError`."""
+    path = Path(path)
+    where = str(path)
+    if not path.is_file():
+        raise InputError(f"{where}: no such model file")
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            if not isinstance(archive, np.lib.npyio.NpzFile):
+                raise InputError(f"{where}: not a model archive (.npz)")
+            keys = set(archive.files)
+            if keys != set(ARRAY_KEYS):
+                missing = sorted(set(ARRAY_KEYS) - keys)
+                extra = sorted(keys - set(ARRAY_KEYS))
+                problem = f"missing arrays {', '.join(missing)}" if missing else f"unexpected arrays {', '.join(extra)}"
+                raise InputError(f"{where}: {problem}")
+            arrays = {k: archive[k] for k in ARRAY_KEYS}
+    except InputError:
+        raise
+    except ValueError as exc:
+        if "pickle" in str(exc):
+            raise InputError(f"{where}: refused: the file holds pickled objects") from None
+        raise InputError(f"{where}: not a readable model file ({_one_line(exc)})") from None
+    except (OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+        raise InputError(f"{where}: not a readable model file ({_one_line(exc)})") from None
+    meta_bytes = arrays.pop("metadata")
+    if meta_bytes.dtype != np.uint8 or meta_bytes.ndim != 1:
+        raise InputError(f"{where}: metadata: expected UTF-8 bytes (uint8), got {meta_bytes.dtype} {meta_bytes.shape}")
+    try:
+        metadata = json.loads(meta_bytes.tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"{where}: metadata: not valid JSON ({_one_line(exc)})") from None
+    model = ForestModel(metadata=metadata, **arrays)
+    validate_model(model, where)
+    return model
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or exc.__class__.__name__
+
+
+def validate_model(model: ForestModel, where: str) -> None:
+    """Check a forest's arrays and metadata; raise InputError naming `where` and the problem."""
+
+    def fail(field: str, problem: str) -> InputError:
+        return InputError(f"{where}: {field}: {problem}")
+
+    meta = model.metadata
+    if not isinstance(meta, dict):
+        raise fail("metadata", "expected a JSON object")
+    if meta.get("format") != FORMAT:
+        raise fail("metadata.format", f"expected {FORMAT!r}, got {meta.get('format')!r}")
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise fail("metadata.format_version", f"this testbed reads version {FORMAT_VERSION}, got {meta.get('format_version')!r}")
+    classes, features = meta.get("classes"), meta.get("features")
+    for field, names in (("classes", classes), ("features", features)):
+        if not isinstance(names, list) or not names or not all(isinstance(n, str) and n for n in names):
+            raise fail(f"metadata.{field}", "expected a non-empty list of names")
+        if len(set(names)) != len(names):
+            raise fail(f"metadata.{field}", "names repeat")
+    if meta.get("n_features") != len(features):
+        raise fail("metadata.n_features", f"expected {len(features)} (the named features), got {meta.get('n_features')!r}")
+
+    int_arrays = ("tree_offsets", "children_left", "children_right", "feature")
+    for name in int_arrays + ("threshold", "value"):
+        a = getattr(model, name)
+        kind = "i" if name in int_arrays else "f"
+        if not isinstance(a, np.ndarray) or a.dtype.kind != kind:
+            raise fail(name, f"expected {'integer' if kind == 'i' else 'float'} values, got {getattr(a, 'dtype', type(a))}")
+    offsets = model.tree_offsets
+    if offsets.ndim != 1 or len(offsets) < 2:
+        raise fail("tree_offsets", f"expected at least two entries, got shape {offsets.shape}")
+    n_nodes = int(offsets[-1])
+    if offsets[0] != 0 or np.any(np.diff(offsets) <= 0):
+        raise fail("tree_offsets", "must start at 0 and increase strictly")
+    if meta.get("n_trees") != len(offsets) - 1:
+        raise fail("metadata.n_trees", f"expected {len(offsets) - 1} (the trees in the file), got {meta.get('n_trees')!r}")
+    for name in ("children_left", "children_right", "feature", "threshold"):
+        if getattr(model, name).shape != (n_nodes,):
+            raise fail(name, f"expected shape ({n_nodes},) from tree_offsets, got {getattr(model, name).shape}")
+    if model.value.shape != (n_nodes, len(classes)):
+        raise fail("value", f"expected shape ({n_nodes}, {len(classes)}) (nodes x classes), got {model.value.shape}")
+
+    left = model.children_left.astype(np.int64)
+    right = model.children_right.astype(np.int64)
+    starts = np.repeat(offsets[:-1], np.diff(offsets))
+    local = np.arange(n_nodes) - starts
+    size = np.repeat(np.diff(offsets), np.diff(offsets))
+    leaf = left == LEAF
+    if np.any(leaf != (right == LEAF)):
+        raise fail("children_right", f"node {int(np.flatnonzero(leaf != (right == LEAF))[0])} has exactly one child")
+    internal = ~leaf
+    for name, child in (("children_left", left), ("children_right", right)):
+        bad = internal & ((child <= local) | (child >= size))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise fail(name, f"node {i}: child {int(child[i])} is out of range (after the node, within its tree)")
+    children = np.concatenate([(left + starts)[internal], (right + starts)[internal]])
+    parents = np.bincount(children, minlength=n_nodes)
+    roots = offsets[:-1]
+    expected = np.ones(n_nodes, dtype=np.int64)
+    expected[roots] = 0
+    if np.any(parents != expected):
+        i = int(np.flatnonzero(parents != expected)[0])
+        raise fail("children_left", f"node {i} has {int(parents[i])} parents (expected {int(expected[i])}): not a tree")
+    feature = model.feature
+    bad = internal & ((feature < 0) | (feature >= len(features)))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise fail("feature", f"node {i}: feature {int(feature[i])} is not in 0 .. {len(features) - 1}")
+    if np.any(feature[leaf] != LEAF_FEATURE):
+        raise fail("feature", f"leaves must have feature {LEAF_FEATURE}")
+    if not np.all(np.isfinite(model.threshold)):
+        raise fail("threshold", f"node {int(np.flatnonzero(~np.isfinite(model.threshold))[0])}: not finite")
+    value = model.value
+    if not np.all(np.isfinite(value)) or np.any(value < 0):
+        raise fail("value", "class fractions must be finite and non-negative")
+    sums = value.sum(axis=1)
+    if np.any(np.abs(sums - 1.0) > 1e-9):
+        i = int(np.flatnonzero(np.abs(sums - 1.0) > 1e-9)[0])
+        raise fail("value", f"node {i}: class fractions sum to {sums[i]!r}, not 1")
+
+
+def check_model_for(model: ForestModel, where: str, classes: list[str], features: list[str]) -> None:
+    """The model must be for these goals (in this order) and this feature layout."""
+    if model.classes != list(classes):
+        raise InputError(f"{where}: metadata.classes: the model is for goals {', '.join(model.classes)}, "
+                         f"not {', '.join(classes)}")
+    if list(model.metadata["features"]) != list(features):
+        raise InputError(f"{where}: metadata.features: the model's feature layout "
+                         f"{', '.join(model.metadata['features'])} is not {', '.join(features)}")
+
+
+def _float32_below(threshold: np.ndarray) -> np.ndarray:
+    """The largest float32 <= each threshold: for float32 x, x <= t exactly when x <= this."""
+    t32 = threshold.astype(np.float32)
+    above = t32.astype(np.float64) > threshold
+    t32[above] = np.nextafter(t32[above], np.float32(-np.inf))
+    return t32
+
+
+def _outcome_table() -> np.ndarray:
+    """Packed 16-bit test results of one super node (heap order, bit i = test i goes right) ->
+    which of its 16 descendants four levels down is reached."""
+    codes = np.arange(2**_SLOTS)
+    slot = np.zeros_like(codes)
+    for _ in range(SUPER_DEPTH):
+        slot = 2 * slot + 1 + ((codes >> slot) & 1)
+    return (slot - (_SLOTS - 1)).astype(np.intp)
+
+
+class CompiledForest:
+    """Evaluates a `ForestModel` like scikit-learn's `predict_proba`, from its node arrays."""
+
+    def __init__(self, model: ForestModel):
+        offsets = model.tree_offsets.astype(np.intp)
+        starts = np.repeat(offsets[:-1], np.diff(offsets))
+        n = len(model.feature)
+        self.n_trees = model.n_trees
+        self.n_features = model.n_features
+        self.n_classes = model.n_classes
+        leaf = model.children_left == LEAF
+        node = np.arange(n, dtype=np.intp)
+        left = np.where(leaf, node, model.children_left + starts).astype(np.intp)
+        right = np.where(leaf, node, model.children_right + starts).astype(np.intp)
+        feature = np.where(leaf, 0, model.feature).astype(np.intp)
+        # A leaf compares against +inf: never true, so it loops on itself.
+        threshold = np.where(leaf, np.float32(np.inf), _float32_below(model.threshold))
+        self._roots = offsets[:-1].copy()
+        leaves = np.flatnonzero(leaf)
+        self._leaf_value = model.value[leaves]
+        leaf_id = np.full(n, -1, dtype=np.intp)
+        leaf_id[leaves] = np.arange(len(leaves))
+
+        # Batch evaluation: per node, the two children side by side (leaves point to themselves).
+        self._leaf = leaf
+        self._leaf_id = leaf_id
+        self._children = np.column_stack([left, right]).ravel()
+        self._feature = feature
+        self._threshold = threshold
+
+        # Row evaluation: super nodes every SUPER_DEPTH levels, numbered in the order found;
+        # leaves reached get the numbers after them.
+        slot_lists, out_lists = [], []
+        frontier = self._roots
+        while frontier.size:
+            slots = np.empty((frontier.size, _SLOTS - 1), dtype=np.intp)
+            slots[:, 0] = frontier
+            for i in range(_SLOTS // 2 - 1):
+                slots[:, 2 * i + 1] = left[slots[:, i]]
+                slots[:, 2 * i + 2] = right[slots[:, i]]
+            bottom = slots[:, _SLOTS // 2 - 1:]
+            outs = np.stack([left[bottom], right[bottom]], axis=2).reshape(frontier.size, _SLOTS)
+            slot_lists.append(slots)
+            out_lists.append(outs)
+            reached = np.unique(outs)
+            frontier = reached[~leaf[reached]]
+        slots = np.concatenate(slot_lists)
+        outs = np.concatenate(out_lists)
+        m = len(slots)
+        super_id = np.full(n, -1, dtype=np.intp)
+        super_id[slots[:, 0]] = np.arange(m)
+        target = np.where(leaf[outs], m + leaf_id[outs], super_id[outs])
+        # Row m stands for every leaf: all tests false, no move.
+        self._n_super = m
+        self._levels = len(slot_lists)
+        self._super_feature = np.zeros((m + 1, _SLOTS), dtype=np.intp)
+        self._super_feature[:m, :-1] = feature[slots]
+        self._super_threshold = np.full((m + 1, _SLOTS), np.inf, dtype=np.float32)
+        self._super_threshold[:m, :-1] = threshold[slots]
+        step = np.zeros((m + 1, _SLOTS), dtype=np.intp)
+        step[:m] = target - np.arange(m)[:, None]
+        self._super_step = step.ravel()
+        self._super_roots = super_id[self._roots]
+        self._table = _outcome_table()
+
+    def predict_proba_row(self, x: np.ndarray) -> np.ndarray:
+        """Class probabilities (n_classes,) for one feature row (n_features,)."""
+        x = np.asarray(x, dtype=np.float32).reshape(self.n_features)
+        if not np.all(np.isfinite(x)):
+            raise ValueError("feature values must be finite")
+        s = self._super_roots.copy()
+        m = self._n_super
+        for _ in range(self._levels):
+            r = np.minimum(s, m)
+            right = x.take(self._super_feature.take(r, axis=0)) > self._super_threshold.take(r, axis=0)
+            code = np.packbits(right.ravel(), bitorder="little").view("<u2")
+            r *= _SLOTS
+            r += self._table.take(code)
+            s += self._super_step.take(r)
+            if s.min() >= m:
+                break
+        return self._leaf_value[s - m].sum(axis=0) / self.n_trees
+
+    def predict_proba(self, X: np.ndarray) -> np.ndarray:
+        """Class probabilities (n_rows, n_classes) for feature rows (n_rows, n_features)."""
+        X = np.asarray(X, dtype=np.float32)
+        if X.ndim != 2 or X.shape[1] != self.n_features:
+            raise ValueError(f"expected rows of {self.n_features} features, got shape {X.shape}")
+        if not np.all(np.isfinite(X)):
+            raise ValueError("feature values must be finite")
+        n_rows = len(X)
+        flat = X.ravel()
+        node = np.tile(self._roots, n_rows)
+        base = np.repeat(np.arange(n_rows, dtype=np.intp) * self.n_features, self.n_trees)
+        where = np.arange(node.size)
+        reached = np.empty(node.size, dtype=np.intp)
+        while node.size:
+            for _ in range(SUPER_DEPTH):
+                right = flat.take(base + self._feature.take(node)) > self._threshold.take(node)
+                node = self._children.take(2 * node + right)
+            done = self._leaf.take(node)
+            if done.any():
+                reached[where[done]] = node[done]
+                keep = ~done
+                node, base, where = node[keep], base[keep], where[keep]
+        values = self._leaf_value[self._leaf_id[reached]].reshape(n_rows, self.n_trees, self.n_classes)
+        return values.sum(axis=1) / self.n_trees
