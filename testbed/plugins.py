@@ -82,7 +82,7 @@ class EstimatorFailure(Exception):
 
 
 def _normalise(distribution: str) -> str:
-    return re.sub(r"[-_.]+", "-", distribution).lower()
+    return re.sub(r"[-_.]+", "-", distribution.strip()).lower()
 
 
 def _describe(exc: BaseException) -> str:

@@ -1,0 +1,286 @@
+"""The plugin system: entry points loaded one by one, broken plugins reported, hooks documented."""
+
+import ast
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from testbed import hookspecs, plugins
+from testbed.errors import InputError
+from testbed.estimator import Context, Estimator
+from testbed.features import Step
+
+ROOT = Path(__file__).resolve().parent.parent
+BUILTINS = {"boir", "nearest", "min-angle", "dragan", "uniform"}
+EXAMPLE_LOG = ROOT / "docs/examples/scenario1-example.csv"
+
+
+@pytest.fixture(autouse=True)
+def fresh_registry():
+    plugins.clear_cache()
+    yield
+    plugins.clear_cache()
+
+
+def fake_distribution(root: Path, dist: str, modules: dict[str, str]) -> Path:
+    """A minimal installed distribution under `root`: dist-info with one entry point per module."""
+    info = root / f"{dist.replace('-', '_')}-1.2.3.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.2.3\n")
+    points = "".join(f"{module} = {module}\n" for module in modules)
+    (info / "entry_points.txt").write_text(f"[testbed.estimators]\n{points}")
+    for module, source in modules.items():
+        (root / f"{module}.py").write_text(textwrap.dedent(source))
+    return root
+
+
+GOOD = """
+    import numpy as np
+    from pathlib import Path
+    from testbed.estimator import Estimator
+    from testbed.hookspecs import hookimpl
+
+    class Fixed(Estimator):
+        '''Always the first goal, mostly.'''
+        def __init__(self, weight: float = 0.9):
+            self.weight = weight
+        def reset(self, goals, context):
+            self.n_ = len(goals)
+        def update(self, step):
+            p = np.full(self.n_, (1 - self.weight) / (self.n_ - 1))
+            p[0] = self.weight
+            return p
+
+    @hookimpl
+    def register_estimators(register):
+        register("fixed", Fixed)
+
+    @hookimpl
+    def register_worlds(register):
+        register("plugged", Path(__file__).with_name("plugged.yaml"))
+"""
+RAISES_ON_IMPORT = "raise RuntimeError('this plugin is broken on purpose')\n"
+HOOK_RAISES = """
+    from testbed.hookspecs import hookimpl
+    from estimators.baselines import Uniform
+
+    @hookimpl
+    def register_estimators(register):
+        register("half-registered", Uniform)
+        raise ValueError("hook failed halfway")
+"""
+UPDATE_RAISES = """
+    from testbed.estimator import Estimator
+    from testbed.hookspecs import hookimpl
+
+    class Explodes(Estimator):
+        '''Raises on its third update.'''
+        def reset(self, goals, context):
+            self.calls_ = 0
+        def update(self, step):
+            self.calls_ += 1
+            if self.calls_ == 3:
+                raise ZeroDivisionError("kaboom")
+            return [1.0 / len(step.goals)] * len(step.goals)
+
+    @hookimpl
+    def register_estimators(register):
+        register("explodes", Explodes)
+"""
+WORLD = (ROOT / "worlds/scenario1.yaml").read_text().replace("name: scenario1", "name: plugged")
+
+
+@pytest.fixture
+def plugin_dir(tmp_path, monkeypatch):
+    """A good, a broken-on-import, a failing-hook and a failing-update plugin on sys.path."""
+    fake_distribution(tmp_path, "good-plugin", {"tb_good": GOOD})
+    (tmp_path / "plugged.yaml").write_text(WORLD)
+    fake_distribution(tmp_path, "broken-plugin", {"tb_broken": RAISES_ON_IMPORT, "tb_hook_raises": HOOK_RAISES})
+    fake_distribution(tmp_path, "exploding-plugin", {"tb_explodes": UPDATE_RAISES})
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield tmp_path
+    for module in ("tb_good", "tb_broken", "tb_hook_raises", "tb_explodes"):
+        sys.modules.pop(module, None)
+
+
+def run_cli(*args, env_extra=None):
+    env = dict(os.environ, **(env_extra or {}))
+    return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True,
+                          env=env, cwd=ROOT, timeout=120)
+
+
+def test_builtins_are_listed_ok_from_this_distribution():
+    infos = plugins.estimator_infos()
+    assert BUILTINS <= set(infos)
+    for name in BUILTINS:
+        info = infos[name]
+        assert info.status == "ok" and info.distribution == "testbed" and info.summary
+    assert infos["boir"].parameters["switch_prob"] == 0.2 and infos["boir"].parameters["airm"] is True
+    assert plugins.errors() == []
+
+
+def test_hook_register_estimators(plugin_dir):
+    infos = plugins.estimator_infos()
+    fixed = infos["fixed"]
+    assert (fixed.status, fixed.distribution, fixed.version) == ("ok", "good-plugin", "1.2.3")
+    assert fixed.summary == "Always the first goal, mostly." and fixed.parameters == {"weight": 0.9}
+    est = plugins.make_estimator("fixed", weight=0.5)
+    est.reset(("a", "b"), Context())
+    np.testing.assert_allclose(est.update(None), [0.5, 0.5])
+
+
+def test_hook_register_worlds(plugin_dir):
+    from testbed.world import load_world, world_files
+
+    assert plugins.registered_worlds() == {"plugged": plugin_dir / "plugged.yaml"}
+    assert "plugged" in world_files() and load_world("plugged").name == "plugged"
+
+
+def test_broken_plugins_are_reported_by_name_and_the_rest_still_load(plugin_dir):
+    infos = plugins.estimator_infos()
+    assert infos["tb_broken"].status == "error: failed to load: RuntimeError: this plugin is broken on purpose"
+    assert infos["tb_broken"].distribution == "broken-plugin"
+    assert "register_estimators raised ValueError: hook failed halfway" in infos["tb_hook_raises"].status
+    assert "half-registered" not in infos  # a failing hook registers nothing
+    assert BUILTINS | {"fixed", "explodes"} <= {n for n, i in infos.items() if i.status == "ok"}
+    with pytest.raises(plugins.EstimatorFailure, match="tb_broken.*broken on purpose"):
+        plugins.make_estimator("tb_broken")
+
+
+def test_a_taken_name_is_reported_against_the_later_plugin(tmp_path, monkeypatch):
+    fake_distribution(tmp_path, "copycat", {"tb_copycat": """
+        from testbed.hookspecs import hookimpl
+        from estimators.baselines import Uniform
+
+        @hookimpl
+        def register_estimators(register):
+            register("boir", Uniform)
+    """})
+    monkeypatch.syspath_prepend(str(tmp_path))
+    infos = plugins.estimator_infos()
+    sys.modules.pop("tb_copycat", None)
+    assert infos["boir"].distribution == "testbed" and infos["boir"].status == "ok"
+    assert "already registered by testbed" in infos["tb_copycat"].status
+
+
+def test_testbed_plugins_restricts_the_distributions(plugin_dir, monkeypatch):
+    monkeypatch.setenv("TESTBED_PLUGINS", "")
+    assert set(plugins.estimator_infos()) == BUILTINS
+    assert plugins.registered_worlds() == {}
+    monkeypatch.setenv("TESTBED_PLUGINS", "Good_Plugin, exploding-plugin")
+    assert set(plugins.estimator_infos()) == BUILTINS | {"fixed", "explodes"}
+    monkeypatch.delenv("TESTBED_PLUGINS")
+    assert "tb_broken" in plugins.estimator_infos()
+
+
+def test_make_estimator_refuses_unknown_names_and_parameters():
+    with pytest.raises(InputError, match=r"unknown estimator 'nope' \(known estimators: boir, dragan"):
+        plugins.make_estimator("nope")
+    with pytest.raises(InputError, match="unknown parameter 'w_speed'"):
+        plugins.make_estimator("boir", w_speed=1.0)
+    assert plugins.make_estimator("boir", w_angle=0.3).w_angle == 0.3
+
+
+def test_run_update_turns_raises_and_bad_outputs_into_named_failures():
+    class Returns(Estimator):
+        def __init__(self, value=None):
+            self.value = value
+
+        def reset(self, goals, context):
+            pass
+
+        def update(self, step):
+            if isinstance(self.value, Exception):
+                raise self.value
+            return self.value
+
+    s = Step(2.5, ("a", "b"), *[np.ones(2)] * 5)
+    np.testing.assert_array_equal(plugins.run_update("ok", Returns([0.25, 0.75]), s), [0.25, 0.75])
+    cases = {
+        "failed in update at t=2.5: KeyError": Returns(KeyError("x")),
+        "shape (3,), expected (2,)": Returns([0.2, 0.3, 0.5]),
+        "not finite": Returns([np.nan, 1.0]),
+        "negative probability": Returns([-0.5, 1.5]),
+        "sums to 0.9": Returns([0.4, 0.5]),
+        "not a float array": Returns(["a", "b"]),
+    }
+    for message, est in cases.items():
+        with pytest.raises(plugins.EstimatorFailure, match="estimator 'bad'") as caught:
+            plugins.run_update("bad", est, s)
+        assert message in str(caught.value) and caught.value.name == "bad"
+    assert plugins.checked_probabilities([0.5, 0.5 + 5e-7], 2).dtype == np.float64
+
+
+def test_run_reset_and_prepare_name_the_estimator():
+    class Bad(Estimator):
+        def prepare(self, world, **options):
+            raise OSError("no model here")
+
+        def reset(self, goals, context):
+            raise RuntimeError("cannot start")
+
+    with pytest.raises(plugins.EstimatorFailure, match="'b' failed in reset: RuntimeError: cannot start"):
+        plugins.run_reset("b", Bad(), ("a",), Context())
+    with pytest.raises(plugins.EstimatorFailure, match="'b' failed in prepare: OSError: no model here"):
+        plugins.run_prepare("b", Bad(), None)
+
+
+def hook_names() -> list[str]:
+    tree = ast.parse(Path(hookspecs.__file__).read_text())
+    return [node.name for node in tree.body if isinstance(node, ast.FunctionDef)
+            and any(getattr(d, "id", None) == "hookspec" for d in node.decorator_list)]
+
+
+def test_every_hook_is_documented_and_tested():
+    names = hook_names()
+    assert names == ["register_estimators", "register_worlds"]
+    docs = (ROOT / "docs/plugins.md").read_text()
+    tests = "\n".join(p.read_text() for p in (ROOT / "tests").glob("test_*.py"))
+    for name in names:
+        assert f"`{name}(" in docs, f"hook {name} is not documented in docs/plugins.md"
+        assert f"def test_hook_{name}(" in tests, f"hook {name} has no test_hook_{name}"
+
+
+def test_cli_lists_broken_plugins_and_scores_the_rest(plugin_dir):
+    env = {"PYTHONPATH": str(plugin_dir)}
+    listed = run_cli("estimators", env_extra=env)
+    assert listed.returncode == 0, listed.stderr
+    assert "tb_broken  (broken-plugin 1.2.3)  error: failed to load: RuntimeError" in listed.stdout
+    assert "fixed  (good-plugin 1.2.3)  ok" in listed.stdout
+    scored = run_cli("score", "--features", str(EXAMPLE_LOG), "-e", "explodes", "-e", "boir",
+                     "-e", "tb_broken", "--json", env_extra=env)
+    assert scored.returncode == 1
+    assert "2 estimator(s) failed: explodes, tb_broken" in scored.stderr
+    result = json.loads(scored.stdout)["estimators"]
+    assert result["explodes"]["error"].startswith("estimator 'explodes' failed in update at t=0.2: ZeroDivisionError")
+    assert "broken on purpose" in result["tb_broken"]["error"]
+    assert 0 <= result["boir"]["accuracy"]["mean"] <= 100
+
+
+def test_example_plugin_installs_with_pip_and_runs(tmp_path):
+    source = tmp_path / "src"
+    shutil.copytree(ROOT / "examples/testbed-example-estimator", source)
+    target = tmp_path / "site"
+    install = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
+         "--no-index", "--target", str(target), str(source)],
+        capture_output=True, text=True, timeout=300)
+    assert install.returncode == 0, install.stderr
+    env = {"PYTHONPATH": str(target)}
+    listed = json.loads(run_cli("estimators", "--json", env_extra=env).stdout)["estimators"]
+    example = next(i for i in listed if i["name"] == "closing-speed")
+    assert example["distribution"] == "testbed-example-estimator" and example["status"] == "ok"
+    assert example["parameters"] == {"tau": 0.2, "smoothing": 0.7}
+    assert "example-corridor" in run_cli("worlds", env_extra=env).stdout
+    scored = run_cli("score", "--features", str(EXAMPLE_LOG), "-e", "closing-speed", "--json", env_extra=env)
+    assert scored.returncode == 0, scored.stderr
+    assert json.loads(scored.stdout)["estimators"]["closing-speed"]["accuracy"]["mean"] > 50
+    only_builtins = run_cli("estimators", env_extra=dict(env, TESTBED_PLUGINS=""))
+    assert "closing-speed" not in only_builtins.stdout and "boir" in only_builtins.stdout
