@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import math
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -119,16 +121,14 @@ class _Fields:
         return value
 
     def number(self, value: Any, where: str, *, positive: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if not _finite(value):
             raise self.fail(where, f"expected a finite number, got {_show(value)}")
         if positive and value <= 0:
             raise self.fail(where, f"expected a positive number, got {_show(value)}")
         return float(value)
 
     def vector(self, value: Any, where: str, n: int, names: str) -> tuple[float, ...]:
-        ok = isinstance(value, (list, tuple)) and len(value) == n and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
-        )
+        ok = isinstance(value, (list, tuple)) and len(value) == n and all(_finite(v) for v in value)
         if not ok:
             raise self.fail(where, f"expected [{names}] numbers, got {_show(value)}")
         return tuple(float(v) for v in value)
@@ -142,13 +142,72 @@ class _Fields:
         for key in value:
             if key not in allowed:
                 prefix = f"{where}." if where else ""
-                raise self.fail(f"{prefix}{key}", f"unknown field (expected one of {', '.join(sorted(allowed))})")
+                raise self.fail(f"{prefix}{_key(key)}", f"unknown field (expected one of {', '.join(sorted(allowed))})")
 
 
-def _show(value: Any) -> str:
-    text = yaml.safe_dump(value, default_flow_style=True, width=1_000_000).strip()
-    text = text.removesuffix("...").strip()
-    return text if len(text) <= 60 else text[:57] + "..."
+def _finite(value: Any) -> bool:
+    """A real number (not a bool) that converts to a finite float (huge ints do not)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
+def _key(key: Any) -> str:
+    """A mapping key as part of a field path: plain words as they are, anything else quoted."""
+    return key if isinstance(key, str) and re.fullmatch(r"[A-Za-z0-9_-]{1,40}", key) else _show(key, 40)
+
+
+def _show(value: Any, limit: int = 60) -> str:
+    """A short one-line rendering of a YAML value for error messages: strings in double
+    quotes, null/true/false, lists as [..], mappings as {..}; cut at `limit` characters."""
+    parts: list[str] = []
+    budget = [limit + 1]
+
+    def emit(text: str) -> None:
+        if budget[0] > 0:
+            parts.append(text[: budget[0]])
+            budget[0] -= len(text)
+
+    def walk(v: Any, depth: int) -> None:
+        if budget[0] <= 0:
+            return
+        if v is None:
+            emit("null")
+        elif isinstance(v, bool):
+            emit("true" if v else "false")
+        elif isinstance(v, int):
+            emit(str(v) if abs(v) < 10**30 else f"{'-' if v < 0 else ''}{str(abs(v))[:6]}...({len(str(abs(v)))} digits)")
+        elif isinstance(v, float):
+            emit(repr(v))
+        elif isinstance(v, str):
+            emit(json.dumps(v[: limit + 1], ensure_ascii=False))
+        elif isinstance(v, (list, tuple, dict)):
+            if depth > 8:
+                emit("...")
+                return
+            is_map = isinstance(v, dict)
+            emit("{" if is_map else "[")
+            for i, item in enumerate(v.items() if is_map else v):
+                if i:
+                    emit(", ")
+                if budget[0] <= 0:
+                    return
+                if is_map:
+                    walk(item[0], depth + 1)
+                    emit(": ")
+                    walk(item[1], depth + 1)
+                else:
+                    walk(item, depth + 1)
+            emit("}" if is_map else "]")
+        else:
+            emit(str(v))
+
+    walk(value, 0)
+    text = "".join(parts)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def parse_world(document: Any, source: str) -> World:
@@ -185,7 +244,7 @@ def parse_world(document: Any, source: str) -> World:
     goals: dict[str, tuple[float, float]] = {}
     for key, value in goals_doc.items():
         if not isinstance(key, str) or not key.isidentifier():
-            raise f.fail(f"goals.{key}", "goal names must be short identifiers such as a, b, c")
+            raise f.fail(f"goals.{_key(key)}", "goal names must be short identifiers such as a, b, c")
         goals[key] = f.vector(value, f"goals.{key}", 2, "x, y")  # type: ignore[assignment]
         _inside(f, goals[key], amin, amax, f"goals.{key}")
 
@@ -253,6 +312,8 @@ def _parse_obstacle(f: _Fields, value: Any, where: str, source: str) -> Obstacle
     if kind == "urdf":
         f.only(o, where, {"type", "path", "pose", "scale"})
         path = f.text(o.get("path"), f"{where}.path")
+        if "\x00" in path:
+            raise f.fail(f"{where}.path", f"expected a file path, got {_show(path)}")
         if source and not Path(path).is_absolute() and (Path(source).parent / path).exists():
             path = str(Path(source).parent / path)
         return UrdfObstacle(
@@ -279,7 +340,7 @@ def _parse_task(f: _Fields, value: Any, goals: dict) -> Task:
         if not isinstance(names, list) or not names:
             raise f.fail("task.goals", f"expected a non-empty list of goal names, got {_show(names)}")
         for i, g in enumerate(names):
-            if g not in goals:
+            if not isinstance(g, str) or g not in goals:
                 raise f.fail(f"task.goals[{i}]", f"unknown goal {_show(g)} (goals are {', '.join(goals)})")
         return Task(goals=tuple(names), switch=switch)
     count = t.get("random", 1)
@@ -297,6 +358,8 @@ def load_world_file(path: str | Path) -> World:
         raise InputError(f"{path}: cannot read world file ({exc.__class__.__name__}: {exc})") from None
     try:
         document = yaml.safe_load(text)
+    except RecursionError:
+        raise InputError(f"{path}: document: invalid YAML (nested too deeply)") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "document"
@@ -326,6 +389,8 @@ def world_files() -> dict[str, Path]:
 def load_world(name_or_path: str | Path) -> World:
     """Load a world by packaged/plugin name or by path to a YAML file."""
     text = str(name_or_path)
+    if "\x00" in text:
+        raise InputError(f"--world: expected a world name or file path, got {_show(text)}")
     if text.endswith((".yaml", ".yml")) or Path(text).exists():
         return load_world_file(text)
     known = world_files()

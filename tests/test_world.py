@@ -1,0 +1,226 @@
+"""World loader: packaged worlds load, bad files give one-line errors naming file and field
+(through the CLI: exit 2, no traceback), and random documents only ever raise InputError."""
+
+from __future__ import annotations
+
+import copy
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from testbed.errors import InputError
+from testbed.world import Box, Cylinder, load_world, load_world_file, packaged_world_files, parse_world
+
+VALID = {
+    "name": "tiny",
+    "description": "A test world.",
+    "arena": {"min": [0, 0], "max": [10, 8], "walls": True},
+    "obstacles": [
+        {"type": "box", "center": [5, 4], "size": [1, 2], "yaw": 0.3},
+        {"type": "cylinder", "center": [2, 6], "radius": 0.5},
+    ],
+    "goals": {"a": [8, 6], "b": [8, 2]},
+    "start": {"pose": [1, 1, 0], "jitter": [0.5, 0.5, 0.1]},
+    "task": {"goals": ["b", "a"], "switch": 0.5},
+}
+
+
+def test_every_packaged_world_loads():
+    names = set(packaged_world_files())
+    assert {"scenario1", "scenario2", "scenario3", "scenario4", "training1", "training2"} <= names
+    for name in names:
+        world = load_world(name)
+        assert world.name == name
+        assert len(world.goals) >= 2 and world.digest
+
+
+def test_scenario_coordinates_are_the_original_ones():
+    s2 = load_world("scenario2")
+    assert s2.goals == {"a": (4.60, -13.30), "b": (6.87, -9.14), "c": (4.70, -4.81)}
+    assert s2.start.pose == (15.2, -9.2, 3.05)
+    assert s2.task.goals == ("c",)
+    s3 = load_world("scenario3")
+    assert list(s3.goals) == ["a", "b", "c"] and s3.task.goals == ("a", "b", "c")
+    assert load_world("scenario1").task.switch == 0.5
+    s4 = load_world("scenario4")
+    assert s4.task.random == 2 and s4.task.switch == "reach" and len(s4.goals) == 5
+
+
+def test_valid_document_round_trip(tmp_path):
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(VALID))
+    w = load_world(str(path))
+    assert w.goals == {"a": (8.0, 6.0), "b": (8.0, 2.0)}
+    assert isinstance(w.obstacles[0], Box) and w.obstacles[0].yaw == 0.3
+    assert isinstance(w.obstacles[1], Cylinder)
+    assert w.start.jitter == (0.5, 0.5, 0.1)
+    assert w.task.goals == ("b", "a") and w.task.switch == 0.5
+    moved = copy.deepcopy(VALID)
+    moved["goals"]["a"] = [8, 5]
+    assert parse_world(moved, "x").digest != w.digest
+    assert parse_world(copy.deepcopy(VALID), "y").digest == w.digest
+
+
+def test_default_task_is_one_random_goal():
+    doc = copy.deepcopy(VALID)
+    del doc["task"]
+    task = parse_world(doc, "x").task
+    assert task.goals == () and task.random == 1 and task.switch == "reach"
+
+
+BAD = [
+    (("goals", "a"), [1, "x"], 'goals.a: expected [x, y] numbers, got [1, "x"]'),
+    (("goals", "a"), [1, 2, 3], "goals.a: expected [x, y] numbers, got [1, 2, 3]"),
+    (("goals", "a"), [50, 2], "goals.a: [50.0, 2.0] lies outside the arena"),
+    (("arena", "max"), [-1, 8], "arena: max [-1.0, 8.0] must exceed min"),
+    (("arena", "walls"), "yes please", 'arena.walls: expected true or false, got "yes please"'),
+    (("start", "pose"), [1, 1], "start.pose: expected [x, y, yaw] numbers, got [1, 1]"),
+    (("start", "jitter"), [1, -1, 0], "start.jitter: expected non-negative ranges"),
+    (("task", "switch"), 1.5, "task.switch: expected 'reach' or a fraction in (0, 1), got 1.5"),
+    (("task", "goals"), ["a", "z"], 'task.goals[1]: unknown goal "z"'),
+    (("task", "goals"), [["a"]], 'task.goals[0]: unknown goal ["a"]'),
+    (("name",), "", 'name: expected a non-empty string, got ""'),
+    (("colour",), "red", "colour: unknown field"),
+    (("obstacles",), [{"type": "cone"}], 'obstacles[0].type: expected box, cylinder or urdf, got "cone"'),
+    (("obstacles",), [{"type": "box", "center": [1, 1], "size": [0, 1]}], "obstacles[0].size: expected positive sizes"),
+    (("obstacles",), [{"type": "cylinder", "center": [1, 1]}], "obstacles[0].radius: expected a finite number, got null"),
+    (("obstacles",), [{"type": "box", "center": [1, 10**400], "size": [1, 1]}], "obstacles[0].center: expected [x, y] numbers"),
+    (("goals",), {"a": [1, 1]}, "goals: expected at least 2 goals, got 1"),
+]
+
+
+def _with(path: tuple[str, ...], value):
+    doc = copy.deepcopy(VALID)
+    node = doc
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return doc
+
+
+@pytest.mark.parametrize("path,value,message", BAD)
+def test_bad_fields_are_named(path, value, message):
+    with pytest.raises(InputError) as err:
+        parse_world(_with(path, value), "worlds/x.yaml")
+    assert str(err.value).startswith("worlds/x.yaml: ")
+    assert message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True, timeout=60)
+
+
+def test_bad_world_file_through_the_cli(tmp_path):
+    bad = tmp_path / "x.yaml"
+    bad.write_text(yaml.safe_dump(_with(("goals", "a"), [1, "x"])))
+    out = tmp_path / "x.png"
+    result = _cli("show", "--world", str(bad), "--out", str(out))
+    assert result.returncode == 2
+    assert result.stderr.strip() == f'testbed: error: {bad}: goals.a: expected [x, y] numbers, got [1, "x"]'
+    assert result.stdout == "" and not out.exists()
+
+
+def test_invalid_yaml_and_unknown_world_through_the_cli(tmp_path):
+    bad = tmp_path / "broken.yaml"
+    bad.write_text("name: x\ngoals: [1, 2\n")
+    result = _cli("show", "--world", str(bad), "--out", str(tmp_path / "b.png"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(bad) in lines[0] and "invalid YAML" in lines[0]
+    result = _cli("show", "--world", "no_such_world", "--out", str(tmp_path / "c.png"))
+    assert result.returncode == 2 and "unknown world 'no_such_world'" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    result = _cli("show", "--world", "scenario1", "--out", str(tmp_path / "d.png"), "--field", "q")
+    assert result.returncode == 2 and result.stderr.startswith("testbed: error: --field: unknown goal 'q'")
+
+
+def test_missing_file_is_an_input_error(tmp_path):
+    with pytest.raises(InputError, match="cannot read world file"):
+        load_world_file(tmp_path / "absent.yaml")
+
+
+# ---------------------------------------------------------------- random documents
+
+scalars = st.one_of(
+    st.none(), st.booleans(), st.integers(min_value=-10**500, max_value=10**500),
+    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
+    st.sampled_from(["box", "cylinder", "urdf", "reach", "a", "b", "c", "\x00", "cube.urdf"]),
+    st.dates(),
+)
+keys = st.one_of(st.sampled_from(["name", "arena", "min", "max", "walls", "obstacles", "goals", "start", "pose",
+                                  "jitter", "task", "random", "switch", "type", "center", "size", "radius",
+                                  "yaw", "height", "path", "scale", "a", "b", "description"]),
+                 st.text(max_size=4), st.integers(-3, 3), st.booleans(), st.none())
+documents = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size=4),
+                                                          st.dictionaries(keys, inner, max_size=5)),
+                         max_leaves=25)
+
+
+def _paths(doc, prefix=()):
+    """Every (container, key) location in a nested document."""
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield prefix + (k,)
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield prefix + (i,)
+            yield from _paths(v, prefix + (i,))
+
+
+@st.composite
+def mutated_worlds(draw):
+    doc = copy.deepcopy(VALID)
+    for _ in range(draw(st.integers(1, 3))):
+        locations = list(_paths(doc))
+        where = draw(st.sampled_from(locations))
+        node = doc
+        for key in where[:-1]:
+            node = node[key]
+        action = draw(st.sampled_from(["replace", "delete", "wrap"]))
+        if action == "delete":
+            del node[where[-1]]
+        elif action == "wrap":
+            node[where[-1]] = [node[where[-1]]]
+        else:
+            node[where[-1]] = draw(documents)
+    return doc
+
+
+def _load_text(text: str) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "fuzz.yaml"
+        path.write_text(text, encoding="utf-8")
+        try:
+            load_world_file(path)
+        except InputError as exc:
+            assert str(exc).startswith(str(path)) and "\n" not in str(exc)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.one_of(documents, mutated_worlds()))
+def test_random_documents_raise_only_input_errors(doc):
+    try:
+        world = parse_world(doc, "fuzz.yaml")
+    except InputError as exc:
+        assert str(exc).startswith("fuzz.yaml: ") and "\n" not in str(exc)
+    else:
+        assert len(world.goals) >= 2
+    try:
+        text = yaml.safe_dump(doc, allow_unicode=True)
+    except yaml.YAMLError:
+        return
+    _load_text(text)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.text(alphabet=st.sampled_from(list("abxy:[]{},-'\"\n #&*!|>%@`0123456789.\t")), max_size=80))
+def test_random_yaml_text_raises_only_input_errors(text):
+    _load_text(text)
