@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from typing import Any
 
 import click
+
+GOAL_TOLERANCE = 0.05  # m: a log's goal positions (from its poses) vs the world's
 
 
 def score_logs(logs: list, names: list[str], world=None, maps=None,
@@ -43,6 +46,20 @@ def score_logs(logs: list, names: list[str], world=None, maps=None,
     return results
 
 
+def check_world(log, world, tolerance: float = GOAL_TOLERANCE) -> None:
+    """InputError unless the log's goals are the world's (by name, and by place when it has poses)."""
+    from testbed.errors import InputError
+
+    if set(log.goals) != set(world.goals):
+        raise InputError(f"{log.path}: goals {', '.join(log.goals)} are not world "
+                         f"{world.name}'s goals ({', '.join(world.goals)})")
+    for goal, (x, y) in (log.positions() or {}).items():
+        wx, wy = world.goals[goal]
+        if math.hypot(x - wx, y - wy) > tolerance:
+            raise InputError(f"{log.path}: goal {goal} is at ({x:.4g}, {y:.4g}) in the log, "
+                             f"({wx:.4g}, {wy:.4g}) in world {world.name}")
+
+
 def _sd(value: float | None, fmt: str) -> str:
     return "-" if value is None else format(value, fmt)
 
@@ -58,7 +75,6 @@ def _sd(value: float | None, fmt: str) -> str:
 def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tuple[str, ...],
           world: str | None, as_json: bool) -> None:
     """Score estimators on feature logs: accuracy and log-loss per file, mean and SD."""
-    from testbed.errors import InputError
     from testbed.featurelog import read_feature_log
 
     logs = [read_feature_log(path) for path in (*features, *more_features)]
@@ -69,9 +85,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
 
         loaded = load_world(world)
         for log in logs:
-            if set(log.goals) != set(loaded.goals):
-                raise InputError(f"{log.path}: goals {', '.join(log.goals)} are not world "
-                                 f"{loaded.name}'s goals ({', '.join(loaded.goals)})")
+            check_world(log, loaded)
         maps = maps_for(loaded)
     # Learned estimators' options (model file, retraining) are passed to prepare() from here.
     prepare_options: dict[str, Any] = {"quiet": as_json}

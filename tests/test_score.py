@@ -1,0 +1,150 @@
+"""Feature logs (strict reading, exact writing) and `testbed score` on them."""
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from testbed.cli import main
+from testbed.errors import InputError
+from testbed.featurelog import read_feature_log, write_feature_log
+from testbed.features import FeatureStage, Indication
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / "docs/examples/scenario1-example.csv"
+
+
+def cli(capsys, *args):
+    with pytest.raises(SystemExit) as exited:
+        main(list(args))
+    out, err = capsys.readouterr()
+    return exited.value.code, out, err
+
+
+def rewrite(src: Path, dst: Path, edit) -> Path:
+    with open(src, newline="") as fh:
+        rows = list(csv.reader(fh))
+    edit(rows)
+    with open(dst, "w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    return dst
+
+
+def test_written_logs_read_back_exactly(tmp_path):
+    stage = FeatureStage({"a": (3.0, 4.0), "b": (-1.0, 2.0)})
+    steps = [stage.step(0.1 * i, (0.1 * i, 0.0, 0.2), (1.0, 0.1, 0.05),
+                        events=[Indication(3.0, 4.5)] if i == 2 else ()) for i in range(5)]
+    path = tmp_path / "log.csv"
+    write_feature_log(path, steps, ["a", "a", "b", "b", "a"])
+    log = read_feature_log(path)
+    assert log.goals == ("a", "b") and list(log.labels) == [0, 0, 1, 1, 0]
+    for original, read in zip(steps, log.steps()):
+        assert read.t == original.t and read.pose == original.pose and read.velocity == original.velocity
+        assert read.events == original.events
+        for name in ("distance", "bearing", "angle", "approach_speed", "path_length"):
+            np.testing.assert_array_equal(getattr(read, name), getattr(original, name))
+    positions = log.positions()
+    assert list(positions) == ["a", "b"]
+    assert positions["a"] == pytest.approx((3.0, 4.0)) and positions["b"] == pytest.approx((-1.0, 2.0))
+    assert [p.name for p in tmp_path.iterdir()] == ["log.csv"]  # no temp file left behind
+
+
+def test_the_shipped_example_is_a_scenario1_drive():
+    from testbed.world import load_world
+
+    log = read_feature_log(EXAMPLE)
+    world = load_world("scenario1")
+    assert log.goals == tuple(world.goals) and 100 <= len(log.t) <= 500
+    assert log.labels[0] == 1 and log.labels[-1] == 0  # heads for b, then a (the task)
+    for g, (x, y) in log.positions().items():
+        assert world.goals[g] == pytest.approx((x, y), abs=1e-3)
+
+
+def test_logs_without_optional_columns(tmp_path):
+    path = tmp_path / "minimal.csv"
+    path.write_text("t,label,g.distance,g.bearing,g.angle,g.approach_speed,g.path_length,"
+                    "h.distance,h.bearing,h.angle,h.approach_speed,h.path_length\n"
+                    "0,h,1,0.5,0.5,0.1,inf,2,-0.1,0.1,0.3,2.5\n")
+    log = read_feature_log(path)
+    step = next(log.steps())
+    assert step.pose is None and step.velocity is None and log.positions() is None
+    assert math.isinf(step.path_length[0])
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda rows: [r.pop(10) for r in rows], "row 1: column 'a.angle': missing column"),
+    (lambda rows: rows[4].__setitem__(1, "z"), "row 5: column 'label': 'z' is no goal (goals: a, b, c)"),
+    (lambda rows: rows[2].__setitem__(8, "abc"), "row 3: column 'a.distance': not a number ('abc')"),
+    (lambda rows: rows[3].__setitem__(13, "nan"), "row 4: column 'b.distance': not a finite number ('nan')"),
+    (lambda rows: rows[6].pop(), "row 7: 22 cells, the header has 23"),
+    (lambda rows: rows[0].__setitem__(9, "a.heading"), "row 1: column 'a.heading': unknown column"),
+    (lambda rows: [r.pop(3) for r in rows], "row 1: column 'y': missing column"),
+    (lambda rows: rows.__delitem__(slice(1, None)), "no data rows"),
+])
+def test_bad_logs_name_file_row_and_column(tmp_path, edit, message):
+    path = rewrite(EXAMPLE, tmp_path / "bad.csv", edit)
+    with pytest.raises(InputError) as caught:
+        read_feature_log(path)
+    assert str(caught.value).startswith(f"{path}: {message}")
+
+
+def test_score_json_has_the_documented_shape(capsys):
+    code, out, _ = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "boir", "-e", "uniform", "--json")
+    assert code == 0
+    result = json.loads(out)["estimators"]
+    assert list(result) == ["boir", "uniform"]
+    boir = result["boir"]
+    assert set(boir) == {"accuracy", "log_loss", "trials"}
+    assert boir["accuracy"]["sd"] is None and boir["log_loss"]["sd"] is None  # one trial
+    assert boir["trials"] == [{"file": str(EXAMPLE), "accuracy": boir["accuracy"]["mean"],
+                               "log_loss": boir["log_loss"]["mean"]}]
+    assert result["uniform"]["accuracy"]["mean"] == pytest.approx(100 / 3)
+    assert result["uniform"]["log_loss"]["mean"] == pytest.approx(math.log10(3))
+    assert boir["accuracy"]["mean"] > 60 and boir["log_loss"]["mean"] < math.log10(3)
+
+
+def test_score_several_files_gives_mean_and_sample_sd(capsys, tmp_path):
+    second = rewrite(EXAMPLE, tmp_path / "second.csv", lambda rows: rows.__delitem__(slice(60, None)))
+    code, out, _ = cli(capsys, "score", "--features", str(EXAMPLE), str(second), "-e", "min-angle", "--json")
+    assert code == 0
+    result = json.loads(out)["estimators"]["min-angle"]
+    accs = [t["accuracy"] for t in result["trials"]]
+    assert len(accs) == 2 and result["accuracy"]["sd"] == pytest.approx(np.std(accs, ddof=1))
+    code, text, _ = cli(capsys, "score", "--features", str(EXAMPLE), "--features", str(second), "-e", "min-angle")
+    assert code == 0 and "mean over 2 logs: accuracy" in text and str(second) in text
+
+
+def test_score_with_a_world_uses_its_goals(capsys, tmp_path):
+    code, out, _ = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "boir", "--world", "scenario1", "--json")
+    assert code == 0 and json.loads(out)["estimators"]["boir"]["trials"]
+    # scenario2 has goals a, b, c too, but elsewhere: the log's poses give that away.
+    code, _, err = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "boir", "--world", "scenario2")
+    assert code == 2 and "goal a is at (24.44, 12.73) in the log, (4.6, -13.3) in world scenario2" in err
+    code, _, err = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "boir", "--world", "training2")
+    assert code == 2 and "goals a, b, c are not world training2's goals (a, b, c, d, e)" in err
+
+
+def test_score_bad_input_is_one_line_and_exit_2(tmp_path):
+    bad = rewrite(EXAMPLE, tmp_path / "bad.csv", lambda rows: rows[9].__setitem__(2, "east"))
+    run = subprocess.run([sys.executable, "-m", "testbed", "score", "--features", str(bad), "-e", "boir"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and run.stdout == ""
+    assert run.stderr == f"testbed: error: {bad}: row 10: column 'x': not a number ('east')\n"
+
+
+def test_score_unknown_estimator_lists_the_known_ones(capsys):
+    code, _, err = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "bior")
+    assert code == 2 and "unknown estimator 'bior' (known estimators: boir, dragan, min-angle" in err
+
+
+def test_the_example_log_is_what_the_generator_writes(tmp_path):
+    out = tmp_path / "regenerated.csv"
+    run = subprocess.run([sys.executable, str(ROOT / "tools/make_example_feature_log.py"), str(out)],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert out.read_text() == EXAMPLE.read_text()
