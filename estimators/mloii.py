@@ -1,0 +1,155 @@
+"""MLOII: a 50-tree random forest over per-goal distance, bearing and approach speed.
+
+Every update step is classified on its own: the probabilities are the forest's class
+probabilities (scikit-learn's `predict_proba` semantics), evaluated from the model file by
+`testbed.forest.CompiledForest`. The features, per goal in the model's goal order, are
+[d_a, bearing_a, v_a, d_b, ...] (see `testbed.training`).
+
+`prepare(world)` loads the world's model from the cache (user_cache_dir("testbed")/models,
+which honours XDG_CACHE_HOME, keyed by the world digest and the training parameters) or trains
+it there on first use; `model_path` uses that file instead (or writes it, with `retrain`).
+See docs/mloii.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from testbed.errors import InputError
+from testbed.estimator import Context, Estimator
+from testbed.features import Step
+from testbed.hookspecs import hookimpl
+from testbed.training import DEFAULT_OPERATORS, DEFAULT_RATE, DEFAULT_TRIALS, feature_names
+
+
+def cache_dir() -> Path:
+    """Where trained models are cached: user_cache_dir("testbed")/models."""
+    import platformdirs
+
+    return Path(platformdirs.user_cache_dir("testbed")) / "models"
+
+
+def cache_path(world, *, trials: int, seed: int, n_estimators: int) -> Path:
+    """The cached model file of `world` for these training parameters."""
+    from testbed.forest import FORMAT_VERSION
+
+    key = f"v{FORMAT_VERSION}|{world.digest}|{trials}|{seed}|{n_estimators}|{','.join(DEFAULT_OPERATORS)}|{DEFAULT_RATE!r}"
+    return cache_dir() / f"mloii-{world.name}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
+
+
+def describe(model, path: Path) -> str:
+    """One line: where the model is and its two test accuracies."""
+    t = model.metadata.get("training", {})
+    by_trial = t.get("test_accuracy_by_trial")
+    by_trial_text = "n/a" if by_trial is None else f"{100 * by_trial:.1f} %"
+    return (f"model {path}: test accuracy {100 * t.get('test_accuracy_random_split', float('nan')):.1f} % "
+            f"(random 70/30 split), {by_trial_text} (split by trial)")
+
+
+class _Progress:
+    """A tqdm bar over the training trials, then the fit (stderr; nothing when quiet)."""
+
+    def __init__(self, quiet: bool, title: str):
+        self.quiet = quiet
+        self.title = title
+        self.bar = None
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        from tqdm import tqdm
+
+        if stage == "drive":
+            if self.bar is None:
+                self.bar = tqdm(total=total, desc=f"{self.title}: driving", unit="trial", file=sys.stderr, leave=False)
+            self.bar.n = done
+            self.bar.refresh()
+        elif done == 0:
+            if self.bar is not None:
+                self.bar.close()
+            self.bar = tqdm(total=1, desc=f"{self.title}: fitting", unit="fit", file=sys.stderr, leave=False)
+        else:
+            self.bar.update(1)
+            self.bar.close()
+            self.bar = None
+
+
+def train_and_save(world, path: Path, *, trials: int, seed: int, n_estimators: int,
+                   operators: Sequence[str] = DEFAULT_OPERATORS, quiet: bool = False):
+    """Train the model of `world` and write it atomically to `path`; returns the model."""
+    from testbed.forest import save_model
+    from testbed.training import train_model
+
+    model = train_model(world, trials=trials, operators=operators, seed=seed, n_estimators=n_estimators,
+                        progress=_Progress(quiet, f"mloii {world.name}"))
+    save_model(model, path)
+    return model
+
+
+class MLOII(Estimator):
+    """Random forest over per-goal distance, bearing and approach speed (MLOII), trained per world."""
+
+    def __init__(self, trials: int = DEFAULT_TRIALS, seed: int = 0, n_estimators: int = 50):
+        self.trials = trials
+        self.seed = seed
+        self.n_estimators = n_estimators
+
+    def prepare(self, world, *, model_path: str | Path | None = None, retrain: bool = False,
+                quiet: bool = False) -> None:
+        """Load the model (given file, or the world's cached one), training it when needed."""
+        from testbed.forest import CompiledForest, check_model_for, load_model
+
+        if world is None and model_path is None:
+            raise InputError("mloii: needs a world (--world) or a model file (--model)")
+        if model_path is not None and not retrain:
+            path = Path(model_path)
+            model = load_model(path)
+        else:
+            path = Path(model_path) if model_path is not None else cache_path(
+                world, trials=self.trials, seed=self.seed, n_estimators=self.n_estimators)
+            model = None
+            if path.is_file() and not retrain:
+                try:
+                    model = load_model(path)
+                except InputError as exc:
+                    if not quiet:
+                        print(f"mloii: cached model unusable, training again ({exc})", file=sys.stderr)
+            if model is None:
+                model = train_and_save(world, path, trials=self.trials, seed=self.seed,
+                                       n_estimators=self.n_estimators, quiet=quiet)
+                if not quiet:
+                    print(f"mloii: trained {describe(model, path)}", file=sys.stderr)
+        if world is not None:
+            check_model_for(model, str(path), list(world.goals), feature_names(list(world.goals)))
+        self.model_path_ = path
+        self.classes_ = model.classes
+        self.forest_ = CompiledForest(model)
+
+    def reset(self, goals: Sequence[str], context: Context) -> None:
+        if not hasattr(self, "forest_"):
+            raise RuntimeError("mloii: prepare() was not called (no model loaded)")
+        goals = list(goals)
+        if sorted(goals) != sorted(self.classes_):
+            raise InputError(f"{self.model_path_}: the model is for goals {', '.join(self.classes_)}, "
+                             f"not {', '.join(goals)}")
+        # The model's goal order may differ from the trial's: features in the model's order,
+        # probabilities back in the trial's.
+        self._to_model = np.array([goals.index(g) for g in self.classes_])
+        self._to_trial = np.array([self.classes_.index(g) for g in goals])
+        self._identity = bool(np.array_equal(self._to_model, np.arange(len(goals))))
+
+    def update(self, step: Step) -> np.ndarray:
+        x = np.column_stack((step.distance, step.bearing, step.approach_speed))
+        if self._identity:
+            return self.forest_.predict_proba_row(x.ravel())
+        return self.forest_.predict_proba_row(x[self._to_model].ravel())[self._to_trial]
+
+
+@hookimpl
+def register_estimators(register) -> None:
+    register("mloii", MLOII)

@@ -1,0 +1,300 @@
+"""MLOII's offline phase: drive training trials, label every update step, fit the forest.
+
+As in the original work, synthetic operators drive from randomised start poses and headings to
+one randomly chosen goal of the world, and every update step of the trial is labelled with that
+goal. Per goal, in the world's goal order, the features are the Euclidean distance, the signed
+bearing and the approach speed: [d_a, bearing_a, v_a, d_b, ...].
+
+Start poses: a world whose start has a jitter (the training worlds) draws from it
+(`sim.sample_start`); a world with a fixed start (the evaluation scenarios) draws uniformly over
+the free space from which every goal is reachable, with a uniform heading. Starts closer than
+`MIN_START_PATH` (geodesic) to the chosen goal are drawn again.
+
+Seeds: training trial k of `--seed S` uses a seed hashed from ("training", S, k) with the top
+bit of 32 set, so it lies in [2**31, 2**32); evaluation trials (`testbed.runner.trial_seed`) lie
+in [0, 2**31). The two namespaces never meet, whatever the seeds asked for.
+
+The data are balanced by downsampling every class to the smallest one, then split 70/30 at
+random (the published protocol); the forest fitted on the 70 % is the model. Consecutive steps
+of a trial are nearly identical, so a random split puts near-copies of test rows in the
+training set: the test accuracy is also measured with a split by trial (no trial on both
+sides), with a second forest fitted on the training trials only, to show that leakage.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from testbed.errors import InputError
+
+FEATURE_KINDS = ("distance", "bearing", "approach_speed")
+DEFAULT_OPERATORS = ("p1", "p2", "p3", "p4")
+DEFAULT_TRIALS = 120
+DEFAULT_RATE = 10.0
+MIN_START_PATH = 2.5
+TEST_FRACTION = 0.3
+
+
+def feature_names(goals: Sequence[str]) -> list[str]:
+    """The feature layout: [a.distance, a.bearing, a.approach_speed, b.distance, ...]."""
+    return [f"{g}.{kind}" for g in goals for kind in FEATURE_KINDS]
+
+
+def feature_rows(steps: Sequence) -> np.ndarray:
+    """Feature rows (n_steps, 3 * n_goals) of steps, in their goal order."""
+    if not steps:
+        return np.zeros((0, 0))
+    return np.stack([np.column_stack([s.distance, s.bearing, s.approach_speed]).ravel() for s in steps])
+
+
+def training_seed(seed: int, index: int) -> int:
+    """The simulation seed of training trial `index`: in [2**31, 2**32), never an evaluation seed."""
+    digest = hashlib.sha256(f"training:{seed}:{index}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") | 0x80000000
+
+
+@dataclass(frozen=True)
+class TrainingTrial:
+    """One training trial: who drives, from where, to which goal, with which seed."""
+
+    index: int
+    seed: int
+    operator: str
+    goal: str
+    start: tuple[float, float, float]
+
+
+def uniform_start(maps, goal: int, rng: np.random.Generator) -> tuple[float, float, float]:
+    """A start pose uniform over the free space from which every goal is reachable, heading
+    uniform, at least MIN_START_PATH (geodesic) from `goal`."""
+    reachable = np.all(maps.reached, axis=0)
+    rows, cols = np.nonzero(reachable)
+    if rows.size == 0:
+        raise InputError(f"world {maps.world}: no free space from which every goal is reachable")
+    centres = maps.nav.centre(rows, cols)
+    far = maps.path_lengths_at(centres)[:, goal] >= MIN_START_PATH
+    if not far.any():
+        raise InputError(f"world {maps.world}: no free start {MIN_START_PATH} m or more from goal {maps.goal_names[goal]}")
+    centres = centres[far]
+    half = 0.5 * maps.nav.resolution
+    for _ in range(100):
+        x, y = centres[rng.integers(len(centres))] + rng.uniform(-half, half, size=2)
+        if maps.grid.is_free(x, y):
+            return float(x), float(y), float(rng.uniform(-math.pi, math.pi))
+    raise InputError(f"world {maps.world}: could not draw a free start pose")
+
+
+def plan_training(world, maps, trials: int, operators: Sequence[str], seed: int) -> list[TrainingTrial]:
+    """The training trials: operators in turn, goals in shuffled rounds (each goal equally often
+    up to one round), start poses as the module docstring says."""
+    from testbed.operators import get_profile
+
+    if trials < 1:
+        raise InputError(f"--trials: expected at least 1, got {trials}")
+    if not operators:
+        raise InputError("--operators: expected at least one operator profile")
+    for op in operators:
+        get_profile(op)
+    goals = list(world.goals)
+    order_rng = np.random.default_rng(training_seed(seed, -1))
+    rounds = [order_rng.permutation(len(goals)) for _ in range(-(-trials // len(goals)))]
+    picks = np.concatenate(rounds)[:trials]
+    jitter = any(v != 0.0 for v in world.start.jitter)
+    plan = []
+    for k in range(trials):
+        s = training_seed(seed, k)
+        rng = np.random.default_rng(s)
+        g = int(picks[k])
+        if jitter:
+            from testbed.sim import sample_start
+
+            for _ in range(100):
+                start = tuple(float(v) for v in sample_start(world, rng, maps))
+                if maps.path_lengths(start[0], start[1])[g] >= MIN_START_PATH:
+                    break
+        else:
+            start = uniform_start(maps, g, rng)
+        plan.append(TrainingTrial(k, s, operators[k % len(operators)], goals[g], start))
+    return plan
+
+
+def drive(world, trial: TrainingTrial, rate: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """Drive one training trial: its feature rows, their labels (the goal's index) and the
+    simulated duration."""
+    from testbed.driving import simulate_trial
+    from testbed.maps import maps_for
+    from testbed.observe import observe
+
+    driven = simulate_trial(world, trial.operator, trial.seed, lidar=False, start_pose=trial.start,
+                            goal_sequence=(trial.goal,), trial_index=trial.index)
+    obs = observe(driven, maps_for(world), rate)
+    X = feature_rows(obs.steps)
+    y = np.full(len(X), list(world.goals).index(trial.goal), dtype=np.int64)
+    return X, y, driven.duration
+
+
+@dataclass
+class TrainingData:
+    """Every labelled step of the training trials, with the trial each came from."""
+
+    X: np.ndarray
+    y: np.ndarray
+    trial: np.ndarray
+    simulated_seconds: float
+    plan: list[TrainingTrial] = field(default_factory=list)
+
+
+def generate(world, plan: list[TrainingTrial], *, rate: float = DEFAULT_RATE, n_jobs: int = 1,
+             progress: Callable[[int], None] | None = None) -> TrainingData:
+    """Drive every planned trial (in parallel with joblib when n_jobs > 1)."""
+    from joblib import Parallel, delayed
+
+    from testbed.maps import maps_for
+
+    maps_for(world)  # build and cache the maps once, before the workers need them
+    if n_jobs == 1:
+        results = []
+        for t in plan:
+            results.append(drive(world, t, rate))
+            if progress:
+                progress(1)
+    else:
+        results = []
+        parallel = Parallel(n_jobs=n_jobs, return_as="generator")
+        for r in parallel(delayed(drive)(world, t, rate) for t in plan):
+            results.append(r)
+            if progress:
+                progress(1)
+    X = np.concatenate([r[0] for r in results]) if results else np.zeros((0, 3 * len(world.goals)))
+    y = np.concatenate([r[1] for r in results]) if results else np.zeros(0, dtype=np.int64)
+    trial = np.concatenate([np.full(len(r[1]), t.index) for r, t in zip(results, plan)])
+    return TrainingData(X, y, trial, float(sum(r[2] for r in results)), plan)
+
+
+def balance(y: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Indices (sorted) keeping an equal number of rows of every class: the smallest class's count."""
+    classes, counts = np.unique(y, return_counts=True)
+    keep = [rng.choice(np.flatnonzero(y == c), size=counts.min(), replace=False) for c in classes]
+    return np.sort(np.concatenate(keep))
+
+
+def make_forest(n_estimators: int, seed: int, n_jobs: int):
+    """The published classifier: 50 trees, gini, sqrt max features, bootstrap, seeded."""
+    from sklearn.ensemble import RandomForestClassifier
+
+    return RandomForestClassifier(n_estimators=n_estimators, criterion="gini", max_features="sqrt",
+                                  bootstrap=True, random_state=seed, n_jobs=n_jobs)
+
+
+@dataclass
+class FitResult:
+    """The fitted forest (on the random 70 %) and what the training run measured."""
+
+    forest: Any
+    summary: dict[str, Any]
+
+
+def fit(data: TrainingData, n_goals: int, *, n_estimators: int = 50, seed: int = 0, n_jobs: int = 1) -> FitResult:
+    """Balance, split 70/30 at random and by trial, fit, and measure both test accuracies."""
+    from sklearn.model_selection import train_test_split
+
+    present = np.unique(data.y)
+    if len(present) != n_goals:
+        raise InputError(f"--trials: the training trials reached only {len(present)} of {n_goals} goals; "
+                         "use more trials")
+    rng = np.random.default_rng(training_seed(seed, -2))
+    kept = balance(data.y, rng)
+    X, y, groups = data.X[kept], data.y[kept], data.trial[kept]
+    split_seed = int(rng.integers(2**31))
+    X_train, X_test, y_train, y_test = train_test_split(
+        X, y, test_size=TEST_FRACTION, random_state=split_seed, stratify=y)
+    started = time.perf_counter()
+    forest = make_forest(n_estimators, seed, n_jobs).fit(X_train, y_train)
+    fit_seconds = time.perf_counter() - started
+    random_accuracy = float(forest.score(X_test, y_test))
+
+    # By trial: every trial wholly on one side, test trials drawn per goal so both sides see every goal.
+    test_trials = []
+    for c in range(n_goals):
+        trials_c = np.unique(groups[y == c])
+        n_test = int(round(TEST_FRACTION * len(trials_c)))
+        if len(trials_c) >= 2:
+            test_trials.extend(rng.choice(trials_c, size=max(1, min(n_test, len(trials_c) - 1)), replace=False))
+    by_trial_accuracy = None
+    if test_trials:
+        on_test = np.isin(groups, test_trials)
+        check = make_forest(n_estimators, seed, n_jobs).fit(X[~on_test], y[~on_test])
+        by_trial_accuracy = float(check.score(X[on_test], y[on_test]))
+    summary = {
+        "trials": len(data.plan),
+        "operators": sorted({t.operator for t in data.plan}),
+        "rows": int(len(data.y)),
+        "rows_per_goal": np.bincount(data.y, minlength=n_goals).tolist(),
+        "rows_balanced": int(len(y)),
+        "rows_train": int(len(y_train)),
+        "rows_test": int(len(y_test)),
+        "simulated_seconds": round(data.simulated_seconds, 3),
+        "test_accuracy_random_split": random_accuracy,
+        "test_accuracy_by_trial": by_trial_accuracy,
+        "fit_seconds": round(fit_seconds, 3),
+    }
+    return FitResult(forest, summary)
+
+
+def train_model(world, *, trials: int = DEFAULT_TRIALS, operators: Sequence[str] = DEFAULT_OPERATORS,
+                seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = 50, n_jobs: int = 2,
+                progress: Callable[[str, int, int], None] | None = None):
+    """The whole offline phase for `world`: plan, drive, fit; returns a `ForestModel` whose
+    metadata records the world, the goals, the feature layout, the data and the accuracies.
+
+    `progress(stage, done, total)` is called as trials finish ("drive") and around the fits ("fit").
+    """
+    import sklearn
+
+    from testbed import __version__
+    from testbed.forest import export_forest
+    from testbed.maps import maps_for
+
+    started = time.perf_counter()
+    maps = maps_for(world)
+    plan = plan_training(world, maps, trials, list(operators), seed)
+    done = [0]
+
+    def tick(n: int) -> None:
+        done[0] += n
+        if progress:
+            progress("drive", done[0], len(plan))
+
+    if progress:
+        progress("drive", 0, len(plan))
+    data = generate(world, plan, rate=rate, n_jobs=n_jobs, progress=tick)
+    drive_seconds = time.perf_counter() - started
+    if progress:
+        progress("fit", 0, 1)
+    result = fit(data, len(world.goals), n_estimators=n_estimators, seed=seed, n_jobs=n_jobs)
+    if progress:
+        progress("fit", 1, 1)
+    goals = list(world.goals)
+    metadata = {
+        "estimator": "mloii",
+        "world": {"name": world.name, "digest": world.digest, "goals": {g: list(xy) for g, xy in world.goals.items()}},
+        "training": {
+            **result.summary,
+            "seed": seed,
+            "rate": rate,
+            "n_estimators": n_estimators,
+            "forest": {"criterion": "gini", "max_features": "sqrt", "bootstrap": True, "random_state": seed},
+            "seed_namespace": "training:{seed}:{index} hashed, in [2**31, 2**32)",
+            "drive_seconds": round(drive_seconds, 3),
+            "total_seconds": round(time.perf_counter() - started, 3),
+        },
+        "sklearn_version": sklearn.__version__,
+        "testbed_version": __version__,
+    }
+    return export_forest(result.forest, goals, feature_names(goals), metadata)
