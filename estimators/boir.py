@@ -28,12 +28,15 @@ from testbed.hookspecs import hookimpl
 
 
 def predict(belief: np.ndarray, switch_prob: float) -> np.ndarray:
-    """T b for T[i][i] = 1 - D, T[i][j] = D / (n - 1): the chance the intent moved on."""
+    """T b for T[i][i] = 1 - D, T[i][j] = D / (n - 1): the chance the intent moved on.
+
+    (T b)_i = (1 - D) b_i + D / (n - 1) (sum(b) - b_i).
+    """
     n = belief.shape[0]
     if n == 1:
         return belief.copy()
-    stay = (1.0 - switch_prob) * belief
-    return stay + (switch_prob / (n - 1)) * (belief.sum() - belief)
+    move = switch_prob / (n - 1)
+    return (1.0 - switch_prob - move) * belief + move * belief.sum()
 
 
 def posterior(predicted: np.ndarray, log_likelihood: np.ndarray) -> np.ndarray:
@@ -92,6 +95,8 @@ class BOIR(Estimator):
         n = len(goals)
         self.belief_ = np.full(n, 1.0 / n)
         self.positions_ = context.positions
+        self.angle_weight_ = -math.degrees(1.0) / (self.max_angle * self.w_angle)
+        self.path_weight_ = -1.0 / (self.max_path * self.w_path)
         self.airm_goal_: int | None = None
         self.airm_k_ = 0
 
@@ -114,7 +119,8 @@ class BOIR(Estimator):
                 self.airm_goal_, self.airm_k_ = goal, 0
                 self.belief_ = self._spread(goal, self.airm_belief, n)
                 return self.belief_.copy()
-        log_l = -(np.degrees(step.angle) / self.max_angle) / self.w_angle - (step.path_length / self.max_path) / self.w_path
+        # log L_g = -(A_g in degrees / max_angle) / w_angle - (P_g / max_path) / w_path
+        log_l = step.angle * self.angle_weight_ + step.path_length * self.path_weight_
         belief = posterior(predict(self.belief_, self.switch_prob), log_l)
         if self.airm_goal_ is not None:
             self.airm_k_ += 1

@@ -1,8 +1,9 @@
 """Regenerate docs/examples/scenario1-example.csv: a synthetic drive through scenario1's task.
 
-A unicycle steers at 10 Hz towards goal b, switches its intent to a halfway along (as the
-world's task says), and stops at a. Features come from the shared FeatureStage with the world's
-maps, so the log is exactly what the runner would export. Deterministic (seeded).
+A unicycle steers at 10 Hz towards goal b, switches its intent to a once it has driven half
+the straight-line distance to b (the world's task: switch 0.5), and stops at a. Features come
+from the shared FeatureStage with the world's maps, so the log is what the runner would
+export. Deterministic (seeded).
 
     python tools/make_example_feature_log.py [OUTPUT.csv]
 """
@@ -35,7 +36,8 @@ def drive(seed: int = 1) -> tuple[list, list[str]]:
     rng = np.random.default_rng(seed)
     x, y, yaw = world.start.pose
     first, second = world.task.goals
-    switch_at = float(world.task.switch) * maps.path_length(first, x, y)
+    # Straight-line distance, so that only the path_length columns depend on the maps.
+    switch_at = float(world.task.switch) * math.dist((x, y), world.goals[first])
     travelled, intent = 0.0, first
     steps, labels = [], []
     dt = 1.0 / RATE
