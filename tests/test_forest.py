@@ -1,0 +1,225 @@
+"""testbed.forest: evaluation equal to scikit-learn's predict_proba, and bad model files refused."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from sklearn.ensemble import RandomForestClassifier
+
+from testbed.errors import InputError
+from testbed.forest import CompiledForest, check_model_for, export_forest, load_model, save_model
+
+GOALS = ["a", "b", "c"]
+FEATURES = [f"{g}.{k}" for g in GOALS for k in ("distance", "bearing", "approach_speed")]
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    rng = np.random.default_rng(7)
+    X = rng.normal(size=(4000, 9))
+    y = ((X[:, 0] + 0.5 * X[:, 3] + rng.normal(size=4000) > 0).astype(int) + (X[:, 6] > 0.4)).astype(int)
+    forest = RandomForestClassifier(n_estimators=50, random_state=3, n_jobs=1).fit(X, y)
+    return forest, export_forest(forest, GOALS, FEATURES, {"world": {"name": "unit"}})
+
+
+@pytest.fixture(scope="module")
+def model_file(fitted, tmp_path_factory):
+    return save_model(fitted[1], tmp_path_factory.mktemp("model") / "forest.npz")
+
+
+def random_rows(forest, n: int, seed: int) -> np.ndarray:
+    """Rows spread wider than the training data, a quarter of the cells set exactly to a
+    threshold the forest uses (the x <= threshold boundary, in float32)."""
+    rng = np.random.default_rng(seed)
+    X = rng.normal(scale=2.0, size=(n, 9))
+    thresholds = np.concatenate([e.tree_.threshold[e.tree_.children_left >= 0] for e in forest.estimators_])
+    features = np.concatenate([e.tree_.feature[e.tree_.children_left >= 0] for e in forest.estimators_])
+    pick = rng.integers(len(thresholds), size=n * 9 // 4)
+    rows = rng.integers(n, size=len(pick))
+    X[rows, features[pick]] = thresholds[pick].astype(np.float32)
+    return X
+
+
+def test_equal_to_predict_proba_on_10000_rows(fitted, model_file):
+    forest, _ = fitted
+    compiled = CompiledForest(load_model(model_file))
+    X = random_rows(forest, 10_000, seed=11)
+    expected = forest.predict_proba(X)
+    batch = compiled.predict_proba(X)
+    rows = np.array([compiled.predict_proba_row(x) for x in X])
+    assert np.abs(batch - expected).max() <= 1e-12
+    assert np.abs(rows - expected).max() <= 1e-12
+    assert np.allclose(rows.sum(axis=1), 1.0)
+
+
+def test_round_trip_keeps_arrays_and_metadata(fitted, model_file):
+    _, model = fitted
+    loaded = load_model(model_file)
+    for name in ("tree_offsets", "children_left", "children_right", "feature", "threshold", "value"):
+        assert np.array_equal(getattr(loaded, name), getattr(model, name)), name
+    assert loaded.metadata == json.loads(json.dumps(model.metadata))
+    assert loaded.n_trees == 50 and loaded.classes == GOALS
+
+
+def test_rejects_rows_of_the_wrong_width_or_not_finite(model_file):
+    compiled = CompiledForest(load_model(model_file))
+    with pytest.raises(ValueError):
+        compiled.predict_proba(np.zeros((3, 8)))
+    with pytest.raises(ValueError):
+        compiled.predict_proba_row(np.full(9, np.nan))
+
+
+def raw_arrays(path) -> dict[str, np.ndarray]:
+    with np.load(path, allow_pickle=False) as archive:
+        return {k: archive[k].copy() for k in archive.files}
+
+
+def write(path, arrays: dict) -> None:
+    with open(path, "wb") as out:
+        np.savez(out, **arrays)
+
+
+def metadata_bytes(meta: dict) -> np.ndarray:
+    return np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+
+
+def first_internal(arrays) -> int:
+    return int(np.flatnonzero(arrays["children_left"] >= 0)[0])
+
+
+def tamper_child_out_of_range(a):
+    a["children_left"][first_internal(a)] = 10**6
+
+
+def tamper_cycle(a):
+    i = int(np.flatnonzero(a["children_left"] >= 0)[1])
+    a["children_right"][i] = 0  # back to the root
+
+
+def tamper_shared_child(a):
+    i = first_internal(a)
+    a["children_right"][i] = a["children_left"][i]
+
+
+def tamper_nan_threshold(a):
+    a["threshold"][first_internal(a)] = np.nan
+
+
+def tamper_feature(a):
+    a["feature"][first_internal(a)] = 9
+
+
+def tamper_value_sum(a):
+    a["value"][0, 0] += 0.5
+
+
+def tamper_negative_value(a):
+    a["value"][0] = [1.5, -0.5, 0.0]
+
+
+def tamper_value_shape(a):
+    a["value"] = a["value"][:, :2]
+
+
+def tamper_offsets(a):
+    a["tree_offsets"][-1] += 5
+
+
+def tamper_dtype(a):
+    a["children_left"] = a["children_left"].astype(np.float64)
+
+
+def tamper_version(a):
+    meta = json.loads(a["metadata"].tobytes())
+    meta["format_version"] = 99
+    a["metadata"] = metadata_bytes(meta)
+
+
+def tamper_metadata_json(a):
+    a["metadata"] = np.frombuffer(b"{not json", dtype=np.uint8)
+
+
+def tamper_missing_array(a):
+    del a["threshold"]
+
+
+def tamper_n_trees(a):
+    meta = json.loads(a["metadata"].tobytes())
+    meta["n_trees"] = 49
+    a["metadata"] = metadata_bytes(meta)
+
+
+@pytest.mark.parametrize("tamper, expected", [
+    (tamper_child_out_of_range, "children_left"),
+    (tamper_cycle, "children_right"),
+    (tamper_shared_child, "not a tree"),
+    (tamper_nan_threshold, "threshold"),
+    (tamper_feature, "feature"),
+    (tamper_value_sum, "sum to"),
+    (tamper_negative_value, "non-negative"),
+    (tamper_value_shape, "value"),
+    (tamper_offsets, "tree_offsets"),
+    (tamper_dtype, "children_left"),
+    (tamper_version, "format_version"),
+    (tamper_metadata_json, "not valid JSON"),
+    (tamper_missing_array, "missing arrays threshold"),
+    (tamper_n_trees, "n_trees"),
+])
+def test_tampered_files_are_refused_with_one_line(model_file, tmp_path, tamper, expected):
+    arrays = raw_arrays(model_file)
+    tamper(arrays)
+    path = tmp_path / "tampered.npz"
+    write(path, arrays)
+    with pytest.raises(InputError) as info:
+        load_model(path)
+    message = str(info.value)
+    assert message.startswith(str(path)) and expected in message and "\n" not in message
+
+
+def test_truncated_file_is_refused(model_file, tmp_path):
+    path = tmp_path / "truncated.npz"
+    data = model_file.read_bytes()
+    for cut in (len(data) // 2, len(data) - 30, 100):
+        path.write_bytes(data[:cut])
+        with pytest.raises(InputError, match="truncated.npz"):
+            load_model(path)
+
+
+def test_random_bytes_and_missing_file_are_refused(tmp_path):
+    path = tmp_path / "noise.npz"
+    path.write_bytes(np.random.default_rng(0).bytes(5000))
+    with pytest.raises(InputError, match="noise.npz"):
+        load_model(path)
+    with pytest.raises(InputError, match="no such model file"):
+        load_model(tmp_path / "absent.npz")
+
+
+def test_pickle_inside_npz_is_refused(model_file, tmp_path):
+    arrays = raw_arrays(model_file)
+    arrays["metadata"] = np.array([{"format": "testbed-forest"}], dtype=object)
+    path = tmp_path / "pickled.npz"
+    with open(path, "wb") as out:
+        np.savez(out, **arrays)
+    with pytest.raises(InputError, match="pickled objects"):
+        load_model(path)
+    # A bare pickle (not an archive) is refused too.
+    path.write_bytes(b"\x80\x04\x95" + bytes(200))
+    with pytest.raises(InputError, match="pickled"):
+        load_model(path)
+
+
+def test_model_for_other_goals_is_refused(model_file):
+    model = load_model(model_file)
+    check_model_for(model, str(model_file), GOALS, FEATURES)
+    with pytest.raises(InputError, match="for goals a, b, c, not a, b, d"):
+        check_model_for(model, str(model_file), ["a", "b", "d"], FEATURES)
+    with pytest.raises(InputError, match="feature layout"):
+        check_model_for(model, str(model_file), GOALS, FEATURES[::-1])
+
+
+def test_export_requires_labels_0_to_n(fitted):
+    forest = RandomForestClassifier(n_estimators=2, random_state=0).fit(np.eye(4), [1, 2, 1, 2])
+    with pytest.raises(ValueError, match="classes"):
+        export_forest(forest, ["a", "b"], ["f0", "f1", "f2", "f3"])
