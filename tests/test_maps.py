@@ -1,0 +1,225 @@
+"""Maps: rasterisation, geodesic fields against an exact visibility graph, routes, caching."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import testbed.maps as maps_module
+from testbed.maps import ROBOT_RADIUS, build_maps, maps_for, rasterise
+from testbed.world import Box, Cylinder, load_world, parse_world
+from visibility import VisibilityGraph
+
+LAYOUT = {
+    "name": "layout",
+    "arena": {"min": [0, 0], "max": [14, 10]},
+    "obstacles": [
+        {"type": "box", "center": [4, 5], "size": [0.4, 5.0], "yaw": 0.3},
+        {"type": "box", "center": [9, 3], "size": [2.0, 1.0], "yaw": -0.7},
+        {"type": "cylinder", "center": [8.5, 7], "radius": 0.8},
+        {"type": "box", "center": [11.5, 6], "size": [0.3, 4.0]},
+    ],
+    "goals": {"a": [1.5, 5.0], "b": [13.0, 8.5], "c": [7.0, 1.2]},
+    "start": {"pose": [7, 5, 0]},
+}
+
+
+def _world(doc=LAYOUT):
+    return parse_world(doc, "layout.yaml")
+
+
+def _obstacle_distance(world, pts: np.ndarray) -> np.ndarray:
+    """Exact distance from points to the nearest obstacle surface (negative inside)."""
+    best = np.full(len(pts), np.inf)
+    for o in world.obstacles:
+        d = pts - o.center
+        if isinstance(o, Box):
+            c, s = math.cos(o.yaw), math.sin(o.yaw)
+            qx = np.abs(c * d[:, 0] + s * d[:, 1]) - o.size[0] / 2
+            qy = np.abs(-s * d[:, 0] + c * d[:, 1]) - o.size[1] / 2
+            dist = np.hypot(np.maximum(qx, 0), np.maximum(qy, 0)) + np.minimum(np.maximum(qx, qy), 0)
+        else:
+            assert isinstance(o, Cylinder)
+            dist = np.hypot(d[:, 0], d[:, 1]) - o.radius
+        best = np.minimum(best, dist)
+    lo, hi = np.array(world.arena_min), np.array(world.arena_max)
+    return np.minimum(best, np.minimum(pts - lo, hi - pts).min(axis=1))
+
+
+def test_rasterised_inflation_matches_the_geometry():
+    world = _world()
+    grid = rasterise(world, 0.05)
+    centres = grid.centre(*np.indices(grid.shape)).reshape(-1, 2)
+    dist = _obstacle_distance(world, centres)
+    occupied = grid.occupied.ravel()
+    assert occupied[dist < ROBOT_RADIUS - 1e-9].all()
+    assert not occupied[dist > ROBOT_RADIUS + 1e-9].any()
+    assert not grid.is_free(4.0, 5.0) and grid.is_free(7.0, 5.0) and not grid.is_free(-1.0, 5.0)
+    assert not grid.is_free(0.3, 5.0) and grid.is_free(0.6, 5.0)
+
+
+def test_urdf_obstacles_use_their_collision_footprint():
+    doc = dict(LAYOUT, obstacles=[{"type": "urdf", "path": "cube.urdf", "pose": [7, 5, 0.0]}], goals={"a": [1, 1], "b": [13, 9]})
+    grid = rasterise(_world(doc), 0.05)
+    # pybullet_data's cube.urdf is 1 m on a side: occupied out to 0.5 m + the radius
+    assert not grid.is_free(7.0 + 0.5 + ROBOT_RADIUS - 0.05, 5.0)
+    assert grid.is_free(7.0 + 0.5 + ROBOT_RADIUS + 0.05, 5.0)
+
+
+def _test_points(world, n: int, seed: int) -> np.ndarray:
+    """Random points at least 0.3 m clear of the inflated obstacles and walls."""
+    clear = rasterise(world, 0.05, ROBOT_RADIUS + 0.3)
+    rng = np.random.default_rng(seed)
+    pts = np.c_[rng.uniform(world.arena_min[0], world.arena_max[0], 20 * n),
+                rng.uniform(world.arena_min[1], world.arena_max[1], 20 * n)]
+    return pts[clear.free_at(pts)][:n]
+
+
+@pytest.mark.parametrize("name", ["layout", "scenario2", "scenario3"])
+def test_geodesic_agrees_with_the_visibility_graph(name):
+    world = _world() if name == "layout" else load_world(name)
+    maps = build_maps(world)
+    pts = _test_points(world, 60, seed=1)
+    assert len(pts) == 60
+    worst = 0.0
+    for g, goal in enumerate(world.goals):
+        exact = VisibilityGraph(world, ROBOT_RADIUS, world.goals[goal]).path_lengths(pts)
+        assert np.isfinite(exact).all()
+        far = exact > 1.0
+        geo = maps.path_lengths_at(pts[far])[:, g]
+        rel = np.abs(geo - exact[far]) / exact[far]
+        worst = max(worst, float(rel.max()))
+        for p, e in zip(pts[far][:3], exact[far][:3]):
+            assert maps.path_length(goal, *p) == pytest.approx(e, rel=0.03)
+    assert worst < 0.03
+
+
+def test_eight_neighbour_dijkstra_would_fail_the_accuracy_bound(monkeypatch):
+    """The 3 % bound is tight enough to tell a plain 8-neighbour grid from ours."""
+    world = _world()
+    pts = _test_points(world, 40, seed=2)
+    exact = VisibilityGraph(world, ROBOT_RADIUS, world.goals["b"]).path_lengths(pts)
+    monkeypatch.setattr(maps_module, "NEIGHBOUR_REACH", 1)
+    monkeypatch.setattr(maps_module.move_masks, "__defaults__", (1,))
+    coarse = build_maps(world).path_lengths_at(pts)[:, 1]
+    assert np.max(np.abs(coarse - exact) / exact) > 0.03
+
+
+def test_lookups_are_finite_everywhere_including_obstacles_and_outside():
+    world = _world()
+    maps = build_maps(world)
+    xs, ys = np.meshgrid(np.linspace(-2, 16, 90), np.linspace(-2, 12, 70))
+    values = maps.path_lengths_at(np.stack([xs, ys], axis=-1))
+    assert values.shape == (70, 90, 3) and np.isfinite(values).all() and (values >= 0).all()
+    # inside an obstacle: more than the straight line, no more than a detour around it
+    inside = maps.path_lengths(4.0, 5.0)
+    assert (inside >= np.hypot(*(world.goal_array - [4.0, 5.0]).T) - 0.1).all()
+    assert maps.path_length("a", 1.5, 5.0) < 0.05
+
+
+def test_an_enclosed_goal_is_unreachable_but_finite():
+    doc = dict(LAYOUT, obstacles=[{"type": "box", "center": [3, 5], "size": [4, 0.2]},
+                                  {"type": "box", "center": [3, 7], "size": [4, 0.2]},
+                                  {"type": "box", "center": [1, 6], "size": [0.2, 2.2]},
+                                  {"type": "box", "center": [5, 6], "size": [0.2, 2.2]}],
+               goals={"a": [3, 6], "b": [10, 6]})
+    maps = build_maps(_world(doc))
+    assert not maps.reachable("a", 10, 2) and maps.reachable("b", 10, 2)
+    assert np.isfinite(maps.path_lengths(10, 2)).all()
+    assert maps.path_length("a", 10, 2) > 7.0
+
+
+def _check_route(world, maps, goal, start):
+    route = maps.route(goal, *start)
+    assert np.allclose(route[0], start) and np.allclose(route[-1], world.goals[goal])
+    seg = np.diff(route, axis=0)
+    dense = np.vstack([route[i] + np.linspace(0, 1, 50)[:, None] * seg[i] for i in range(len(seg))])
+    assert _obstacle_distance(world, dense).min() > ROBOT_RADIUS - 0.08
+    length = np.hypot(*seg.T).sum()
+    assert length == pytest.approx(maps.path_length(goal, *start), rel=0.03)
+    return route
+
+
+def test_route_avoids_obstacles_and_is_about_as_long_as_the_field_says():
+    world = _world()
+    maps = build_maps(world)
+    for goal in world.goals:
+        for start in _test_points(world, 8, seed=3):
+            _check_route(world, maps, goal, start)
+    s3 = load_world("scenario3")
+    route = _check_route(s3, build_maps(s3), "c", s3.start.pose[:2])
+    assert len(route) < 40
+
+
+def test_route_from_inside_the_inflation_still_reaches_the_goal():
+    world = _world()
+    maps = build_maps(world)
+    route = maps.route("b", 4.5, 5.0)  # within the radius of the slanted wall
+    assert np.allclose(route[-1], world.goals["b"]) and len(route) >= 2
+
+
+def test_cache_round_trip_and_corrupt_file_recomputed(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    maps_module.clear_memory_cache()
+    world = _world()
+    built = maps_for(world)
+    files = list((tmp_path / "testbed" / "maps").glob("*.npz"))
+    assert len(files) == 1 and files[0].stem.startswith("layout-")
+    assert not list(files[0].parent.glob("*.tmp"))
+    assert maps_for(world) is built  # memory
+
+    maps_module.clear_memory_cache()
+    monkeypatch.setattr(maps_module, "build_maps", lambda *a, **k: pytest.fail("rebuilt despite the cache"))
+    loaded = maps_for(world)
+    assert loaded is not built
+    assert np.array_equal(loaded.values, built.values) and np.array_equal(loaded.grid.occupied, built.grid.occupied)
+    assert np.array_equal(loaded.path_lengths(7, 5), built.path_lengths(7, 5))
+    monkeypatch.undo()
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    files[0].write_bytes(b"PK\x03\x04 this is not a zip file")
+    maps_module.clear_memory_cache()
+    calls = []
+    real = maps_module.build_maps
+    monkeypatch.setattr(maps_module, "build_maps", lambda *a, **k: calls.append(1) or real(*a, **k))
+    again = maps_for(world)
+    assert calls == [1] and np.array_equal(again.values, built.values)
+    maps_module.clear_memory_cache()
+    assert np.array_equal(maps_for(world).values, built.values) and calls == [1]  # rewritten file is good
+
+
+def test_cache_key_changes_with_the_world_and_parameters():
+    world = _world()
+    moved = _world(dict(LAYOUT, goals={"a": [1.5, 5.5], "b": [13.0, 8.5], "c": [7.0, 1.2]}))
+    key = maps_module.cache_key(world, 0.05, 0.05, ROBOT_RADIUS)
+    assert key != maps_module.cache_key(moved, 0.05, 0.05, ROBOT_RADIUS)
+    assert key != maps_module.cache_key(world, 0.05, 0.1, ROBOT_RADIUS)
+    assert key != maps_module.cache_key(world, 0.05, 0.05, 0.5)
+
+
+@pytest.mark.parametrize("name", ["scenario1", "scenario2", "scenario3", "scenario4", "training1", "training2"])
+def test_packaged_worlds_start_and_goals_are_free_and_reachable(name):
+    world = load_world(name)
+    maps = build_maps(world)
+    sx, sy, _ = world.start.pose
+    assert maps.grid.is_free(sx, sy)
+    for goal, (gx, gy) in world.goals.items():
+        assert maps.grid.is_free(gx, gy), goal
+        assert maps.reachable(goal, sx, sy), goal
+
+
+def test_scenario_layouts_match_their_descriptions():
+    s2 = load_world("scenario2")
+    m2 = build_maps(s2)
+    start = np.array(s2.start.pose[:2])
+    for goal in s2.goals:  # every goal is hidden behind an obstacle: straight line blocked
+        target = np.array(s2.goals[goal])
+        assert not m2.grid.line_of_sight(start, target), goal
+        assert m2.path_length(goal, *start) > np.hypot(*(target - start)) + 0.2
+    s3 = load_world("scenario3")
+    m3 = build_maps(s3)
+    start = np.array(s3.start.pose[:2])
+    ratio = m3.path_length("a", *start) / np.hypot(*(np.array(s3.goals["a"]) - start))
+    assert 1.7 < ratio < 2.3
