@@ -34,11 +34,12 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("testbed")) / "models"
 
 
-def cache_path(world, *, trials: int, seed: int, n_estimators: int) -> Path:
+def cache_path(world, *, trials: int, seed: int, n_estimators: int,
+               operators: Sequence[str] = DEFAULT_OPERATORS) -> Path:
     """The cached model file of `world` for these training parameters."""
     from testbed.forest import FORMAT_VERSION
 
-    key = f"v{FORMAT_VERSION}|{world.digest}|{trials}|{seed}|{n_estimators}|{','.join(DEFAULT_OPERATORS)}|{DEFAULT_RATE!r}"
+    key = f"v{FORMAT_VERSION}|{world.digest}|{trials}|{seed}|{n_estimators}|{','.join(operators)}|{DEFAULT_RATE!r}"
     return cache_dir() / f"mloii-{world.name}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
 
 

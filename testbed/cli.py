@@ -12,6 +12,7 @@ from testbed.commands.estimators import estimators
 from testbed.commands.run import run
 from testbed.commands.score import score
 from testbed.commands.show import show
+from testbed.commands.train import train
 from testbed.commands.worlds import worlds
 from testbed.errors import InputError
 
@@ -28,6 +29,7 @@ cli.add_command(compare)
 cli.add_command(estimators)
 cli.add_command(score)
 cli.add_command(show)
+cli.add_command(train)
 
 
 def main(argv: list[str] | None = None) -> None:

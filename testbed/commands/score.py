@@ -71,9 +71,12 @@ def _sd(value: float | None, fmt: str) -> str:
 @click.option("--estimator", "-e", "names", multiple=True, required=True,
               help="An estimator to score (repeat for more; see `testbed estimators`).")
 @click.option("--world", default=None, help="The logs' world: goal positions, maps and learned models.")
+@click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
+              help="Use this model file for learned estimators (e.g. from `testbed train --out`).")
+@click.option("--retrain", is_flag=True, help="Retrain learned estimators' models (into --model if given).")
 @click.option("--json", "as_json", is_flag=True, help="Print the scores as JSON.")
 def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tuple[str, ...],
-          world: str | None, as_json: bool) -> None:
+          world: str | None, model_path: str | None, retrain: bool, as_json: bool) -> None:
     """Score estimators on feature logs: accuracy and log-loss per file, mean and SD."""
     from testbed.featurelog import read_feature_log
 
@@ -88,7 +91,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
             check_world(log, loaded)
         maps = maps_for(loaded)
     # Learned estimators' options (model file, retraining) are passed to prepare() from here.
-    prepare_options: dict[str, Any] = {"quiet": as_json}
+    prepare_options: dict[str, Any] = {"quiet": as_json, "model_path": model_path, "retrain": retrain}
     results = score_logs(logs, list(dict.fromkeys(names)), loaded, maps, prepare_options)
     if as_json:
         click.echo(json.dumps({"estimators": results}, indent=2))
