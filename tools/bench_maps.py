@@ -1,0 +1,69 @@
+"""Benchmark the maps: build time per packaged world (cold, one core), cached load time, and the
+geodesic error against the exact visibility graph (tests/visibility.py), for the shipped
+32-neighbour field at 0.05 m side by side with 8 neighbours and with a 0.1 m field grid.
+
+    /work/venv/bin/python tools/bench_maps.py
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import testbed.maps as M  # noqa: E402
+from testbed.world import load_world, world_files  # noqa: E402
+from visibility import VisibilityGraph  # noqa: E402
+
+VARIANTS = {"32-nbr 0.05 m (shipped)": (3, 0.05), "8-nbr 0.05 m": (1, 0.05), "32-nbr 0.1 m": (3, 0.1)}
+
+
+def points(world, n=80, seed=0):
+    clear = M.rasterise(world, 0.05, M.ROBOT_RADIUS + 0.3)
+    rng = np.random.default_rng(seed)
+    pts = np.c_[rng.uniform(world.arena_min[0], world.arena_max[0], 30 * n),
+                rng.uniform(world.arena_min[1], world.arena_max[1], 30 * n)]
+    return pts[clear.free_at(pts)][:n]
+
+
+def build(world, reach, field_resolution):
+    M.NEIGHBOUR_REACH = reach
+    M.move_masks.__defaults__ = (reach,)
+    t = time.perf_counter()
+    maps = M.build_maps(world, field_resolution=field_resolution)
+    return maps, time.perf_counter() - t
+
+
+def main() -> None:
+    os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="bench-maps-")
+    build(load_world("scenario1"), 3, 0.05)  # warm the imports
+    print("| world | cells | " + " | ".join(f"{v}: build (s) / max err / mean err" for v in VARIANTS) + " | cached load (s) |")
+    print("|---|---|" + "---|" * len(VARIANTS) + "---|")
+    for name in sorted(world_files()):
+        world = load_world(name)
+        pts = points(world)
+        exact = np.array([VisibilityGraph(world, M.ROBOT_RADIUS, xy).path_lengths(pts) for xy in world.goals.values()]).T
+        far = exact > 1.0
+        cells = []
+        for reach, res in VARIANTS.values():
+            maps, seconds = build(world, reach, res)
+            rel = np.abs(maps.path_lengths_at(pts) - exact)[far] / exact[far]
+            cells.append(f"{seconds:.2f} / {100 * rel.max():.1f} % / {100 * rel.mean():.2f} %")
+        build(world, 3, 0.05)
+        M.clear_memory_cache()
+        M.maps_for(world)  # writes the disk cache
+        M.clear_memory_cache()
+        t = time.perf_counter()
+        M.maps_for(world)
+        load = time.perf_counter() - t
+        print(f"| {name} | {maps.grid.occupied.size} | " + " | ".join(cells) + f" | {load:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
