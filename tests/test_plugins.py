@@ -171,11 +171,15 @@ def test_a_taken_name_is_reported_against_the_later_plugin(tmp_path, monkeypatch
 
 
 def test_testbed_plugins_restricts_the_distributions(plugin_dir, monkeypatch):
+    def distributions():
+        return {i.distribution for i in plugins.estimator_infos().values()}
+
     monkeypatch.setenv("TESTBED_PLUGINS", "")
-    assert set(plugins.estimator_infos()) == BUILTINS
+    assert distributions() == {"testbed"} and BUILTINS <= set(plugins.estimator_infos())
     assert plugins.registered_worlds() == {}
     monkeypatch.setenv("TESTBED_PLUGINS", "Good_Plugin, exploding-plugin")
-    assert set(plugins.estimator_infos()) == BUILTINS | {"fixed", "explodes"}
+    assert distributions() == {"testbed", "good-plugin", "exploding-plugin"}
+    assert {"fixed", "explodes"} <= set(plugins.estimator_infos())
     monkeypatch.delenv("TESTBED_PLUGINS")
     assert "tb_broken" in plugins.estimator_infos()
 
