@@ -78,7 +78,8 @@ def draw_world(world: World, maps: WorldMaps | None = None, *, field: str | None
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.grid(True, color="#e6e6e6", lw=0.6, zorder=0)
+    if field is None:
+        ax.grid(True, color="#e6e6e6", lw=0.6, zorder=0)
     ax.set_axisbelow(True)
     title = world.name + (f": geodesic distance to {field}" if field else "")
     ax.set_title(title, fontsize=13)
@@ -138,6 +139,12 @@ def _nice_step(span: float) -> float:
     return next(m * base for m in (1, 2, 5, 10) if m * base >= raw)
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def save_figure(fig, out: str | Path) -> None:
     """Save a PNG atomically (temp file in the same folder, then os.replace)."""
     out = Path(out)
@@ -146,6 +153,7 @@ def save_figure(fig, out: str | Path) -> None:
     os.close(fd)
     try:
         fig.savefig(tmp, format="png", bbox_inches="tight", pad_inches=0.1)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the usual permissions
         os.replace(tmp, out)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
