@@ -354,23 +354,30 @@ class CompiledForest:
         step[:m] = target - np.arange(m)[:, None]
         self._super_step = step.ravel()
         self._super_roots = super_id[self._roots]
+        self._root_feature = self._super_feature[self._super_roots]
+        self._root_threshold = self._super_threshold[self._super_roots]
+        self._root_base = self._super_roots * _SLOTS
         self._table = _outcome_table()
 
     def predict_proba_row(self, x: np.ndarray) -> np.ndarray:
         """Class probabilities (n_classes,) for one feature row (n_features,)."""
         x = np.asarray(x, dtype=np.float32).reshape(self.n_features)
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise ValueError("feature values must be finite")
-        s = self._super_roots.copy()
         m = self._n_super
-        for _ in range(self._levels):
+        features, thresholds, table, step = self._super_feature, self._super_threshold, self._table, self._super_step
+        # The first step starts from the roots: their rows are gathered once, at build time.
+        code = np.packbits((x.take(self._root_feature) > self._root_threshold).ravel(), bitorder="little").view("<u2")
+        s = self._super_roots + step.take(self._root_base + table.take(code))
+        half = self._levels // 2
+        for level in range(1, self._levels):
             r = np.minimum(s, m)
-            right = x.take(self._super_feature.take(r, axis=0)) > self._super_threshold.take(r, axis=0)
+            right = x.take(features.take(r, axis=0)) > thresholds.take(r, axis=0)
             code = np.packbits(right.ravel(), bitorder="little").view("<u2")
             r *= _SLOTS
-            r += self._table.take(code)
-            s += self._super_step.take(r)
-            if s.min() >= m:
+            r += table.take(code)
+            s += step.take(r)
+            if level >= half and s.min() >= m:
                 break
         return self._leaf_value[s - m].sum(axis=0) / self.n_trees
 
