@@ -41,20 +41,24 @@ def plain_python_step(goals, names, maps, t, pose, velocity) -> Step:
                 pose, velocity)
 
 
-def median_us(fn, args_list, repeat: int) -> float:
-    times = []
+def interleaved_medians(variants: dict, arguments: list, repeat: int) -> dict[str, float]:
+    """Median microseconds per call of each variant, timed round-robin (each variant once per
+    argument in turn), so that load from other processes falls on all of them alike."""
     clock = time.perf_counter_ns
+    times: dict[str, list[int]] = {label: [] for label in variants}
     for _ in range(repeat):
-        for args in args_list:
-            t0 = clock()
-            fn(*args)
-            times.append(clock() - t0)
-    return statistics.median(times) / 1000.0
+        for args in arguments:
+            for label, (fn, adapt) in variants.items():
+                call_args = adapt(args)
+                t0 = clock()
+                fn(*call_args)
+                times[label].append(clock() - t0)
+    return {label: statistics.median(ts) / 1000.0 for label, ts in times.items()}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--updates", type=int, default=40000, help="timed updates per variant")
+    parser.add_argument("--updates", type=int, default=20000, help="timed updates per variant")
     args = parser.parse_args()
 
     world = load_world("scenario4")
@@ -81,17 +85,22 @@ def main() -> None:
     def plain_features_and_boir(p, v):
         return boir.update(plain_python_step(xy, names, maps, 0.0, p, v))
 
-    rows = [
-        ("FeatureStage.step (numpy, geodesic maps)", median_us(stage.step, [(0.0, p, v) for p, v in poses], repeat)),
-        ("FeatureStage.step (numpy, no maps)", median_us(bare.step, [(0.0, p, v) for p, v in poses], repeat)),
-        ("maps.path_lengths alone", median_us(maps.path_lengths, [p[:2] for p, _ in poses], repeat)),
-        ("plain-Python features (math, geodesic maps)",
-         median_us(lambda p, v: plain_python_step(xy, names, maps, 0.0, p, v), poses, repeat)),
-        ("BOIR.update alone", median_us(boir.update, steps, repeat)),
-        ("features + BOIR.update (budgeted)", median_us(features_and_boir, poses, repeat)),
-        ("plain-Python features + BOIR.update", median_us(plain_features_and_boir, poses, repeat)),
-    ]
-    print(f"scenario4, {len(goals)} goals, {repeat * len(poses)} updates per row, median per call")
+    same = lambda a: a  # noqa: E731
+    step_for = {id(a): (s,) for a, (s,) in zip(poses, steps)}
+    variants = {
+        "FeatureStage.step (numpy, geodesic maps)": (stage.step, lambda a: (0.0, *a)),
+        "FeatureStage.step (numpy, no maps)": (bare.step, lambda a: (0.0, *a)),
+        "maps.path_lengths alone": (maps.path_lengths, lambda a: a[0][:2]),
+        "plain-Python features (math, geodesic maps)":
+            (lambda p, v: plain_python_step(xy, names, maps, 0.0, p, v), same),
+        "BOIR.update alone": (boir.update, lambda a: step_for[id(a)]),
+        "features + BOIR.update (budgeted)": (features_and_boir, same),
+        "plain-Python features + BOIR.update": (plain_features_and_boir, same),
+    }
+    medians = interleaved_medians(variants, poses, repeat)
+    rows = list(medians.items())
+    print(f"scenario4, {len(goals)} goals, {repeat * len(poses)} updates per row, median per call "
+          f"(rows timed round-robin)")
     for label, us in rows:
         print(f"  {label:<46} {us:7.2f} us")
     total = rows[5][1]
