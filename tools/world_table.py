@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import itertools
 import sys
-import time
 
 import numpy as np
 
@@ -79,9 +78,7 @@ def main() -> int:
     rows = []
     for name in sorted(world_files()):
         world = load_world(name)
-        t0 = time.perf_counter()
         maps = build_maps(world)
-        build = time.perf_counter() - t0
         sx, sy, _ = world.start.pose
         if not maps.grid.is_free(sx, sy):
             problems.append(f"{name}: start ({sx}, {sy}) is not free")
@@ -98,12 +95,12 @@ def main() -> int:
             task += f", switch at {world.task.switch:g}"
         human = HUMAN_SECONDS.get(name)
         jitter = start_feasibility(maps, world) if any(world.start.jitter[:2]) else None
-        rows.append((name, task, straight, geo, geo / SPEED, human, jitter, build))
-    print("| world | task | straight (m) | geodesic (m) | at 0.48 m/s (s) | humans (s) | feasible jittered starts | map build (s) |")
-    print("|---|---|---|---|---|---|---|---|")
-    for name, task, straight, geo, secs, human, jitter, build in rows:
+        rows.append((name, task, straight, geo, geo / SPEED, human, jitter))
+    print("| world | task | straight (m) | geodesic (m) | at 0.48 m/s (s) | humans (s) | feasible jittered starts |")
+    print("|---|---|---|---|---|---|---|")
+    for name, task, straight, geo, secs, human, jitter in rows:
         print(f"| {name} | {task} | {straight:.1f} | {geo:.1f} | {secs:.0f} | {human if human else '-'} | "
-              f"{'-' if jitter is None else f'{100 * jitter:.0f} %'} | {build:.2f} |")
+              f"{'-' if jitter is None else f'{100 * jitter:.0f} %'} |")
     for p in problems:
         print("PROBLEM:", p)
     return 1 if problems else 0

@@ -5,15 +5,16 @@ description: >
   visits a, then b, then c.
 arena: {min: [2.0, -23.0], max: [25.0, -7.0], walls: true}
 obstacles:
-  # area 1 (start, a): the wall between the start and a, leaving a 1.8 m gap above the next wall
-  - {type: box, center: [20.1, -10.05], size: [0.2, 6.1]}
-  # area 1 | area 2 and 3: wall along y = -15 with a doorway at x 22.3..24.3
-  - {type: box, center: [12.15, -15.0], size: [20.3, 0.2]}
-  - {type: box, center: [24.65, -15.0], size: [0.7, 0.2]}
-  # area 2 (b) | area 3 (c): wall along x = 18.5 with a doorway at y -23..-21
-  - {type: box, center: [18.5, -18.0], size: [0.2, 6.0]}
-  # area 3 (c): a partition from the south wall with a 2.1 m opening at its north end, and clutter
-  - {type: box, center: [11.5, -20.1], size: [0.2, 5.8]}
+  # Doorways and gaps are 1.8 m wide (0.9 m of free corridor once inflated by the robot radius).
+  # area 1 (start, a): the wall between the start and a, ending 1.8 m above the next wall
+  - {type: box, center: [20.1, -10.3], size: [0.2, 6.6]}
+  # area 1 | areas 2 and 3: wall along y = -15.5 with a doorway at x 22.4..24.2
+  - {type: box, center: [12.2, -15.5], size: [20.4, 0.2]}
+  - {type: box, center: [24.6, -15.5], size: [0.8, 0.2]}
+  # area 2 (b) | area 3 (c): wall along x = 18.5 with a doorway at y -23.0..-21.2
+  - {type: box, center: [18.5, -18.35], size: [0.2, 5.7]}
+  # area 3 (c): a partition from the south wall, open at its north end, and clutter
+  - {type: box, center: [11.5, -20.2], size: [0.2, 5.6]}
   - {type: cylinder, center: [14.5, -17.5], radius: 0.5}
   - {type: box, center: [8.0, -17.0], size: [1.0, 1.0], yaw: 0.5}
 goals:
