@@ -140,7 +140,13 @@ def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: R
         worlds[name] = path
 
     callbacks = {"register_estimators": register_estimator, "register_worlds": register_world}
-    for caller in manager.get_hookcallers(module) or []:
+    callers = manager.get_hookcallers(module) or []
+    unknown = sorted(caller.name for caller in callers if caller.name not in callbacks)
+    if unknown:
+        registry.errors.append(PluginError(ep.name, source, f"unknown hook {unknown[0]!r} "
+                                           f"(hooks: {', '.join(callbacks)})"))
+        return
+    for caller in callers:
         for impl in caller.get_hookimpls():
             if impl.plugin is not module:
                 continue

@@ -170,6 +170,22 @@ def test_a_taken_name_is_reported_against_the_later_plugin(tmp_path, monkeypatch
     assert "already registered by testbed" in infos["tb_copycat"].status
 
 
+def test_a_misspelt_hook_is_reported_not_ignored(tmp_path, monkeypatch):
+    fake_distribution(tmp_path, "typo", {"tb_typo": """
+        from testbed.hookspecs import hookimpl
+        from estimators.baselines import Uniform
+
+        @hookimpl
+        def register_estimator(register):
+            register("typo", Uniform)
+    """})
+    monkeypatch.syspath_prepend(str(tmp_path))
+    infos = plugins.estimator_infos()
+    sys.modules.pop("tb_typo", None)
+    assert infos["tb_typo"].status == ("error: unknown hook 'register_estimator' "
+                                       "(hooks: register_estimators, register_worlds)")
+
+
 def test_testbed_plugins_restricts_the_distributions(plugin_dir, monkeypatch):
     def distributions():
         return {i.distribution for i in plugins.estimator_infos().values()}
