@@ -47,12 +47,13 @@ def score_logs(logs: list, names: list[str], world=None, maps=None,
 
 
 def check_world(log, world, tolerance: float = GOAL_TOLERANCE) -> None:
-    """InputError unless the log's goals are the world's (by name, and by place when it has poses)."""
+    """InputError unless the log's goals are the world's: by name and order, and by place when
+    the log has poses."""
     from testbed.errors import InputError
 
-    if set(log.goals) != set(world.goals):
+    if log.goals != tuple(world.goals):
         raise InputError(f"{log.path}: goals {', '.join(log.goals)} are not world "
-                         f"{world.name}'s goals ({', '.join(world.goals)})")
+                         f"{world.name}'s goals ({', '.join(world.goals)}, in this order)")
     for goal, (x, y) in (log.positions() or {}).items():
         wx, wy = world.goals[goal]
         if math.hypot(x - wx, y - wy) > tolerance:
