@@ -126,7 +126,7 @@ def test_score_with_a_world_uses_its_goals(capsys, tmp_path):
     code, _, err = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "boir", "--world", "scenario2")
     assert code == 2 and "goal a is at (24.44, 12.73) in the log, (4.6, -13.3) in world scenario2" in err
     code, _, err = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "boir", "--world", "training2")
-    assert code == 2 and "goals a, b, c are not world training2's goals (a, b, c, d, e)" in err
+    assert code == 2 and "goals a, b, c are not world training2's goals (a, b, c, d, e, in this order)" in err
 
 
 def test_score_bad_input_is_one_line_and_exit_2(tmp_path):
