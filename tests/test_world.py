@@ -224,3 +224,11 @@ def test_random_documents_raise_only_input_errors(doc):
 @given(st.text(alphabet=st.sampled_from(list("abxy:[]{},-'\"\n #&*!|>%@`0123456789.\t")), max_size=80))
 def test_random_yaml_text_raises_only_input_errors(text):
     _load_text(text)
+
+
+def test_the_documented_example_is_a_valid_world():
+    text = (Path(__file__).resolve().parents[1] / "docs" / "worlds.md").read_text()
+    example = text.split("```yaml\n", 1)[1].split("```", 1)[0]
+    world = parse_world(yaml.safe_load(example), "docs/worlds.md")
+    assert [type(o).__name__ for o in world.obstacles] == ["Box", "Cylinder", "UrdfObstacle"]
+    assert world.task.goals == ("b", "a") and world.task.switch == 0.5
