@@ -147,6 +147,8 @@ def read_feature_log(path: str | Path) -> FeatureLog:
             velocity[i, :2] = [_number(name, r, c, cell[index[c]]) for c in VELOCITY]
             velocity[i, 2] = _number(name, r, OMEGA, cell[index[OMEGA]]) if OMEGA in index else math.nan
         events.append(_indication(name, r, cell, index))
+    for array in features.values():
+        array.setflags(write=False)  # every estimator sees the same rows
     return FeatureLog(name, goals, t, labels, features, pose, velocity, tuple(events))
 
 

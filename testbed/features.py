@@ -31,7 +31,8 @@ class Indication:
 
 @dataclass(frozen=True, slots=True)
 class Step:
-    """The features of one update step; per-goal arrays are float64, in goal order."""
+    """The features of one update step; per-goal arrays are float64, in goal order, read-only
+    (one step is shared by every estimator)."""
 
     t: float
     goals: tuple[str, ...]
@@ -81,8 +82,12 @@ class FeatureStage:
         # At a goal dx = dy = 0, so the projection is 0 whatever the floor on the divisor.
         approach = (dx * vx + dy * vy) / np.maximum(distance, 1e-12)
         path_length = distance if self.maps is None else self.maps.path_lengths(x, y)
+        angle = np.abs(bearing)
+        # One step is handed to every estimator: none may change what the others see.
+        for array in (distance, bearing, angle, approach, path_length):
+            array.setflags(write=False)
         return Step(
-            float(t), self.goals, distance, bearing, np.abs(bearing), approach, path_length,
+            float(t), self.goals, distance, bearing, angle, approach, path_length,
             (float(x), float(y), float(yaw)), (float(vx), float(vy), float(velocity[2])),
             scan, tuple(events),
         )

@@ -90,3 +90,10 @@ def test_step_arrays_are_float_and_in_goal_order():
 def test_needs_a_goal():
     with pytest.raises(ValueError):
         FeatureStage({})
+
+
+def test_step_arrays_are_read_only_so_estimators_cannot_change_each_others_input():
+    step = FeatureStage(GOALS).step(0.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0))
+    for name in ("distance", "bearing", "angle", "approach_speed", "path_length"):
+        with pytest.raises(ValueError):
+            getattr(step, name)[0] = 0.0

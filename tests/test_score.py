@@ -52,6 +52,8 @@ def test_written_logs_read_back_exactly(tmp_path):
     assert list(positions) == ["a", "b"]
     assert positions["a"] == pytest.approx((3.0, 4.0)) and positions["b"] == pytest.approx((-1.0, 2.0))
     assert [p.name for p in tmp_path.iterdir()] == ["log.csv"]  # no temp file left behind
+    with pytest.raises(ValueError):
+        next(log.steps()).distance[0] = 0.0  # shared by every estimator: read-only
 
 
 def test_the_shipped_example_is_a_scenario1_drive():
