@@ -324,9 +324,28 @@ class WorldMaps:
     def field(self, goal: str) -> GeodesicField:
         return self.fields[self._index(goal)]
 
+    def __post_init__(self) -> None:
+        # goal-last copy of the fields: one point's four neighbours are 4 contiguous vectors
+        object.__setattr__(self, "_by_cell", np.ascontiguousarray(np.moveaxis(self.values, 0, -1)))
+
     def path_lengths(self, x: float, y: float) -> np.ndarray:
-        """Path lengths (n_goals,) from (x, y) to every goal, in goal order."""
-        return _bilinear(self.nav, self.values, np.array([x, y], dtype=float))
+        """Path lengths (n_goals,) from (x, y) to every goal, in goal order (scalar fast path of
+        `path_lengths_at`, same values)."""
+        nav = self.nav
+        rows, cols = nav.occupied.shape
+        if rows < 2 or cols < 2:
+            return _bilinear(nav, self.values, np.array([x, y], dtype=float))
+        fx = (x - nav.origin[0]) / nav.resolution - 0.5
+        fy = (y - nav.origin[1]) / nav.resolution - 0.5
+        cx, cy = min(max(fx, 0.0), cols - 1.0), min(max(fy, 0.0), rows - 1.0)
+        c0, r0 = min(int(cx), cols - 2), min(int(cy), rows - 2)
+        tx, ty = cx - c0, cy - r0
+        weights = np.array([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty])
+        corners = self._by_cell[r0:r0 + 2, c0:c0 + 2].reshape(4, -1)
+        out = weights @ corners
+        if fx != cx or fy != cy:
+            out += math.hypot(fx - cx, fy - cy) * nav.resolution
+        return out
 
     def path_lengths_at(self, xy: np.ndarray) -> np.ndarray:
         """Path lengths (..., n_goals) from points `xy` (..., 2) to every goal."""

@@ -117,6 +117,9 @@ def test_lookups_are_finite_everywhere_including_obstacles_and_outside():
     inside = maps.path_lengths(4.0, 5.0)
     assert (inside >= np.hypot(*(world.goal_array - [4.0, 5.0]).T) - 0.1).all()
     assert maps.path_length("a", 1.5, 5.0) < 0.05
+    # the scalar fast path gives the vectorised values, outside the arena too
+    flat = np.stack([xs, ys], axis=-1).reshape(-1, 2)[::7]
+    assert np.allclose([maps.path_lengths(x, y) for x, y in flat], values.reshape(-1, 3)[::7], rtol=0, atol=1e-12)
 
 
 def test_an_enclosed_goal_is_unreachable_but_finite():

@@ -11,6 +11,7 @@ import os
 import sys
 import tempfile
 import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +64,16 @@ def main() -> None:
         M.maps_for(world)
         load = time.perf_counter() - t
         print(f"| {name} | {maps.grid.occupied.size} | " + " | ".join(cells) + f" | {load:.3f} |")
+    maps = M.maps_for(load_world("scenario4"))
+    x, y = 20.3, -3.1
+    n = 20000
+    for _ in range(2):
+        scalar = timeit.timeit(lambda: maps.path_lengths(x, y), number=n) / n
+        vector = timeit.timeit(lambda: maps.path_lengths_at(np.array([x, y])), number=n) / n
+    print(f"\nscenario4 (5 goals), one point: path_lengths {1e6 * scalar:.1f} us, "
+          f"path_lengths_at {1e6 * vector:.1f} us, ratio {vector / scalar:.1f}x")
+    route = timeit.timeit(lambda: maps.route("d", 12.1, -2.7), number=50) / 50
+    print(f"scenario4 route start->d: {1e3 * route:.1f} ms")
 
 
 if __name__ == "__main__":
