@@ -7,6 +7,7 @@ import sys
 import click
 
 from testbed import __version__
+from testbed.commands.bridge import bridge
 from testbed.commands.compare import compare
 from testbed.commands.estimators import estimators
 from testbed.commands.run import run
@@ -24,6 +25,7 @@ def cli() -> None:
 
 
 cli.add_command(worlds)
+cli.add_command(bridge)
 cli.add_command(run)
 cli.add_command(compare)
 cli.add_command(estimators)

@@ -1,0 +1,206 @@
+"""The ROS 1 bridge's shared parts: finding rospy, reaching the master, the node's lifetime,
+and the intent topics every mode publishes.
+
+rospy is imported lazily, here only: ``require_ros()`` first, then everything else. The two
+modes live in ``bridges.ros_sim`` (the PyBullet simulation as a ROS node) and
+``bridges.ros_live`` (estimators for odometry from a real robot or a bag).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import signal
+import threading
+import time
+import xmlrpc.client
+from typing import Any, Iterator, Sequence
+from urllib.parse import urlparse
+
+import numpy as np
+
+from testbed.errors import InputError
+
+NODE_NAME = "testbed_bridge"
+ROS_PACKAGES = (
+    "ros-core python3-rospy python3-std-msgs python3-geometry-msgs python3-nav-msgs "
+    "python3-sensor-msgs python3-visualization-msgs python3-tf2-msgs python3-rosbag"
+)
+ROS_MODULES = (
+    "rospy", "rosgraph", "std_msgs.msg", "geometry_msgs.msg", "nav_msgs.msg", "sensor_msgs.msg",
+    "visualization_msgs.msg", "tf2_msgs.msg", "rosgraph_msgs.msg",
+)
+
+
+class RosMissing(Exception):
+    """rospy or a message package cannot be imported; the message says how to install ROS 1."""
+
+
+def install_hint(problem: str) -> str:
+    """How to install ROS 1 from Debian/Ubuntu packages and make a venv see it."""
+    return (
+        f"testbed bridge needs ROS 1 (rospy): {problem}\n"
+        "Install ROS 1 from Debian/Ubuntu packages:\n"
+        f"  sudo apt-get install {ROS_PACKAGES}\n"
+        "and run testbed from Debian's python3 or a venv that sees its packages:\n"
+        "  python3 -m venv --system-site-packages .venv && .venv/bin/pip install -e .\n"
+        "(see docs/ros.md)"
+    )
+
+
+def require_ros() -> None:
+    """Import rospy and the message packages the bridge uses; RosMissing if one is absent."""
+    for module in ROS_MODULES:
+        try:
+            importlib.import_module(module)
+        except ImportError as exc:
+            raise RosMissing(install_hint(f"cannot import {module} ({exc})")) from None
+
+
+class _TimeoutTransport(xmlrpc.client.Transport):
+    def __init__(self, timeout: float):
+        super().__init__()
+        self.timeout = timeout
+
+    def make_connection(self, host):  # type: ignore[override]
+        connection = super().make_connection(host)
+        connection.timeout = self.timeout
+        return connection
+
+
+def wait_for_master(uri: str, timeout: float) -> None:
+    """Return once the master at `uri` answers getPid; InputError after `timeout` seconds."""
+    if urlparse(uri).scheme != "http" or not urlparse(uri).hostname:
+        raise InputError(f"ROS_MASTER_URI: expected http://HOST:PORT, got {uri!r}")
+    deadline = time.monotonic() + timeout
+    problem = "no answer"
+    while True:
+        remaining = deadline - time.monotonic()
+        try:
+            proxy = xmlrpc.client.ServerProxy(uri, transport=_TimeoutTransport(max(0.1, min(remaining, 1.0))))
+            code, _, _ = proxy.getPid(f"/{NODE_NAME}")
+            if code == 1:
+                return
+            problem = f"getPid returned code {code}"
+        except (OSError, xmlrpc.client.Error) as exc:
+            problem = f"{type(exc).__name__}: {exc}"
+        if time.monotonic() >= deadline:
+            raise InputError(
+                f"ROS master {uri} unreachable after {timeout:g} s ({problem}); start one with "
+                "`roscore` or set ROS_MASTER_URI (--master-timeout sets the wait)"
+            )
+        time.sleep(0.2)
+
+
+@contextlib.contextmanager
+def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) -> Iterator[threading.Event]:
+    """Init the bridge's node; yield an Event set by SIGINT/SIGTERM (or a rospy shutdown).
+
+    With `sim_time`, ``/use_sim_time`` is set true before the node starts (so the node and
+    every node started later follow ``/clock``) and restored to its former state on exit.
+    """
+    import rosgraph
+    import rospy
+
+    uri = rosgraph.get_master_uri()
+    wait_for_master(uri, master_timeout)
+    master = rosgraph.Master(f"/{NODE_NAME}", master_uri=uri)
+    previous = None
+    if sim_time:
+        previous = master.getParam("/use_sim_time") if master.hasParam("/use_sim_time") else None
+        master.setParam("/use_sim_time", True)
+    stop = threading.Event()
+    handlers = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        rospy.init_node(NODE_NAME, argv=["testbed", *ros_args], disable_signals=True)
+        rospy.on_shutdown(stop.set)
+        yield stop
+    finally:
+        rospy.signal_shutdown("testbed bridge stopping")
+        if sim_time:
+            with contextlib.suppress(OSError, rosgraph.MasterException):
+                if previous is None:
+                    master.deleteParam("/use_sim_time")
+                else:
+                    master.setParam("/use_sim_time", previous)
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+
+
+class IntentTopics:
+    """Run the estimators on each feature step and publish their probabilities.
+
+    Per estimator ``intent/<ros_name>/probabilities`` (Float64MultiArray, dim[0].label = the goal
+    names comma-separated) and ``intent/<ros_name>/most_probable`` (String). An estimator that
+    raises or returns invalid probabilities is logged by name and dropped; the others go on.
+    """
+
+    def __init__(self, estimators: dict[str, Any], goals: Sequence[str], context: Any):
+        import rospy
+        from std_msgs.msg import Float64MultiArray, String
+
+        from bridges.ros_names import intent_namespaces
+        from testbed.plugins import EstimatorFailure, run_reset
+
+        self.goals = list(goals)
+        self.context = context
+        self.estimators = dict(estimators)
+        self._failure = EstimatorFailure
+        self.publishers: dict[str, tuple[Any, Any]] = {}
+        for name, space in intent_namespaces(list(estimators)).items():
+            self.publishers[name] = (
+                rospy.Publisher(f"{space}/probabilities", Float64MultiArray, queue_size=10),
+                rospy.Publisher(f"{space}/most_probable", String, queue_size=10),
+            )
+            rospy.loginfo("estimator %s -> /%s/{probabilities,most_probable}", name, space)
+        for name in list(self.estimators):
+            try:
+                run_reset(name, self.estimators[name], self.goals, context)
+            except EstimatorFailure as exc:
+                self._drop(name, exc)
+
+    def reset(self) -> None:
+        """Start the estimators afresh (time went backwards: a new run or a looping bag)."""
+        from testbed.plugins import run_reset
+
+        for name in list(self.estimators):
+            try:
+                run_reset(name, self.estimators[name], self.goals, self.context)
+            except self._failure as exc:
+                self._drop(name, exc)
+
+    def update(self, step: Any) -> dict[str, np.ndarray]:
+        """Update every live estimator with `step`, publish, and return the probabilities."""
+        from bridges.ros_messages import most_probable, probabilities
+        from testbed.plugins import run_update
+
+        out: dict[str, np.ndarray] = {}
+        for name in list(self.estimators):
+            try:
+                probs = run_update(name, self.estimators[name], step)
+            except self._failure as exc:
+                self._drop(name, exc)
+                continue
+            probs_pub, best_pub = self.publishers[name]
+            probs_pub.publish(probabilities(self.goals, probs))
+            best_pub.publish(most_probable(self.goals, probs))
+            out[name] = probs
+        return out
+
+    def _drop(self, name: str, exc: Exception) -> None:
+        import rospy
+
+        rospy.logerr("%s; it is dropped, the other estimators go on", exc)
+        self.estimators.pop(name, None)
+
+
+def make_estimators(names: Sequence[str], world: Any) -> dict[str, Any]:
+    """Build the named estimators and prepare them for `world` (None: no world)."""
+    from bridges.ros_names import intent_namespaces
+    from testbed.plugins import make_estimator, run_prepare
+
+    intent_namespaces(list(names))  # reject names that clash as ROS topics before any work
+    estimators = {name: make_estimator(name) for name in names}
+    for name, estimator in estimators.items():
+        run_prepare(name, estimator, world)
+    return estimators

@@ -1,0 +1,150 @@
+"""``testbed bridge --no-sim``: the estimators as a ROS node for a real robot or a bag.
+
+Subscribes odometry (nav_msgs/Odometry) or a pose (geometry_msgs/PoseWithCovarianceStamped,
+velocity by finite differences between consecutive messages), runs the shared feature stage
+and the estimators at `rate` Hz of message time, and publishes the intent topics. Message time
+is the header stamp (the receive time when a publisher leaves it at zero).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from bridges.ros import IntentTopics, make_estimators, ros_node
+
+
+@dataclass
+class LiveOptions:
+    """What the live node listens to and how often the estimators update."""
+
+    odom_topic: str | None = "/odom"
+    pose_topic: str | None = None
+    rate: float = 10.0
+    goals_frame: str = "odom"
+    master_timeout: float = 5.0
+
+
+class LiveBridge:
+    """Pose (and velocity) in, feature steps at `rate` Hz of message time, intent topics out."""
+
+    def __init__(self, goals: dict[str, tuple[float, float]], maps: Any, intents: IntentTopics, rate: float,
+                 frame: str):
+        import rospy
+        from geometry_msgs.msg import PointStamped
+
+        from testbed.features import FeatureStage
+
+        self.frame = frame
+        self.indication_pub = rospy.Publisher("intent/indication", PointStamped, queue_size=10)
+
+        self.stage = FeatureStage(goals, maps)
+        self.intents = intents
+        self.period_ns = int(round(1e9 / rate))
+        self.lock = threading.Lock()
+        self.events: list[Any] = []
+        self.next_ns: int | None = None
+        self.previous: tuple[int, tuple[float, float, float]] | None = None
+        self.updates = 0
+
+    def _time_ns(self, header: Any) -> int:
+        from bridges.ros_messages import stamp_ns
+
+        ns = stamp_ns(header)
+        return ns if ns > 0 else time.time_ns()
+
+    def on_odometry(self, msg: Any) -> None:
+        import rospy
+
+        from bridges.ros_messages import odometry_state
+
+        state = odometry_state(msg)
+        if state is None:
+            rospy.logwarn_throttle(5.0, "odometry with NaN or inf ignored")
+            return
+        self._observe(self._time_ns(msg.header), *state)
+
+    def on_pose(self, msg: Any) -> None:
+        import rospy
+
+        from bridges.ros_messages import pose_state
+
+        pose = pose_state(msg)
+        if pose is None:
+            rospy.logwarn_throttle(5.0, "pose with NaN or inf ignored")
+            return
+        ns = self._time_ns(msg.header)
+        velocity = (0.0, 0.0, 0.0)
+        if self.previous is not None and ns > self.previous[0]:
+            (t0, (x0, y0, yaw0)), dt = self.previous, (ns - self.previous[0]) * 1e-9
+            dyaw = (pose[2] - yaw0 + math.pi) % (2.0 * math.pi) - math.pi
+            velocity = ((pose[0] - x0) / dt, (pose[1] - y0) / dt, dyaw / dt)
+        self.previous = (ns, pose)
+        self._observe(ns, pose, velocity)
+
+    def on_indication(self, msg: Any) -> None:
+        from bridges.ros_messages import indication, indication_point
+        from testbed.features import Indication
+
+        point = indication(msg)
+        if point is not None:
+            self.indication_pub.publish(indication_point(self._time_ns(msg.header), *point, self.frame))
+            with self.lock:
+                self.events.append(Indication(*point))
+
+    def _observe(self, ns: int, pose: Sequence[float], velocity: Sequence[float]) -> None:
+        import rospy
+
+        with self.lock:
+            if self.next_ns is not None and ns < self.next_ns - self.period_ns:
+                rospy.logwarn("message time went backwards (%.3f s): the estimators start afresh", ns * 1e-9)
+                self.intents.reset()
+                self.next_ns = None
+            if self.next_ns is not None and ns < self.next_ns:
+                return
+            self.next_ns = ns + self.period_ns
+            events, self.events = tuple(self.events), []
+            step = self.stage.step(ns * 1e-9, tuple(pose), tuple(velocity), events=events)
+            self.intents.update(step)
+            self.updates += 1
+
+
+def run_live_bridge(
+    goals: dict[str, tuple[float, float]],
+    world: Any,
+    maps: Any,
+    estimator_names: Sequence[str],
+    options: LiveOptions,
+    ros_args: Sequence[str] = (),
+) -> None:
+    """Run until SIGINT/SIGTERM or a ROS shutdown."""
+    import rospy
+    from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+    from nav_msgs.msg import Odometry
+    from visualization_msgs.msg import MarkerArray
+
+    from bridges.ros_messages import goal_markers
+    from testbed.estimator import Context
+
+    estimators = make_estimators(estimator_names, world)
+    with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=False) as stop:
+        source = f"world {world.name}: path lengths from its map" if maps is not None else "goals file: straight-line path lengths (no map)"
+        rospy.loginfo("testbed bridge --no-sim: %s; goals %s", source, ", ".join(goals))
+        context = Context(positions=dict(goals), world=world, maps=maps)
+        bridge = LiveBridge(goals, maps, IntentTopics(estimators, list(goals), context), options.rate,
+                            options.goals_frame)
+        markers = rospy.Publisher("goals", MarkerArray, queue_size=1, latch=True)
+        markers.publish(goal_markers(goals, options.goals_frame))
+        if options.pose_topic:
+            rospy.Subscriber(options.pose_topic, PoseWithCovarianceStamped, bridge.on_pose, queue_size=10)
+            rospy.loginfo("listening to %s (PoseWithCovarianceStamped)", options.pose_topic)
+        else:
+            rospy.Subscriber(options.odom_topic, Odometry, bridge.on_odometry, queue_size=10)
+            rospy.loginfo("listening to %s (Odometry)", options.odom_topic)
+        rospy.Subscriber("move_base_simple/goal", PoseStamped, bridge.on_indication, queue_size=10)
+        while not stop.wait(0.1):
+            pass
+        rospy.loginfo("testbed bridge stopping after %d estimator updates", bridge.updates)

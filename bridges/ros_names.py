@@ -1,0 +1,44 @@
+"""ROS names for the bridge's intent topics, and the goal-name label of a probabilities array.
+
+Pure functions, no ROS import: estimator names such as ``min-angle`` are not valid ROS graph
+names (``[A-Za-z][A-Za-z0-9_]*`` per path segment), so they are mapped to ``min_angle``.
+"""
+
+from __future__ import annotations
+
+import re
+
+from testbed.errors import InputError
+
+_INVALID = re.compile(r"[^A-Za-z0-9_]")
+
+
+def ros_name(estimator: str) -> str:
+    """A valid ROS name segment for an estimator name: invalid characters become ``_``.
+
+    A name that does not start with a letter gets an ``e_`` prefix (``2x`` -> ``e_2x``).
+    """
+    name = _INVALID.sub("_", estimator)
+    return name if name[:1].isalpha() else f"e_{name}"
+
+
+def intent_namespaces(estimators: list[str]) -> dict[str, str]:
+    """Map each estimator name to its topic namespace ``intent/<ros_name>``; reject clashes."""
+    spaces: dict[str, str] = {}
+    owner: dict[str, str] = {}
+    for estimator in estimators:
+        space = f"intent/{ros_name(estimator)}"
+        if space in owner and owner[space] != estimator:
+            raise InputError(
+                f"--estimator: {estimator!r} and {owner[space]!r} map to the same ROS topic /{space}"
+            )
+        if space in owner:
+            raise InputError(f"--estimator: {estimator!r} given twice")
+        owner[space] = estimator
+        spaces[estimator] = space
+    return spaces
+
+
+def goals_label(goal_names: list[str]) -> str:
+    """The layout label of a probabilities array: the goal names in order, comma-separated."""
+    return ",".join(goal_names)

@@ -1,0 +1,146 @@
+"""``testbed bridge --world W``: the PyBullet simulation as a ROS node, in step with sim time.
+
+One loop, one thread owns the simulation: each control tick it applies the latest valid
+``cmd_vel`` (a NaN or inf Twist is ignored with a warning, so the last valid command holds
+until the simulation's 0.25 s timeout), steps, and publishes ``/clock``, ``odom`` and ``/tf``
+every tick (50 Hz), ``scan`` whenever the lidar scans (10 Hz), and the intent topics at `rate` Hz. Time
+is the tick counter times CONTROL_DT; the wall clock only paces the loop (`speed` x real time).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from bridges.ros import IntentTopics, make_estimators, ros_node
+
+REANCHOR_S = 0.25
+
+
+@dataclass
+class SimOptions:
+    """Pacing and rates of the simulation node."""
+
+    speed: float = 1.0
+    rate: float = 10.0
+    seed: int = 0
+    master_timeout: float = 5.0
+
+
+class Inbox:
+    """What the subscriber threads hand to the simulation loop: the latest command, indications."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.command: tuple[float, float] | None = None
+        self.events: list[Any] = []
+        self.ignored = 0
+
+    def on_twist(self, msg: Any) -> None:
+        import rospy
+
+        from bridges.ros_messages import twist_command
+
+        command = twist_command(msg)
+        if command is None:
+            with self.lock:
+                self.ignored += 1
+            rospy.logwarn_throttle(1.0, "cmd_vel with NaN or inf ignored (the last valid command holds until its timeout)")
+            return
+        with self.lock:
+            self.command = command
+
+    def on_indication(self, msg: Any) -> None:
+        from bridges.ros_messages import indication
+        from testbed.features import Indication
+
+        point = indication(msg)
+        if point is not None:
+            with self.lock:
+                self.events.append(Indication(*point))
+
+    def take(self) -> tuple[tuple[float, float] | None, tuple[Any, ...]]:
+        with self.lock:
+            command, events = self.command, tuple(self.events)
+            self.command, self.events = None, []
+        return command, events
+
+
+def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptions, ros_args: Sequence[str] = ()) -> None:
+    """Run the simulation node until SIGINT/SIGTERM or a ROS shutdown."""
+    import numpy as np
+    import rospy
+    from geometry_msgs.msg import PointStamped, PoseStamped, Twist
+    from nav_msgs.msg import Odometry
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import LaserScan
+    from tf2_msgs.msg import TFMessage
+    from visualization_msgs.msg import MarkerArray
+
+    from bridges import ros_messages as m
+    from testbed import sim as simulation
+    from testbed.estimator import Context
+    from testbed.features import FeatureStage
+    from testbed.maps import maps_for
+
+    maps = maps_for(world)
+    estimators = make_estimators(estimator_names, world)
+    sim = simulation.Simulation(world, seed=options.seed)
+    try:
+        sim.reset(simulation.sample_start(world, np.random.default_rng(options.seed), maps))
+        dt_ns = int(round(simulation.CONTROL_DT * 1e9))
+        update_every = max(1, int(round(1.0 / (options.rate * simulation.CONTROL_DT))))
+        lidar = sim.lidar
+        with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=True) as stop:
+            rospy.loginfo("testbed bridge: world %s, goals %s, %.3g x real time, estimators at %.3g Hz",
+                          world.name, ", ".join(world.goals), options.speed, 1.0 / (update_every * simulation.CONTROL_DT))
+            clock_pub = rospy.Publisher("/clock", Clock, queue_size=10)
+            odom_pub = rospy.Publisher("odom", Odometry, queue_size=10)
+            tf_pub = rospy.Publisher("/tf", TFMessage, queue_size=10)
+            scan_pub = rospy.Publisher("scan", LaserScan, queue_size=2)
+            markers = rospy.Publisher("goals", MarkerArray, queue_size=1, latch=True)
+            indication_pub = rospy.Publisher("intent/indication", PointStamped, queue_size=10)
+            markers.publish(m.goal_markers(dict(world.goals), m.ODOM_FRAME))
+            context = Context(positions=dict(world.goals), world=world, maps=maps)
+            intents = IntentTopics(estimators, list(world.goals), context)
+            stage = FeatureStage(dict(world.goals), maps)
+            inbox = Inbox()
+            rospy.Subscriber("cmd_vel", Twist, inbox.on_twist, queue_size=10)
+            rospy.Subscriber("move_base_simple/goal", PoseStamped, inbox.on_indication, queue_size=10)
+            scan = sim.scan()
+            events: tuple[Any, ...] = ()
+            anchor_wall, anchor_tick = time.monotonic(), sim.tick
+            while not stop.is_set():
+                command, fresh = inbox.take()
+                if command is not None:
+                    sim.command(*command)
+                sim.step()
+                ns = sim.tick * dt_ns
+                for event in fresh:
+                    indication_pub.publish(m.indication_point(ns, event.x, event.y, m.ODOM_FRAME))
+                events += fresh
+                pose = sim.pose
+                clock_pub.publish(m.clock(ns))
+                odom_pub.publish(m.odometry(ns, pose, sim.body_twist))
+                tf_pub.publish(m.transforms(ns, pose, lidar.offset))
+                if sim.scan_due():
+                    scan = sim.scan()
+                    scan_pub.publish(m.laser_scan(
+                        ns, scan, angle_min=lidar.angle_min, angle_increment=lidar.angle_increment,
+                        range_min=lidar.range_min, range_max=lidar.range_max,
+                        scan_time=sim.scan_every * simulation.CONTROL_DT))
+                if sim.tick % update_every == 0:
+                    intents.update(stage.step(sim.time, pose, sim.velocity, scan=scan, events=events))
+                    events = ()
+                due = anchor_wall + (sim.tick - anchor_tick) * simulation.CONTROL_DT / options.speed
+                lag = due - time.monotonic()
+                if lag > 0:
+                    stop.wait(lag)
+                elif lag < -REANCHOR_S:
+                    anchor_wall, anchor_tick = time.monotonic(), sim.tick
+            rospy.loginfo("testbed bridge stopping at t=%.2f s (%d cmd_vel messages with NaN/inf ignored)",
+                          sim.time, inbox.ignored)
+    finally:
+        sim.close()

@@ -1,0 +1,111 @@
+"""`testbed bridge`: the simulation as a ROS 1 node, or (--no-sim) the estimators as a node."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import click
+
+from testbed.errors import InputError
+
+
+def _positive(option: str, value: float, upper: float | None = None) -> float:
+    if not (math.isfinite(value) and value > 0) or (upper is not None and value > upper):
+        bound = f" up to {upper:g}" if upper is not None else ""
+        raise InputError(f"{option}: expected a positive number{bound}, got {value:g}")
+    return value
+
+
+@click.command(context_settings={"help_option_names": ["-h", "--help"]})
+@click.option("--world", "world_name", default=None, help="World name or YAML path.")
+@click.option("--estimator", "estimators", multiple=True, help="Estimator to run (repeatable; default: boir).")
+@click.option("--no-sim", is_flag=True, help="No simulation: estimate from odometry or a pose published by others.")
+@click.option("--goals", "goals_file", type=click.Path(dir_okay=False), default=None,
+              help="--no-sim: goals YAML file (goals: {a: [x, y], ...}) instead of --world.")
+@click.option("--speed", type=float, default=None, help="Simulation speed relative to real time [default: 1.0].")
+@click.option("--rate", type=float, default=10.0, show_default=True, help="Estimator update rate, Hz.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Simulation seed.")
+@click.option("--odom-topic", default=None, help="--no-sim: nav_msgs/Odometry topic [default: /odom].")
+@click.option("--pose-topic", default=None, help="--no-sim: geometry_msgs/PoseWithCovarianceStamped topic instead.")
+@click.option("--goals-frame", default=None,
+              help="--no-sim: frame of the /goals markers [default: odom, or map with --pose-topic].")
+@click.option("--master-timeout", type=float, default=5.0, show_default=True, help="Seconds to wait for the ROS master.")
+@click.argument("ros_args", nargs=-1, metavar="[NAME:=VALUE]...")
+def bridge(world_name, estimators, no_sim, goals_file, speed, rate, seed, odom_topic, pose_topic, goals_frame,
+           master_timeout, ros_args) -> None:
+    """Run a ROS 1 node: the PyBullet simulation with live intent estimates, or with --no-sim
+    the estimators alone, on a real robot's odometry. Extra NAME:=VALUE arguments are ROS
+    remappings (e.g. cmd_vel:=/husky_velocity_controller/cmd_vel). See docs/ros.md.
+    """
+    from bridges.ros import RosMissing, require_ros
+
+    try:
+        require_ros()
+    except RosMissing as exc:
+        click.echo(str(exc), err=True)
+        sys.exit(2)
+    for arg in ros_args:
+        if ":=" not in arg:
+            raise InputError(f"{arg}: unexpected argument (ROS remappings look like NAME:=VALUE)")
+    _positive("--rate", rate)
+    _positive("--master-timeout", master_timeout)
+    names = list(dict.fromkeys(estimators)) or ["boir"]
+    if no_sim:
+        _run_live(world_name, goals_file, names, speed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
+                  ros_args)
+    else:
+        _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_topic, goals_frame,
+                 master_timeout, ros_args)
+
+
+def _estimator_errors(run, *args) -> None:
+    from testbed.plugins import EstimatorFailure
+
+    try:
+        run(*args)
+    except EstimatorFailure as exc:
+        raise InputError(f"--estimator: {exc}") from None
+
+
+def _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_topic, goals_frame, master_timeout,
+             ros_args) -> None:
+    for option, value in (("--goals", goals_file), ("--odom-topic", odom_topic), ("--pose-topic", pose_topic),
+                          ("--goals-frame", goals_frame)):
+        if value is not None:
+            raise InputError(f"{option}: only with --no-sim (the simulation publishes /odom itself)")
+    if world_name is None:
+        raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
+    from bridges.ros_sim import SimOptions, run_sim_bridge
+    from testbed.world import load_world
+
+    world = load_world(world_name)
+    options = SimOptions(speed=_positive("--speed", 1.0 if speed is None else speed), rate=_positive("--rate", rate, 50.0),
+                         seed=seed, master_timeout=master_timeout)
+    _estimator_errors(run_sim_bridge, world, names, options, ros_args)
+
+
+def _run_live(world_name, goals_file, names, speed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
+              ros_args) -> None:
+    if speed is not None:
+        raise InputError("--speed: only without --no-sim (there is no simulation to pace)")
+    if (world_name is None) == (goals_file is None):
+        raise InputError("--no-sim: give either --world or --goals FILE.yaml")
+    if odom_topic and pose_topic:
+        raise InputError("--odom-topic and --pose-topic: give one or the other")
+    from bridges.ros_live import LiveOptions, run_live_bridge
+
+    world = maps = None
+    if world_name is not None:
+        from testbed.maps import maps_for
+        from testbed.world import load_world
+
+        world = load_world(world_name)
+        goals, maps = dict(world.goals), maps_for(world)
+    else:
+        from bridges.goals_file import load_goals_file
+
+        goals = load_goals_file(goals_file)
+    options = LiveOptions(odom_topic=None if pose_topic else (odom_topic or "/odom"), pose_topic=pose_topic, rate=rate,
+                          goals_frame=goals_frame or ("map" if pose_topic else "odom"), master_timeout=master_timeout)
+    _estimator_errors(run_live_bridge, goals, world, maps, names, options, ros_args)

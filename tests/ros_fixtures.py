@@ -1,0 +1,168 @@
+"""Fixtures for tests against a real ROS 1 master: `rosmaster --core` on a free 127.0.0.1 port.
+
+Import the fixtures into a test module (``from ros_fixtures import ros_master, ros_node``).
+`ros_node` initialises rospy in the test process, which rospy allows once per process, so
+only one test module may use it.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import xmlrpc.client
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+
+def free_port() -> int:
+    """A TCP port nobody listens on at 127.0.0.1 right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def master_answers(uri: str) -> bool:
+    """True when the master at `uri` answers getPid."""
+    try:
+        return xmlrpc.client.ServerProxy(uri).getPid("/probe")[0] == 1
+    except OSError:
+        return False
+
+
+@dataclass
+class RosMaster:
+    """A running master: its URI and an environment that points ROS clients at it."""
+
+    uri: str
+    env: dict[str, str]
+    home: Path
+
+    def proxy(self) -> xmlrpc.client.ServerProxy:
+        return xmlrpc.client.ServerProxy(self.uri)
+
+    def published_topics(self) -> dict[str, str]:
+        """Topic name -> type of everything published now."""
+        return dict(self.proxy().getPublishedTopics("/probe", "")[2])
+
+    def node_registered(self, name: str) -> bool:
+        """True while a node of that name publishes, subscribes or serves anything."""
+        publishers, subscribers, services = self.proxy().getSystemState("/probe")[2]
+        return any(name in nodes for _, nodes in publishers + subscribers + services)
+
+    def param(self, name: str):
+        """A parameter's value, or None when it is not set."""
+        code, _, value = self.proxy().getParam("/probe", name)
+        return value if code == 1 else None
+
+
+def ros_env(uri: str, home: Path) -> dict[str, str]:
+    """os.environ pointed at `uri`, with ROS's files under `home` and everything on 127.0.0.1."""
+    return {**os.environ, "ROS_MASTER_URI": uri, "ROS_HOME": str(home), "ROS_LOG_DIR": str(home / "log"),
+            "ROS_IP": "127.0.0.1", "PYTHONUNBUFFERED": "1"}
+
+
+@pytest.fixture(scope="module")
+def ros_master(tmp_path_factory) -> RosMaster:
+    """`rosmaster --core -p PORT` for the whole module; stopped (and waited for) afterwards."""
+    home = tmp_path_factory.mktemp("ros_home")
+    port = free_port()
+    uri = f"http://127.0.0.1:{port}/"
+    env = ros_env(uri, home)
+    with open(home / "master.log", "wb") as log:
+        proc = subprocess.Popen(["rosmaster", "--core", "-p", str(port)], env=env, stdout=log,
+                                stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 20
+    while not master_answers(uri):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"rosmaster did not start: {(home / 'master.log').read_text()[-2000:]}")
+        time.sleep(0.1)
+    yield RosMaster(uri, env, home)
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+@pytest.fixture(scope="module")
+def ros_node(ros_master):
+    """rospy initialised in this process as an anonymous test node on `ros_master`."""
+    import rospy
+
+    saved = {k: os.environ.get(k) for k in ("ROS_MASTER_URI", "ROS_HOME", "ROS_LOG_DIR", "ROS_IP")}
+    os.environ.update({k: ros_master.env[k] for k in saved})
+    rospy.init_node("bridge_test", anonymous=True, disable_signals=True)
+    yield rospy
+    rospy.signal_shutdown("tests done")
+    for key, value in saved.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+class Bridge:
+    """`testbed bridge ...` as a subprocess, its output in files (no pipe can fill up)."""
+
+    def __init__(self, master: RosMaster, *args: str, env: dict[str, str] | None = None):
+        self.out = master.home / f"bridge-{free_port()}.log"
+        self.args = args
+        with open(self.out, "wb") as log:
+            self.proc = subprocess.Popen([sys.executable, "-m", "testbed", "bridge", *args], env=env or master.env,
+                                         stdout=log, stderr=subprocess.STDOUT)
+
+    def output(self) -> str:
+        return self.out.read_text(errors="replace")
+
+    def stop(self, timeout: float = 15.0) -> int:
+        """SIGINT, then the exit code (the process is killed if it does not stop in time)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            raise AssertionError(f"bridge ignored SIGINT for {timeout} s:\n{self.output()[-3000:]}") from None
+
+
+def wait_until(predicate, timeout: float, what: str, poll: float = 0.05):
+    """Poll `predicate` until it returns something truthy; fail naming `what` after `timeout`."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(poll)
+
+
+def children_of(pid: int) -> list[int]:
+    """Process ids whose parent is `pid` (from /proc)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    """True while process `pid` exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False

@@ -1,0 +1,367 @@
+"""`testbed bridge` against a real ROS 1 master (rosmaster --core on a free port), never a mock."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from ros_fixtures import Bridge, free_port, ros_env, ros_master, ros_node, wait_until  # noqa: F401
+
+from bridges.goals_file import parse_goals
+from bridges.ros_names import intent_namespaces, ros_name
+from testbed.errors import InputError
+
+WORLD = "scenario1"
+GOALS = ["a", "b", "c"]  # scenario1's goals, in order
+STARTUP_S = 60.0
+
+
+class Recorder:
+    """Every message on one topic, as received by the test node."""
+
+    def __init__(self, rospy, topic: str, msg_type):
+        self.messages: list = []
+        self.lock = threading.Lock()
+        self.sub = rospy.Subscriber(topic, msg_type, self._keep, queue_size=100)
+
+    def _keep(self, msg) -> None:
+        with self.lock:
+            self.messages.append(msg)
+
+    def since(self, n: int) -> list:
+        with self.lock:
+            return self.messages[n:]
+
+    def count(self) -> int:
+        with self.lock:
+            return len(self.messages)
+
+    def last(self):
+        with self.lock:
+            return self.messages[-1] if self.messages else None
+
+
+def connected(*endpoints) -> bool:
+    """True once every rospy publisher/subscriber has a connection to the bridge."""
+    return all(e.get_num_connections() > 0 for e in endpoints)
+
+
+def run_cli(*args: str, env: dict[str, str] | None = None, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "testbed", *args], env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+# --- without ROS, and without a master -------------------------------------------------------
+
+
+def test_names_map_to_valid_ros_topics():
+    assert ros_name("min-angle") == "min_angle"
+    assert ros_name("2x.y") == "e_2x_y"
+    assert intent_namespaces(["boir", "min-angle"]) == {"boir": "intent/boir", "min-angle": "intent/min_angle"}
+    with pytest.raises(InputError, match="same ROS topic"):
+        intent_namespaces(["min-angle", "min_angle"])
+
+
+@pytest.mark.parametrize("document, problem", [
+    ([1, 2], "document: expected a mapping"),
+    ({"goals": {"a": [0, 0]}}, "goals: expected at least 2 goals, got 1"),
+    ({"goals": {"a": [0, 0], "b": [1]}}, "goals.b: expected [x, y]"),
+    ({"goals": {"a": [0, 0], "b": [1, float("nan")]}}, "goals.b: expected [x, y]"),
+    ({"goals": {"a": [0, 0], "b,c": [1, 1]}}, "goals.b,c: goal names must be"),
+    ({"goals": {"a": [0, 0], "b": [1, 1]}, "frame": "map"}, "frame: unknown field"),
+])
+def test_goals_file_errors_name_the_field(document, problem):
+    with pytest.raises(InputError) as info:
+        parse_goals(document, "g.yaml")
+    assert str(info.value).startswith(f"g.yaml: {problem}")
+
+
+def test_bad_goals_file_is_one_line_exit_2(tmp_path):
+    path = tmp_path / "goals.yaml"
+    path.write_text("goals:\n  a: [0, 0]\n  b: [1, oops]\n")
+    done = run_cli("bridge", "--no-sim", "--goals", str(path))
+    assert done.returncode == 2
+    assert done.stderr.strip() == f"testbed: error: {path}: goals.b: expected [x, y] finite numbers, got [1, 'oops']"
+
+
+def test_without_rospy_bridge_says_how_to_install_and_every_other_command_works(tmp_path):
+    shim = tmp_path / "shim"
+    for module in ("rospy", "rosgraph"):
+        (shim / module).mkdir(parents=True)
+        (shim / module / "__init__.py").write_text(f"raise ImportError('no module named {module} (test shim)')\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(shim), os.environ.get("PYTHONPATH", "")])}
+    done = run_cli("bridge", "--world", WORLD, env=env)
+    assert done.returncode == 2, done.stderr
+    assert "cannot import rospy" in done.stderr
+    assert "apt-get install ros-core python3-rospy python3-std-msgs" in done.stderr
+    assert "--system-site-packages" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert run_cli("--help", env=env).returncode == 0
+    listed = run_cli("worlds", env=env)
+    assert listed.returncode == 0 and WORLD in listed.stdout
+    assert "rospy" not in run_cli("bridge", "--help", env=env).stderr
+
+
+def test_unreachable_master_is_a_clear_error_after_the_timeout(tmp_path):
+    uri = f"http://127.0.0.1:{free_port()}/"
+    started = time.monotonic()
+    done = run_cli("bridge", "--no-sim", "--world", WORLD, "--master-timeout", "1", env=ros_env(uri, tmp_path))
+    elapsed = time.monotonic() - started
+    assert done.returncode == 2
+    assert f"ROS master {uri} unreachable after 1 s" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
+    assert elapsed < 30
+
+
+# --- --no-sim: odometry (or a pose) in, intent out --------------------------------------------
+
+
+def odometry(rospy, t: float, x: float, y: float, yaw: float, v: float):
+    from nav_msgs.msg import Odometry
+
+    msg = Odometry()
+    msg.header.stamp = rospy.Time.from_sec(t)
+    msg.header.frame_id = "odom"
+    msg.child_frame_id = "base_link"
+    msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+    msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+    msg.twist.twist.linear.x = v
+    return msg
+
+
+def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Float64MultiArray, String
+
+    rospy = ros_node
+    probs = Recorder(rospy, "/intent/boir/probabilities", Float64MultiArray)
+    best = Recorder(rospy, "/intent/boir/most_probable", String)
+    pub = rospy.Publisher("/robot/odom", Odometry, queue_size=100)
+    bridge = Bridge(ros_master, "--no-sim", "--world", WORLD, "--odom-topic", "/robot/odom")
+    try:
+        wait_until(lambda: connected(pub, probs.sub, best.sub) or bridge.proc.poll() is not None, STARTUP_S,
+                   "the bridge")
+        assert bridge.proc.poll() is None, bridge.output()
+        # Drive straight at goal c of scenario1 (33.76, 12.60) from (28.7, 5.3), 20 Hz of message time.
+        x0, y0, gx, gy = 28.7, 5.3, 33.76, 12.60
+        yaw = math.atan2(gy - y0, gx - x0)
+        for k in range(60):
+            s = 0.05 * k * 0.8
+            pub.publish(odometry(rospy, 100.0 + 0.05 * k, x0 + s * math.cos(yaw), y0 + s * math.sin(yaw), yaw, 0.8))
+            time.sleep(0.01)
+        wait_until(lambda: probs.count() >= 10 and best.count() >= 10, 10, "intent messages")
+        assert ros_master.node_registered("/testbed_bridge")
+        last = probs.last()
+        assert last.layout.dim[0].label == ",".join(GOALS)
+        assert len(last.data) == 3 and abs(sum(last.data) - 1) < 1e-9
+        assert best.last().data == "c"
+        assert "path lengths from its map" in bridge.output()
+    finally:
+        assert bridge.stop() == 0, bridge.output()
+    assert not ros_master.node_registered("/testbed_bridge")
+
+
+def test_no_sim_pose_topic_with_a_goals_file(ros_master, ros_node, tmp_path):
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+    from std_msgs.msg import Float64MultiArray
+
+    rospy = ros_node
+    goals = tmp_path / "goals.yaml"
+    goals.write_text("goals:\n  left: [0.0, 5.0]\n  right: [0.0, -5.0]\n")
+    probs = Recorder(rospy, "/intent/min_angle/probabilities", Float64MultiArray)
+    pub = rospy.Publisher("/amcl_pose", PoseWithCovarianceStamped, queue_size=100)
+    bridge = Bridge(ros_master, "--no-sim", "--goals", str(goals), "--pose-topic", "/amcl_pose", "--estimator",
+                    "min-angle")
+    try:
+        wait_until(lambda: connected(pub, probs.sub) or bridge.proc.poll() is not None, STARTUP_S, "the bridge")
+        assert bridge.proc.poll() is None, bridge.output()
+        for k in range(30):
+            msg = PoseWithCovarianceStamped()
+            msg.header.stamp = rospy.Time.from_sec(5.0 + 0.1 * k)
+            msg.header.frame_id = "map"
+            msg.pose.pose.position.y = -0.1 * k  # heading -y, towards "right"
+            msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = -math.sqrt(0.5), math.sqrt(0.5)
+            pub.publish(msg)
+            time.sleep(0.01)
+        wait_until(lambda: probs.count() >= 20, 10, "min-angle probabilities")
+        last = probs.last()
+        assert last.layout.dim[0].label == "left,right"
+        assert last.data[1] > last.data[0] and abs(sum(last.data) - 1) < 1e-9
+        assert "straight-line path lengths" in bridge.output()
+    finally:
+        assert bridge.stop() == 0, bridge.output()
+
+
+# --- the simulation as a ROS node --------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sim_bridge(ros_master, ros_node):
+    """One simulation bridge for the module's sim tests; the SIGINT test stops it last."""
+    bridge = Bridge(ros_master, "--world", WORLD, "--estimator", "boir", "--estimator", "min-angle")
+    from nav_msgs.msg import Odometry
+
+    odom = Recorder(ros_node, "/odom", Odometry)
+    wait_until(lambda: odom.count() > 0 or bridge.proc.poll() is not None, STARTUP_S, "the first /odom")
+    assert bridge.proc.poll() is None, bridge.output()
+    odom.sub.unregister()
+    yield bridge
+    if bridge.proc.poll() is None:
+        bridge.stop()
+
+
+def body_speed(msg) -> float:
+    return msg.twist.twist.linear.x
+
+
+def stamp(msg) -> float:
+    return msg.header.stamp.to_sec()
+
+
+def drive(rospy, pub, v: float, omega: float, seconds: float, hz: float = 20.0) -> None:
+    from geometry_msgs.msg import Twist
+
+    msg = Twist()
+    msg.linear.x, msg.angular.z = v, omega
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pub.publish(msg)
+        time.sleep(1.0 / hz)
+
+
+def test_sim_publishes_the_topics_and_sets_use_sim_time(ros_master, sim_bridge):
+    topics = ros_master.published_topics()
+    expected = {
+        "/clock": "rosgraph_msgs/Clock", "/odom": "nav_msgs/Odometry", "/scan": "sensor_msgs/LaserScan",
+        "/tf": "tf2_msgs/TFMessage", "/goals": "visualization_msgs/MarkerArray",
+        "/intent/boir/probabilities": "std_msgs/Float64MultiArray", "/intent/boir/most_probable": "std_msgs/String",
+        "/intent/min_angle/probabilities": "std_msgs/Float64MultiArray",
+        "/intent/min_angle/most_probable": "std_msgs/String", "/intent/indication": "geometry_msgs/PointStamped",
+    }
+    assert {k: topics.get(k) for k in expected} == expected
+    assert ros_master.param("/use_sim_time") is True
+
+
+def test_sim_clock_scan_tf_and_goals(ros_node, sim_bridge):
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import LaserScan
+    from tf2_msgs.msg import TFMessage
+    from visualization_msgs.msg import MarkerArray
+
+    rospy = ros_node
+    first = rospy.wait_for_message("/clock", Clock, timeout=10).clock.to_sec()
+    time.sleep(0.5)
+    later = rospy.wait_for_message("/clock", Clock, timeout=10).clock.to_sec()
+    assert later > first + 0.2
+    assert round(later / 0.02, 6) == round(later / 0.02)  # a whole number of control ticks
+    scan = rospy.wait_for_message("/scan", LaserScan, timeout=10)
+    assert len(scan.ranges) == 720 and scan.header.frame_id == "base_laser"
+    assert all(r > 0 for r in scan.ranges)
+    assert math.isclose(scan.angle_min + 719 * scan.angle_increment, scan.angle_max, abs_tol=1e-6)
+    tf = rospy.wait_for_message("/tf", TFMessage, timeout=10)
+    assert [(t.header.frame_id, t.child_frame_id) for t in tf.transforms] == [("odom", "base_link"), ("base_link", "base_laser")]
+    markers = rospy.wait_for_message("/goals", MarkerArray, timeout=10)  # latched
+    assert [mk.text for mk in markers.markers if mk.text] == GOALS
+
+
+def test_sim_cmd_vel_moves_odom_as_commanded_until_the_timeout(ros_node, sim_bridge):
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+
+    rospy = ros_node
+    odom = Recorder(rospy, "/odom", Odometry)
+    pub = rospy.Publisher("/cmd_vel", Twist, queue_size=10)
+    wait_until(lambda: pub.get_num_connections() > 0 and odom.count() > 0, 10, "the bridge's /cmd_vel subscription")
+    start = odom.last()
+    drive(rospy, pub, 0.5, 0.0, 2.0)
+    moving = odom.last()
+    x0, y0 = start.pose.pose.position.x, start.pose.pose.position.y
+    yaw = 2 * math.atan2(start.pose.pose.orientation.z, start.pose.pose.orientation.w)
+    dx, dy = moving.pose.pose.position.x - x0, moving.pose.pose.position.y - y0
+    ahead = dx * math.cos(yaw) + dy * math.sin(yaw)
+    assert 0.5 < ahead < 1.1 and abs(-dx * math.sin(yaw) + dy * math.cos(yaw)) < 0.15
+    assert body_speed(moving) == pytest.approx(0.5, abs=0.1)
+    stamps = [stamp(m) for m in odom.since(0)]
+    assert all(round((b - a) / 0.02) == 1 for a, b in zip(stamps, stamps[1:]))  # every tick, 50 Hz
+    drive(rospy, pub, 0.0, 0.6, 1.5)
+    turned = odom.last()
+    yaw1 = 2 * math.atan2(turned.pose.pose.orientation.z, turned.pose.pose.orientation.w)
+    assert 0.4 < (yaw1 - yaw) % (2 * math.pi) < 1.2
+    n = odom.count()
+    time.sleep(1.0)  # no command: the 0.25 s timeout stops the robot
+    assert abs(body_speed(odom.last())) < 0.05 and abs(odom.last().twist.twist.angular.z) < 0.05
+    assert len(odom.since(n)) > 30
+    odom.sub.unregister()
+    pub.unregister()
+
+
+def test_sim_nan_twist_is_ignored_and_the_last_command_holds_until_the_timeout(ros_node, sim_bridge):
+    from geometry_msgs.msg import Twist
+    from nav_msgs.msg import Odometry
+
+    rospy = ros_node
+    odom = Recorder(rospy, "/odom", Odometry)
+    pub = rospy.Publisher("/cmd_vel", Twist, queue_size=10)
+    wait_until(lambda: pub.get_num_connections() > 0 and odom.count() > 0, 10, "the bridge's /cmd_vel subscription")
+    drive(rospy, pub, 0.5, 0.0, 1.5)
+    switched = stamp(odom.last())
+    drive(rospy, pub, float("nan"), 0.0, 0.5)
+    drive(rospy, pub, 0.0, float("inf"), 0.5)
+    after = [m for m in odom.since(0) if stamp(m) > switched]
+    early = [body_speed(m) for m in after if stamp(m) <= switched + 0.1]
+    late = [m for m in after if stamp(m) >= switched + 0.8]
+    assert early and min(early) > 0.3  # the last valid command still holds
+    assert late and all(abs(body_speed(m)) < 0.05 and math.isfinite(m.pose.pose.position.x) for m in late)
+    wait_until(lambda: "cmd_vel with NaN or inf ignored" in sim_bridge.output(), 5, "the warning")
+    odom.sub.unregister()
+    pub.unregister()
+
+
+def test_sim_intent_topics_and_the_goal_tool_indication(ros_node, sim_bridge):
+    from geometry_msgs.msg import PoseStamped
+    from std_msgs.msg import Float64MultiArray, String
+
+    rospy = ros_node
+    for name in ("boir", "min_angle"):
+        msg = rospy.wait_for_message(f"/intent/{name}/probabilities", Float64MultiArray, timeout=10)
+        assert msg.layout.dim[0].label == ",".join(GOALS) and msg.layout.dim[0].size == 3
+        assert len(msg.data) == 3 and abs(sum(msg.data) - 1) < 1e-9 and min(msg.data) >= 0
+        assert rospy.wait_for_message(f"/intent/{name}/most_probable", String, timeout=10).data in GOALS
+    from geometry_msgs.msg import PointStamped
+
+    probs = Recorder(rospy, "/intent/boir/probabilities", Float64MultiArray)
+    echoed = Recorder(rospy, "/intent/indication", PointStamped)
+    pub = rospy.Publisher("/move_base_simple/goal", PoseStamped, queue_size=1)
+    wait_until(lambda: pub.get_num_connections() > 0 and echoed.sub.get_num_connections() > 0, 10,
+               "the goal-tool and /intent/indication connections")
+    goal = PoseStamped()
+    goal.header.frame_id = "odom"
+    goal.pose.position.x, goal.pose.position.y = 33.76, 12.60  # goal c
+    goal.pose.orientation.w = 1.0
+    n = probs.count()
+    pub.publish(goal)
+    wait_until(lambda: any(m.data[2] >= 0.9 for m in probs.since(n)), 5, "AIRM to favour goal c")
+    wait_until(lambda: echoed.count() == 1, 5, "the indication on /intent/indication")
+    point = echoed.last()
+    assert (point.point.x, point.point.y, point.header.frame_id) == (33.76, 12.60, "odom")
+    assert round(point.header.stamp.to_sec() / 0.02, 6) == round(point.header.stamp.to_sec() / 0.02)
+    probs.sub.unregister()
+    echoed.sub.unregister()
+    pub.unregister()
+
+
+def test_sim_sigint_shuts_down_cleanly(ros_master, sim_bridge):
+    from ros_fixtures import alive, children_of
+
+    children = children_of(sim_bridge.proc.pid)
+    assert ros_master.node_registered("/testbed_bridge")
+    assert sim_bridge.stop() == 0, sim_bridge.output()[-3000:]
+    assert not any(alive(pid) for pid in children)
+    assert not ros_master.node_registered("/testbed_bridge")
+    assert ros_master.param("/use_sim_time") is None  # restored: it was not set before
+    assert "Traceback" not in sim_bridge.output()
