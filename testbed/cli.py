@@ -10,6 +10,8 @@ from testbed import __version__
 from testbed.commands.bridge import bridge
 from testbed.commands.compare import compare
 from testbed.commands.estimators import estimators
+from testbed.commands.record import record
+from testbed.commands.replay import replay
 from testbed.commands.run import run
 from testbed.commands.score import score
 from testbed.commands.show import show
@@ -32,6 +34,8 @@ cli.add_command(estimators)
 cli.add_command(score)
 cli.add_command(show)
 cli.add_command(train)
+cli.add_command(record)
+cli.add_command(replay)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,0 +1,395 @@
+"""Trials as ROS 1 bags (rosbags, ROS1_NOETIC typestore; see docs/bags.md).
+
+`write_trial_bag` writes one trial atomically; `read_trial_bag` reads it back bit-identically;
+`read_any_bag` also reads bags recorded elsewhere (stock `rosbag record` on a real robot):
+odometry from a chosen topic, the true goal from `/intent/true_goal` when present, the goals
+from the world it is given. Every problem with a file is an InputError naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from testbed.errors import InputError
+from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry
+
+CMD_VEL = "/cmd_vel"
+ODOM = "/odom"
+SCAN = "/scan"
+TF = "/tf"
+TRUE_GOAL = "/intent/true_goal"
+INDICATION = "/intent/indication"
+TRIAL = "/testbed/trial"
+
+TYPES = {
+    CMD_VEL: "geometry_msgs/msg/Twist",
+    ODOM: "nav_msgs/msg/Odometry",
+    SCAN: "sensor_msgs/msg/LaserScan",
+    TF: "tf2_msgs/msg/TFMessage",
+    TRUE_GOAL: "std_msgs/msg/String",
+    INDICATION: "geometry_msgs/msg/PointStamped",
+    TRIAL: "std_msgs/msg/String",
+}
+ODOM_FRAME = "odom"
+BASE_FRAME = "base_link"
+LASER_FRAME = "base_laser"
+TRUE_GOAL_PERIOD = 1.0  # s: /intent/true_goal is repeated at 1 Hz besides every change
+FORMAT = 1  # version of the /testbed/trial JSON layout
+
+TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
+
+
+def typestore():
+    """The ROS 1 Noetic typestore with tf2_msgs/TFMessage registered."""
+    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+    store = get_typestore(Stores.ROS1_NOETIC)
+    if "tf2_msgs/msg/TFMessage" not in store.fielddefs:
+        store.register(get_types_from_msg(TF_MESSAGE_DEFINITION, "tf2_msgs/msg/TFMessage"))
+    return store
+
+
+def ns(t: float) -> int:
+    """Seconds -> integer nanoseconds."""
+    return int(round(t * 1e9))
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def trial_metadata(trial: Trial) -> dict[str, Any]:
+    """The latched /testbed/trial JSON: what the trial is and what a replay needs."""
+    return {
+        "format": FORMAT,
+        "world": trial.world,
+        "world_digest": trial.world_digest,
+        "goals": {k: [float(v[0]), float(v[1])] for k, v in trial.goals.items()},
+        "operator": trial.operator,
+        "seed": int(trial.seed),
+        "trial_index": int(trial.trial_index),
+        "version": trial.version,
+        "control_dt": float(trial.control_dt),
+        "start_pose": None if trial.start_pose is None else [float(v) for v in trial.start_pose],
+        "goal_sequence": list(trial.goal_sequence),
+        **trial.meta,
+    }
+
+
+def write_trial_bag(trial: Trial, path: str | Path, scan: bool = True) -> Path:
+    """Write `trial` as a ROS 1 bag at `path`, atomically: the bag is written under a hidden
+    temporary name in the same folder and renamed when complete, so an interruption never
+    leaves a partial bag under the final name. Returns the path."""
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{path.parent}: cannot create the output folder ({exc.strerror})") from None
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    tmp.unlink(missing_ok=True)
+    try:
+        _write(trial, tmp, scan)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _write(trial: Trial, path: Path, scan: bool) -> None:
+    from rosbags.rosbag1 import Writer
+
+    store = typestore()
+    T = store.types
+    Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+    String = T["std_msgs/msg/String"]
+    Vector3, Quaternion = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+    Point, Pose, Twist = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Twist"]
+    PoseCov, TwistCov = T["geometry_msgs/msg/PoseWithCovariance"], T["geometry_msgs/msg/TwistWithCovariance"]
+    Odometry, Transform = T["nav_msgs/msg/Odometry"], T["geometry_msgs/msg/Transform"]
+    TransformStamped, TFMessage = T["geometry_msgs/msg/TransformStamped"], T["tf2_msgs/msg/TFMessage"]
+
+    def stamp(t_ns: int):
+        return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+
+    dt_ns = ns(trial.control_dt)
+    ticks = np.round(np.asarray(trial.t) / trial.control_dt).astype(np.int64)
+    quat, twist = trial.odometry()
+    zeros36 = np.zeros(36)
+    with Writer(path) as bag:
+        conns = {}
+
+        def conn(topic: str, latching: int | None = None):
+            if topic not in conns:
+                conns[topic] = bag.add_connection(topic, TYPES[topic], typestore=store, latching=latching,
+                                                  callerid="/testbed")
+            return conns[topic]
+
+        def put(topic: str, t_ns: int, msg) -> None:
+            bag.write(conn(topic), t_ns, store.serialize_ros1(msg, TYPES[topic]))
+
+        t0 = int(ticks[0]) * dt_ns if len(ticks) else 0
+        meta = json.dumps(trial_metadata(trial), sort_keys=True)
+        bag.write(conn(TRIAL, latching=1), t0, store.serialize_ros1(String(data=meta), TYPES[TRIAL]))
+        for k, t_cmd in enumerate(trial.cmd_t):
+            v, w = trial.cmd[k]
+            put(CMD_VEL, ns(t_cmd), Twist(linear=Vector3(x=float(v), y=0.0, z=0.0),
+                                          angular=Vector3(x=0.0, y=0.0, z=float(w))))
+        last_goal, last_sent = None, -np.inf
+        period = int(round(TRUE_GOAL_PERIOD / trial.control_dt))
+        names = list(trial.goals)
+        for i, tick in enumerate(ticks):
+            t_ns = int(tick) * dt_ns
+            h = Header(seq=i, stamp=stamp(t_ns), frame_id=ODOM_FRAME)
+            q = Quaternion(x=float(quat[i, 0]), y=float(quat[i, 1]), z=float(quat[i, 2]), w=float(quat[i, 3]))
+            x, y = float(trial.pose[i, 0]), float(trial.pose[i, 1])
+            put(ODOM, t_ns, Odometry(
+                header=h, child_frame_id=BASE_FRAME,
+                pose=PoseCov(pose=Pose(position=Point(x=x, y=y, z=0.0), orientation=q), covariance=zeros36),
+                twist=TwistCov(twist=Twist(linear=Vector3(x=float(twist[i, 0]), y=float(twist[i, 1]), z=0.0),
+                                           angular=Vector3(x=0.0, y=0.0, z=float(twist[i, 2]))),
+                               covariance=zeros36),
+            ))
+            put(TF, t_ns, TFMessage(transforms=[TransformStamped(
+                header=h, child_frame_id=BASE_FRAME,
+                transform=Transform(translation=Vector3(x=x, y=y, z=0.0), rotation=q))]))
+            goal = int(trial.true_goal[i])
+            if goal >= 0 and (goal != last_goal or tick - last_sent >= period):
+                put(TRUE_GOAL, t_ns, String(data=names[goal]))
+                last_goal, last_sent = goal, tick
+        if scan and trial.scans is not None:
+            _write_scans(trial, put, Header, stamp, T["sensor_msgs/msg/LaserScan"])
+        for k, (t_ev, ex, ey) in enumerate(trial.events):
+            t_ns = ns(t_ev)
+            put(INDICATION, t_ns, T["geometry_msgs/msg/PointStamped"](
+                header=Header(seq=k, stamp=stamp(t_ns), frame_id=ODOM_FRAME),
+                point=Point(x=float(ex), y=float(ey), z=0.0)))
+
+
+def _write_scans(trial: Trial, put, Header, stamp, LaserScan) -> None:
+    lidar = trial.meta.get("lidar") or {}
+    for k, t_scan in enumerate(trial.scan_t):
+        t_ns = ns(t_scan)
+        put(SCAN, t_ns, LaserScan(
+            header=Header(seq=k, stamp=stamp(t_ns), frame_id=LASER_FRAME),
+            angle_min=float(lidar["angle_min"]), angle_max=float(lidar["angle_max"]),
+            angle_increment=float(lidar["angle_increment"]), time_increment=0.0,
+            scan_time=float(lidar["scan_time"]), range_min=float(lidar["range_min"]),
+            range_max=float(lidar["range_max"]),
+            ranges=np.asarray(trial.scans[k], dtype=np.float32), intensities=np.zeros(0, dtype=np.float32),
+        ))
+
+
+# --------------------------------------------------------------------------- reading
+
+
+class _Bag:
+    """An open rosbags Reader whose errors name the file and become InputError."""
+
+    def __init__(self, path: str | Path):
+        from rosbags.rosbag1 import Reader, ReaderError
+
+        self.path = Path(path)
+        self._error = ReaderError
+        if not self.path.is_file():
+            raise InputError(f"{self.path}: no such bag file")
+        self.reader = Reader(self.path)
+        try:
+            self.reader.open()
+        except ReaderError as exc:
+            raise InputError(f"{self.path}: not a readable ROS 1 bag ({_reason(exc)})") from None
+        except OSError as exc:
+            raise InputError(f"{self.path}: cannot read ({exc.strerror})") from None
+        self.store = typestore()
+        self.topics = {c.topic: c for c in self.reader.connections}
+
+    def __enter__(self) -> "_Bag":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.reader.close()
+
+    def has(self, topic: str) -> bool:
+        return topic in self.topics
+
+    def messages(self, topic: str, expected: str | None = None) -> Iterator[tuple[int, Any]]:
+        """(bag time ns, message) for every message on `topic`."""
+        conns = [c for c in self.reader.connections if c.topic == topic]
+        for c in conns:
+            if expected is not None and c.msgtype != expected:
+                raise InputError(f"{self.path}: {topic}: expected {_ros1(expected)}, found {_ros1(c.msgtype)}")
+        try:
+            for c, t_ns, raw in self.reader.messages(connections=conns):
+                yield t_ns, self.store.deserialize_ros1(raw, c.msgtype)
+        except self._error as exc:
+            raise InputError(f"{self.path}: damaged bag ({_reason(exc)})") from None
+        except Exception as exc:  # a message that does not decode as its declared type
+            raise InputError(f"{self.path}: {topic}: cannot decode a message ({exc.__class__.__name__})") from None
+
+
+def _reason(exc: Exception) -> str:
+    return str(exc).rstrip(".") or exc.__class__.__name__
+
+
+def _ros1(msgtype: str) -> str:
+    return msgtype.replace("/msg/", "/")
+
+
+def _stamp_ns(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Header stamps (ns), bag times (ns), positions, quaternions and body twists of the
+    odometry topic, in header stamp order."""
+    if not bag.has(topic):
+        raise InputError(f"{bag.path}: no odometry: topic {topic} is not in the bag "
+                         f"(topics: {', '.join(sorted(bag.topics)) or 'none'})")
+    stamps, received, xy, quat, twist = [], [], [], [], []
+    for t_ns, m in bag.messages(topic, TYPES[ODOM]):
+        stamps.append(_stamp_ns(m.header))
+        received.append(t_ns)
+        p, o, tw = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
+        xy.append((p.x, p.y))
+        quat.append((o.x, o.y, o.z, o.w))
+        twist.append((tw.linear.x, tw.linear.y, tw.angular.z))
+    if not stamps:
+        raise InputError(f"{bag.path}: {topic}: no odometry messages")
+    order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
+    return tuple(np.asarray(a)[order] for a in (np.array(stamps, dtype=np.int64), np.array(received, dtype=np.int64),
+                                                np.array(xy), np.array(quat), np.array(twist)))  # type: ignore[return-value]
+
+
+def _goal_changes(bag: _Bag, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Times (ns) and goal indices of the /intent/true_goal messages."""
+    times, goals = [], []
+    for t_ns, m in bag.messages(TRUE_GOAL, TYPES[TRUE_GOAL]):
+        if m.data not in names:
+            raise InputError(f"{bag.path}: {TRUE_GOAL}: unknown goal {m.data!r} (goals are {', '.join(names)})")
+        times.append(t_ns)
+        goals.append(names.index(m.data))
+    return np.array(times, dtype=np.int64), np.array(goals, dtype=np.int64)
+
+
+def _labels(at_ns: np.ndarray, times: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """The latest goal announced at or before each time; UNKNOWN_GOAL before the first."""
+    k = np.searchsorted(times, at_ns, side="right") - 1
+    return np.where(k >= 0, goals[np.maximum(k, 0)], UNKNOWN_GOAL).astype(np.int64)
+
+
+def _commands(bag: _Bag) -> tuple[np.ndarray, np.ndarray]:
+    t, cmd = [], []
+    for t_ns, m in bag.messages(CMD_VEL, TYPES[CMD_VEL]):
+        t.append(t_ns)
+        cmd.append((m.linear.x, m.angular.z))
+    return np.array(t, dtype=np.int64), np.array(cmd, dtype=float).reshape(-1, 2)
+
+
+def _scans(bag: _Bag) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+    if not bag.has(SCAN):
+        return None, None
+    t, ranges = [], []
+    for _, m in bag.messages(SCAN, TYPES[SCAN]):
+        t.append(_stamp_ns(m.header))
+        ranges.append(np.asarray(m.ranges, dtype=np.float32))
+    if len({r.shape for r in ranges}) > 1:
+        raise InputError(f"{bag.path}: {SCAN}: scans of different lengths")
+    return np.array(t, dtype=np.int64), (np.stack(ranges) if ranges else np.zeros((0, 0), np.float32))
+
+
+def _events(bag: _Bag) -> tuple[tuple[float, float, float], ...]:
+    if not bag.has(INDICATION):
+        return ()
+    return tuple((_stamp_ns(m.header) / 1e9, float(m.point.x), float(m.point.y))
+                 for _, m in bag.messages(INDICATION, TYPES[INDICATION]))
+
+
+def _metadata(bag: _Bag) -> dict[str, Any]:
+    if not bag.has(TRIAL):
+        raise InputError(f"{bag.path}: no {TRIAL} metadata: not a bag recorded by testbed "
+                         f"(score it with 'testbed run --bag {bag.path} --world W')")
+    for _, m in bag.messages(TRIAL, TYPES[TRIAL]):
+        try:
+            meta = json.loads(m.data)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{bag.path}: {TRIAL}: invalid JSON ({exc.msg})") from None
+        missing = [k for k in ("world", "world_digest", "goals", "operator", "seed", "control_dt") if k not in meta]
+        if not isinstance(meta, dict) or missing:
+            raise InputError(f"{bag.path}: {TRIAL}: missing field(s) {', '.join(missing) or 'all'}")
+        return meta
+    raise InputError(f"{bag.path}: {TRIAL}: no message")
+
+
+def read_trial_bag(path: str | Path) -> Trial:
+    """Read a bag written by `write_trial_bag` back into the identical Trial."""
+    with _Bag(path) as bag:
+        meta = _metadata(bag)
+        if not bag.has(CMD_VEL):
+            raise InputError(f"{bag.path}: no {CMD_VEL} commands: cannot re-drive this trial")
+        names = list(meta["goals"])
+        dt = float(meta["control_dt"])
+        dt_ns = ns(dt)
+        stamps, _, xy, quat, twist = _odometry(bag, ODOM)
+        if np.any(stamps % dt_ns):
+            raise InputError(f"{bag.path}: {ODOM}: stamps are not on the {dt} s control tick")
+        pose, velocity = states_from_odometry(xy, quat, twist)
+        times, goals = _goal_changes(bag, names) if bag.has(TRUE_GOAL) else (np.zeros(0, np.int64),) * 2
+        cmd_ns, cmd = _commands(bag)
+        scan_ns, scans = _scans(bag)
+        known = {"format", "world", "world_digest", "goals", "operator", "seed", "trial_index", "version",
+                 "control_dt", "start_pose", "goal_sequence"}
+        return Trial(
+            world=meta["world"], world_digest=meta["world_digest"],
+            goals={k: (float(v[0]), float(v[1])) for k, v in meta["goals"].items()},
+            operator=meta["operator"], seed=int(meta["seed"]), control_dt=dt,
+            t=(stamps // dt_ns) * dt, pose=pose, velocity=velocity,
+            true_goal=_labels(stamps, times, goals),
+            cmd_t=(cmd_ns // dt_ns) * dt if not np.any(cmd_ns % dt_ns) else cmd_ns / 1e9, cmd=cmd,
+            version=meta.get("version", ""), trial_index=int(meta.get("trial_index", 0)),
+            start_pose=None if meta.get("start_pose") is None else tuple(meta["start_pose"]),
+            goal_sequence=tuple(meta.get("goal_sequence", ())),
+            scan_t=None if scan_ns is None else (scan_ns // dt_ns) * dt,
+            scans=scans, events=_events(bag), orientation=quat, twist=twist,
+            meta={k: v for k, v in meta.items() if k not in known},
+        )
+
+
+def read_any_bag(path: str | Path, *, world, odom_topic: str = ODOM) -> Trial:
+    """Read a bag for scoring in `world`: a testbed bag (its goals must be the world's), or a
+    bag recorded elsewhere: odometry (nav_msgs/Odometry) from `odom_topic`, the true goal
+    from /intent/true_goal when present (else UNKNOWN_GOAL), scans from /scan when present."""
+    with _Bag(path) as bag:
+        if bag.has(TRIAL) and odom_topic == ODOM:
+            own = True
+        else:
+            own = False
+            stamps, received, xy, quat, twist = _odometry(bag, odom_topic)
+            names = list(world.goals)
+            times, goals = _goal_changes(bag, names) if bag.has(TRUE_GOAL) else (np.zeros(0, np.int64),) * 2
+            cmd_ns, cmd = _commands(bag) if bag.has(CMD_VEL) else (np.zeros(0, np.int64), np.zeros((0, 2)))
+            scan_ns, scans = _scans(bag)
+            events = _events(bag)
+    if own:
+        trial = read_trial_bag(path)
+        if {k: tuple(v) for k, v in trial.goals.items()} != {k: tuple(v) for k, v in world.goals.items()}:
+            raise InputError(f"{path}: recorded in world {trial.world!r} with goals {trial.goals}, "
+                             f"which are not the goals of world {world.name!r}")
+        return trial
+    # header stamps give the times of odometry and scans; bag (receive) times place the
+    # commands and the true goal, each relative to the first odometry message
+    t0, r0 = int(stamps[0]), int(received[0])
+    pose, velocity = states_from_odometry(xy, quat, twist)
+    return Trial(
+        world=world.name, world_digest=world.digest, goals=dict(world.goals), operator="",
+        seed=0, control_dt=float(np.median(np.diff(stamps))) / 1e9 if len(stamps) > 1 else 0.0,
+        t=(stamps - t0) / 1e9, pose=pose, velocity=velocity, true_goal=_labels(received, times, goals),
+        cmd_t=(cmd_ns - r0) / 1e9, cmd=cmd,
+        scan_t=None if scan_ns is None else (scan_ns - t0) / 1e9, scans=scans,
+        events=tuple((t - t0 / 1e9, x, y) for t, x, y in events), orientation=quat, twist=twist,
+        meta={"source": str(path), "odom_topic": odom_topic},
+    )
+

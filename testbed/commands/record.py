@@ -1,0 +1,46 @@
+"""`testbed record`: synthetic-operator trials written as ROS 1 bags, one per trial."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from testbed.errors import InputError
+
+
+def bag_name(world: str, operator: str, seed: int, index: int) -> str:
+    """The file name of trial `index` recorded with base seed `seed`."""
+    return f"{world}-{operator}-s{seed}-{index:03d}.bag"
+
+
+@click.command()
+@click.option("--world", "world_name", required=True, help="World name or YAML file.")
+@click.option("--operator", default="p1", show_default=True, help="Synthetic operator profile (p1..p4).")
+@click.option("--trials", type=int, default=1, show_default=True, help="Number of trials.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Base seed; trial i is seeded as `testbed run` seeds it, from (seed, operator, i).")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--no-scan", is_flag=True, help="Do not simulate or record the lidar.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str, no_scan: bool, quiet: bool) -> None:
+    """Drive TRIALS trials with a synthetic operator and write one bag per trial."""
+    from tqdm import tqdm
+
+    from bridges.bag import write_trial_bag
+    from testbed.driving import simulate_trial
+    from testbed.operators import get_profile
+    from testbed.runner import trial_seed
+    from testbed.world import load_world
+
+    profile = get_profile(operator)
+    if trials < 1:
+        raise InputError(f"--trials: expected at least 1, got {trials}")
+    world = load_world(world_name)
+    out = Path(out_dir)
+    for i in tqdm(range(trials), desc=f"{world.name} {operator}", unit="trial", disable=quiet, leave=False):
+        trial = simulate_trial(world, profile, trial_seed(seed, operator, i), lidar=not no_scan, trial_index=i)
+        trial.meta["base_seed"] = seed
+        path = write_trial_bag(trial, out / bag_name(world.name, operator, seed, i), scan=not no_scan)
+        if not quiet:
+            tqdm.write(f"{path}  {trial.duration:.1f} s  goals {'->'.join(trial.goal_sequence)}  ({trial.meta['end']})")

@@ -1,0 +1,48 @@
+"""`testbed replay`: re-drive a recorded trial from its /cmd_vel and compare with its /odom."""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from testbed.errors import InputError
+
+
+def world_of(trial, bag: str, world_name: str | None = None):
+    """The world a trial was recorded in, by the name in its metadata (or `world_name`),
+    checked against the recorded digest."""
+    from testbed.world import load_world, world_files
+
+    name = world_name or trial.world
+    try:
+        world = load_world(name)
+    except InputError:
+        if world_name:
+            raise
+        known = ", ".join(sorted(world_files()))
+        raise InputError(f"{bag}: recorded in world {trial.world!r}, which is not known here "
+                         f"(known worlds: {known}; give its file with --world)") from None
+    if world.digest != trial.world_digest:
+        raise InputError(f"{bag}: world {world.name!r} differs from the one recorded "
+                         f"(digest {world.digest} here, {trial.world_digest} in the bag)")
+    return world
+
+
+@click.command()
+@click.argument("bag", type=click.Path(dir_okay=False))
+@click.option("--world", "world_name", default=None, help="World name or file (default: the one the bag names).")
+@click.option("--check", is_flag=True, help="Exit 1 unless the replay is bit-identical to the recording.")
+def replay(bag: str, world_name: str | None, check: bool) -> None:
+    """Re-drive the robot with BAG's /cmd_vel and report the largest deviation from its /odom."""
+    from bridges.bag import read_trial_bag
+    from testbed.driving import replay_trial
+
+    trial = read_trial_bag(bag)
+    result = replay_trial(world_of(trial, bag, world_name), trial)
+    verdict = "bit-identical" if result.identical else "NOT bit-identical"
+    click.echo(f"{bag}: replayed {result.ticks} ticks with {result.commands} commands: "
+               f"max position deviation {result.position_error:.3g} m, "
+               f"max yaw deviation {result.yaw_error:.3g} rad ({verdict})")
+    if check and not result.identical:
+        sys.exit(1)

@@ -1,0 +1,291 @@
+"""Drive one trial: the world's task gives the intent sequence, a synthetic operator drives the
+simulated Husky through the joystick model, and everything is recorded in a Trial.
+
+Timing (all simulation time): the control tick is `sim.CONTROL_DT` (1/50 s); the operator
+sends a command every `COMMAND_EVERY` ticks (25 Hz) and it is applied before that tick's
+physics step; the simulation's lidar scans every 5 ticks (10 Hz). A goal counts as reached
+within `REACH_RADIUS` of it; the trial ends when the last intended goal is reached or at
+`max_time`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from testbed import __version__
+from testbed.errors import InputError
+from testbed.joystick import Joystick
+from testbed.operators import Profile, SyntheticOperator, get_profile
+from testbed.trial import Trial, odometry_from_states, states_from_odometry
+
+COMMAND_EVERY = 2
+REACH_RADIUS = 0.7
+NOMINAL_SPEED = 0.5
+
+
+def seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """Independent generators for the start pose, the task and the operator of one trial."""
+    children = np.random.SeedSequence(int(seed)).spawn(3)
+    return tuple(np.random.default_rng(c) for c in children)  # type: ignore[return-value]
+
+
+def intent_sequence(world, rng: np.random.Generator) -> tuple[str, ...]:
+    """The intended goals in order: the task's list, or `random` distinct goals drawn with rng."""
+    if world.task.goals:
+        return tuple(world.task.goals)
+    names = list(world.goals)
+    picks = rng.choice(len(names), size=world.task.random, replace=False)
+    return tuple(names[int(i)] for i in picks)
+
+
+@dataclass
+class Intent:
+    """Ground truth: the current intended goal, moving on as the world's task says."""
+
+    sequence: tuple[int, ...]
+    switch: str | float
+    goal_xy: np.ndarray
+    maps: object
+    position: int = 0
+    reference: float = 0.0
+
+    def begin(self, x: float, y: float) -> None:
+        self.reference = float(self.maps.path_lengths(x, y)[self.current])
+
+    @property
+    def current(self) -> int:
+        return self.sequence[self.position]
+
+    @property
+    def last(self) -> bool:
+        return self.position == len(self.sequence) - 1
+
+    def update(self, x: float, y: float) -> str | None:
+        """"done" when the last goal is reached, "reach" or "fraction" when the intent moves
+        on (the new goal is `current`), else None."""
+        gx, gy = self.goal_xy[self.current]
+        near = math.hypot(x - gx, y - gy) < REACH_RADIUS
+        if self.last:
+            return "done" if near else None
+        if self.switch == "reach":
+            if not near:
+                return None
+            kind = "reach"
+        else:
+            covered = float(self.maps.path_lengths(x, y)[self.current]) <= (1.0 - float(self.switch)) * self.reference
+            if not (covered or near):
+                return None
+            kind = "reach" if near else "fraction"
+        self.position += 1
+        self.begin(x, y)
+        return kind
+
+
+def default_max_time(maps, start: tuple[float, float, float], sequence: list[int], goal_xy: np.ndarray) -> float:
+    """Three times the geodesic tour at full speed, plus 30 s."""
+    x, y = start[0], start[1]
+    length = 0.0
+    for g in sequence:
+        length += float(maps.path_lengths(x, y)[g])
+        x, y = goal_xy[g]
+    return 3.0 * length / NOMINAL_SPEED + 30.0
+
+
+class Recorder:
+    """Collects one trial tick by tick: states, ground truth, commands as sent and scans."""
+
+    def __init__(self, world, maps, sim, start: tuple[float, float, float], sequence: tuple[str, ...],
+                 lidar: bool):
+        names = list(world.goals)
+        unknown = [g for g in sequence if g not in world.goals]
+        if unknown or not sequence:
+            raise InputError(f"goal_sequence: unknown goal(s) {unknown or 'none given'} (goals are {', '.join(names)})")
+        self.world, self.sim, self.start, self.sequence, self.lidar = world, sim, start, sequence, lidar
+        self.goal_xy = world.goal_array
+        self.intent = Intent(tuple(names.index(g) for g in sequence), world.task.switch, self.goal_xy, maps)
+        self.intent.begin(start[0], start[1])
+        self.poses: list = []
+        self.velocities: list = []
+        self.truth: list[int] = []
+        self.cmd_ticks: list[int] = []
+        self.cmds: list[tuple[float, float]] = []
+        self.scan_ticks: list[int] = []
+        self.scans: list[np.ndarray] = []
+        self.events: list[tuple[float, float, float]] = []
+        self.end = "max_time"
+
+    def observe(self, tick: int) -> str | None:
+        """Record the state at `tick` and move the intent on; returns `Intent.update`'s answer."""
+        pose = self.sim.pose
+        self.poses.append(pose)
+        self.velocities.append(self.sim.velocity)
+        change = self.intent.update(pose[0], pose[1])
+        self.truth.append(self.intent.current)
+        if change == "done":
+            self.end = "reached"
+        elif self.lidar and self.sim.scan_due():
+            self.scan_ticks.append(tick)
+            self.scans.append(np.asarray(self.sim.scan(), dtype=np.float32))
+        return change
+
+    def command(self, tick: int, v: float, w: float) -> None:
+        """Send a command, stamped with this tick, to the simulation."""
+        self.sim.command(v, w)
+        self.cmd_ticks.append(tick)
+        self.cmds.append((v, w))
+
+    def indicate(self, t: float, goal: int) -> None:
+        self.events.append((t, float(self.goal_xy[goal][0]), float(self.goal_xy[goal][1])))
+
+    def trial(self, operator: str, seed: int, trial_index: int, meta: dict) -> Trial:
+        from testbed import sim as simulation
+
+        dt = simulation.CONTROL_DT
+        raw = np.array(self.poses, dtype=float).reshape(-1, 3)
+        quat, twist = odometry_from_states(raw, np.array(self.velocities, dtype=float).reshape(-1, 3))
+        pose, velocity = states_from_odometry(raw[:, :2], quat, twist)
+        meta = {
+            "task": {"switch": self.world.task.switch, "reach_radius": REACH_RADIUS},
+            "rates": {"control": 1.0 / dt, "command": 1.0 / (COMMAND_EVERY * dt)},
+            "sim_seed": int(seed),
+            "lidar": lidar_geometry(self.sim) if self.lidar else None,
+            "end": self.end,
+            **meta,
+        }
+        return Trial(
+            world=self.world.name, world_digest=self.world.digest, goals=dict(self.world.goals),
+            operator=operator, seed=int(seed), control_dt=dt, t=np.arange(len(raw)) * dt, pose=pose,
+            velocity=velocity, true_goal=np.array(self.truth, dtype=np.int64),
+            cmd_t=np.array(self.cmd_ticks, dtype=np.int64) * dt, cmd=np.array(self.cmds, dtype=float).reshape(-1, 2),
+            version=__version__, trial_index=int(trial_index), start_pose=self.start, goal_sequence=self.sequence,
+            scan_t=np.array(self.scan_ticks, dtype=np.int64) * dt if self.lidar else None,
+            scans=np.stack(self.scans) if self.lidar and self.scans else None, events=tuple(self.events),
+            orientation=quat, twist=twist, meta=meta,
+        )
+
+
+def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
+    """The maps, start pose and intent sequence of a trial of `world` with `seed`."""
+    from testbed import sim as simulation
+    from testbed.maps import maps_for
+
+    maps = maps_for(world)
+    rng_start, rng_task, _ = seed_streams(seed)
+    sequence = tuple(goal_sequence) if goal_sequence is not None else intent_sequence(world, rng_task)
+    if start_pose is not None:
+        start = tuple(float(v) for v in start_pose)
+    else:
+        start = tuple(float(v) for v in simulation.sample_start(world, rng_start, maps))
+    return maps, start, sequence
+
+
+def simulate_trial(world, operator: str | Profile, seed: int, *, lidar: bool = True,
+                   start_pose: tuple[float, float, float] | None = None,
+                   goal_sequence: tuple[str, ...] | None = None, max_time: float | None = None,
+                   indications: bool = False, trial_index: int = 0) -> Trial:
+    """Drive one trial of `world` (a World or a world name) with `operator` (a profile or its
+    name), all randomness from `seed`. `start_pose` and `goal_sequence` override the world's
+    start and task; with `indications` the operator also points explicitly at each goal it
+    turns to (Trial.events). The operator reacts to an intent switch after its reaction delay
+    (plus its overshoot when the switch is a goal reached)."""
+    from testbed import sim as simulation
+    from testbed.world import load_world
+
+    if isinstance(world, str):
+        world = load_world(world)
+    profile = get_profile(operator) if isinstance(operator, str) else operator
+    maps, start, sequence = plan_trial(world, seed, start_pose, goal_sequence)
+    _, _, rng_operator = seed_streams(seed)
+    dt = simulation.CONTROL_DT
+    delay = max(0, int(round(profile.reaction_delay / dt)))
+    sim = simulation.Simulation(world, seed=seed, lidar=simulation.LidarConfig() if lidar else None)
+    try:
+        sim.reset(start)
+        rec = Recorder(world, maps, sim, start, sequence, lidar)
+        if max_time is None:
+            max_time = default_max_time(maps, start, list(rec.intent.sequence), rec.goal_xy)
+        driver = SyntheticOperator(profile, maps, rng_operator, COMMAND_EVERY * dt)
+        stick = Joystick()
+        driver.set_goal(rec.intent.current, start, 0.0)
+        if indications:
+            rec.indicate(0.0, rec.intent.current)
+        pending: tuple[int, int, float] | None = None
+        for tick in range(int(round(max_time / dt)) + 1):
+            change = rec.observe(tick)
+            if change == "done":
+                break
+            if change is not None:
+                pending = (tick + delay, rec.intent.current, profile.overshoot if change == "reach" else 0.0)
+            if tick % COMMAND_EVERY == 0:
+                t = tick * dt
+                seen = rec.poses[max(0, tick - delay)]
+                if pending is not None and tick >= pending[0]:
+                    driver.set_goal(pending[1], seen, t, hold=pending[2])
+                    if indications:
+                        rec.indicate(t, pending[1])
+                    pending = None
+                v, w = stick.move(*driver.act(t, seen), COMMAND_EVERY * dt)
+                rec.command(tick, v, w)
+            sim.step()
+    finally:
+        sim.close()
+    return rec.trial(profile.name, seed, trial_index, {
+        "max_time": float(max_time), "profile": profile.params(), "indications": bool(indications)})
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """How a re-driven trial compares with its recording."""
+
+    ticks: int
+    commands: int
+    position_error: float
+    yaw_error: float
+    identical: bool
+
+
+def replay_trial(world, trial: Trial) -> ReplayResult:
+    """Re-drive `trial` in `world`: the same start pose and simulation seed, each recorded
+    command applied at exactly its tick. `identical` is True when every recorded /odom value
+    (position, quaternion, body twist) is reproduced bit for bit."""
+    from testbed import sim as simulation
+
+    dt = trial.control_dt
+    if trial.start_pose is None:
+        raise InputError(f"trial of {trial.world!r}: no start pose recorded: cannot re-drive it")
+    ticks = np.round(np.asarray(trial.t) / dt).astype(np.int64)
+    commands = dict(zip(np.round(np.asarray(trial.cmd_t) / dt).astype(np.int64).tolist(), trial.cmd.tolist()))
+    sim = simulation.Simulation(world, seed=int(trial.meta.get("sim_seed", trial.seed)), lidar=None)
+    poses, velocities = [], []
+    try:
+        sim.reset(tuple(trial.start_pose))
+        for tick in range(int(ticks[-1]) + 1 if len(ticks) else 0):
+            poses.append(sim.pose)
+            velocities.append(sim.velocity)
+            if tick in commands:
+                sim.command(*commands[tick])
+            sim.step()
+    finally:
+        sim.close()
+    raw = np.array(poses, dtype=float).reshape(-1, 3)[ticks]
+    quat, twist = odometry_from_states(raw, np.array(velocities, dtype=float).reshape(-1, 3)[ticks])
+    pose, _ = states_from_odometry(raw[:, :2], quat, twist)
+    rec_quat, rec_twist = trial.odometry()
+    identical = bool(np.array_equal(raw[:, :2], trial.pose[:, :2]) and np.array_equal(quat, rec_quat)
+                     and np.array_equal(twist, rec_twist))
+    d_yaw = np.abs((pose[:, 2] - trial.pose[:, 2] + math.pi) % (2 * math.pi) - math.pi)
+    return ReplayResult(
+        ticks=len(ticks), commands=len(commands),
+        position_error=float(np.max(np.hypot(*(raw[:, :2] - trial.pose[:, :2]).T), initial=0.0)),
+        yaw_error=float(np.max(d_yaw, initial=0.0)), identical=identical,
+    )
+
+
+def lidar_geometry(sim) -> dict:
+    """The LaserScan geometry, rate and noise of the simulation's lidar, for the bag."""
+    from testbed.sim import CONTROL_DT
+
+    return sim.lidar.geometry(sim.scan_every * CONTROL_DT)

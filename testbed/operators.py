@@ -1,0 +1,235 @@
+"""Synthetic operators: human-like joystick drivers with named profiles (see docs/operators.md).
+
+An operator knows the goals and the map. It plans a route on the occupancy grid to its current
+intended goal (`WorldMaps.route`) and steers along it pure-pursuit style, producing stick axes
+in [-1, 1] that go through the joystick model (`testbed.joystick`). Each human imperfection is a
+profile parameter: reaction delay (it steers from a delayed view of the robot, applied by the
+driving loop), preferred speed, hand smoothing, lateral wander (an Ornstein-Uhlenbeck offset
+from the route), corner cutting (look-ahead), slowing for turns, turning in place, overshoot at
+reached goals, and short pauses that are more likely where two goals lie at similar bearings.
+All randomness comes from the numpy Generator handed in, so a seed fixes the whole behaviour.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from testbed.errors import InputError
+
+
+@dataclass(frozen=True)
+class Profile:
+    """The parameters of one synthetic operator (times in s, distances in m, angles in rad)."""
+
+    name: str
+    description: str
+    reaction_delay: float = 0.25  # perception-to-hand latency
+    start_delay: tuple[float, float] = (0.3, 0.6)  # time before the first stick movement
+    speed: float = 0.97  # preferred forward stick deflection
+    speed_wobble: float = 0.02  # SD of a slow OU variation of that deflection
+    smoothing: float = 0.15  # hand low-pass time constant
+    steer_gain: float = 1.0  # pure-pursuit curvature gain
+    lookahead: float = 1.2  # pure-pursuit look-ahead; longer cuts corners more
+    wander: float = 0.15  # SD of the lateral OU offset from the route
+    wander_time: float = 3.0  # correlation time of that offset
+    turn_slowdown: float = 0.5  # fraction of speed shed at a heading error of turn_in_place (quadratic)
+    turn_in_place: float = 1.6  # heading error above which it stops and turns on the spot
+    overshoot: float = 0.4  # extra time it keeps going past a reached goal before turning
+    hesitation_rate: float = 0.5  # pauses per minute anywhere
+    ambiguity_rate: float = 3.0  # extra pauses per minute when another goal has a similar bearing
+    pause: tuple[float, float] = (0.3, 0.8)  # pause duration range
+    replan_distance: float = 1.0  # re-plans when this far off its route
+
+    def params(self) -> dict:
+        """The parameters as a JSON-ready dict (recorded in every bag)."""
+        return asdict(self)
+
+
+PROFILES: dict[str, Profile] = {
+    p.name: p
+    for p in (
+        Profile(
+            "p1", "steady expert: near full speed, smooth, follows the route closely",
+            reaction_delay=0.22, speed=0.98, smoothing=0.12, lookahead=1.0, wander=0.10,
+            wander_time=3.0, turn_slowdown=0.45, overshoot=0.3, hesitation_rate=0.3, ambiguity_rate=2.0,
+        ),
+        Profile(
+            "p2", "fast corner-cutter: full stick, long look-ahead, overshoots goals",
+            reaction_delay=0.20, start_delay=(0.2, 0.4), speed=1.0, smoothing=0.08, steer_gain=1.2,
+            lookahead=1.9, wander=0.12, wander_time=2.0, turn_slowdown=0.3, turn_in_place=1.9,
+            overshoot=0.8, hesitation_rate=0.2, ambiguity_rate=1.5,
+        ),
+        Profile(
+            "p3", "cautious wanderer: slower, drifts off the route, hesitates between look-alike goals",
+            reaction_delay=0.30, start_delay=(0.4, 0.8), speed=0.95, speed_wobble=0.04, smoothing=0.25,
+            steer_gain=0.85, lookahead=1.3, wander=0.28, wander_time=4.0, turn_slowdown=0.65,
+            turn_in_place=1.4, overshoot=0.3, hesitation_rate=0.8, ambiguity_rate=5.0, pause=(0.4, 1.0),
+        ),
+        Profile(
+            "p4", "late reactor: long delay, abrupt corrections, corners late",
+            reaction_delay=0.42, speed=0.96, speed_wobble=0.03, smoothing=0.06, steer_gain=1.1,
+            lookahead=0.8, wander=0.18, wander_time=1.5, turn_slowdown=0.5, turn_in_place=1.7,
+            overshoot=0.6, hesitation_rate=0.5, ambiguity_rate=3.0,
+        ),
+    )
+}
+
+
+def get_profile(name: str) -> Profile:
+    """The named profile, or InputError listing the known ones."""
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise InputError(f"--operator: unknown operator profile {name!r} (known: {', '.join(PROFILES)})") from None
+
+
+def wrap(angle: float) -> float:
+    """An angle in [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class SyntheticOperator:
+    """Drives towards one goal at a time: call `set_goal` when the intent changes and `act`
+    at the command rate with the (delayed) robot pose it perceives."""
+
+    def __init__(self, profile: Profile, maps, rng: np.random.Generator, command_dt: float):
+        self.profile = profile
+        self.maps = maps
+        self.rng = rng
+        self.dt = command_dt
+        self.goal_names = list(maps.goals)
+        self.goal_xy = np.array([maps.goals[g] for g in self.goal_names], dtype=float)
+        self.goal: int | None = None
+        self.route = np.zeros((0, 2))
+        self.start_time = float(rng.uniform(*profile.start_delay))
+        self.hold_until = -math.inf
+        self.pause_until = -math.inf
+        self.last_pause = -math.inf
+        self.turning = False
+        self.wander = float(rng.normal(0.0, profile.wander))
+        self.speed_ou = 0.0
+        self.hand = [0.0, 0.0]
+        self._alpha = math.exp(-command_dt / max(profile.smoothing, 1e-9))
+
+    # ------------------------------------------------------------------ intent
+
+    def set_goal(self, goal: int, pose: tuple[float, float, float], t: float, hold: float = 0.0) -> None:
+        """Switch to `goal` and re-plan from `pose`; keep the stick where it is for `hold` s
+        (the overshoot past a goal just reached)."""
+        self.goal = goal
+        self.hold_until = t + hold
+        self._plan(pose)
+
+    def _plan(self, pose: tuple[float, float, float]) -> None:
+        route = self.maps.route(self.goal_names[self.goal], pose[0], pose[1])
+        self.route = np.asarray(route, dtype=float)
+        seg = np.diff(self.route, axis=0)
+        self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
+        self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+
+    # ------------------------------------------------------------------ control
+
+    def act(self, t: float, pose: tuple[float, float, float]) -> tuple[float, float]:
+        """Stick axes (linear, angular) for the perceived `pose` at time `t`."""
+        p = self.profile
+        self._noise()
+        if t < self.start_time or self.goal is None:
+            return self._hand(0.0, 0.0)
+        if t < self.hold_until:
+            return tuple(self.hand)  # type: ignore[return-value]
+        x, y, yaw = pose
+        s, off = self._project(x, y)
+        if off > p.replan_distance:
+            self._plan(pose)
+            s, off = 0.0, 0.0
+        target, to_go = self._target(x, y, s)
+        alpha = wrap(math.atan2(target[1] - y, target[0] - x) - yaw)
+        # turn on the spot for large heading errors (with hysteresis), else drive and steer
+        if abs(alpha) > p.turn_in_place or (self.turning and abs(alpha) > 0.5 * p.turn_in_place):
+            self.turning = True
+            return self._hand(0.0, math.copysign(min(1.0, 0.4 + abs(alpha)), alpha))
+        self.turning = False
+        if t < self.pause_until:
+            return self._hand(0.0, 0.0)
+        if self._hesitates(t, x, y, yaw):
+            return self._hand(0.0, 0.0)
+        shed = p.turn_slowdown * min(1.0, abs(alpha) / p.turn_in_place) ** 2
+        linear = min(1.0, max(0.0, (p.speed + self.speed_ou) * (1.0 - shed)))
+        v = 0.5 * linear
+        lookahead = max(0.3, min(p.lookahead, to_go))
+        omega = p.steer_gain * 2.0 * max(v, 0.15) * math.sin(alpha) / lookahead
+        return self._hand(linear, omega / 0.9)
+
+    def _noise(self) -> None:
+        """Advance the OU processes one command period (exact discretisation)."""
+        p = self.profile
+        a = math.exp(-self.dt / p.wander_time)
+        self.wander = a * self.wander + p.wander * math.sqrt(1.0 - a * a) * float(self.rng.standard_normal())
+        b = math.exp(-self.dt / 5.0)
+        self.speed_ou = b * self.speed_ou + p.speed_wobble * math.sqrt(1.0 - b * b) * float(self.rng.standard_normal())
+
+    def _hand(self, linear: float, angular: float) -> tuple[float, float]:
+        """The hand follows the intended deflection with a first-order lag."""
+        a = self._alpha
+        self.hand[0] = a * self.hand[0] + (1.0 - a) * min(1.0, max(-1.0, linear))
+        self.hand[1] = a * self.hand[1] + (1.0 - a) * min(1.0, max(-1.0, angular))
+        return self.hand[0], self.hand[1]
+
+    def _project(self, x: float, y: float) -> tuple[float, float]:
+        """Arc length of the closest route point to (x, y) and the distance to it."""
+        a = self.route[:-1]
+        d = self.route[1:] - a
+        L2 = np.maximum(self.seg_len ** 2, 1e-12)
+        u = np.clip(((x - a[:, 0]) * d[:, 0] + (y - a[:, 1]) * d[:, 1]) / L2, 0.0, 1.0)
+        px, py = a[:, 0] + u * d[:, 0], a[:, 1] + u * d[:, 1]
+        dist = np.hypot(px - x, py - y)
+        k = int(np.argmin(dist))
+        return float(self.cum[k] + u[k] * self.seg_len[k]), float(dist[k])
+
+    def _point(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Route point at arc length s and the unit tangent there."""
+        k = int(np.clip(np.searchsorted(self.cum, s, side="right") - 1, 0, len(self.seg_len) - 1))
+        u = (s - self.cum[k]) / max(self.seg_len[k], 1e-12)
+        a, b = self.route[k], self.route[k + 1]
+        tangent = (b - a) / max(self.seg_len[k], 1e-12)
+        return a + min(1.0, max(0.0, u)) * (b - a), tangent
+
+    def _target(self, x: float, y: float, s: float) -> tuple[np.ndarray, float]:
+        """The look-ahead point, shifted sideways by the wander offset while it stays in line
+        of sight; shortened until the robot sees it. Returns it and the route length left."""
+        total = float(self.cum[-1])
+        to_go = total - s
+        if len(self.route) < 2 or to_go < 1e-9:
+            return self.goal_xy[self.goal], 0.0
+        here = np.array([x, y])
+        grid = self.maps.grid
+        ahead = min(self.profile.lookahead, to_go)
+        while True:
+            point, tangent = self._point(s + ahead)
+            fade = min(1.0, (to_go - ahead) / 2.0)  # converge on the goal itself
+            shifted = point + self.wander * fade * np.array([-tangent[1], tangent[0]])
+            if grid.line_of_sight(here, shifted):
+                return shifted, to_go
+            if ahead <= 0.3 or grid.line_of_sight(here, point):
+                return point, to_go
+            ahead *= 0.5
+
+    def _hesitates(self, t: float, x: float, y: float, yaw: float) -> bool:
+        """Start a short pause at random: a base rate plus a rate that grows when another goal
+        lies ahead at a bearing similar to the intended one's. Never within 4 s of the last."""
+        p = self.profile
+        if t - self.last_pause < 4.0 or t < self.start_time + 1.0:
+            return False
+        bearings = np.arctan2(self.goal_xy[:, 1] - y, self.goal_xy[:, 0] - x)
+        ahead = np.abs((bearings - yaw + math.pi) % (2 * math.pi) - math.pi) < 0.5 * math.pi
+        diff = np.abs((bearings - bearings[self.goal] + math.pi) % (2 * math.pi) - math.pi)
+        others = np.delete(np.where(ahead, np.exp(-0.5 * (diff / 0.25) ** 2), 0.0), self.goal)
+        rate = p.hesitation_rate + p.ambiguity_rate * float(others.max(initial=0.0))
+        if self.rng.random() >= rate / 60.0 * self.dt:
+            return False
+        self.last_pause = t
+        self.pause_until = t + float(self.rng.uniform(*p.pause))
+        return True

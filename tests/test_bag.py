@@ -1,0 +1,265 @@
+"""Trials as ROS 1 bags: exact round trips, atomic writes, stock rosbag, bags from elsewhere, bad input."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bridges.bag import TYPES, read_any_bag, read_trial_bag, typestore, write_trial_bag
+from testbed.trial import Trial, odometry_from_states, states_from_odometry
+from testbed.world import load_world
+
+LIDAR = {"angle_min": -np.pi, "angle_max": np.pi, "angle_increment": 2 * np.pi / 720, "scan_time": 0.1,
+         "range_min": 0.1, "range_max": 30.0}
+
+
+def make_trial(n: int = 300, seed: int = 0, events=((1.0, 24.44, 12.73),)) -> Trial:
+    """A trial with random states in scenario1's goals (no simulation needed)."""
+    rng = np.random.default_rng(seed)
+    world = load_world("scenario1")
+    raw = np.column_stack([rng.uniform(20, 38, n), rng.uniform(2, 17, n), rng.uniform(-3.2, 3.2, n)])
+    quat, twist = odometry_from_states(raw, rng.normal(size=(n, 3)))
+    pose, velocity = states_from_odometry(raw[:, :2], quat, twist)
+    dt = 0.02
+    scans = rng.uniform(0.1, 30, (n // 5, 720)).astype(np.float32)
+    scans[:, ::7] = np.inf
+    return Trial(
+        world=world.name, world_digest=world.digest, goals=dict(world.goals), operator="p1", seed=seed,
+        control_dt=dt, t=np.arange(n) * dt, pose=pose, velocity=velocity,
+        true_goal=np.r_[np.ones(n // 2, int), np.zeros(n - n // 2, int)],
+        cmd_t=np.arange(0, n, 2) * dt, cmd=rng.uniform(-0.5, 0.5, (len(range(0, n, 2)), 2)),
+        version="0.1.0", start_pose=(28.7, 5.3, 1.55), goal_sequence=("b", "a"),
+        scan_t=np.arange(0, n, 5) * dt, scans=scans, events=tuple(events), orientation=quat, twist=twist,
+        meta={"lidar": LIDAR, "sim_seed": seed},
+    )
+
+
+ARRAYS = ("t", "pose", "velocity", "true_goal", "cmd_t", "cmd", "scan_t", "scans", "orientation", "twist")
+
+
+def test_round_trip_is_bit_identical(tmp_path):
+    trial = make_trial()
+    back = read_trial_bag(write_trial_bag(trial, tmp_path / "a.bag"))
+    for name in ARRAYS:
+        a, b = getattr(trial, name), getattr(back, name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), name
+    for name in ("world", "world_digest", "goals", "operator", "seed", "control_dt", "version", "start_pose",
+                 "goal_sequence", "events"):
+        assert getattr(back, name) == getattr(trial, name), name
+    assert back.meta["lidar"] == LIDAR
+
+
+def test_without_scans(tmp_path):
+    back = read_trial_bag(write_trial_bag(make_trial(), tmp_path / "a.bag", scan=False))
+    assert back.scans is None and back.scan_t is None
+
+
+def test_true_goal_on_change_and_at_1hz(tmp_path):
+    from rosbags.rosbag1 import Reader
+
+    trial = make_trial(n=300)
+    path = write_trial_bag(trial, tmp_path / "a.bag")
+    store = typestore()
+    with Reader(path) as reader:
+        msgs = [(t, store.deserialize_ros1(raw, c.msgtype).data) for c, t, raw in reader.messages()
+                if c.topic == "/intent/true_goal"]
+        latched = [c for c in reader.connections if c.topic == "/testbed/trial"]
+    # b from tick 0 (1 Hz: ticks 0, 50, 100), a from tick 150 (then 200, 250)
+    assert [(t // 20_000_000, g) for t, g in msgs] == [(0, "b"), (50, "b"), (100, "b"), (150, "a"), (200, "a"),
+                                                      (250, "a")]
+    assert latched[0].ext.latching == 1
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
+    import bridges.bag as bag
+
+    def boom(trial, path, scan):
+        path.write_bytes(b"#ROSBAG V2.0\npartial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(bag, "_write", boom)
+    with pytest.raises(KeyboardInterrupt):
+        write_trial_bag(make_trial(), tmp_path / "a.bag")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_overwrites_atomically(tmp_path):
+    path = write_trial_bag(make_trial(seed=1), tmp_path / "a.bag")
+    write_trial_bag(make_trial(seed=2), path)
+    assert read_trial_bag(path).seed == 2
+    assert [p.name for p in tmp_path.iterdir()] == ["a.bag"]
+
+
+def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=True):
+    """A bag as stock `rosbag record` on a robot would write it: odometry at 20 Hz with
+    wall-clock stamps, no testbed metadata."""
+    from rosbags.rosbag1 import Writer
+
+    store = typestore()
+    T = store.types
+    base = 1_700_000_000_000_000_000
+    with Writer(path) as w:
+        odom = w.add_connection(topic, TYPES["/odom"], typestore=store)
+        truth = w.add_connection("/intent/true_goal", TYPES["/intent/true_goal"], typestore=store)
+        for i in range(40):
+            t = base + i * 50_000_000
+            yaw = 0.05 * i
+            msg = T["nav_msgs/msg/Odometry"](
+                header=T["std_msgs/msg/Header"](seq=i, stamp=T["builtin_interfaces/msg/Time"](
+                    sec=t // 10**9, nanosec=t % 10**9), frame_id="odom"),
+                child_frame_id="base_link",
+                pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=T["geometry_msgs/msg/Pose"](
+                    position=T["geometry_msgs/msg/Point"](x=20.0 + 0.01 * i, y=3.0, z=0.0),
+                    orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=np.sin(yaw / 2), w=np.cos(yaw / 2))),
+                    covariance=np.zeros(36)),
+                twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=T["geometry_msgs/msg/Twist"](
+                    linear=T["geometry_msgs/msg/Vector3"](x=0.4, y=0.0, z=0.0),
+                    angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.1)), covariance=np.zeros(36)),
+            )
+            w.write(odom, t + 3_000_000, store.serialize_ros1(msg, TYPES["/odom"]))
+            if with_truth and i in (5, 20):
+                w.write(truth, t + 3_000_000, store.serialize_ros1(T["std_msgs/msg/String"](
+                    data=goals[0] if i == 5 else goals[1]), TYPES["/intent/true_goal"]))
+    return path
+
+
+def test_read_a_bag_recorded_elsewhere(tmp_path):
+    world = load_world("scenario1")
+    trial = read_any_bag(_foreign_bag(tmp_path / "robot.bag"), world=world, odom_topic="/husky/odometry")
+    assert trial.goals == world.goals and len(trial.t) == 40
+    np.testing.assert_allclose(np.diff(trial.t), 0.05)
+    assert trial.t[0] == 0.0
+    np.testing.assert_allclose(trial.pose[:, 2], 0.05 * np.arange(40))
+    np.testing.assert_allclose(trial.velocity[:, 0], 0.4 * np.cos(0.05 * np.arange(40)))
+    assert list(trial.true_goal[:5]) == [-1] * 5
+    assert set(trial.true_goal[5:20]) == {2} and set(trial.true_goal[20:]) == {0}
+    assert not trial.has_truth
+
+
+def test_read_any_bag_checks_goals_of_testbed_bags(tmp_path):
+    from testbed.errors import InputError
+
+    path = write_trial_bag(make_trial(), tmp_path / "a.bag")
+    assert read_any_bag(path, world=load_world("scenario1")).operator == "p1"
+    with pytest.raises(InputError, match="not the goals of world 'scenario2'"):
+        read_any_bag(path, world=load_world("scenario2"))
+
+
+def test_foreign_bag_without_odometry(tmp_path):
+    from testbed.errors import InputError
+
+    path = _foreign_bag(tmp_path / "robot.bag")
+    with pytest.raises(InputError, match=r"robot.bag: no odometry: topic /odom is not in the bag"):
+        read_any_bag(path, world=load_world("scenario1"))
+
+
+def test_foreign_bag_with_unknown_goal(tmp_path):
+    from testbed.errors import InputError
+
+    path = _foreign_bag(tmp_path / "robot.bag", goals=("c", "zz"))
+    with pytest.raises(InputError, match="unknown goal 'zz'"):
+        read_any_bag(path, world=load_world("scenario1"), odom_topic="/husky/odometry")
+
+
+# --------------------------------------------------------------------------- bad input, through the CLI
+
+
+def _without(tmp_path, source, drop: str):
+    """A copy of the bag `source` without topic `drop`."""
+    from rosbags.rosbag1 import Reader, Writer
+
+    out = tmp_path / f"no{drop.replace('/', '_')}.bag"
+    with Reader(source) as reader, Writer(out) as writer:
+        conns = {}
+        for c, t, raw in reader.messages():
+            if c.topic == drop:
+                continue
+            if c.topic not in conns:
+                conns[c.topic] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest,
+                                                       latching=c.ext.latching)
+            writer.write(conns[c.topic], t, raw)
+    return out
+
+
+def _bad_inputs(tmp_path):
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag")
+    text = tmp_path / "notes.bag"
+    text.write_text("this is not a bag\n")
+    truncated = tmp_path / "truncated.bag"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    unindexed = tmp_path / "unindexed.bag"
+    data = bytearray(good.read_bytes())
+    # the bag header's index_pos field (after '#ROSBAG V2.0\n', a 4-byte header length and
+    # the 'index_pos=' field) set to 0, as `rosbag record` leaves it when killed
+    at = data.index(b"index_pos=") + len(b"index_pos=")
+    data[at:at + 8] = bytes(8)
+    unindexed.write_bytes(bytes(data))
+    empty = tmp_path / "empty.bag"
+    empty.write_bytes(b"")
+    return {
+        "not a bag": (text, "not a readable ROS 1 bag (File magic is invalid)"),
+        "empty": (empty, "not a readable ROS 1 bag"),
+        "truncated": (truncated, "not a readable ROS 1 bag"),
+        "unindexed": (unindexed, "not a readable ROS 1 bag (Bag is not indexed, reindex before reading)"),
+        "no cmd_vel": (_without(tmp_path, good, "/cmd_vel"), "no /cmd_vel commands"),
+        "no metadata": (_without(tmp_path, good, "/testbed/trial"), "no /testbed/trial metadata"),
+        "missing": (tmp_path / "nowhere.bag", "no such bag file"),
+    }
+
+
+def test_bad_bags_give_one_line_and_exit_2(tmp_path):
+    for case, (path, message) in _bad_inputs(tmp_path).items():
+        proc = subprocess.run([sys.executable, "-m", "testbed", "replay", str(path)], capture_output=True, text=True)
+        assert proc.returncode == 2, (case, proc.stderr)
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in proc.stderr, (case, proc.stderr)
+        assert lines[0].startswith(f"testbed: error: {path}: ") and message in lines[0], (case, lines[0])
+
+
+def test_unknown_operator_profile(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--operator", "p9",
+                           "--out", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "testbed: error: --operator: unknown operator profile 'p9' (known: p1, p2, p3, p4)"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_metadata_json_is_complete(tmp_path):
+    from rosbags.rosbag1 import Reader
+
+    path = write_trial_bag(make_trial(), tmp_path / "a.bag")
+    with Reader(path) as reader:
+        (c, _, raw), = [m for m in reader.messages() if m[0].topic == "/testbed/trial"]
+        meta = json.loads(typestore().deserialize_ros1(raw, c.msgtype).data)
+    for key in ("world", "world_digest", "goals", "operator", "seed", "trial_index", "version", "control_dt",
+                "start_pose", "goal_sequence"):
+        assert key in meta
+    assert meta["goals"]["a"] == [24.44, 12.73]
+
+
+def test_stock_rosbag_reads_our_bag(tmp_path):
+    """Debian's python3-rosbag (installed by tools/test.sh): `rosbag info` and read_messages."""
+    try:
+        import rosbag
+    except ImportError:
+        pytest.skip("Debian's python3-rosbag is not installed")
+    trial = make_trial()
+    path = write_trial_bag(trial, tmp_path / "a.bag")
+    info = subprocess.run([shutil.which("rosbag") or "/usr/bin/rosbag", "info", str(path)], capture_output=True, text=True, check=True).stdout
+    assert "tf2_msgs/TFMessage" in info and "/testbed/trial" in info
+    counts: dict[str, int] = {}
+    types: dict[str, str] = {}
+    with rosbag.Bag(str(path)) as bag:
+        for topic, msg, t in bag.read_messages():
+            counts[topic] = counts.get(topic, 0) + 1
+            types[topic] = msg._type
+            if topic == "/odom":
+                assert msg.header.frame_id == "odom" and msg.child_frame_id == "base_link"
+            if topic == "/scan":
+                assert msg.header.frame_id == "base_laser" and len(msg.ranges) == 720
+    assert types == {k: v.replace("/msg/", "/") for k, v in TYPES.items()}
+    assert counts == {"/odom": 300, "/tf": 300, "/cmd_vel": 150, "/scan": 60, "/intent/true_goal": 6,
+                      "/testbed/trial": 1, "/intent/indication": 1}
