@@ -140,12 +140,10 @@ class IntentTopics:
         from std_msgs.msg import Float64MultiArray, String
 
         from bridges.ros_names import intent_namespaces
-        from testbed.plugins import EstimatorFailure, run_reset
 
         self.goals = list(goals)
         self.context = context
         self.estimators = dict(estimators)
-        self._failure = EstimatorFailure
         self.publishers: dict[str, tuple[Any, Any]] = {}
         for name, space in intent_namespaces(list(estimators)).items():
             self.publishers[name] = (
@@ -153,32 +151,28 @@ class IntentTopics:
                 rospy.Publisher(f"{space}/most_probable", String, queue_size=10),
             )
             rospy.loginfo("estimator %s -> /%s/{probabilities,most_probable}", name, space)
-        for name in list(self.estimators):
-            try:
-                run_reset(name, self.estimators[name], self.goals, context)
-            except EstimatorFailure as exc:
-                self._drop(name, exc)
+        self.reset()
 
     def reset(self) -> None:
-        """Start the estimators afresh (time went backwards: a new run or a looping bag)."""
-        from testbed.plugins import run_reset
+        """Start every estimator afresh (at start, and when time goes backwards)."""
+        from testbed.plugins import EstimatorFailure, run_reset
 
         for name in list(self.estimators):
             try:
                 run_reset(name, self.estimators[name], self.goals, self.context)
-            except self._failure as exc:
+            except EstimatorFailure as exc:
                 self._drop(name, exc)
 
     def update(self, step: Any) -> dict[str, np.ndarray]:
         """Update every live estimator with `step`, publish, and return the probabilities."""
         from bridges.ros_messages import most_probable, probabilities
-        from testbed.plugins import run_update
+        from testbed.plugins import EstimatorFailure, run_update
 
         out: dict[str, np.ndarray] = {}
         for name in list(self.estimators):
             try:
                 probs = run_update(name, self.estimators[name], step)
-            except self._failure as exc:
+            except EstimatorFailure as exc:
                 self._drop(name, exc)
                 continue
             probs_pub, best_pub = self.publishers[name]
@@ -191,7 +185,7 @@ class IntentTopics:
         import rospy
 
         rospy.logerr("%s; it is dropped, the other estimators go on", exc)
-        self.estimators.pop(name, None)
+        self.estimators.pop(name)
 
 
 def make_estimators(names: Sequence[str], world: Any) -> dict[str, Any]:

@@ -26,12 +26,14 @@ class Recorder:
 
     def __init__(self, rospy, topic: str, msg_type):
         self.messages: list = []
+        self.received: list[float] = []  # time.monotonic() at each message
         self.lock = threading.Lock()
         self.sub = rospy.Subscriber(topic, msg_type, self._keep, queue_size=100)
 
     def _keep(self, msg) -> None:
         with self.lock:
             self.messages.append(msg)
+            self.received.append(time.monotonic())
 
     def since(self, n: int) -> list:
         with self.lock:
@@ -234,6 +236,17 @@ def drive(rospy, pub, v: float, omega: float, seconds: float, hz: float = 20.0) 
         time.sleep(1.0 / hz)
 
 
+def pace(rospy, clock_type, seconds: float) -> float:
+    """Simulation seconds per wall second, from /clock over `seconds` of wall time."""
+    clock = Recorder(rospy, "/clock", clock_type)
+    wait_until(lambda: clock.count() > 0, 10, "/clock")
+    time.sleep(seconds)
+    clock.sub.unregister()
+    with clock.lock:
+        first, last = clock.messages[0].clock.to_sec(), clock.messages[-1].clock.to_sec()
+        return (last - first) / (clock.received[-1] - clock.received[0])
+
+
 def test_sim_publishes_the_topics_and_sets_use_sim_time(ros_master, sim_bridge):
     topics = ros_master.published_topics()
     expected = {
@@ -254,10 +267,8 @@ def test_sim_clock_scan_tf_and_goals(ros_node, sim_bridge):
     from visualization_msgs.msg import MarkerArray
 
     rospy = ros_node
-    first = rospy.wait_for_message("/clock", Clock, timeout=10).clock.to_sec()
-    time.sleep(0.5)
+    assert 0.8 < pace(rospy, Clock, 2.0) < 1.2  # --speed 1: simulation time at the wall clock's pace
     later = rospy.wait_for_message("/clock", Clock, timeout=10).clock.to_sec()
-    assert later > first + 0.2
     assert round(later / 0.02, 6) == round(later / 0.02)  # a whole number of control ticks
     scan = rospy.wait_for_message("/scan", LaserScan, timeout=10)
     assert len(scan.ranges) == 720 and scan.header.frame_id == "base_laser"
@@ -365,3 +376,16 @@ def test_sim_sigint_shuts_down_cleanly(ros_master, sim_bridge):
     assert not ros_master.node_registered("/testbed_bridge")
     assert ros_master.param("/use_sim_time") is None  # restored: it was not set before
     assert "Traceback" not in sim_bridge.output()
+
+
+def test_speed_scales_real_time(ros_master, ros_node):
+    from rosgraph_msgs.msg import Clock
+
+    bridge = Bridge(ros_master, "--world", WORLD, "--speed", "4")
+    try:
+        wait_until(lambda: ros_master.published_topics().get("/clock") or bridge.proc.poll() is not None, STARTUP_S,
+                   "the bridge's /clock")
+        assert bridge.proc.poll() is None, bridge.output()
+        assert 3.0 < pace(ros_node, Clock, 2.0) < 4.4
+    finally:
+        assert bridge.stop() == 0, bridge.output()
