@@ -1,0 +1,236 @@
+"""The Clearpath Husky in PyBullet and its skid-steer drive controller (see docs/simulation.md).
+
+The robot is pybullet_data's `husky/husky.urdf` with one change: each wheel's collision
+cylinder becomes a sphere of the same radius, so a wheel touches the ground at one point (a
+cylinder's line contact made the turning rate depend on the physics step by up to 10 %). The
+wheels collide with the ground only; the chassis box collides with the ground and obstacles.
+
+Traction along the wheel comes from Bullet's friction (mu 1.0, lateral friction switched off
+with anisotropic friction); the sideways grip of each tyre is a regularised Coulomb force
+`-mu_lat N tanh(C v_lat / (mu_lat N))` applied every physics step (Bullet's plain Coulomb
+friction left the skid-steer turning ill-conditioned: the yaw rate depended on the step).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import math
+import os
+import sys
+import tempfile
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import pybullet as p
+import pybullet_data
+
+_LIBC = ctypes.CDLL(None)
+
+
+@contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Silence C-level stdout, such as the URDF importer's warnings about links without inertia
+    (C stdio is flushed inside, so nothing buffered leaks out later, e.g. into --json output)."""
+    sys.stdout.flush()
+    _LIBC.fflush(None)
+    saved = os.dup(1)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        yield
+    finally:
+        _LIBC.fflush(None)
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(null)
+
+
+WHEEL_RADIUS = 0.17775
+"""Wheel radius (m), from husky.urdf."""
+WHEEL_X = 0.256
+"""Wheel axle offset forward/backward of base_link (m), from husky.urdf."""
+WHEEL_Y = 0.2854
+"""Half the geometric track: wheel centre offset left/right of base_link (m)."""
+WHEEL_JOINTS = ("front_left_wheel", "front_right_wheel", "rear_left_wheel", "rear_right_wheel")
+"""Wheel joint names; in husky.urdf these are joints 2, 3, 4, 5."""
+BASE_LINK_HEIGHT = 0.14493
+"""base_link above base_footprint (the ground point of the pose), from husky.urdf."""
+CHASSIS_TOP = 0.40466
+"""Top of the chassis collision box above the ground (m)."""
+
+V_MAX = 1.0
+OMEGA_MAX = 2.0
+ACCEL_MAX = 3.0
+ALPHA_MAX = 6.0
+COMMAND_TIMEOUT = 0.25
+"""Stock Husky controller limits: m/s, rad/s, m/s^2, rad/s^2, and the command timeout (s)."""
+
+EFFECTIVE_TRACK = 0.5733
+"""Calibrated effective track width W (m) used to turn (v, omega) into wheel speeds; the
+geometric track is 0.5708 m. Measured by tools/calibrate_drive.py (docs/simulation.md)."""
+
+MOTOR_FORCE = 100.0
+"""Maximum wheel motor torque (N m) of the velocity controller."""
+WHEEL_FRICTION = 1.0
+"""Friction coefficient along the wheel (traction)."""
+LATERAL_FRICTION = 0.5
+"""Saturated sideways friction coefficient of a tyre."""
+LATERAL_STIFFNESS = 400.0
+"""Sideways force per unit sideways slip speed of a tyre near zero slip (N per m/s)."""
+
+RAY_GROUP, GROUND_GROUP, CHASSIS_GROUP, WHEEL_GROUP, OBSTACLE_GROUP = 1, 2, 4, 8, 16
+"""Collision filter groups. Bullet's ray callbacks belong to group 1 (RAY_GROUP): only the
+obstacles accept it, so lidar rays see obstacles and walls but never the ground or the robot.
+The wheels touch the ground only; the chassis touches the ground and the obstacles."""
+
+
+@dataclass(frozen=True)
+class DriveLimits:
+    """Velocity and acceleration limits of the skid-steer controller, and its command timeout."""
+
+    v_max: float = V_MAX
+    omega_max: float = OMEGA_MAX
+    accel_max: float = ACCEL_MAX
+    alpha_max: float = ALPHA_MAX
+    timeout: float = COMMAND_TIMEOUT
+
+
+class SkidSteerController:
+    """Twist (v, omega) to wheel speeds like the stock Husky controller.
+
+    Commands are clipped to the velocity limits and stamped with the simulation time; the
+    twist actually sent moves towards the target by at most the acceleration limits each
+    control tick, and the target falls to zero once the last command is older than the
+    timeout.
+    """
+
+    def __init__(self, limits: DriveLimits = DriveLimits(), *, track: float = EFFECTIVE_TRACK,
+                 radius: float = WHEEL_RADIUS):
+        self.limits = limits
+        self.track = track
+        self.radius = radius
+        self.reset()
+
+    def reset(self) -> None:
+        self.target = (0.0, 0.0)
+        self.stamp = -math.inf
+        self.twist = (0.0, 0.0)
+
+    def command(self, v: float, omega: float, t: float) -> None:
+        """Set the target twist at simulation time `t` (clipped to the limits)."""
+        lim = self.limits
+        if not (math.isfinite(v) and math.isfinite(omega)):
+            raise ValueError(f"command: expected finite v and omega, got {v!r}, {omega!r}")
+        self.target = (min(max(float(v), -lim.v_max), lim.v_max),
+                       min(max(float(omega), -lim.omega_max), lim.omega_max))
+        self.stamp = t
+
+    def update(self, t: float, dt: float) -> tuple[float, float]:
+        """Advance the rate-limited twist by one tick of `dt` at time `t`; returns it."""
+        lim = self.limits
+        v_t, w_t = self.target if t - self.stamp < lim.timeout - 1e-9 else (0.0, 0.0)
+        v, w = self.twist
+        dv, dw = lim.accel_max * dt, lim.alpha_max * dt
+        v += min(max(v_t - v, -dv), dv)
+        w += min(max(w_t - w, -dw), dw)
+        self.twist = (v, w)
+        return self.twist
+
+    def wheel_speeds(self, v: float, omega: float) -> tuple[float, float]:
+        """Left and right wheel angular speeds (rad/s) for the twist."""
+        half = 0.5 * omega * self.track
+        return (v - half) / self.radius, (v + half) / self.radius
+
+
+def husky_urdf() -> Path:
+    """pybullet_data's husky.urdf with spherical wheel collision shapes, written once to the cache."""
+    from platformdirs import user_cache_dir
+
+    root = Path(pybullet_data.getDataPath()) / "husky"
+    text = (root / "husky.urdf").read_text(encoding="utf-8")
+    cylinder = f'<cylinder length="0.1143" radius="{WHEEL_RADIUS}"/>'
+    if text.count(cylinder) != 4:
+        raise RuntimeError(f"{root / 'husky.urdf'}: expected 4 wheel cylinders of radius {WHEEL_RADIUS}")
+    text = text.replace(cylinder, f'<sphere radius="{WHEEL_RADIUS}"/>')
+    text = text.replace('filename="meshes/', f'filename="{root / "meshes"}/')
+    digest = hashlib.sha256(text.encode()).hexdigest()[:12]
+    path = Path(user_cache_dir("testbed")) / f"husky-sphere-wheels-{digest}.urdf"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    return path
+
+
+class Husky:
+    """One Husky in a physics client: placing it, wheel speed control and the tyre forces."""
+
+    def __init__(self, client: int):
+        self.client = client
+        with quiet_stdout():
+            self.body = p.loadURDF(str(husky_urdf()), [0.0, 0.0, 0.0], physicsClientId=client)
+        names = {p.getJointInfo(self.body, j, physicsClientId=client)[1].decode(): j
+                 for j in range(p.getNumJoints(self.body, physicsClientId=client))}
+        self.wheels = [names[n] for n in WHEEL_JOINTS]
+        self.chassis = names["chassis_joint"]
+        self.mass = sum(p.getDynamicsInfo(self.body, j, physicsClientId=client)[0]
+                        for j in range(-1, len(names)))
+        self._lateral_max = LATERAL_FRICTION * self.mass * 9.81 / 4.0
+        for j in range(-1, len(names)):
+            p.setCollisionFilterGroupMask(self.body, j, 0, 0, physicsClientId=client)
+        p.setCollisionFilterGroupMask(self.body, self.chassis, CHASSIS_GROUP, GROUND_GROUP | OBSTACLE_GROUP,
+                                      physicsClientId=client)
+        for w in self.wheels:
+            p.setCollisionFilterGroupMask(self.body, w, WHEEL_GROUP, GROUND_GROUP, physicsClientId=client)
+            p.changeDynamics(self.body, w, lateralFriction=WHEEL_FRICTION, anisotropicFriction=[1.0, 0.0, 1.0],
+                             physicsClientId=client)
+
+    def place(self, x: float, y: float, yaw: float) -> None:
+        """Put the robot at rest at (x, y, yaw) with its wheels on the ground."""
+        c = self.client
+        p.resetBasePositionAndOrientation(self.body, [x, y, 0.0], p.getQuaternionFromEuler([0.0, 0.0, yaw]),
+                                          physicsClientId=c)
+        p.resetBaseVelocity(self.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=c)
+        for w in self.wheels:
+            p.resetJointState(self.body, w, 0.0, 0.0, physicsClientId=c)
+        self.drive_wheels(0.0, 0.0)
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Read the base state after a physics step: position, orientation, velocities, yaw."""
+        c = self.client
+        self.position, self.orientation = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        self.linear, self.angular = p.getBaseVelocity(self.body, physicsClientId=c)
+        qx, qy, qz, qw = self.orientation
+        self.yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+    def drive_wheels(self, left: float, right: float) -> None:
+        """Velocity targets (rad/s) for the left and right wheel pairs."""
+        p.setJointMotorControlArray(self.body, self.wheels, p.VELOCITY_CONTROL,
+                                    targetVelocities=[left, right, left, right], forces=[MOTOR_FORCE] * 4,
+                                    physicsClientId=self.client)
+
+    def apply_tyre_forces(self) -> None:
+        """Sideways tyre forces for the next physics step (Bullet clears them after each step).
+
+        Each tyre's force acts at its ground point along the body's y axis and opposes its
+        sideways slip speed (the same for a front pair, and for a rear pair); the four are
+        applied as their resultant at base_footprint plus the yaw torque they make about it."""
+        cy, sy = math.cos(self.yaw), math.sin(self.yaw)
+        vx, vy = self.linear[0], self.linear[1]
+        v_side = cy * vy - sy * vx
+        turn = self.angular[2] * WHEEL_X
+        cap, k = self._lateral_max, LATERAL_STIFFNESS / self._lateral_max
+        front = -2.0 * cap * math.tanh(k * (v_side + turn))
+        rear = -2.0 * cap * math.tanh(k * (v_side - turn))
+        total = front + rear
+        c = self.client
+        p.applyExternalForce(self.body, -1, (-sy * total, cy * total, 0.0), self.position, p.WORLD_FRAME,
+                             physicsClientId=c)
+        p.applyExternalTorque(self.body, -1, (0.0, 0.0, WHEEL_X * (front - rear)), p.WORLD_FRAME,
+                              physicsClientId=c)

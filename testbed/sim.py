@@ -1,0 +1,330 @@
+"""The simulation: a world, one Husky with its drive controller and lidar, stepped at a fixed tick.
+
+Each `Simulation` owns its own PyBullet DIRECT client, so several can live in one process.
+Time is `tick * CONTROL_DT`, never the wall clock. The physics step defaults to
+`PHYSICS_DT` = 1/50 s (one step per tick); tools/bench_sim.py compares it with 1/240 s. See
+docs/simulation.md for the model, its calibration and the evidence for the step.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from typing import Sequence
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+
+from testbed.errors import InputError
+from testbed.lidar import Lidar, LidarConfig
+from testbed.robot import (CHASSIS_GROUP, GROUND_GROUP, OBSTACLE_GROUP, RAY_GROUP, WHEEL_GROUP, Husky,
+                           SkidSteerController)
+from testbed.world import Box, Cylinder, UrdfObstacle, World
+
+__all__ = ["CONTROL_DT", "PHYSICS_DT", "LidarConfig", "Simulation", "sample_start"]
+
+CONTROL_DT = 1.0 / 50.0
+"""The control tick (s): commands, odometry and the simulation clock advance by this."""
+PHYSICS_DT = 1.0 / 50.0
+"""Default physics step (s); any 0 < physics_dt <= CONTROL_DT works (e.g. 1/240)."""
+SOLVER_ITERATIONS = 50
+SOLVER_RESIDUAL = 1e-4
+"""The contact solver stops after SOLVER_ITERATIONS or once its residual is below this."""
+SETTLE_TIME = 0.3
+"""Physics time (s) the robot settles on its wheels in reset(), before tick 0."""
+CYLINDER_SIDES = 64
+WALL_THICKNESS = 0.2
+WALL_HEIGHT = 1.0
+START_CLEARANCE = 0.45
+"""Clearance (m) a sampled start keeps from obstacles and walls without maps (as maps.ROBOT_RADIUS)."""
+START_DRAWS = 1000
+LIDAR_STREAM = 0x1DA5
+"""Spawn key of the lidar-noise stream under the simulation seed."""
+
+
+class Simulation:
+    """One world with one Husky. `step()` advances one control tick of CONTROL_DT."""
+
+    def __init__(self, world: World, *, seed: int = 0, lidar: LidarConfig | None = LidarConfig(),
+                 physics_dt: float = PHYSICS_DT):
+        if not (math.isfinite(physics_dt) and 0 < physics_dt <= CONTROL_DT):
+            raise ValueError(f"physics_dt: expected 0 < physics_dt <= {CONTROL_DT}, got {physics_dt!r}")
+        self.world = world
+        self.seed = int(seed)
+        self.physics_dt = float(physics_dt)
+        self._steps_per_tick = CONTROL_DT / self.physics_dt
+        self.client = p.connect(p.DIRECT)
+        self._finalizer = weakref.finalize(self, _disconnect, self.client)
+        c = self.client
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
+        p.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
+        p.setPhysicsEngineParameter(fixedTimeStep=self.physics_dt, numSolverIterations=SOLVER_ITERATIONS,
+                                    solverResidualThreshold=SOLVER_RESIDUAL, enableConeFriction=0,
+                                    deterministicOverlappingPairs=1, physicsClientId=c)
+        self.obstacle_bodies = _build_world(c, world)
+        self.robot = Husky(c)
+        self.controller = SkidSteerController()
+        self.lidar: Lidar | None = None
+        self.scan_every = 0
+        if lidar is not None:
+            every = 1.0 / (lidar.rate * CONTROL_DT)
+            if abs(every - round(every)) > 1e-9 or round(every) < 1:
+                raise ValueError(f"LidarConfig.rate: {lidar.rate} Hz is not {1 / CONTROL_DT:g} Hz / n")
+            self.scan_every = int(round(every))
+            self.lidar = Lidar(c, self.robot.body, lidar, self._noise_rng())
+        self._scan: np.ndarray | None = None
+        self._scan_tick = -1
+        self.reset(world.start.pose)
+
+    # ---------------------------------------------------------------- control
+
+    def reset(self, pose: Sequence[float]) -> None:
+        """Place the robot at rest at pose (x, y, yaw), let it settle, and restart the clock."""
+        x, y, yaw = (float(v) for v in pose)
+        self.robot.place(x, y, yaw)
+        self.controller.reset()
+        self._wheels = (0.0, 0.0)
+        for _ in range(int(round(SETTLE_TIME / self.physics_dt))):
+            self._physics_step()
+        self.tick = 0
+        self._read_state()
+        if self.lidar is not None:
+            self.lidar.rng = self._noise_rng()
+        self._take_scan()
+
+    def command(self, v: float, omega: float) -> None:
+        """Set the target twist (m/s, rad/s), stamped with the current simulation time."""
+        self.controller.command(v, omega, self.time)
+
+    def step(self) -> None:
+        """Advance one control tick: rate-limit the twist, drive the wheels, step the physics."""
+        v, w = self.controller.update(self.time, CONTROL_DT)
+        wheels = self.controller.wheel_speeds(v, w)
+        if wheels != self._wheels:
+            self.robot.drive_wheels(*wheels)
+            self._wheels = wheels
+        k = self.tick
+        for _ in range(round((k + 1) * self._steps_per_tick) - round(k * self._steps_per_tick)):
+            self._physics_step()
+        self.tick = k + 1
+        self._read_state()
+        if self.scan_every and self.tick % self.scan_every == 0:
+            self._take_scan()
+
+    def close(self) -> None:
+        """Disconnect the physics client (idempotent)."""
+        self._finalizer()
+
+    def __enter__(self) -> "Simulation":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---------------------------------------------------------------- state
+
+    @property
+    def time(self) -> float:
+        """Simulation time (s): tick * CONTROL_DT."""
+        return self.tick * CONTROL_DT
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """(x, y, yaw) of base_link projected on the ground, in the world (map) frame."""
+        return self._pose
+
+    @property
+    def velocity(self) -> tuple[float, float, float]:
+        """(vx, vy, omega): world-frame linear velocity of base_link and yaw rate."""
+        return self._velocity
+
+    @property
+    def body_twist(self) -> tuple[float, float]:
+        """(v, omega): forward speed along the robot's x axis and yaw rate."""
+        vx, vy, w = self._velocity
+        yaw = self._pose[2]
+        return vx * math.cos(yaw) + vy * math.sin(yaw), w
+
+    def scan_due(self) -> bool:
+        """True when a new scan was taken at this tick (every `scan_every` ticks)."""
+        return self._scan_tick == self.tick
+
+    @property
+    def scan_tick(self) -> int:
+        """The tick of the latest scan."""
+        return self._scan_tick
+
+    def scan(self) -> np.ndarray:
+        """The latest scan (720 ranges, +inf where nothing is hit), taken at `scan_tick`."""
+        if self._scan is None:
+            raise RuntimeError("this Simulation has no lidar (lidar=None)")
+        return self._scan
+
+    # ---------------------------------------------------------------- internals
+
+    def _noise_rng(self) -> np.random.Generator:
+        """The lidar noise stream, restarted by every reset() so a trial replays exactly."""
+        return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(LIDAR_STREAM,)))
+
+    def _physics_step(self) -> None:
+        self.robot.apply_tyre_forces()
+        p.stepSimulation(physicsClientId=self.client)
+        self.robot.refresh()
+
+    def _read_state(self) -> None:
+        r = self.robot
+        self._pose = (r.position[0], r.position[1], r.yaw)
+        self._velocity = (r.linear[0], r.linear[1], r.angular[2])
+
+    def _take_scan(self) -> None:
+        if self.lidar is not None:
+            self._scan = self.lidar.scan(self.robot.position, self.robot.orientation)
+            self._scan.flags.writeable = False
+            self._scan_tick = self.tick
+
+
+def _disconnect(client: int) -> None:
+    if p.isConnected(client):
+        p.disconnect(client)
+
+
+def _static(client: int, shape: int, position: Sequence[float], yaw: float = 0.0) -> int:
+    body = p.createMultiBody(0.0, shape, basePosition=position,
+                             baseOrientation=p.getQuaternionFromEuler((0.0, 0.0, yaw)), physicsClientId=client)
+    p.setCollisionFilterGroupMask(body, -1, OBSTACLE_GROUP, CHASSIS_GROUP | RAY_GROUP, physicsClientId=client)
+    return body
+
+
+_BOX_FACES = (0, 1, 3, 0, 3, 2, 4, 6, 7, 4, 7, 5, 0, 4, 5, 0, 5, 1,
+              2, 3, 7, 2, 7, 6, 0, 2, 6, 0, 6, 4, 1, 5, 7, 1, 7, 3)
+"""Triangles of a box whose vertex 4 ix + 2 iy + iz sits at the (ix, iy, iz) corner."""
+
+
+def _box(client: int, cx: float, cy: float, sx: float, sy: float, height: float, yaw: float = 0.0) -> int:
+    """A static box as a 12-triangle mesh: exact, and Bullet casts rays at a mesh about twice as
+    fast as at a convex box shape (the lidar dominates the cost of a step)."""
+    corners = [[ix * sx - sx / 2, iy * sy - sy / 2, iz * height - height / 2]
+               for ix in (0, 1) for iy in (0, 1) for iz in (0, 1)]
+    shape = p.createCollisionShape(p.GEOM_MESH, vertices=corners, indices=list(_BOX_FACES), physicsClientId=client)
+    return _static(client, shape, (cx, cy, height / 2), yaw)
+
+
+def _cylinder(client: int, cx: float, cy: float, radius: float, height: float) -> int:
+    """A static upright cylinder as a CYLINDER_SIDES-sided prism mesh with its corners on the
+    circle (the flats lie at most radius * (1 - cos(pi / CYLINDER_SIDES)) inside it: 0.5 mm at
+    0.45 m). Bullet casts rays at a mesh about 5x faster than at its implicit cylinder."""
+    n = CYLINDER_SIDES
+    a = 2 * math.pi * np.arange(n) / n
+    ring = np.stack([radius * np.cos(a), radius * np.sin(a)], axis=1)
+    vertices = [[x, y, z] for z in (-height / 2, height / 2) for x, y in ring.tolist()] + [[0, 0, -height / 2],
+                                                                                            [0, 0, height / 2]]
+    faces = []
+    for i in range(n):
+        j = (i + 1) % n
+        faces += [i, j, n + j, i, n + j, n + i, 2 * n, j, i, 2 * n + 1, n + i, n + j]
+    shape = p.createCollisionShape(p.GEOM_MESH, vertices=vertices, indices=faces, physicsClientId=client)
+    return _static(client, shape, (cx, cy, height / 2))
+
+
+def _build_world(client: int, world: World) -> list[int]:
+    """Ground plane, arena walls (when world.walls) and obstacles; returns the obstacle bodies."""
+    plane = p.createMultiBody(0.0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client),
+                              physicsClientId=client)
+    p.changeDynamics(plane, -1, lateralFriction=1.0, physicsClientId=client)
+    p.setCollisionFilterGroupMask(plane, -1, GROUND_GROUP, CHASSIS_GROUP | WHEEL_GROUP, physicsClientId=client)
+    bodies = []
+    (x0, y0), (x1, y1) = world.arena_min, world.arena_max
+    if world.walls:
+        t, h = WALL_THICKNESS, WALL_HEIGHT
+        w, d = x1 - x0 + 2 * t, y1 - y0 + 2 * t
+        bodies += [_box(client, (x0 + x1) / 2, y0 - t / 2, w, t, h), _box(client, (x0 + x1) / 2, y1 + t / 2, w, t, h),
+                   _box(client, x0 - t / 2, (y0 + y1) / 2, t, d, h), _box(client, x1 + t / 2, (y0 + y1) / 2, t, d, h)]
+    for i, o in enumerate(world.obstacles):
+        if isinstance(o, Box):
+            bodies.append(_box(client, o.center[0], o.center[1], o.size[0], o.size[1], o.height, o.yaw))
+        elif isinstance(o, Cylinder):
+            bodies.append(_cylinder(client, o.center[0], o.center[1], o.radius, o.height))
+        elif isinstance(o, UrdfObstacle):
+            bodies.append(_load_urdf(client, o, f"{world.source or world.name}: obstacles[{i}].path"))
+    return bodies
+
+
+def _load_urdf(client: int, o: UrdfObstacle, where: str) -> int:
+    orientation = p.getQuaternionFromEuler((0.0, 0.0, o.pose[2]))
+    try:
+        body = p.loadURDF(o.path, (o.pose[0], o.pose[1], 0.0), orientation, useFixedBase=True,
+                          globalScaling=o.scale, physicsClientId=client)
+    except p.error:
+        raise InputError(f"{where}: cannot load URDF {o.path!r}") from None
+    for link in range(-1, p.getNumJoints(body, physicsClientId=client)):
+        p.setCollisionFilterGroupMask(body, link, OBSTACLE_GROUP, CHASSIS_GROUP | RAY_GROUP, physicsClientId=client)
+    return body
+
+
+# -------------------------------------------------------------------- start poses
+
+
+def sample_start(world: World, rng: np.random.Generator, maps=None) -> tuple[float, float, float]:
+    """A collision-free start pose: world.start.pose plus uniform(-jitter, +jitter) per component.
+
+    A draw is kept when `maps.grid.is_free(x, y)` (the grid is inflated by the robot radius)
+    or, without maps, when the centre keeps START_CLEARANCE from every obstacle and inside the
+    arena. After START_DRAWS rejected draws this raises InputError naming the start field."""
+    pose = np.asarray(world.start.pose, dtype=float)
+    jitter = np.asarray(world.start.jitter, dtype=float)
+    free = maps.grid.is_free if maps is not None else _clearance_test(world)
+    for _ in range(START_DRAWS):
+        x, y, yaw = pose + rng.uniform(-jitter, jitter)
+        if free(float(x), float(y)):
+            return float(x), float(y), math.remainder(float(yaw), 2 * math.pi)
+    raise InputError(f"{world.source or world.name}: start: no collision-free pose in {START_DRAWS} draws "
+                     f"from start.pose {list(world.start.pose)} +- start.jitter {list(world.start.jitter)}")
+
+
+def _clearance_test(world: World, clearance: float = START_CLEARANCE):
+    """A function (x, y) -> bool: the point keeps `clearance` from obstacles and inside the arena."""
+    boxes, circles = [], []
+    for o in world.obstacles:
+        if isinstance(o, Box):
+            boxes.append((o.center[0], o.center[1], o.size[0] / 2, o.size[1] / 2, o.yaw))
+        elif isinstance(o, Cylinder):
+            circles.append((o.center[0], o.center[1], o.radius))
+    boxes += _urdf_boxes(world)
+    (x0, y0), (x1, y1) = world.arena_min, world.arena_max
+
+    def free(x: float, y: float) -> bool:
+        if not (x0 + clearance <= x <= x1 - clearance and y0 + clearance <= y <= y1 - clearance):
+            return False
+        for cx, cy, r in circles:
+            if math.hypot(x - cx, y - cy) < r + clearance:
+                return False
+        for cx, cy, hx, hy, yaw in boxes:
+            c, s = math.cos(yaw), math.sin(yaw)
+            u, v = c * (x - cx) + s * (y - cy), -s * (x - cx) + c * (y - cy)
+            if math.hypot(max(abs(u) - hx, 0.0), max(abs(v) - hy, 0.0)) < clearance:
+                return False
+        return True
+
+    return free
+
+
+def _urdf_boxes(world: World) -> list[tuple[float, float, float, float, float]]:
+    """Axis-aligned footprints (cx, cy, hx, hy, 0) of the URDF obstacles, from their collision AABBs."""
+    urdfs = [(i, o) for i, o in enumerate(world.obstacles) if isinstance(o, UrdfObstacle)]
+    if not urdfs:
+        return []
+    client = p.connect(p.DIRECT)
+    try:
+        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
+        out = []
+        for i, o in urdfs:
+            body = _load_urdf(client, o, f"{world.source or world.name}: obstacles[{i}].path")
+            lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+            for link in range(-1, p.getNumJoints(body, physicsClientId=client)):
+                a, b = p.getAABB(body, link, physicsClientId=client)
+                lo, hi = np.minimum(lo, a), np.maximum(hi, b)
+            out.append(((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2, 0.0))
+        return out
+    finally:
+        p.disconnect(client)
