@@ -68,8 +68,7 @@ class _Progress:
         if stage == "drive":
             if self.bar is None:
                 self.bar = tqdm(total=total, desc=f"{self.title}: driving", unit="trial", file=sys.stderr, leave=False)
-            self.bar.n = done
-            self.bar.refresh()
+            self.bar.update(done - self.bar.n)
         elif done == 0:
             if self.bar is not None:
                 self.bar.close()

@@ -35,7 +35,7 @@ from testbed.errors import InputError
 
 FEATURE_KINDS = ("distance", "bearing", "approach_speed")
 DEFAULT_OPERATORS = ("p1", "p2", "p3", "p4")
-DEFAULT_TRIALS = 120
+DEFAULT_TRIALS = 160
 DEFAULT_RATE = 10.0
 MIN_START_PATH = 2.5
 TEST_FRACTION = 0.3

@@ -1,0 +1,178 @@
+"""MLOII end to end: training on a few trials, the model cache under XDG_CACHE_HOME, the
+estimator's updates, seeds disjoint from evaluation, and the train / score commands."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from estimators import mloii
+from estimators.mloii import MLOII, cache_dir, cache_path
+from testbed import training
+from testbed.cli import cli
+from testbed.errors import InputError
+from testbed.estimator import Context
+from testbed.features import FeatureStage
+from testbed.forest import load_model
+from testbed.maps import maps_for
+from testbed.runner import trial_seed
+from testbed.training import balance, feature_names, plan_training, training_seed, uniform_start
+from testbed.world import load_world
+
+TRIALS = 6
+EXAMPLE_LOG = Path(__file__).resolve().parents[1] / "docs" / "examples" / "scenario1-example.csv"
+
+
+@pytest.fixture(scope="module")
+def cache_home(tmp_path_factory):
+    """XDG_CACHE_HOME in a temporary folder for the whole module (maps and models land there)."""
+    home = tmp_path_factory.mktemp("xdg")
+    old = os.environ.get("XDG_CACHE_HOME")
+    os.environ["XDG_CACHE_HOME"] = str(home)
+    yield home
+    if old is None:
+        del os.environ["XDG_CACHE_HOME"]
+    else:
+        os.environ["XDG_CACHE_HOME"] = old
+
+
+@pytest.fixture(scope="module")
+def world():
+    return load_world("scenario1")
+
+
+@pytest.fixture(scope="module")
+def trained(cache_home, world):
+    """MLOII trained on first use, on TRIALS trials, into the cache."""
+    est = MLOII(trials=TRIALS)
+    est.prepare(world, quiet=True)
+    return est
+
+
+def test_cache_lives_under_xdg_cache_home(cache_home, trained, world):
+    assert cache_dir() == cache_home / "testbed" / "models"
+    path = cache_path(world, trials=TRIALS, seed=0, n_estimators=50)
+    assert trained.model_path_ == path and path.is_file()
+    model = load_model(path)
+    t = model.metadata["training"]
+    assert model.classes == ["a", "b", "c"] and model.metadata["features"] == feature_names(["a", "b", "c"])
+    assert model.metadata["world"]["digest"] == world.digest
+    assert t["trials"] == TRIALS and t["rows_balanced"] == 3 * min(t["rows_per_goal"])
+    assert 0.0 <= t["test_accuracy_random_split"] <= 1.0 and 0.0 <= t["test_accuracy_by_trial"] <= 1.0
+    assert model.metadata["sklearn_version"] and model.n_trees == 50
+
+
+def test_second_prepare_loads_the_cache_and_retrain_trains(trained, world, monkeypatch):
+    calls = []
+
+    def counting(*args, **kwargs):
+        calls.append(kwargs)
+        return original(*args, **kwargs)
+
+    original = training.train_model
+    monkeypatch.setattr(training, "train_model", counting)
+    again = MLOII(trials=TRIALS)
+    again.prepare(world, quiet=True)
+    assert calls == []
+    x = np.linspace(0.5, 8.0, 9)
+    assert np.array_equal(again.forest_.predict_proba_row(x), trained.forest_.predict_proba_row(x))
+    stamp = trained.model_path_.stat().st_mtime_ns
+    MLOII(trials=TRIALS).prepare(world, retrain=True, quiet=True)
+    assert len(calls) == 1 and trained.model_path_.stat().st_mtime_ns != stamp
+
+
+def test_corrupt_cache_is_trained_again(trained, world, capsys):
+    path = trained.model_path_
+    good = path.read_bytes()
+    path.write_bytes(good[: len(good) // 3])
+    est = MLOII(trials=TRIALS)
+    est.prepare(world)
+    assert "cached model unusable" in capsys.readouterr().err
+    load_model(path)  # whole again
+
+
+def test_updates_are_distributions_and_follow_the_goal_order(trained, world):
+    stage = FeatureStage(world.goals, maps_for(world))
+    context = Context(positions=dict(world.goals), world=world, maps=maps_for(world))
+    trained.reset(["a", "b", "c"], context)
+    poses = [(28.7, 5.3 + 0.5 * k, 1.55) for k in range(10)]
+    probs = np.array([trained.update(stage.step(0.1 * k, p, (0.0, 0.5, 0.0))) for k, p in enumerate(poses)])
+    assert probs.shape == (10, 3) and np.all(probs >= 0) and np.allclose(probs.sum(axis=1), 1.0)
+    # The same steps with the goals listed in another order: the same probabilities, permuted.
+    order = ["c", "a", "b"]
+    stage2 = FeatureStage({g: world.goals[g] for g in order}, maps_for(world))
+    trained.reset(order, context)
+    permuted = np.array([trained.update(stage2.step(0.1 * k, p, (0.0, 0.5, 0.0))) for k, p in enumerate(poses)])
+    assert np.allclose(permuted, probs[:, [2, 0, 1]], atol=1e-15)
+    with pytest.raises(InputError, match="for goals a, b, c"):
+        trained.reset(["a", "b", "d"], context)
+
+
+def test_model_for_other_goals_is_refused(trained):
+    other = load_world("scenario4")  # goals a .. e
+    with pytest.raises(InputError, match="the model is for goals a, b, c"):
+        MLOII().prepare(other, model_path=trained.model_path_)
+    with pytest.raises(InputError, match="needs a world"):
+        MLOII().prepare(None)
+
+
+def test_training_seeds_never_meet_evaluation_seeds():
+    train = {training_seed(s, k) for s in range(5) for k in range(300)}
+    evaluation = {trial_seed(s, op, k) for s in range(5) for op in ("p1", "p2", "p3", "p4") for k in range(20)}
+    assert min(train) >= 2**31 > max(evaluation) and len(train) == 1500
+    assert not train & evaluation
+
+
+def test_balance_downsamples_to_the_smallest_class():
+    y = np.array([0] * 50 + [1] * 20 + [2] * 35)
+    kept = balance(y, np.random.default_rng(0))
+    assert np.bincount(y[kept]).tolist() == [20, 20, 20] and len(set(kept)) == 60
+
+
+def test_fixed_start_worlds_draw_starts_over_free_reachable_space(world):
+    maps = maps_for(world)
+    plan = plan_training(world, maps, 12, ["p1", "p2"], seed=3)
+    starts = np.array([t.start for t in plan])
+    assert [t.operator for t in plan[:4]] == ["p1", "p2", "p1", "p2"]
+    assert sorted(t.goal for t in plan) == sorted(["a", "b", "c"] * 4)
+    assert all(maps.grid.is_free(x, y) for x, y, _ in starts)
+    assert np.ptp(starts[:, 0]) > 5.0 and np.ptp(starts[:, 1]) > 5.0 and np.ptp(starts[:, 2]) > 3.0
+    for t in plan:
+        g = ["a", "b", "c"].index(t.goal)
+        assert maps.path_lengths(t.start[0], t.start[1])[g] >= training.MIN_START_PATH
+    again = plan_training(world, maps, 12, ["p1", "p2"], seed=3)
+    assert again == plan
+    rng = np.random.default_rng(0)
+    assert uniform_start(maps, 0, rng) != uniform_start(maps, 0, rng)
+
+
+def test_train_and_score_commands(cache_home, tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "s1.npz"
+    result = runner.invoke(cli, ["train", "--world", "scenario1", "--trials", str(TRIALS), "--out", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert f"model {out}" in result.output and "random 70/30 split" in result.output and "split by trial" in result.output
+    result = runner.invoke(cli, ["score", "--features", str(EXAMPLE_LOG), "--world", "scenario1",
+                                 "--estimator", "mloii", "--model", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    scores = json.loads(result.output)["estimators"]["mloii"]
+    assert 0.0 <= scores["accuracy"]["mean"] <= 100.0 and scores["log_loss"]["mean"] >= 0.0
+
+
+def test_train_bad_options():
+    runner = CliRunner()
+    result = runner.invoke(cli, ["train", "--world", "scenario1", "--trials", "0"])
+    assert isinstance(result.exception, InputError) and "--trials" in str(result.exception)
+    result = runner.invoke(cli, ["train", "--world", "scenario1", "--operators", "p9"])
+    assert isinstance(result.exception, InputError) and "p9" in str(result.exception)
+
+
+def test_registered_through_the_entry_point():
+    from testbed.plugins import make_estimator
+
+    assert isinstance(make_estimator("mloii"), mloii.MLOII)
