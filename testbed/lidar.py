@@ -48,7 +48,7 @@ class LidarConfig:
 
 
 class Lidar:
-    """The lidar on one robot body: geometry for sensor_msgs/LaserScan and `scan()`."""
+    """The lidar of a robot in one physics client: LaserScan geometry and `scan()`."""
 
     frame = LASER_FRAME
     offset = LASER_OFFSET
@@ -59,10 +59,10 @@ class Lidar:
     range_min = RANGE_MIN
     range_max = RANGE_MAX
 
-    def __init__(self, client: int, body: int, config: LidarConfig, rng: np.random.Generator):
+    def __init__(self, client: int, config: LidarConfig):
         if BEAMS > MAX_RAYS_PER_BATCH:
             raise ValueError(f"{BEAMS} beams exceed one rayTestBatch ({MAX_RAYS_PER_BATCH} rays)")
-        self.client, self.body, self.config, self.rng = client, body, config, rng
+        self.client, self.config = client, config
         angles = ANGLE_MIN + ANGLE_INCREMENT * np.arange(BEAMS)
         # The beams in base_laser (unit directions), and the sensor origin in the frame of the
         # robot's base (base_footprint): base_link's height plus the fixed mount offset.
@@ -81,9 +81,9 @@ class Lidar:
             "rate": self.config.rate, "noise": self.config.noise,
         }
 
-    def scan(self, position: Sequence[float], orientation: Sequence[float]) -> np.ndarray:
+    def scan(self, position: Sequence[float], orientation: Sequence[float], rng: np.random.Generator) -> np.ndarray:
         """One scan from the robot base at `position` and quaternion `orientation` (x, y, z, w):
-        the 720 ranges (m), float64.
+        the 720 ranges (m), float64, with noise drawn from `rng`.
 
         The rays are the fixed base_laser beams carried into the world by the base pose (the
         same transform rayTestBatch's parentObjectUniqueId would apply, which costs Bullet 2.5x
@@ -98,7 +98,7 @@ class Lidar:
         ranges = np.array([h[2] if h[0] >= 0 else np.inf for h in hits]) * RANGE_MAX
         close = ranges < RANGE_MIN
         if self.config.noise > 0:
-            noisy = np.clip(ranges + self.rng.normal(0.0, self.config.noise, BEAMS), RANGE_MIN, RANGE_MAX)
+            noisy = np.clip(ranges + rng.normal(0.0, self.config.noise, BEAMS), RANGE_MIN, RANGE_MAX)
             ranges = np.where(np.isfinite(ranges), noisy, np.inf)
         ranges[close] = -np.inf
         return ranges

@@ -40,7 +40,7 @@ START_CLEARANCE = 0.45
 """Clearance (m) a sampled start keeps from obstacles and walls without maps (as maps.ROBOT_RADIUS)."""
 START_DRAWS = 1000
 LIDAR_STREAM = 0x1DA5
-"""Spawn key of the lidar-noise stream under the simulation seed."""
+"""Spawn key (with the scan's tick) of the lidar-noise streams under the simulation seed."""
 
 
 class Simulation:
@@ -72,9 +72,10 @@ class Simulation:
             if abs(every - round(every)) > 1e-9 or round(every) < 1:
                 raise ValueError(f"LidarConfig.rate: {lidar.rate} Hz is not {1 / CONTROL_DT:g} Hz / n")
             self.scan_every = int(round(every))
-            self.lidar = Lidar(c, self.robot.body, lidar, self._noise_rng())
+            self.lidar = Lidar(c, lidar)
         self._scan: np.ndarray | None = None
         self._scan_tick = -1
+        self._scan_pose: tuple = ()
         self.reset(world.start.pose)
 
     # ---------------------------------------------------------------- control
@@ -89,8 +90,6 @@ class Simulation:
             self._physics_step()
         self.tick = 0
         self._read_state()
-        if self.lidar is not None:
-            self.lidar.rng = self._noise_rng()
         self._take_scan()
 
     def command(self, v: float, omega: float) -> None:
@@ -156,16 +155,21 @@ class Simulation:
         return self._scan_tick
 
     def scan(self) -> np.ndarray:
-        """The latest scan (720 ranges, +inf where nothing is hit), taken at `scan_tick`."""
-        if self._scan is None:
+        """The latest scan (720 ranges, +inf where nothing is hit), taken at `scan_tick`.
+
+        The rays are cast on the first call for that scan, from the base pose stored at
+        `scan_tick` (the world is static and the rays skip the robot, so this is exact), and
+        the noise comes from a stream keyed by (seed, scan_tick): reading scans or not never
+        changes any other result. The array is read-only."""
+        if self.lidar is None:
             raise RuntimeError("this Simulation has no lidar (lidar=None)")
+        if self._scan is None:
+            rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(LIDAR_STREAM, self._scan_tick)))
+            self._scan = self.lidar.scan(*self._scan_pose, rng)
+            self._scan.flags.writeable = False
         return self._scan
 
     # ---------------------------------------------------------------- internals
-
-    def _noise_rng(self) -> np.random.Generator:
-        """The lidar noise stream, restarted by every reset() so a trial replays exactly."""
-        return np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(LIDAR_STREAM,)))
 
     def _physics_step(self) -> None:
         self.robot.apply_tyre_forces()
@@ -178,10 +182,10 @@ class Simulation:
         self._velocity = (r.linear[0], r.linear[1], r.angular[2])
 
     def _take_scan(self) -> None:
+        """Mark this tick as a lidar tick; scan() casts the rays when first asked."""
         if self.lidar is not None:
-            self._scan = self.lidar.scan(self.robot.position, self.robot.orientation)
-            self._scan.flags.writeable = False
-            self._scan_tick = self.tick
+            self._scan, self._scan_tick = None, self.tick
+            self._scan_pose = (self.robot.position, self.robot.orientation)
 
 
 def _disconnect(client: int) -> None:
