@@ -393,3 +393,9 @@ def read_any_bag(path: str | Path, *, world, odom_topic: str = ODOM) -> Trial:
         meta={"source": str(path), "odom_topic": odom_topic},
     )
 
+
+
+def read_trial_metadata(path: str | Path) -> dict[str, Any]:
+    """The /testbed/trial metadata of a testbed bag (world, goals, operator, seed, ...)."""
+    with _Bag(path) as bag:
+        return _metadata(bag)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.report import ensure_writable, fmt, to_json, write_atomic
+from testbed.report import ensure_writable, fmt, numbers, to_json, write_atomic
 from testbed.runner import RunResult
 from testbed.stats import PairedTest, paired_test
 
@@ -82,8 +82,8 @@ def plot_comparison(results: list[RunResult], out: Path) -> list[Path]:
             means = [r.summary(name)[metric]["mean"] for r in results]
             sds = [r.summary(name)[metric]["sd"] for r in results]
             xs = np.arange(len(results)) + (k - (len(names) - 1) / 2) * width
-            ax.bar(xs, np.nan_to_num(means), width, yerr=np.nan_to_num(sds), capsize=3, label=name)
-            top = max(top, float(np.nanmax(np.nan_to_num(means) + np.nan_to_num(sds))))
+            ax.bar(xs, numbers(means), width, yerr=numbers(sds), capsize=3, label=name)
+            top = max(top, float(np.max(numbers(means) + numbers(sds))))
         for i, r in enumerate(results):
             marks = [t for t in pairwise_tests(r) if t.metric == metric]
             text = "\n".join(f"{t.a}-{t.b}: {t.stars}" for t in marks)

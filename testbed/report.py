@@ -16,8 +16,13 @@ from testbed.errors import InputError
 from testbed.runner import RunResult
 
 
-def fmt(value: float, digits: int) -> str:
+def fmt(value: float | None, digits: int) -> str:
     return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def numbers(values) -> np.ndarray:
+    """Floats for plotting: None (an undefined SD) and NaN become 0."""
+    return np.nan_to_num(np.array([math.nan if v is None else v for v in values], dtype=float))
 
 
 def run_table(result: RunResult) -> str:
@@ -112,7 +117,7 @@ def _finite(obj):
 
 def _bars(ax, names, means, sds, ylabel, title):
     xs = np.arange(len(names))
-    ax.bar(xs, np.nan_to_num(means), yerr=np.nan_to_num(sds), capsize=4, color="#4c72b0", alpha=0.85)
+    ax.bar(xs, numbers(means), yerr=numbers(sds), capsize=4, color="#4c72b0", alpha=0.85)
     ax.set_xticks(xs, names, rotation=20)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -4,6 +4,7 @@ observation stream, and score the probabilities."""
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
@@ -11,7 +12,7 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from testbed.errors import InputError
-from testbed.metrics import accuracy, log_loss, mean_sd
+from testbed.metrics import TrialScore, score_trial, summarise
 
 PROTOCOL_OPERATORS = ("p1", "p2", "p3", "p4")
 PROTOCOL_TRIALS_PER_OPERATOR = 5
@@ -67,12 +68,12 @@ class TrialResult:
     def has_truth(self) -> bool:
         return bool(self.labels.size) and bool((self.labels >= 0).all())
 
-    def scores(self, name: str) -> tuple[float, float] | None:
-        """(accuracy in percent, log-loss) of one estimator, or None if it failed here."""
+    def score(self, name: str) -> TrialScore | None:
+        """One estimator's scores on this trial, or None if it failed here."""
         outcome = self.outcomes[name]
         if not outcome.ok or not self.has_truth:
             return None
-        return 100.0 * accuracy(outcome.probabilities, self.labels), log_loss(outcome.probabilities, self.labels)
+        return score_trial(outcome.probabilities, self.labels)
 
 
 @dataclass
@@ -91,12 +92,12 @@ class RunResult:
     def per_trial(self, name: str) -> list[dict]:
         rows = []
         for tr in self.trials:
-            s = tr.scores(name)
+            s = tr.score(name)
             row = {"trial": tr.label, "operator": tr.operator, "seed": tr.seed}
             if tr.bag:
                 row["bag"] = tr.bag
             if s is not None:
-                row.update(accuracy=s[0], log_loss=s[1])
+                row.update(accuracy=100.0 * s.accuracy, log_loss=s.log_loss)
             else:
                 row["error"] = tr.outcomes[name].error or "no ground truth in this trial"
             rows.append(row)
@@ -104,15 +105,10 @@ class RunResult:
 
     def summary(self, name: str) -> dict:
         """{"accuracy": {"mean", "sd"}, "log_loss": {"mean", "sd"}, "trials": [...]}."""
-        scored = [tr.scores(name) for tr in self.trials]
-        scored = [s for s in scored if s is not None]
-        acc = mean_sd([s[0] for s in scored])
-        loss = mean_sd([s[1] for s in scored])
-        return {
-            "accuracy": {"mean": acc[0], "sd": acc[1]},
-            "log_loss": {"mean": loss[0], "sd": loss[1]},
-            "trials": self.per_trial(name),
-        }
+        scored = [s for tr in self.trials if (s := tr.score(name)) is not None]
+        nothing = {"mean": math.nan, "sd": math.nan}
+        summary = summarise(scored) if scored else {"accuracy": nothing, "log_loss": dict(nothing)}
+        return {**summary, "trials": self.per_trial(name)}
 
     def as_dict(self) -> dict:
         return {
@@ -123,8 +119,9 @@ class RunResult:
 
     def metric_values(self, name: str, metric: str) -> np.ndarray:
         """Per-trial values of one metric, NaN where the estimator failed."""
-        k = 0 if metric == "accuracy" else 1
-        return np.array([np.nan if (s := tr.scores(name)) is None else s[k] for tr in self.trials])
+        scale = 100.0 if metric == "accuracy" else 1.0
+        return np.array([np.nan if (s := tr.score(name)) is None else scale * getattr(s, metric)
+                         for tr in self.trials])
 
 
 def trial_seed(seed: int, operator: str, index: int) -> int:
