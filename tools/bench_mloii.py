@@ -5,10 +5,11 @@ steps of one evaluation trial of that world:
 
 * single row: scikit-learn `predict_proba` on one row (the forest's default n_jobs) vs
   `CompiledForest.predict_proba_row`, and vs a whole `MLOII.update(step)` (features included);
-* batch: `predict_proba` on the whole trial vs `CompiledForest.predict_proba`.
+* batch: `predict_proba` on the whole trial vs `CompiledForest.predict_proba` (and on 5,000
+  training rows, for scale).
 
 Calls are interleaved in rounds and the medians compared, so load from other processes hits
-both sides alike. Usage: python tools/bench_mloii.py [--world scenario1] [--trials 120]
+both sides alike. Usage: python tools/bench_mloii.py [--world scenario1] [--trials N (default: the training default)]
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from testbed.training import DEFAULT_TRIALS
 
 
 def per_call(fn, args, repeat: int) -> float:
@@ -36,7 +39,7 @@ def per_call(fn, args, repeat: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default="scenario1")
-    parser.add_argument("--trials", type=int, default=120)
+    parser.add_argument("--trials", type=int, default=DEFAULT_TRIALS)
     parser.add_argument("--rounds", type=int, default=7)
     args = parser.parse_args()
 
@@ -77,20 +80,26 @@ def main() -> None:
 
     rows = [x.reshape(1, -1) for x in X[:100]]
     sk_row, our_row, our_update = [], [], []
-    sk_batch, our_batch = [], []
+    sk_batch, our_batch, sk_big, our_big = [], [], [], []
+    big = data.X[:5000]
     for _ in range(args.rounds):
         sk_row.append(per_call(forest.predict_proba, rows[:20], 1))
         our_row.append(per_call(compiled.predict_proba_row, X[:100], 3))
         our_update.append(per_call(estimator.update, steps[:100], 3))
         sk_batch.append(per_call(forest.predict_proba, [X], 1))
         our_batch.append(per_call(compiled.predict_proba, [X], 1))
+        sk_big.append(per_call(forest.predict_proba, [big], 1))
+        our_big.append(per_call(compiled.predict_proba, [big], 1))
     m = {k: statistics.median(v) for k, v in
-         dict(sk_row=sk_row, our_row=our_row, our_update=our_update, sk_batch=sk_batch, our_batch=our_batch).items()}
+         dict(sk_row=sk_row, our_row=our_row, our_update=our_update, sk_batch=sk_batch, our_batch=our_batch,
+              sk_big=sk_big, our_big=our_big).items()}
     print(f"single row: scikit-learn predict_proba {m['sk_row'] * 1e3:.3f} ms, "
           f"CompiledForest {m['our_row'] * 1e6:.1f} us -> ratio {m['sk_row'] / m['our_row']:.1f}x")
     print(f"one MLOII update (features + forest): {m['our_update'] * 1e6:.1f} us -> ratio {m['sk_row'] / m['our_update']:.1f}x")
     print(f"batch of {len(X)} rows (one trial): scikit-learn {m['sk_batch'] * 1e3:.2f} ms, "
           f"CompiledForest {m['our_batch'] * 1e3:.2f} ms -> ratio {m['sk_batch'] / m['our_batch']:.2f}x")
+    print(f"batch of {len(big)} training rows: scikit-learn {m['sk_big'] * 1e3:.2f} ms, "
+          f"CompiledForest {m['our_big'] * 1e3:.2f} ms -> ratio {m['sk_big'] / m['our_big']:.2f}x")
 
 
 if __name__ == "__main__":
