@@ -139,11 +139,11 @@ def run_live_bridge(
         markers = rospy.Publisher("goals", MarkerArray, queue_size=1, latch=True)
         markers.publish(goal_markers(goals, options.goals_frame))
         if options.pose_topic:
-            rospy.Subscriber(options.pose_topic, PoseWithCovarianceStamped, bridge.on_pose, queue_size=10)
-            rospy.loginfo("listening to %s (PoseWithCovarianceStamped)", options.pose_topic)
+            sub = rospy.Subscriber(options.pose_topic, PoseWithCovarianceStamped, bridge.on_pose, queue_size=10)
+            rospy.loginfo("listening to %s (PoseWithCovarianceStamped)", sub.resolved_name)
         else:
-            rospy.Subscriber(options.odom_topic, Odometry, bridge.on_odometry, queue_size=10)
-            rospy.loginfo("listening to %s (Odometry)", options.odom_topic)
+            sub = rospy.Subscriber(options.odom_topic, Odometry, bridge.on_odometry, queue_size=10)
+            rospy.loginfo("listening to %s (Odometry)", sub.resolved_name)
         rospy.Subscriber("move_base_simple/goal", PoseStamped, bridge.on_indication, queue_size=10)
         while not stop.wait(0.1):
             pass

@@ -96,9 +96,9 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
         with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=True) as stop:
             rospy.loginfo("testbed bridge: world %s, goals %s, %.3g x real time, estimators at %.3g Hz",
                           world.name, ", ".join(world.goals), options.speed, 1.0 / (update_every * simulation.CONTROL_DT))
-            clock_pub = rospy.Publisher("/clock", Clock, queue_size=10)
-            odom_pub = rospy.Publisher("odom", Odometry, queue_size=10)
-            tf_pub = rospy.Publisher("/tf", TFMessage, queue_size=10)
+            clock_pub = rospy.Publisher("/clock", Clock, queue_size=50)
+            odom_pub = rospy.Publisher("odom", Odometry, queue_size=50)
+            tf_pub = rospy.Publisher("/tf", TFMessage, queue_size=50)
             scan_pub = rospy.Publisher("scan", LaserScan, queue_size=2)
             markers = rospy.Publisher("goals", MarkerArray, queue_size=1, latch=True)
             indication_pub = rospy.Publisher("intent/indication", PointStamped, queue_size=10)
@@ -107,8 +107,9 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
             intents = IntentTopics(estimators, list(world.goals), context)
             stage = FeatureStage(dict(world.goals), maps)
             inbox = Inbox()
-            rospy.Subscriber("cmd_vel", Twist, inbox.on_twist, queue_size=10)
-            rospy.Subscriber("move_base_simple/goal", PoseStamped, inbox.on_indication, queue_size=10)
+            cmd_sub = rospy.Subscriber("cmd_vel", Twist, inbox.on_twist, queue_size=10)
+            goal_sub = rospy.Subscriber("move_base_simple/goal", PoseStamped, inbox.on_indication, queue_size=10)
+            rospy.loginfo("driven by %s (Twist); indications from %s", cmd_sub.resolved_name, goal_sub.resolved_name)
             scan = sim.scan()
             events: tuple[Any, ...] = ()
             anchor_wall, anchor_tick = time.monotonic(), sim.tick

@@ -55,6 +55,11 @@ class RosMaster:
         publishers, subscribers, services = self.proxy().getSystemState("/probe")[2]
         return any(name in nodes for _, nodes in publishers + subscribers + services)
 
+    def subscriptions(self, node: str) -> set[str]:
+        """The topics `node` subscribes to."""
+        subscribers = self.proxy().getSystemState("/probe")[2][1]
+        return {topic for topic, nodes in subscribers if node in nodes}
+
     def param(self, name: str):
         """A parameter's value, or None when it is not set."""
         code, _, value = self.proxy().getParam("/probe", name)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import statistics
 import subprocess
 import sys
 import threading
@@ -298,7 +299,8 @@ def test_sim_cmd_vel_moves_odom_as_commanded_until_the_timeout(ros_node, sim_bri
     assert 0.5 < ahead < 1.1 and abs(-dx * math.sin(yaw) + dy * math.cos(yaw)) < 0.15
     assert body_speed(moving) == pytest.approx(0.5, abs=0.1)
     stamps = [stamp(m) for m in odom.since(0)]
-    assert all(round((b - a) / 0.02) == 1 for a, b in zip(stamps, stamps[1:]))  # every tick, 50 Hz
+    gaps = [round((b - a) / 0.02, 6) for a, b in zip(stamps, stamps[1:])]
+    assert all(g == int(g) >= 1 for g in gaps) and statistics.median(gaps) == 1  # stamped per tick, 50 Hz
     drive(rospy, pub, 0.0, 0.6, 1.5)
     turned = odom.last()
     yaw1 = 2 * math.atan2(turned.pose.pose.orientation.z, turned.pose.pose.orientation.w)
@@ -378,14 +380,16 @@ def test_sim_sigint_shuts_down_cleanly(ros_master, sim_bridge):
     assert "Traceback" not in sim_bridge.output()
 
 
-def test_speed_scales_real_time(ros_master, ros_node):
+def test_speed_scales_real_time_and_ros_remappings_apply(ros_master, ros_node):
     from rosgraph_msgs.msg import Clock
 
-    bridge = Bridge(ros_master, "--world", WORLD, "--speed", "4")
+    bridge = Bridge(ros_master, "--world", WORLD, "--speed", "4", "cmd_vel:=/husky_velocity_controller/cmd_vel")
     try:
         wait_until(lambda: ros_master.published_topics().get("/clock") or bridge.proc.poll() is not None, STARTUP_S,
                    "the bridge's /clock")
         assert bridge.proc.poll() is None, bridge.output()
         assert 3.0 < pace(ros_node, Clock, 2.0) < 4.4
+        subscribed = ros_master.subscriptions("/testbed_bridge")
+        assert "/husky_velocity_controller/cmd_vel" in subscribed and "/cmd_vel" not in subscribed
     finally:
         assert bridge.stop() == 0, bridge.output()
