@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -175,3 +176,18 @@ def test_trial_spec_seeds_are_below_the_training_namespace():
     specs = protocol_specs("scenario4", ["p1", "p2", "p3", "p4"], 5, seed=0)
     assert len({s.seed for s in specs}) == 20 and all(0 <= s.seed < 2**31 for s in specs)
     assert isinstance(specs[0], TrialSpec)
+
+
+def test_cli_reports_an_exploding_plugin_and_writes_the_others(tmp_path):
+    from fakeplugins import UPDATE_RAISES, fake_distribution
+
+    fake_distribution(tmp_path / "site", "exploding-plugin", {"tb_explodes": UPDATE_RAISES})
+    env = dict(os.environ, PYTHONPATH=str(tmp_path / "site"))
+    out = tmp_path / "out"
+    r = cli("run", "--world", "scenario1", "--estimator", "explodes", "--estimator", "boir", "--operators", "p1",
+            "--trials-per-operator", "1", "--jobs", "1", "--out", str(out), "--quiet", env=env)
+    assert r.returncode == 1
+    assert "estimator 'explodes' failed in trial p1-00: ZeroDivisionError: kaboom" in r.stderr
+    data = json.loads((out / "results.json").read_text())
+    assert data["estimators"]["boir"]["accuracy"]["mean"] > 0
+    assert "kaboom" in data["estimators"]["explodes"]["trials"][0]["error"]

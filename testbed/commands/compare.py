@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import click
 
 from testbed.commands.run import check_trial_options, report_failures, run_world, trial_options
@@ -42,3 +44,5 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
         if not quiet and not as_json:
             click.echo(f"wrote {', '.join(p.name for p in written)} to {out_dir}", err=True)
     click.echo(to_json(comparison_dict(results)).rstrip() if as_json else markdown_table(results).rstrip())
+    if any(r.failures() for r in results):
+        sys.exit(1)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
 from pathlib import Path
 
 import click
@@ -116,6 +117,7 @@ class _backend:
 
 
 def report_failures(result) -> None:
+    """One line per failed estimator run; the other estimators' results stand."""
     for name, trial, error in result.failures():
         click.echo(f"testbed: estimator {name!r} failed in trial {trial}: {error}", err=True)
 
@@ -176,4 +178,6 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
         if not quiet and not as_json:
             click.echo(f"wrote {len(written)} files to {out_dir}", err=True)
     click.echo(to_json(result.as_dict()).rstrip() if as_json else run_table(result))
+    if result.failures():
+        sys.exit(1)
 

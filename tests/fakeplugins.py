@@ -1,0 +1,71 @@
+"""Fake installed plugin distributions for the plugin and runner tests."""
+
+import textwrap
+from pathlib import Path
+
+
+def fake_distribution(root: Path, dist: str, modules: dict[str, str]) -> Path:
+    """A minimal installed distribution under `root`: dist-info with one entry point per module."""
+    info = root / f"{dist.replace('-', '_')}-1.2.3.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: 1.2.3\n")
+    points = "".join(f"{module} = {module}\n" for module in modules)
+    (info / "entry_points.txt").write_text(f"[testbed.estimators]\n{points}")
+    for module, source in modules.items():
+        (root / f"{module}.py").write_text(textwrap.dedent(source))
+    return root
+
+
+GOOD = """
+    import numpy as np
+    from pathlib import Path
+    from testbed.estimator import Estimator
+    from testbed.hookspecs import hookimpl
+
+    class Fixed(Estimator):
+        '''Always the first goal, mostly.'''
+        def __init__(self, weight: float = 0.9):
+            self.weight = weight
+        def reset(self, goals, context):
+            self.n_ = len(goals)
+        def update(self, step):
+            p = np.full(self.n_, (1 - self.weight) / (self.n_ - 1))
+            p[0] = self.weight
+            return p
+
+    @hookimpl
+    def register_estimators(register):
+        register("fixed", Fixed)
+
+    @hookimpl
+    def register_worlds(register):
+        register("plugged", Path(__file__).with_name("plugged.yaml"))
+"""
+RAISES_ON_IMPORT = "raise RuntimeError('this plugin is broken on purpose')\n"
+HOOK_RAISES = """
+    from testbed.hookspecs import hookimpl
+    from estimators.baselines import Uniform
+
+    @hookimpl
+    def register_estimators(register):
+        register("half-registered", Uniform)
+        raise ValueError("hook failed halfway")
+"""
+UPDATE_RAISES = """
+    from testbed.estimator import Estimator
+    from testbed.hookspecs import hookimpl
+
+    class Explodes(Estimator):
+        '''Raises on its third update.'''
+        def reset(self, goals, context):
+            self.calls_ = 0
+        def update(self, step):
+            self.calls_ += 1
+            if self.calls_ == 3:
+                raise ZeroDivisionError("kaboom")
+            return [1.0 / len(step.goals)] * len(step.goals)
+
+    @hookimpl
+    def register_estimators(register):
+        register("explodes", Explodes)
+"""
