@@ -80,13 +80,14 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
     from visualization_msgs.msg import MarkerArray
 
     from bridges import ros_messages as m
-    from testbed import sim as simulation
     from testbed.estimator import Context
     from testbed.features import FeatureStage
     from testbed.maps import maps_for
 
-    maps = maps_for(world)
     estimators = make_estimators(estimator_names, world)
+    from testbed import sim as simulation  # PyBullet: only once the estimators are known good
+
+    maps = maps_for(world)
     sim = simulation.Simulation(world, seed=options.seed)
     try:
         sim.reset(simulation.sample_start(world, np.random.default_rng(options.seed), maps))

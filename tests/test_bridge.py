@@ -92,6 +92,22 @@ def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     assert done.stderr.strip() == f"testbed: error: {path}: goals.b: expected [x, y] finite numbers, got [1, 'oops']"
 
 
+@pytest.mark.parametrize("args, message", [
+    (["--no-sim", "--world", WORLD, "--seed", "3"], "--seed: only without --no-sim"),
+    (["--world", WORLD, "--pose-topic", "/amcl_pose"], "--pose-topic: only with --no-sim"),
+    (["--no-sim"], "--no-sim: give either --world or --goals FILE.yaml"),
+    (["--world", WORLD, "--estimator", "nope"], "--estimator: unknown estimator 'nope' (known estimators: boir"),
+    (["--world", WORLD, "--estimator", "min-angle", "--estimator", "min_angle"], "map to the same ROS topic"),
+    (["--world", WORLD, "cmd_vel"], "cmd_vel: unexpected argument (ROS remappings look like NAME:=VALUE)"),
+    (["--world", WORLD, "--rate", "100"], "--rate: expected a positive number up to 50"),
+])
+def test_bad_options_are_one_line_exit_2(args, message):
+    done = run_cli("bridge", *args)
+    assert done.returncode == 2
+    assert done.stderr.startswith("testbed: error: ") and message in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+
+
 def test_without_rospy_bridge_says_how_to_install_and_every_other_command_works(tmp_path):
     shim = tmp_path / "shim"
     for module in ("rospy", "rosgraph"):

@@ -25,7 +25,7 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
               help="--no-sim: goals YAML file (goals: {a: [x, y], ...}) instead of --world.")
 @click.option("--speed", type=float, default=None, help="Simulation speed relative to real time [default: 1.0].")
 @click.option("--rate", type=float, default=10.0, show_default=True, help="Estimator update rate, Hz.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Simulation seed.")
+@click.option("--seed", type=int, default=None, help="Simulation seed (start-pose jitter, lidar noise) [default: 0].")
 @click.option("--odom-topic", default=None, help="--no-sim: nav_msgs/Odometry topic [default: /odom].")
 @click.option("--pose-topic", default=None, help="--no-sim: geometry_msgs/PoseWithCovarianceStamped topic instead.")
 @click.option("--goals-frame", default=None,
@@ -52,7 +52,7 @@ def bridge(world_name, estimators, no_sim, goals_file, speed, rate, seed, odom_t
     _positive("--master-timeout", master_timeout)
     names = list(dict.fromkeys(estimators)) or ["boir"]
     if no_sim:
-        _run_live(world_name, goals_file, names, speed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
+        _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
                   ros_args)
     else:
         _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_topic, goals_frame,
@@ -81,14 +81,15 @@ def _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_
 
     world = load_world(world_name)
     options = SimOptions(speed=_positive("--speed", 1.0 if speed is None else speed), rate=_positive("--rate", rate, 50.0),
-                         seed=seed, master_timeout=master_timeout)
+                         seed=0 if seed is None else seed, master_timeout=master_timeout)
     _estimator_errors(run_sim_bridge, world, names, options, ros_args)
 
 
-def _run_live(world_name, goals_file, names, speed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
+def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
               ros_args) -> None:
-    if speed is not None:
-        raise InputError("--speed: only without --no-sim (there is no simulation to pace)")
+    for option, value in (("--speed", speed), ("--seed", seed)):
+        if value is not None:
+            raise InputError(f"{option}: only without --no-sim (there is no simulation)")
     if (world_name is None) == (goals_file is None):
         raise InputError("--no-sim: give either --world or --goals FILE.yaml")
     if odom_topic and pose_topic:
