@@ -2,7 +2,9 @@
 
 The robot is pybullet_data's `husky/husky.urdf` with one change: each wheel's collision
 cylinder becomes a sphere of the same radius, so a wheel touches the ground at one point (a
-cylinder's line contact made the turning rate depend on the physics step by up to 10 %). The
+cylinder's line contact made the turning rate depend on the physics step by up to 10 %). It is
+loaded with its fixed links merged into the base (a third less physics time per step), so the
+wheel joints 2-5 of the file are joints 0-3 of the body; they are looked up by name. The
 wheels collide with the ground only; the chassis box collides with the ground and obstacles.
 
 Traction along the wheel comes from Bullet's friction (mu 1.0, lateral friction switched off
@@ -68,7 +70,7 @@ ALPHA_MAX = 6.0
 COMMAND_TIMEOUT = 0.25
 """Stock Husky controller limits: m/s, rad/s, m/s^2, rad/s^2, and the command timeout (s)."""
 
-EFFECTIVE_TRACK = 0.5733
+EFFECTIVE_TRACK = 0.5734
 """Calibrated effective track width W (m) used to turn (v, omega) into wheel speeds; the
 geometric track is 0.5708 m. Measured by tools/calibrate_drive.py (docs/simulation.md)."""
 
@@ -167,23 +169,35 @@ def husky_urdf() -> Path:
     return path
 
 
+def _rotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Rotate v by the unit quaternion q = (x, y, z, w), in double precision."""
+    qx, qy, qz, qw = q
+    tx, ty, tz = 2 * (qy * v[2] - qz * v[1]), 2 * (qz * v[0] - qx * v[2]), 2 * (qx * v[1] - qy * v[0])
+    return (v[0] + qw * tx + qy * tz - qz * ty, v[1] + qw * ty + qz * tx - qx * tz, v[2] + qw * tz + qx * ty - qy * tx)
+
+
 class Husky:
     """One Husky in a physics client: placing it, wheel speed control and the tyre forces."""
 
     def __init__(self, client: int):
         self.client = client
         with quiet_stdout():
-            self.body = p.loadURDF(str(husky_urdf()), [0.0, 0.0, 0.0], physicsClientId=client)
+            self.body = p.loadURDF(str(husky_urdf()), [0.0, 0.0, 0.0], flags=p.URDF_MERGE_FIXED_LINKS,
+                                   physicsClientId=client)
         names = {p.getJointInfo(self.body, j, physicsClientId=client)[1].decode(): j
                  for j in range(p.getNumJoints(self.body, physicsClientId=client))}
         self.wheels = [names[n] for n in WHEEL_JOINTS]
-        self.chassis = names["chassis_joint"]
+        self.chassis = -1  # base_link and the other fixed links are merged into the base
         self.mass = sum(p.getDynamicsInfo(self.body, j, physicsClientId=client)[0]
                         for j in range(-1, len(names)))
+        # Bullet reports and resets the base's centre-of-mass frame; the pose is base_footprint's.
+        # The merged inertial frame is translated from base_footprint, not rotated.
+        info = p.getDynamicsInfo(self.body, -1, physicsClientId=client)
+        if max(abs(a - b) for a, b in zip(info[4], (0.0, 0.0, 0.0, 1.0))) > 1e-12:
+            raise RuntimeError(f"husky.urdf: unexpected rotated base inertial frame {info[4]}")
+        self._com = tuple(info[3])
         self._lateral_max = LATERAL_FRICTION * self.mass * 9.81 / 4.0
-        for j in range(-1, len(names)):
-            p.setCollisionFilterGroupMask(self.body, j, 0, 0, physicsClientId=client)
-        p.setCollisionFilterGroupMask(self.body, self.chassis, CHASSIS_GROUP, GROUND_GROUP | OBSTACLE_GROUP,
+        p.setCollisionFilterGroupMask(self.body, -1, CHASSIS_GROUP, GROUND_GROUP | OBSTACLE_GROUP,
                                       physicsClientId=client)
         for w in self.wheels:
             p.setCollisionFilterGroupMask(self.body, w, WHEEL_GROUP, GROUND_GROUP, physicsClientId=client)
@@ -193,8 +207,10 @@ class Husky:
     def place(self, x: float, y: float, yaw: float) -> None:
         """Put the robot at rest at (x, y, yaw) with its wheels on the ground."""
         c = self.client
-        p.resetBasePositionAndOrientation(self.body, [x, y, 0.0], p.getQuaternionFromEuler([0.0, 0.0, yaw]),
-                                          physicsClientId=c)
+        cx, cy, cz = self._com
+        cos, sin = math.cos(yaw), math.sin(yaw)
+        p.resetBasePositionAndOrientation(self.body, [x + cos * cx - sin * cy, y + sin * cx + cos * cy, cz],
+                                          [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)], physicsClientId=c)
         p.resetBaseVelocity(self.body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=c)
         for w in self.wheels:
             p.resetJointState(self.body, w, 0.0, 0.0, physicsClientId=c)
@@ -202,10 +218,15 @@ class Husky:
         self.refresh()
 
     def refresh(self) -> None:
-        """Read the base state after a physics step: position, orientation, velocities, yaw."""
+        """Read the state of base_footprint after a physics step: position, orientation (x, y,
+        z, w), linear and angular velocity in the world frame, and yaw."""
         c = self.client
-        self.position, self.orientation = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
-        self.linear, self.angular = p.getBaseVelocity(self.body, physicsClientId=c)
+        com, self.orientation = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
+        rx, ry, rz = _rotate(self.orientation, self._com)  # footprint -> centre of mass, world axes
+        self.position = (com[0] - rx, com[1] - ry, com[2] - rz)
+        (vx, vy, vz), (wx, wy, wz) = p.getBaseVelocity(self.body, physicsClientId=c)
+        self.linear = (vx - (wy * rz - wz * ry), vy - (wz * rx - wx * rz), vz - (wx * ry - wy * rx))
+        self.angular = (wx, wy, wz)
         qx, qy, qz, qw = self.orientation
         self.yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 

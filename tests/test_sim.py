@@ -209,11 +209,13 @@ def test_urdf_geometry_constants_match_the_loaded_robot(open_sim):
 
     open_sim.reset((0.0, 0.0, 0.0))
     c, body = open_sim.client, open_sim.robot.body
-    assert open_sim.robot.wheels == [2, 3, 4, 5]
+    names = [p.getJointInfo(body, j, physicsClientId=c)[1].decode() for j in open_sim.robot.wheels]
+    assert names == list(R.WHEEL_JOINTS) and p.getNumJoints(body, physicsClientId=c) == 4  # fixed links merged
     for joint, (sx, sy) in zip(open_sim.robot.wheels, [(1, 1), (1, -1), (-1, 1), (-1, -1)]):
         x, y, z = p.getLinkState(body, joint, physicsClientId=c)[4]
         assert (x, y) == (pytest.approx(sx * R.WHEEL_X, abs=2e-3), pytest.approx(sy * R.WHEEL_Y, abs=2e-3))
         assert z == pytest.approx(R.WHEEL_RADIUS, abs=5e-3)
+    assert open_sim.pose == (pytest.approx(0.0, abs=1e-3), pytest.approx(0.0, abs=1e-3), pytest.approx(0.0, abs=1e-3))
     top = p.getAABB(body, open_sim.robot.chassis, physicsClientId=c)[1][2]
     assert top == pytest.approx(R.CHASSIS_TOP, abs=5e-3)
 
