@@ -88,10 +88,12 @@ class Lidar:
         The rays are the fixed base_laser beams carried into the world by the base pose (the
         same transform rayTestBatch's parentObjectUniqueId would apply, which costs Bullet 2.5x
         more time per batch)."""
-        m = p.getMatrixFromQuaternion(orientation)  # row-major 3x3; columns are the base axes
-        ex, ey = np.array((m[0], m[3], m[6])), np.array((m[1], m[4], m[7]))
+        x, y, z, w = orientation  # the base's axes in the world, in double precision
+        ex = np.array((1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)))
+        ey = np.array((2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)))
+        ez = np.array((2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))
         ox, oy, oz = self.origin
-        start = np.array(position) + ox * ex + oy * ey + oz * np.array((m[2], m[5], m[8]))
+        start = np.array(position) + ox * ex + oy * ey + oz * ez
         ends = start + self._reach_x * ex + self._reach_y * ey  # elementwise: no BLAS threads
         hits = p.rayTestBatch(np.tile(start, (BEAMS, 1)), ends, collisionFilterMask=OBSTACLE_GROUP,
                               physicsClientId=self.client)

@@ -57,7 +57,7 @@ WHEEL_X = 0.256
 WHEEL_Y = 0.2854
 """Half the geometric track: wheel centre offset left/right of base_link (m)."""
 WHEEL_JOINTS = ("front_left_wheel", "front_right_wheel", "rear_left_wheel", "rear_right_wheel")
-"""Wheel joint names; in husky.urdf these are joints 2, 3, 4, 5."""
+"""Wheel joint names: joints 2-5 of husky.urdf, 0-3 of the body loaded with its fixed links merged."""
 BASE_LINK_HEIGHT = 0.14493
 """base_link above base_footprint (the ground point of the pose), from husky.urdf."""
 CHASSIS_TOP = 0.40466
@@ -148,7 +148,8 @@ class SkidSteerController:
 
 
 def husky_urdf() -> Path:
-    """pybullet_data's husky.urdf with spherical wheel collision shapes, written once to the cache."""
+    """pybullet_data's husky.urdf with spherical wheel collision shapes, written once (atomically)
+    to the user cache folder, or to the temporary folder when the cache cannot be written."""
     from platformdirs import user_cache_dir
 
     root = Path(pybullet_data.getDataPath()) / "husky"
@@ -158,15 +159,21 @@ def husky_urdf() -> Path:
         raise RuntimeError(f"{root / 'husky.urdf'}: expected 4 wheel cylinders of radius {WHEEL_RADIUS}")
     text = text.replace(cylinder, f'<sphere radius="{WHEEL_RADIUS}"/>')
     text = text.replace('filename="meshes/', f'filename="{root / "meshes"}/')
-    digest = hashlib.sha256(text.encode()).hexdigest()[:12]
-    path = Path(user_cache_dir("testbed")) / f"husky-sphere-wheels-{digest}.urdf"
-    if not path.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    return path
+    name = f"husky-sphere-wheels-{hashlib.sha256(text.encode()).hexdigest()[:12]}.urdf"
+    for folder in (Path(user_cache_dir("testbed")), Path(tempfile.gettempdir())):
+        path = folder / name
+        if path.exists():
+            return path
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                f.write(text)
+            os.replace(tmp, path)
+            return path
+        except OSError:
+            continue
+    raise RuntimeError(f"cannot write {name} to the user cache or the temporary folder")
 
 
 def _rotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
