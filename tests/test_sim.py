@@ -185,6 +185,14 @@ def test_walls_and_obstacles_stop_the_robot():
             sim.command(1.0, 0.0)
             sim.step()
         assert sim.pose[0] < 3.0 - 0.45
+        # pushing at full command, the wheels slip (traction, not motor torque, limits the
+        # push) and the chassis stays level on the ground
+        import pybullet as p
+
+        roll, pitch, _ = p.getEulerFromQuaternion(sim.robot.orientation)
+        assert abs(roll) < 0.05 and abs(pitch) < 0.05 and abs(sim.robot.position[2]) < 0.02
+        wheel_speed = p.getJointState(sim.robot.body, sim.robot.wheels[0], physicsClientId=sim.client)[1]
+        assert wheel_speed * R.WHEEL_RADIUS > 0.5 and abs(sim.body_twist[0]) < 0.05
 
 
 def test_physics_step_is_validated_and_any_step_runs():
