@@ -180,6 +180,8 @@ def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
         assert len(last.data) == 3 and abs(sum(last.data) - 1) < 1e-9
         assert best.last().data == "c"
         assert "path lengths from its map" in bridge.output()
+        pub.publish(odometry(rospy, 50.0, x0, y0, yaw, 0.0))  # a bag restarting: time goes backwards
+        wait_until(lambda: "time went backwards" in bridge.output(), 5, "the restart warning")
     finally:
         assert bridge.stop() == 0, bridge.output()
     assert not ros_master.node_registered("/testbed_bridge")
