@@ -83,6 +83,8 @@ class Simulation:
     def reset(self, pose: Sequence[float]) -> None:
         """Place the robot at rest at pose (x, y, yaw), let it settle, and restart the clock."""
         x, y, yaw = (float(v) for v in pose)
+        if not all(math.isfinite(v) for v in (x, y, yaw)):
+            raise ValueError(f"reset: expected a finite pose (x, y, yaw), got {tuple(pose)!r}")
         self.robot.place(x, y, yaw)
         self.controller.reset()
         self._wheels = (0.0, 0.0)

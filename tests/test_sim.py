@@ -206,8 +206,10 @@ def test_physics_step_is_validated_and_any_step_runs():
     assert PHYSICS_DT == CONTROL_DT
 
 
-def test_close_is_idempotent():
+def test_close_is_idempotent_and_bad_poses_are_refused():
     sim = Simulation(world(), lidar=None)
+    with pytest.raises(ValueError, match="finite pose"):
+        sim.reset((0.0, float("nan"), 0.0))
     sim.close()
     sim.close()
 
