@@ -32,7 +32,7 @@ def settled_twist(sim: Simulation, v: float, omega: float) -> tuple[float, float
     """Mean body twist over the settled part of a steady drive from rest at the origin."""
     sim.reset((0.0, 0.0, 0.0))
     samples = []
-    for tick in range(int(round(DRIVE_TIME / CONTROL_DT))):
+    for _ in range(int(round(DRIVE_TIME / CONTROL_DT))):
         sim.command(v, omega)
         sim.step()
         if sim.time > SETTLED_AFTER:
