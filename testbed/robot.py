@@ -19,6 +19,7 @@ import ctypes
 import hashlib
 import math
 import os
+import re
 import sys
 import tempfile
 from contextlib import contextmanager
@@ -148,8 +149,9 @@ class SkidSteerController:
 
 
 def husky_urdf() -> Path:
-    """pybullet_data's husky.urdf with spherical wheel collision shapes, written once (atomically)
-    to the user cache folder, or to the temporary folder when the cache cannot be written."""
+    """pybullet_data's husky.urdf with spherical wheel collision shapes and without visual
+    meshes, written once (atomically) to the user cache folder, or to the temporary folder when
+    the cache cannot be written."""
     from platformdirs import user_cache_dir
 
     root = Path(pybullet_data.getDataPath()) / "husky"
@@ -158,7 +160,8 @@ def husky_urdf() -> Path:
     if text.count(cylinder) != 4:
         raise RuntimeError(f"{root / 'husky.urdf'}: expected 4 wheel cylinders of radius {WHEEL_RADIUS}")
     text = text.replace(cylinder, f'<sphere radius="{WHEEL_RADIUS}"/>')
-    text = text.replace('filename="meshes/', f'filename="{root / "meshes"}/')
+    # Visual meshes are never rendered in p.DIRECT; parsing them took half of a Simulation's set-up.
+    text = re.sub(r"\s*<visual>.*?</visual>", "", text, flags=re.DOTALL)
     name = f"husky-sphere-wheels-{hashlib.sha256(text.encode()).hexdigest()[:12]}.urdf"
     for folder in (Path(user_cache_dir("testbed")), Path(tempfile.gettempdir())):
         path = folder / name
