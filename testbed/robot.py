@@ -1,8 +1,9 @@
 """The Clearpath Husky in PyBullet and its skid-steer drive controller (see docs/simulation.md).
 
-The robot is pybullet_data's `husky/husky.urdf` with one change: each wheel's collision
-cylinder becomes a sphere of the same radius, so a wheel touches the ground at one point (a
-cylinder's line contact made the turning rate depend on the physics step by up to 10 %). It is
+The robot is pybullet_data's `husky/husky.urdf` with each wheel's collision cylinder made a
+sphere of the same radius, so a wheel touches the ground at one point (a cylinder's line
+contact made the turning rate depend on the physics step by up to 10 %), and without its
+visual meshes (p.DIRECT never renders them). It is
 loaded with its fixed links merged into the base (a third less physics time per step), so the
 wheel joints 2-5 of the file are joints 0-3 of the body; they are looked up by name. The
 wheels collide with the ground only; the chassis box collides with the ground and obstacles.
