@@ -102,7 +102,7 @@ class MLOII(Estimator):
     def prepare(self, world, *, model_path: str | Path | None = None, retrain: bool = False,
                 quiet: bool = False) -> None:
         """Load the model (given file, or the world's cached one), training it when needed."""
-        from testbed.forest import CompiledForest, check_model_for, load_model
+        from testbed.forest import check_model_for, load_model
 
         if world is None and model_path is None:
             raise InputError("mloii: needs a world (--world) or a model file (--model)")
@@ -126,7 +126,23 @@ class MLOII(Estimator):
                     print(f"mloii: trained {describe(model, path)}", file=sys.stderr)
         if world is not None:
             check_model_for(model, str(path), list(world.goals), feature_names(list(world.goals)))
-        self.model_path_ = path
+        self._use(model, path)
+
+    def fit(self, X: np.ndarray, y: np.ndarray, goals: Sequence[str]) -> "MLOII":
+        """Fit the forest on feature rows `X` (layout `feature_names(goals)`) labelled with goal
+        indices `y`, in memory (`testbed train` is the full offline phase)."""
+        from testbed.forest import export_forest
+        from testbed.training import make_forest
+
+        forest = make_forest(self.n_estimators, self.seed, n_jobs=1).fit(X, y)
+        self._use(export_forest(forest, list(goals), feature_names(list(goals)), {"estimator": "mloii"}),
+                  "<fitted in memory>")
+        return self
+
+    def _use(self, model, where) -> None:
+        from testbed.forest import CompiledForest
+
+        self.model_path_ = where
         self.classes_ = model.classes
         self.forest_ = CompiledForest(model)
 

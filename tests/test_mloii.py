@@ -172,6 +172,22 @@ def test_train_bad_options():
     assert isinstance(result.exception, InputError) and "p9" in str(result.exception)
 
 
+def test_fit_in_memory_matches_scikit_learn(world):
+    from sklearn.ensemble import RandomForestClassifier
+
+    rng = np.random.default_rng(5)
+    X = np.column_stack([rng.uniform(0, 12, (600, 3)), rng.uniform(-3, 3, (600, 3)), rng.uniform(-1, 1, (600, 3))])
+    X = X[:, [0, 3, 6, 1, 4, 7, 2, 5, 8]]  # per goal: distance, bearing, approach speed
+    y = np.argmin(X[:, 0::3] - X[:, 2::3], axis=1)
+    est = MLOII(seed=4).fit(X, y, ["a", "b", "c"])
+    reference = RandomForestClassifier(n_estimators=50, random_state=4).fit(X, y)
+    stage = FeatureStage(world.goals)
+    est.reset(["a", "b", "c"], Context(positions=dict(world.goals)))
+    step = stage.step(0.0, (27.0, 8.0, 0.3), (0.2, 0.4, 0.0))
+    row = np.column_stack([step.distance, step.bearing, step.approach_speed]).ravel()
+    assert np.abs(est.update(step) - reference.predict_proba(row[None])[0]).max() <= 1e-12
+
+
 def test_registered_through_the_entry_point():
     from testbed.plugins import make_estimator
 
