@@ -286,3 +286,21 @@ def test_scenario_starts_are_free_on_their_maps():
         w = load_world(name)
         x, y, _ = sample_start(w, np.random.default_rng(1), maps_for(w))
         assert maps_for(w).grid.is_free(x, y)
+
+
+def test_default_step_tracks_the_240_hz_step():
+    """A 12 s drive with arcs and a spin stays within 2 cm of the 1/240 s physics step
+    (tools/bench_sim.py measures the full 60 s drive)."""
+    def drive(dt):
+        with Simulation(world(), lidar=None, physics_dt=dt) as sim:
+            out = []
+            for k in range(600):
+                t = k * CONTROL_DT
+                sim.command(*((0.0, 1.5) if 6 <= t < 8 else (0.6 + 0.3 * math.sin(t), 0.8 * math.sin(1.3 * t))))
+                sim.step()
+                out.append(sim.pose)
+            return np.array(out)
+
+    fine, default = drive(1 / 240), drive(PHYSICS_DT)
+    assert np.hypot(*(fine[:, :2] - default[:, :2]).T).max() < 0.02
+    assert np.hypot(*np.diff(fine[:, :2], axis=0).T).sum() > 5.0  # it did drive
