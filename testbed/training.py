@@ -152,7 +152,7 @@ class TrainingData:
 
 def generate(world, plan: list[TrainingTrial], *, rate: float = DEFAULT_RATE, n_jobs: int = 1,
              progress: Callable[[int], None] | None = None) -> TrainingData:
-    """Drive every planned trial (in parallel with joblib when n_jobs > 1)."""
+    """Drive every planned trial (in parallel with joblib unless n_jobs is 1; -1: all cores)."""
     from joblib import Parallel, delayed
 
     from testbed.maps import maps_for
@@ -248,7 +248,7 @@ def fit(data: TrainingData, n_goals: int, *, n_estimators: int = 50, seed: int =
 
 
 def train_model(world, *, trials: int = DEFAULT_TRIALS, operators: Sequence[str] = DEFAULT_OPERATORS,
-                seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = 50, n_jobs: int = 2,
+                seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = 50, n_jobs: int = -1,
                 progress: Callable[[str, int, int], None] | None = None):
     """The whole offline phase for `world`: plan, drive, fit; returns a `ForestModel` whose
     metadata records the world, the goals, the feature layout, the data and the accuracies.
