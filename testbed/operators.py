@@ -13,6 +13,7 @@ All randomness comes from the numpy Generator handed in, so a seed fixes the who
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -33,15 +34,18 @@ class Profile:
     smoothing: float = 0.15  # hand low-pass time constant
     steer_gain: float = 1.0  # pure-pursuit curvature gain
     lookahead: float = 1.2  # pure-pursuit look-ahead; longer cuts corners more
+    tolerance: float = 0.05  # heading error it lets go before correcting
     wander: float = 0.15  # SD of the lateral OU offset from the route
     wander_time: float = 3.0  # correlation time of that offset
     turn_slowdown: float = 0.5  # fraction of speed shed at a heading error of turn_in_place (quadratic)
-    turn_in_place: float = 1.6  # heading error above which it stops and turns on the spot
+    turn_in_place: float = 1.6  # heading error above which it turns (nearly) on the spot
+    turn_creep: float = 0.3  # forward stick kept while turning on the spot
     overshoot: float = 0.4  # extra time it keeps going past a reached goal before turning
     hesitation_rate: float = 0.5  # pauses per minute anywhere
     ambiguity_rate: float = 3.0  # extra pauses per minute when another goal has a similar bearing
     pause: tuple[float, float] = (0.3, 0.8)  # pause duration range
     replan_distance: float = 1.0  # re-plans when this far off its route
+    stuck_time: float = 1.5  # backs up and re-plans after pushing this long without getting anywhere
 
     def params(self) -> dict:
         """The parameters as a JSON-ready dict (recorded in every bag)."""
@@ -53,26 +57,28 @@ PROFILES: dict[str, Profile] = {
     for p in (
         Profile(
             "p1", "steady expert: near full speed, smooth, follows the route closely",
-            reaction_delay=0.22, speed=0.98, smoothing=0.12, lookahead=1.0, wander=0.10,
-            wander_time=3.0, turn_slowdown=0.45, overshoot=0.3, hesitation_rate=0.3, ambiguity_rate=2.0,
+            reaction_delay=0.22, start_delay=(0.5, 1.0), speed=0.98, smoothing=0.12, lookahead=1.0,
+            wander=0.10, wander_time=3.0, turn_slowdown=0.45, overshoot=0.3, hesitation_rate=0.6,
+            ambiguity_rate=3.0,
         ),
         Profile(
             "p2", "fast corner-cutter: full stick, long look-ahead, overshoots goals",
-            reaction_delay=0.20, start_delay=(0.2, 0.4), speed=1.0, smoothing=0.08, steer_gain=1.2,
-            lookahead=1.9, wander=0.12, wander_time=2.0, turn_slowdown=0.3, turn_in_place=1.9,
-            overshoot=0.8, hesitation_rate=0.2, ambiguity_rate=1.5,
+            reaction_delay=0.20, start_delay=(0.6, 1.0), speed=1.0, smoothing=0.08, steer_gain=1.2,
+            lookahead=1.9, tolerance=0.12, wander=0.12, wander_time=2.0, turn_slowdown=0.3, turn_in_place=1.9,
+            turn_creep=0.35, overshoot=0.8, hesitation_rate=0.6, ambiguity_rate=2.0,
         ),
         Profile(
             "p3", "cautious wanderer: slower, drifts off the route, hesitates between look-alike goals",
-            reaction_delay=0.30, start_delay=(0.4, 0.8), speed=0.95, speed_wobble=0.04, smoothing=0.25,
-            steer_gain=0.85, lookahead=1.3, wander=0.28, wander_time=4.0, turn_slowdown=0.65,
-            turn_in_place=1.4, overshoot=0.3, hesitation_rate=0.8, ambiguity_rate=5.0, pause=(0.4, 1.0),
+            reaction_delay=0.30, start_delay=(0.7, 1.3), speed=0.96, speed_wobble=0.04, smoothing=0.25,
+            steer_gain=0.85, lookahead=1.3, wander=0.28, wander_time=4.0, turn_slowdown=0.55,
+            turn_in_place=1.5, turn_creep=0.25, overshoot=0.3, hesitation_rate=1.2, ambiguity_rate=6.0,
+            pause=(0.4, 1.0),
         ),
         Profile(
             "p4", "late reactor: long delay, abrupt corrections, corners late",
-            reaction_delay=0.42, speed=0.96, speed_wobble=0.03, smoothing=0.06, steer_gain=1.1,
-            lookahead=0.8, wander=0.18, wander_time=1.5, turn_slowdown=0.5, turn_in_place=1.7,
-            overshoot=0.6, hesitation_rate=0.5, ambiguity_rate=3.0,
+            reaction_delay=0.36, start_delay=(0.5, 1.0), speed=0.96, speed_wobble=0.03, smoothing=0.1,
+            steer_gain=1.0, lookahead=0.8, tolerance=0.2, wander=0.12, wander_time=3.0, turn_slowdown=0.5,
+            turn_in_place=1.7, overshoot=0.6, hesitation_rate=0.8, ambiguity_rate=3.0,
         ),
     )
 }
@@ -91,6 +97,62 @@ def wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
+CUT_MARGIN = 0.15
+"""Clearance (m) beyond the grid's inflation an operator keeps when it cuts a corner: the
+inflation covers the Husky's half-width, not its corners when it is at an angle."""
+
+
+class Clearance:
+    """Distance from each free grid cell to the nearest occupied one, for corner cutting."""
+
+    _cache: dict[int, "Clearance"] = {}
+
+    def __init__(self, grid):
+        from scipy import ndimage
+
+        self.grid = grid
+        self.distance = ndimage.distance_transform_edt(~grid.occupied) * grid.resolution
+        self.gradient = np.gradient(self.distance)  # (d/drow, d/dcol) per cell, in m per cell
+
+    @classmethod
+    def of(cls, grid) -> "Clearance":
+        found = cls._cache.get(id(grid))
+        if found is None or found.grid is not grid:
+            found = cls._cache[id(grid)] = cls(grid)
+        return found
+
+    def push(self, points: np.ndarray, margin: float = 2 * CUT_MARGIN) -> np.ndarray:
+        """Points moved up the clearance gradient until they keep `margin` (where they can):
+        a route's corners hug the inflation, a human keeps away from the obstacle's edge."""
+        points = np.array(points, dtype=float)
+        rows, cols = self.distance.shape
+        for _ in range(4):
+            row, col = self.grid.cell_of(points)
+            row, col = np.clip(row, 0, rows - 1), np.clip(col, 0, cols - 1)
+            d = self.distance[row, col]
+            g = np.column_stack([self.gradient[1][row, col], self.gradient[0][row, col]])
+            norm = np.hypot(g[:, 0], g[:, 1])
+            move = (d < margin) & (d > 0) & (norm > 1e-9)
+            if not move.any():
+                break
+            step = np.minimum(margin - d, 0.5 * margin)[move, None]
+            points[move] += step * g[move] / norm[move, None]
+        return points
+
+    def straight(self, p: np.ndarray, q: np.ndarray, margin: float = CUT_MARGIN) -> bool:
+        """The segment p-q keeps `margin` from the occupied cells, beyond its first 0.3 m
+        (the robot's own surroundings, which it is already in)."""
+        length = float(np.hypot(*(q - p)))
+        if length <= 0.3:
+            return bool(self.grid.free_at(q))
+        u = np.linspace(0.3 / length, 1.0, max(2, int(math.ceil((length - 0.3) / self.grid.resolution)) + 1))
+        row, col = self.grid.cell_of(p + u[:, None] * (q - p))
+        rows, cols = self.distance.shape
+        if row.min() < 0 or col.min() < 0 or row.max() >= rows or col.max() >= cols:
+            return False
+        return bool(self.distance[row, col].min() >= margin)
+
+
 class SyntheticOperator:
     """Drives towards one goal at a time: call `set_goal` when the intent changes and `act`
     at the command rate with the (delayed) robot pose it perceives."""
@@ -102,6 +164,7 @@ class SyntheticOperator:
         self.dt = command_dt
         self.goal_names = list(maps.goals)
         self.goal_xy = np.array([maps.goals[g] for g in self.goal_names], dtype=float)
+        self.clearance = Clearance.of(maps.grid)
         self.goal: int | None = None
         self.route = np.zeros((0, 2))
         self.start_time = float(rng.uniform(*profile.start_delay))
@@ -109,6 +172,9 @@ class SyntheticOperator:
         self.pause_until = -math.inf
         self.last_pause = -math.inf
         self.turning = False
+        self.correcting = False
+        self.reverse_until = -math.inf
+        self.progress: deque = deque()  # (t, x, y, distance the stick asked for) over stuck_time
         self.wander = float(rng.normal(0.0, profile.wander))
         self.speed_ou = 0.0
         self.hand = [0.0, 0.0]
@@ -124,8 +190,10 @@ class SyntheticOperator:
         self._plan(pose)
 
     def _plan(self, pose: tuple[float, float, float]) -> None:
-        route = self.maps.route(self.goal_names[self.goal], pose[0], pose[1])
-        self.route = np.asarray(route, dtype=float)
+        route = np.array(self.maps.route(self.goal_names[self.goal], pose[0], pose[1]), dtype=float)
+        if len(route) > 2:
+            route[1:-1] = self.clearance.push(route[1:-1])
+        self.route = route
         seg = np.diff(self.route, axis=0)
         self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
         self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
@@ -141,6 +209,12 @@ class SyntheticOperator:
         if t < self.hold_until:
             return tuple(self.hand)  # type: ignore[return-value]
         x, y, yaw = pose
+        if t < self.reverse_until:
+            return self._hand(-0.6, 0.0)
+        if self._stuck(t, pose):
+            self.reverse_until = t + 1.0
+            self._plan(pose)
+            return self._hand(-0.6, 0.0)
         s, off = self._project(x, y)
         if off > p.replan_distance:
             self._plan(pose)
@@ -150,7 +224,7 @@ class SyntheticOperator:
         # turn on the spot for large heading errors (with hysteresis), else drive and steer
         if abs(alpha) > p.turn_in_place or (self.turning and abs(alpha) > 0.5 * p.turn_in_place):
             self.turning = True
-            return self._hand(0.0, math.copysign(min(1.0, 0.4 + abs(alpha)), alpha))
+            return self._hand(p.turn_creep, math.copysign(min(1.0, 0.4 + abs(alpha)), alpha))
         self.turning = False
         if t < self.pause_until:
             return self._hand(0.0, 0.0)
@@ -160,8 +234,25 @@ class SyntheticOperator:
         linear = min(1.0, max(0.0, (p.speed + self.speed_ou) * (1.0 - shed)))
         v = 0.5 * linear
         lookahead = max(0.3, min(p.lookahead, to_go))
-        omega = p.steer_gain * 2.0 * max(v, 0.15) * math.sin(alpha) / lookahead
+        # small heading errors are let go until they exceed the tolerance, then corrected
+        # until they are down to a third of it
+        self.correcting = abs(alpha) > (p.tolerance / 3.0 if self.correcting else p.tolerance)
+        omega = p.steer_gain * 2.0 * max(v, 0.15) * math.sin(alpha) / lookahead if self.correcting else 0.0
         return self._hand(linear, omega / 0.9)
+
+    def _stuck(self, t: float, pose: tuple[float, float, float]) -> bool:
+        """Pushing the stick for `stuck_time` while the robot moves less than a quarter of what
+        the stick asks for (against an obstacle)."""
+        p = self.profile
+        self.progress.append((t, pose[0], pose[1], abs(self.hand[0]) * 0.5 * self.dt))
+        while self.progress and self.progress[0][0] < t - p.stuck_time:
+            self.progress.popleft()
+        t0, x0, y0, _ = self.progress[0]
+        asked = sum(a for *_, a in self.progress)
+        if t - t0 < 0.9 * p.stuck_time or asked < 0.2 or math.hypot(pose[0] - x0, pose[1] - y0) > 0.25 * asked:
+            return False
+        self.progress.clear()
+        return True
 
     def _noise(self) -> None:
         """Advance the OU processes one command period (exact discretisation)."""
@@ -198,22 +289,22 @@ class SyntheticOperator:
         return a + min(1.0, max(0.0, u)) * (b - a), tangent
 
     def _target(self, x: float, y: float, s: float) -> tuple[np.ndarray, float]:
-        """The look-ahead point, shifted sideways by the wander offset while it stays in line
-        of sight; shortened until the robot sees it. Returns it and the route length left."""
+        """The look-ahead point, shifted sideways by the wander offset, that the robot can
+        drive straight at with CUT_MARGIN to spare beyond the grid's inflation; shortened until
+        one is found. Returns it and the route length left."""
         total = float(self.cum[-1])
         to_go = total - s
         if len(self.route) < 2 or to_go < 1e-9:
             return self.goal_xy[self.goal], 0.0
         here = np.array([x, y])
-        grid = self.maps.grid
         ahead = min(self.profile.lookahead, to_go)
         while True:
             point, tangent = self._point(s + ahead)
             fade = min(1.0, (to_go - ahead) / 2.0)  # converge on the goal itself
             shifted = point + self.wander * fade * np.array([-tangent[1], tangent[0]])
-            if grid.line_of_sight(here, shifted):
+            if self.clearance.straight(here, shifted):
                 return shifted, to_go
-            if ahead <= 0.3 or grid.line_of_sight(here, point):
+            if ahead <= 0.3 or self.clearance.straight(here, point):
                 return point, to_go
             ahead *= 0.5
 

@@ -1,0 +1,176 @@
+"""Synthetic operators: seeded, distinct, following the world's task, driving like the joystick allows."""
+
+import math
+
+import numpy as np
+import pytest
+
+from testbed.driving import COMMAND_EVERY, REACH_RADIUS, intent_sequence, seed_streams, simulate_trial
+from testbed.errors import InputError
+from testbed.operators import PROFILES, Clearance, SyntheticOperator, get_profile
+from testbed.world import load_world
+
+
+@pytest.fixture(scope="module")
+def scenario1():
+    return load_world("scenario1")
+
+
+@pytest.fixture(scope="module")
+def trials(scenario1):
+    """One scenario1 trial per profile (seed 3), without lidar."""
+    return {name: simulate_trial(scenario1, name, 3, lidar=False) for name in PROFILES}
+
+
+def test_at_least_four_named_profiles():
+    assert {"p1", "p2", "p3", "p4"} <= set(PROFILES)
+    params = [tuple(sorted((k, v) for k, v in p.params().items() if k not in ("name", "description")))
+              for p in PROFILES.values()]
+    assert len(set(params)) == len(params)
+
+
+def test_unknown_profile():
+    with pytest.raises(InputError, match=r"--operator: unknown operator profile 'zz' \(known: p1, p2, p3, p4\)"):
+        get_profile("zz")
+
+
+def test_same_seed_same_trial(scenario1, trials):
+    again = simulate_trial(scenario1, "p1", 3, lidar=False)
+    for name in ("pose", "velocity", "true_goal", "cmd_t", "cmd"):
+        assert np.array_equal(getattr(again, name), getattr(trials["p1"], name)), name
+
+
+def test_other_seed_other_trial(scenario1, trials):
+    other = simulate_trial(scenario1, "p1", 4, lidar=False)
+    n = min(len(other.t), len(trials["p1"].t))
+    assert not np.array_equal(other.pose[:n], trials["p1"].pose[:n])
+
+
+def test_no_global_random_state(scenario1, trials):
+    np.random.seed(123)
+    state = np.random.get_state()[1].copy()
+    import random
+
+    random.seed(5)
+    py_state = random.getstate()
+    trial = simulate_trial(scenario1, "p1", 3, lidar=False)
+    assert np.array_equal(np.random.get_state()[1], state) and random.getstate() == py_state
+    assert np.array_equal(trial.pose, trials["p1"].pose)
+
+
+def test_profiles_drive_differently(trials):
+    ends = {name: tuple(t.pose[len(t.t) // 2, :2].round(2)) for name, t in trials.items()}
+    assert len(set(ends.values())) == len(ends)
+    speeds = {name: np.median(np.hypot(t.velocity[:, 0], t.velocity[:, 1])) for name, t in trials.items()}
+    assert speeds["p2"] > speeds["p3"]
+
+
+def test_scenario1_task_b_then_a_switching_midway(trials):
+    for name, trial in trials.items():
+        assert trial.goal_sequence == ("b", "a")
+        assert trial.meta["end"] == "reached", name
+        labels = trial.true_goal
+        switch = int(np.argmax(labels == 0))
+        assert set(labels[:switch]) == {1} and set(labels[switch:]) == {0}
+        # the switch comes when half the path to b is covered (b is 7.6 m away at the start)
+        start, at_switch = trial.pose[0, :2], trial.pose[switch, :2]
+        b = np.array(trial.goals["b"])
+        assert np.hypot(*(at_switch - b)) == pytest.approx(0.5 * np.hypot(*(start - b)), abs=0.5)
+        assert np.hypot(*(trial.pose[-1, :2] - np.array(trial.goals["a"]))) < REACH_RADIUS
+
+
+def test_sequential_goals_on_reach():
+    trial = simulate_trial("scenario3", "p1", 0, lidar=False)
+    assert trial.goal_sequence == ("a", "b", "c") and trial.meta["end"] == "reached"
+    labels = trial.true_goal
+    changes = np.flatnonzero(np.diff(labels)) + 1
+    assert list(labels[np.r_[0, changes]]) == [0, 1, 2]
+    for tick, previous in zip(changes, ("a", "b")):
+        assert np.hypot(*(trial.pose[tick, :2] - np.array(trial.goals[previous]))) < REACH_RADIUS
+
+
+def test_random_task_is_seeded():
+    world = load_world("scenario4")
+    picks = {intent_sequence(world, seed_streams(s)[1]) for s in range(20)}
+    assert all(len(p) == 2 and p[0] != p[1] for p in picks) and len(picks) > 5
+    assert intent_sequence(world, seed_streams(7)[1]) == intent_sequence(world, seed_streams(7)[1])
+
+
+def test_overrides_and_max_time(scenario1):
+    trial = simulate_trial(scenario1, "p2", 0, lidar=False, start_pose=(30.0, 6.0, 3.0), goal_sequence=("c",),
+                           max_time=4.0)
+    assert trial.start_pose == (30.0, 6.0, 3.0) and trial.goal_sequence == ("c",)
+    assert trial.meta["end"] == "max_time" and trial.duration == pytest.approx(4.0)
+    assert set(trial.true_goal) == {2}
+    with pytest.raises(InputError, match="unknown goal"):
+        simulate_trial(scenario1, "p2", 0, lidar=False, goal_sequence=("q",), max_time=1.0)
+
+
+def test_commands_are_joystick_commands(trials):
+    for trial in trials.values():
+        ticks = np.round(trial.cmd_t / trial.control_dt).astype(int)
+        assert np.array_equal(ticks, np.arange(0, len(trial.t) - 1, COMMAND_EVERY)[: len(ticks)])
+        v, w = trial.cmd[:, 0], trial.cmd[:, 1]
+        assert v.max() <= 0.5 and w.min() >= -0.9 and w.max() <= 0.9
+        # dead zone: no |command| between 0 and what the first axis step past 0.15 gives
+        assert not np.any((np.abs(v) > 0) & (np.abs(v) < 0.5 * (round(0.15 * 127 + 0.5) / 127 - 0.15) / 0.85 - 1e-12))
+
+
+def test_starts_standing_then_drives_near_full_speed(trials):
+    for name, trial in trials.items():
+        p = get_profile(name)
+        speed = np.hypot(trial.velocity[:, 0], trial.velocity[:, 1])
+        assert np.all(speed[: int(p.start_delay[0] / trial.control_dt)] < 0.05), name
+        assert 0.42 < np.median(speed) <= 0.5, name
+        assert np.mean(speed < 0.05) < 0.1, name
+
+
+def test_indications_are_off_by_default_and_point_at_goals(scenario1, trials):
+    assert all(t.events == () for t in trials.values())
+    trial = simulate_trial(scenario1, "p1", 3, lidar=False, indications=True)
+    assert [e[1:] for e in trial.events] == [scenario1.goals["b"], scenario1.goals["a"]]
+    assert trial.events[0][0] == 0.0 and trial.events[1][0] > 0.0
+    assert np.array_equal(trial.pose, trials["p1"].pose)
+
+
+class _FlatMaps:
+    """Open ground with the goals of a test, for the operator on its own."""
+
+    def __init__(self, goals):
+        from testbed.maps import rasterise
+
+        self.goals = goals
+        world = load_world("scenario1")
+        self.grid = rasterise(world, 0.05)
+
+    def route(self, goal, x, y):
+        return np.array([[x, y], self.goals[goal]])
+
+
+def _pause_rate(goals, n=100_000):
+    op = SyntheticOperator(get_profile("p3"), _FlatMaps(goals), np.random.default_rng(0), 0.04)
+    op.goal = 0
+    count = 0
+    for k in range(n):
+        op.last_pause = -math.inf
+        count += op._hesitates(10.0 + k * 0.04, 28.0, 5.0, math.pi / 2)
+    return count / (n * 0.04) * 60.0
+
+
+def test_hesitation_is_likelier_between_look_alike_goals():
+    apart = _pause_rate({"a": (28.0, 12.0), "b": (36.0, 5.5)})
+    alike = _pause_rate({"a": (28.0, 12.0), "b": (28.6, 12.5)})
+    p3 = get_profile("p3")
+    assert apart == pytest.approx(p3.hesitation_rate, rel=0.3)
+    assert alike == pytest.approx(p3.hesitation_rate + p3.ambiguity_rate, rel=0.2)
+
+
+def test_clearance_pushes_points_off_obstacle_edges(scenario1):
+    from testbed.maps import maps_for
+
+    clearance = Clearance.of(maps_for(scenario1).grid)
+    # the cylinder at (35.5, 6.5) r 0.5 is inflated to 0.95: a point just outside moves away
+    moved = clearance.push(np.array([[35.5 - 0.97, 6.5]]))
+    assert moved[0, 0] < 35.5 - 0.97 - 0.2 and abs(moved[0, 1] - 6.5) < 0.05
+    assert clearance.straight(np.array([30.0, 6.0]), np.array([30.0, 10.0]))
+    assert not clearance.straight(np.array([33.0, 6.5]), np.array([37.0, 6.5]))

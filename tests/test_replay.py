@@ -1,0 +1,164 @@
+"""`testbed record` and `testbed replay`: recorded bags, byte-identical re-recording, bit-identical
+replay, atomic output under Ctrl-C, and stock rosbag reading what we wrote."""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from bridges.bag import read_trial_bag, write_trial_bag
+
+TESTBED = [sys.executable, "-m", "testbed"]
+
+
+def run_cli(*args, **kw):
+    return subprocess.run([*TESTBED, *map(str, args)], capture_output=True, text=True, **kw)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """The issue's example twice: two scenario1 trials of p1 with seed 7, into two folders."""
+    out = [tmp_path_factory.mktemp(f"rec{i}") for i in range(2)]
+    for d in out:
+        proc = run_cli("record", "--world", "scenario1", "--operator", "p1", "--trials", 2, "--seed", 7,
+                       "--out", d, "--quiet")
+        assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def _odom(path):
+    from rosbags.rosbag1 import Reader
+
+    with Reader(path) as reader:
+        return [(t, bytes(raw)) for c, t, raw in reader.messages() if c.topic == "/odom"]
+
+
+def test_record_writes_one_bag_per_trial(recorded):
+    names = sorted(p.name for p in recorded[0].iterdir())
+    assert names == ["scenario1-p1-s7-000.bag", "scenario1-p1-s7-001.bag"]
+    first, second = (read_trial_bag(recorded[0] / n) for n in names)
+    assert (first.trial_index, second.trial_index) == (0, 1) and first.seed != second.seed
+    assert first.meta["base_seed"] == 7 and first.operator == "p1" and first.world == "scenario1"
+    assert first.scans is not None and first.scans.shape[1] == 720
+
+
+def test_record_seeds_trials_like_run(recorded):
+    from testbed.driving import simulate_trial
+    from testbed.runner import trial_seed
+
+    trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-001.bag")
+    assert trial.seed == trial_seed(7, "p1", 1)
+    live = simulate_trial("scenario1", "p1", trial.seed, trial_index=1)
+    for name in ("t", "pose", "velocity", "true_goal", "cmd_t", "cmd", "scan_t", "scans"):
+        assert np.array_equal(getattr(live, name), getattr(trial, name)), name
+
+
+def test_recording_again_gives_byte_identical_odometry(recorded):
+    for name in ("scenario1-p1-s7-000.bag", "scenario1-p1-s7-001.bag"):
+        a, b = _odom(recorded[0] / name), _odom(recorded[1] / name)
+        assert len(a) > 500 and a == b
+        assert (recorded[0] / name).read_bytes() == (recorded[1] / name).read_bytes()
+
+
+def test_replay_check_is_bit_identical(recorded):
+    bag = recorded[0] / "scenario1-p1-s7-000.bag"
+    proc = run_cli("replay", bag, "--check")
+    assert proc.returncode == 0, proc.stderr
+    assert "max position deviation 0 m, max yaw deviation 0 rad (bit-identical)" in proc.stdout
+
+
+def test_replay_check_fails_on_a_changed_command(recorded, tmp_path):
+    trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
+    trial.cmd[100, 1] += 0.3
+    bag = write_trial_bag(trial, tmp_path / "changed.bag")
+    proc = run_cli("replay", bag, "--check")
+    assert proc.returncode == 1
+    deviation = float(proc.stdout.split("max position deviation ")[1].split(" m")[0])
+    assert deviation > 0.01 and "NOT bit-identical" in proc.stdout
+
+
+def test_replay_names_an_unknown_world(recorded, tmp_path):
+    trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
+    trial.world = "atlantis"
+    proc = run_cli("replay", write_trial_bag(trial, tmp_path / "x.bag"))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "recorded in world 'atlantis', which is not known here" in proc.stderr
+
+
+def test_replay_detects_a_changed_world(recorded, tmp_path):
+    trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
+    trial.world_digest = "0" * 16
+    proc = run_cli("replay", write_trial_bag(trial, tmp_path / "x.bag"))
+    assert proc.returncode == 2 and "differs from the one recorded" in proc.stderr
+
+
+def test_no_scan(tmp_path):
+    proc = run_cli("record", "--world", "scenario2", "--operator", "p2", "--seed", 1, "--out", tmp_path,
+                   "--no-scan", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    trial = read_trial_bag(tmp_path / "scenario2-p2-s1-000.bag")
+    assert trial.scans is None and trial.meta["lidar"] is None
+
+
+def test_ctrl_c_leaves_no_partial_bag(tmp_path):
+    """SIGINT while a bag is being written: completed bags stay, the partial one is removed."""
+    proc = subprocess.Popen([*TESTBED, "record", "--world", "scenario3", "--operator", "p1", "--trials", "50",
+                             "--seed", "1", "--out", str(tmp_path), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    # wait until a temporary bag exists (the rosbags Writer has the file open)
+    while not any(p.name.endswith(".partial") for p in tmp_path.iterdir()):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    # 130, or killed by SIGINT when the interrupt lands in code rosbags compiles with exec()
+    # (CPython 3.11 then re-raises the signal at exit, which a shell also reports as 130)
+    assert proc.returncode in (130, -signal.SIGINT) and err.strip().endswith("testbed: interrupted"), err
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert not any(n.endswith(".partial") for n in left), left
+    for name in left:  # whatever was completed is a whole bag
+        read_trial_bag(tmp_path / name)
+
+
+def test_stock_rosbag_reads_a_recorded_bag(recorded):
+    try:
+        import rosbag
+    except ImportError:
+        pytest.skip("Debian's python3-rosbag is not installed")
+    path = recorded[0] / "scenario1-p1-s7-000.bag"
+    trial = read_trial_bag(path)
+    info = subprocess.run([shutil.which("rosbag") or "/usr/bin/rosbag", "info", str(path)], capture_output=True,
+                          text=True, check=True, env={**os.environ, "PYTHONWARNINGS": "ignore"}).stdout
+    for line in ("nav_msgs/Odometry", "sensor_msgs/LaserScan", "tf2_msgs/TFMessage", "geometry_msgs/Twist",
+                 "std_msgs/String"):
+        assert line in info
+    counts: dict[str, int] = {}
+    goals = []
+    with rosbag.Bag(str(path)) as bag:
+        types = {topic: info.msg_type for topic, info in bag.get_type_and_topic_info().topics.items()}
+        for topic, msg, t in bag.read_messages():
+            counts[topic] = counts.get(topic, 0) + 1
+            if topic == "/odom" and counts[topic] == 1:
+                assert msg.pose.pose.position.x == trial.pose[0, 0] and t.to_nsec() == 0
+            if topic == "/intent/true_goal":
+                goals.append((t.to_nsec() // 20_000_000, msg.data))
+    n = len(trial.t)
+    assert types == {"/cmd_vel": "geometry_msgs/Twist", "/odom": "nav_msgs/Odometry",
+                     "/scan": "sensor_msgs/LaserScan", "/tf": "tf2_msgs/TFMessage",
+                     "/intent/true_goal": "std_msgs/String", "/testbed/trial": "std_msgs/String"}
+    assert counts["/odom"] == counts["/tf"] == n
+    assert counts["/cmd_vel"] == len(trial.cmd) == (n - 1 + 1) // 2
+    assert counts["/scan"] == len(trial.scans) == (n - 1) // 5 + 1
+    assert counts["/testbed/trial"] == 1
+    # the true goal on every change and at least once a second
+    names = list(trial.goals)
+    changes = [0, *(np.flatnonzero(np.diff(trial.true_goal)) + 1)]
+    assert [(int(k), names[trial.true_goal[k]]) for k in changes] == [g for g in goals if g[0] in changes]
+    assert all(names[trial.true_goal[k]] == g for k, g in goals)
+    assert max(np.diff([k for k, _ in goals] + [n])) <= 50
