@@ -223,3 +223,15 @@ def test_export_requires_labels_0_to_n(fitted):
     forest = RandomForestClassifier(n_estimators=2, random_state=0).fit(np.eye(4), [1, 2, 1, 2])
     with pytest.raises(ValueError, match="classes"):
         export_forest(forest, ["a", "b"], ["f0", "f1", "f2", "f3"])
+
+
+def test_trees_that_are_a_single_leaf(tmp_path):
+    # Tiny data: many bootstrap samples hold one class only, so those trees are a lone leaf.
+    X = np.array([[0.0, 1.0], [1.0, 0.0], [2.0, 2.0], [3.0, 1.0]])
+    forest = RandomForestClassifier(n_estimators=50, random_state=0).fit(X, [0, 0, 0, 1])
+    assert any(e.tree_.node_count == 1 for e in forest.estimators_)
+    compiled = CompiledForest(load_model(save_model(export_forest(forest, ["a", "b"], ["x", "y"]), tmp_path / "m.npz")))
+    rows = np.random.default_rng(0).normal(scale=3.0, size=(500, 2))
+    expected = forest.predict_proba(rows)
+    assert np.abs(compiled.predict_proba(rows) - expected).max() <= 1e-12
+    assert max(np.abs(compiled.predict_proba_row(r) - e).max() for r, e in zip(rows, expected)) <= 1e-12
