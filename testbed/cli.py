@@ -9,6 +9,7 @@ import click
 from testbed import __version__
 from testbed.commands.bridge import bridge
 from testbed.commands.compare import compare
+from testbed.commands.drive import drive
 from testbed.commands.estimators import estimators
 from testbed.commands.record import record
 from testbed.commands.replay import replay
@@ -36,6 +37,7 @@ cli.add_command(show)
 cli.add_command(train)
 cli.add_command(record)
 cli.add_command(replay)
+cli.add_command(drive)
 
 
 def main(argv: list[str] | None = None) -> None:

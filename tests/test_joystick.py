@@ -73,3 +73,46 @@ def test_stick_config_validates():
         StickConfig(dead_zone=1.0)
     with pytest.raises(ValueError):
         StickConfig(levels=0)
+
+
+def test_drive_without_a_display_exits_2(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    proc = subprocess.run([sys.executable, "-m", "testbed", "drive", "--world", "scenario1", "--out", str(tmp_path)],
+                          capture_output=True, text=True, env=env)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        "testbed: error: drive: no display ($DISPLAY is not set): the PyBullet GUI needs one "
+        "(use 'testbed record' for synthetic operators)"]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_drive_viewer_mirrors_the_simulation():
+    """The GUI viewer's scene and mirroring, run on a DIRECT client (no display here)."""
+    import pybullet as p
+
+    from testbed.commands.drive import _Viewer
+    from testbed.sim import Simulation
+    from testbed.world import load_world
+
+    world = load_world("scenario1")
+    sim = Simulation(world, lidar=None)
+    viewer = _Viewer(world, sim, gui=False)
+    try:
+        sim.command(0.5, 0.3)
+        for _ in range(20):
+            sim.step()
+        viewer.follow()
+        viewer.show_goal(1)
+        assert viewer.keys() == set()
+        mirrored = p.getBasePositionAndOrientation(viewer.robot.body, physicsClientId=viewer.client)
+        actual = p.getBasePositionAndOrientation(sim.robot.body, physicsClientId=sim.client)
+        assert mirrored[0] == pytest.approx(actual[0], abs=1e-12) and mirrored[1] == pytest.approx(actual[1], abs=1e-12)
+        assert abs(actual[0][1] - world.start.pose[1]) > 0.05  # it did move
+    finally:
+        viewer.close()
+        sim.close()
+    assert viewer.keys() is None
