@@ -151,9 +151,10 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
             else:
                 for j, g in enumerate(tr.goals):
                     ax.plot(tr.t, p[:, j], label=g, lw=1.4)
-            if tr.has_truth:
-                ax.scatter(tr.t, np.full_like(tr.t, 1.04), c=[f"C{k}" for k in tr.labels], s=4, marker="s",
-                           clip_on=False)
+            known = tr.labels >= 0
+            if known.any():
+                ax.scatter(tr.t[known], np.full(known.sum(), 1.04), c=[f"C{k}" for k in tr.labels[known]], s=4,
+                           marker="s", clip_on=False)
             ax.set_ylim(0, 1.08)
             ax.set_ylabel(name)
             ax.grid(alpha=0.3)

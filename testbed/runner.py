@@ -66,14 +66,17 @@ class TrialResult:
 
     @property
     def has_truth(self) -> bool:
-        return bool(self.labels.size) and bool((self.labels >= 0).all())
+        """Whether any step has a known true goal (a foreign bag may label only some)."""
+        return bool((self.labels >= 0).any())
 
     def score(self, name: str) -> TrialScore | None:
-        """One estimator's scores on this trial, or None if it failed here."""
+        """One estimator's scores over the steps whose true goal is known, or None if it
+        failed here or no step is labelled."""
         outcome = self.outcomes[name]
         if not outcome.ok or not self.has_truth:
             return None
-        return score_trial(outcome.probabilities, self.labels)
+        known = self.labels >= 0
+        return score_trial(outcome.probabilities[known], self.labels[known])
 
 
 @dataclass
