@@ -191,3 +191,16 @@ def test_cli_reports_an_exploding_plugin_and_writes_the_others(tmp_path):
     data = json.loads((out / "results.json").read_text())
     assert data["estimators"]["boir"]["accuracy"]["mean"] > 0
     assert "kaboom" in data["estimators"]["explodes"]["trials"][0]["error"]
+
+
+def test_only_labelled_steps_are_scored():
+    from testbed.runner import EstimatorOutcome, TrialResult
+
+    probs = np.array([[0.9, 0.1], [0.2, 0.8], [0.6, 0.4], [0.3, 0.7]])
+    tr = TrialResult("bag", "", 0, ["a", "b"], np.arange(4.0), np.array([-1, -1, 0, 1]), "",
+                     {"e": EstimatorOutcome(probs)}, 3.0)
+    s = tr.score("e")
+    assert s.accuracy == 1.0 and s.steps == 2
+    assert s.log_loss == pytest.approx(-(np.log10(0.6) + np.log10(0.7)) / 2)
+    unlabelled = TrialResult("bag", "", 0, ["a", "b"], np.arange(4.0), np.full(4, -1), "", {"e": EstimatorOutcome(probs)}, 3.0)
+    assert unlabelled.score("e") is None
