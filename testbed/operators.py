@@ -69,8 +69,8 @@ PROFILES: dict[str, Profile] = {
         ),
         Profile(
             "p3", "cautious wanderer: slower, drifts off the route, hesitates between look-alike goals",
-            reaction_delay=0.30, start_delay=(0.7, 1.3), speed=0.96, speed_wobble=0.04, smoothing=0.25,
-            steer_gain=0.85, lookahead=1.3, wander=0.28, wander_time=4.0, turn_slowdown=0.55,
+            reaction_delay=0.30, start_delay=(0.7, 1.3), speed=0.97, speed_wobble=0.04, smoothing=0.25,
+            steer_gain=0.85, lookahead=1.3, wander=0.22, wander_time=4.0, turn_slowdown=0.45,
             turn_in_place=1.5, turn_creep=0.25, overshoot=0.3, hesitation_rate=1.2, ambiguity_rate=6.0,
             pause=(0.4, 1.0),
         ),

@@ -46,8 +46,8 @@ def summarise(runs: list[dict]) -> dict:
 
 
 def table(rows: dict[str, dict], markdown: bool) -> str:
-    head = ["operator", "median speed (m/s)", "stopped (%)", "median |yaw rate| (rad/s)",
-            "p90 |yaw rate| (rad/s)", *(f"{w} (s)" for w in SCENARIOS), "goal reached"]
+    head = ["operator", "median speed (m/s)", "stopped (%)", "median abs(yaw rate) (rad/s)",
+            "p90 abs(yaw rate) (rad/s)", *(f"{w} (s)" for w in SCENARIOS), "goal reached"]
     lines = [[ "human (target)", HUMAN["speed"], HUMAN["stopped"], HUMAN["yaw_median"], HUMAN["yaw_p90"],
                *(HUMAN["durations"][w] for w in SCENARIOS), "all"]]
     for name, s in rows.items():
