@@ -145,7 +145,7 @@ class Clearance:
         length = float(np.hypot(*(q - p)))
         if length <= 0.3:
             return bool(self.grid.free_at(q))
-        u = np.linspace(0.3 / length, 1.0, max(2, int(math.ceil((length - 0.3) / self.grid.resolution)) + 1))
+        u = np.linspace(0.3 / length, 1.0, max(2, int(math.ceil((length - 0.3) / (2 * self.grid.resolution))) + 1))
         row, col = self.grid.cell_of(p + u[:, None] * (q - p))
         rows, cols = self.distance.shape
         if row.min() < 0 or col.min() < 0 or row.max() >= rows or col.max() >= cols:
@@ -175,6 +175,7 @@ class SyntheticOperator:
         self.correcting = False
         self.reverse_until = -math.inf
         self.progress: deque = deque()  # (t, x, y, distance the stick asked for) over stuck_time
+        self.asked = 0.0  # their sum
         self.wander = float(rng.normal(0.0, profile.wander))
         self.speed_ou = 0.0
         self.hand = [0.0, 0.0]
@@ -244,14 +245,17 @@ class SyntheticOperator:
         """Pushing the stick for `stuck_time` while the robot moves less than a quarter of what
         the stick asks for (against an obstacle)."""
         p = self.profile
-        self.progress.append((t, pose[0], pose[1], abs(self.hand[0]) * 0.5 * self.dt))
+        step = abs(self.hand[0]) * 0.5 * self.dt
+        self.progress.append((t, pose[0], pose[1], step))
+        self.asked += step
         while self.progress and self.progress[0][0] < t - p.stuck_time:
-            self.progress.popleft()
+            self.asked -= self.progress.popleft()[3]
         t0, x0, y0, _ = self.progress[0]
-        asked = sum(a for *_, a in self.progress)
+        asked = self.asked
         if t - t0 < 0.9 * p.stuck_time or asked < 0.2 or math.hypot(pose[0] - x0, pose[1] - y0) > 0.25 * asked:
             return False
         self.progress.clear()
+        self.asked = 0.0
         return True
 
     def _noise(self) -> None:
@@ -314,13 +318,18 @@ class SyntheticOperator:
         p = self.profile
         if t - self.last_pause < 4.0 or t < self.start_time + 1.0:
             return False
-        bearings = np.arctan2(self.goal_xy[:, 1] - y, self.goal_xy[:, 0] - x)
-        ahead = np.abs((bearings - yaw + math.pi) % (2 * math.pi) - math.pi) < 0.5 * math.pi
-        diff = np.abs((bearings - bearings[self.goal] + math.pi) % (2 * math.pi) - math.pi)
-        others = np.delete(np.where(ahead, np.exp(-0.5 * (diff / 0.25) ** 2), 0.0), self.goal)
-        rate = p.hesitation_rate + p.ambiguity_rate * float(others.max(initial=0.0))
-        if self.rng.random() >= rate / 60.0 * self.dt:
+        draw = self.rng.random() * 60.0 / self.dt  # a pause starts when draw < rate (per minute)
+        if draw >= p.hesitation_rate + p.ambiguity_rate:
             return False
+        if draw >= p.hesitation_rate:
+            intended = math.atan2(self.goal_xy[self.goal, 1] - y, self.goal_xy[self.goal, 0] - x)
+            alike = 0.0
+            for k, (gx, gy) in enumerate(self.goal_xy):
+                bearing = math.atan2(gy - y, gx - x)
+                if k != self.goal and abs(wrap(bearing - yaw)) < 0.5 * math.pi:
+                    alike = max(alike, math.exp(-0.5 * (wrap(bearing - intended) / 0.25) ** 2))
+            if draw >= p.hesitation_rate + p.ambiguity_rate * alike:
+                return False
         self.last_pause = t
         self.pause_until = t + float(self.rng.uniform(*p.pause))
         return True
