@@ -76,7 +76,7 @@ def plot_comparison(results: list[RunResult], out: Path) -> list[Path]:
     names = results[0].estimators if results else []
     width = 0.8 / max(len(names), 1)
     for metric, ylabel in (("accuracy", "accuracy (%)"), ("log_loss", "log-loss (-log10 p)")):
-        fig, ax = plt.subplots(figsize=(2.2 * len(results) + 2, 4))
+        fig, ax = plt.subplots(figsize=(2.2 * len(results) + 3, 4.2))
         top = 0.0
         for k, name in enumerate(names):
             means = [r.summary(name)[metric]["mean"] for r in results]
@@ -84,15 +84,17 @@ def plot_comparison(results: list[RunResult], out: Path) -> list[Path]:
             xs = np.arange(len(results)) + (k - (len(names) - 1) / 2) * width
             ax.bar(xs, numbers(means), width, yerr=numbers(sds), capsize=3, label=name)
             top = max(top, float(np.max(numbers(means) + numbers(sds))))
+        shown = 0
         for i, r in enumerate(results):
-            marks = [t for t in pairwise_tests(r) if t.metric == metric]
-            text = "\n".join(f"{t.a}-{t.b}: {t.stars}" for t in marks)
-            ax.text(i, top * 1.04, text, ha="center", va="bottom", fontsize=7)
+            marks = [t for t in pairwise_tests(r) if t.metric == metric and names[0] in (t.a, t.b)]
+            shown = max(shown, len(marks))
+            text = "\n".join(f"{t.b if t.a == names[0] else t.a}: {t.stars}" for t in marks)
+            ax.text(i, top * 1.03, text, ha="center", va="bottom", fontsize=7)
         ax.set_xticks(np.arange(len(results)), [r.world for r in results])
-        ax.set_ylim(0, top * (1.25 + 0.07 * len(names) * (len(names) - 1) / 2) if top > 0 else 1)
+        ax.set_ylim(0, top * (1.12 + 0.075 * shown) if top > 0 else 1)
         ax.set_ylabel(ylabel)
-        ax.set_title(f"{metric.replace('_', '-')} per scenario (M, SD; pairwise significance)")
-        ax.legend(fontsize=8, loc="lower right" if metric == "accuracy" else "upper left")
+        ax.set_title(f"{metric.replace('_', '-')} per scenario (M, SD); marks: each estimator vs {names[0]}")
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
         ax.grid(axis="y", alpha=0.3)
         fig.tight_layout()
         buf = io.BytesIO()

@@ -139,11 +139,16 @@ def test_bag_without_odometry_is_refused(tmp_path):
     assert r.returncode == 2 and "/nope" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_compare_json_has_table_layout():
+def test_compare_json_has_table_layout(tmp_path):
     r = cli("compare", "--world", "scenario1", "--estimator", "boir", "--estimator", "nearest",
                     "--estimator", "uniform", "--operators", "p1,p2,p3", "--trials-per-operator", "1",
-                    "--jobs", "2", "--json", "--quiet")
+                    "--jobs", "2", "--json", "--quiet", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
+    table = (tmp_path / "compare.md").read_text()
+    assert "| boir vs nearest |" in table and "| **scenario1** (3 trials) |" in table
+    assert json.loads((tmp_path / "compare.json").read_text()) == json.loads(r.stdout)
+    for name in ("compare-accuracy.png", "compare-log_loss.png"):
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
     s = json.loads(r.stdout)["scenarios"]["scenario1"]
     assert s["trials"] == 3 and set(s["estimators"]) == {"boir", "nearest", "uniform"}
     assert len(s["tests"]) == 3 * 2
