@@ -207,8 +207,8 @@ def simulate_trial(world, operator: str | Profile, seed: int, *, lidar: bool = T
         rec = Recorder(world, maps, sim, start, sequence, lidar)
         if max_time is None:
             max_time = default_max_time(maps, start, list(rec.intent.sequence), rec.goal_xy)
-        driver = SyntheticOperator(profile, maps, rng_operator, COMMAND_EVERY * dt)
         stick = Joystick()
+        driver = SyntheticOperator(profile, maps, rng_operator, COMMAND_EVERY * dt, stick.config)
         driver.set_goal(rec.intent.current, start, 0.0)
         if indications:
             rec.indicate(0.0, rec.intent.current)

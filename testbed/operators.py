@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.joystick import StickConfig
 
 
 @dataclass(frozen=True)
@@ -157,8 +158,10 @@ class SyntheticOperator:
     """Drives towards one goal at a time: call `set_goal` when the intent changes and `act`
     at the command rate with the (delayed) robot pose it perceives."""
 
-    def __init__(self, profile: Profile, maps, rng: np.random.Generator, command_dt: float):
+    def __init__(self, profile: Profile, maps, rng: np.random.Generator, command_dt: float,
+                 stick: StickConfig = StickConfig()):
         self.profile = profile
+        self.stick = stick
         self.maps = maps
         self.rng = rng
         self.dt = command_dt
@@ -233,19 +236,19 @@ class SyntheticOperator:
             return self._hand(0.0, 0.0)
         shed = p.turn_slowdown * min(1.0, abs(alpha) / p.turn_in_place) ** 2
         linear = min(1.0, max(0.0, (p.speed + self.speed_ou) * (1.0 - shed)))
-        v = 0.5 * linear
+        v = self.stick.linear_scale * linear
         lookahead = max(0.3, min(p.lookahead, to_go))
         # small heading errors are let go until they exceed the tolerance, then corrected
         # until they are down to a third of it
         self.correcting = abs(alpha) > (p.tolerance / 3.0 if self.correcting else p.tolerance)
         omega = p.steer_gain * 2.0 * max(v, 0.15) * math.sin(alpha) / lookahead if self.correcting else 0.0
-        return self._hand(linear, omega / 0.9)
+        return self._hand(linear, omega / self.stick.angular_scale)
 
     def _stuck(self, t: float, pose: tuple[float, float, float]) -> bool:
         """Pushing the stick for `stuck_time` while the robot moves less than a quarter of what
         the stick asks for (against an obstacle)."""
         p = self.profile
-        step = abs(self.hand[0]) * 0.5 * self.dt
+        step = abs(self.hand[0]) * self.stick.linear_scale * self.dt
         self.progress.append((t, pose[0], pose[1], step))
         self.asked += step
         while self.progress and self.progress[0][0] < t - p.stuck_time:
