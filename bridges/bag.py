@@ -80,20 +80,32 @@ def trial_metadata(trial: Trial) -> dict[str, Any]:
     }
 
 
+def output_folder(folder: str | Path) -> Path:
+    """Create `folder` if needed and check that bags can be written there (InputError if not)."""
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{folder}: cannot create the output folder ({exc.strerror})") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"{folder}: the output folder is not writable")
+    return folder
+
+
 def write_trial_bag(trial: Trial, path: str | Path, scan: bool = True) -> Path:
     """Write `trial` as a ROS 1 bag at `path`, atomically: the bag is written under a hidden
     temporary name in the same folder and renamed when complete, so an interruption never
     leaves a partial bag under the final name. Returns the path."""
     path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{path.parent}: cannot create the output folder ({exc.strerror})") from None
+    output_folder(path.parent)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
     tmp.unlink(missing_ok=True)
     try:
         _write(trial, tmp, scan)
         os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise InputError(f"{path}: cannot write the bag ({exc.strerror or exc})") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

@@ -1,6 +1,7 @@
 """Trials as ROS 1 bags: exact round trips, atomic writes, stock rosbag, bags from elsewhere, bad input."""
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -263,3 +264,18 @@ def test_stock_rosbag_reads_our_bag(tmp_path):
     assert types == {k: v.replace("/msg/", "/") for k, v in TYPES.items()}
     assert counts == {"/odom": 300, "/tf": 300, "/cmd_vel": 150, "/scan": 60, "/intent/true_goal": 6,
                       "/testbed/trial": 1, "/intent/indication": 1}
+
+
+def test_unwritable_output_folder(tmp_path):
+    if os.geteuid() == 0:
+        target = tmp_path / "file"
+        target.write_text("a file where the folder should be")
+        out = target / "sub"
+    else:
+        out = tmp_path / "locked"
+        out.mkdir()
+        out.chmod(0o500)
+    proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--out", str(out),
+                           "--no-scan", "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and str(out) in proc.stderr

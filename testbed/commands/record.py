@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import click
 
 from testbed.errors import InputError
@@ -25,19 +23,23 @@ def bag_name(world: str, operator: str, seed: int, index: int) -> str:
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str, no_scan: bool, quiet: bool) -> None:
     """Drive TRIALS trials with a synthetic operator and write one bag per trial."""
-    from tqdm import tqdm
-
-    from bridges.bag import write_trial_bag
-    from testbed.driving import simulate_trial
+    from bridges.bag import output_folder
     from testbed.operators import get_profile
-    from testbed.runner import trial_seed
     from testbed.world import load_world
 
+    # everything that can be wrong with the options is reported before anything is simulated
     profile = get_profile(operator)
     if trials < 1:
         raise InputError(f"--trials: expected at least 1, got {trials}")
     world = load_world(world_name)
-    out = Path(out_dir)
+    out = output_folder(out_dir)
+
+    from tqdm import tqdm
+
+    from bridges.bag import write_trial_bag
+    from testbed.driving import simulate_trial
+    from testbed.runner import trial_seed
+
     for i in tqdm(range(trials), desc=f"{world.name} {operator}", unit="trial", disable=quiet, leave=False):
         trial = simulate_trial(world, profile, trial_seed(seed, operator, i), lidar=not no_scan, trial_index=i)
         trial.meta["base_seed"] = seed
