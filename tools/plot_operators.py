@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 
 COLOURS = {"p1": "#1f77b4", "p2": "#ff7f0e", "p3": "#2ca02c", "p4": "#9467bd"}
+PROFILE_NOTES = {"p1": "steady", "p2": "corner-cutter", "p3": "wanderer", "p4": "late reactor"}
 
 
 def main() -> None:
@@ -44,8 +45,6 @@ def main() -> None:
     save_figure(fig, out)
     print(out)
 
-
-PROFILE_NOTES = {"p1": "steady", "p2": "corner-cutter", "p3": "wanderer", "p4": "late reactor"}
 
 if __name__ == "__main__":
     main()
