@@ -50,10 +50,6 @@ class Trial:
     meta: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def goal_names(self) -> list[str]:
-        return list(self.goals)
-
-    @property
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
 
