@@ -116,3 +116,30 @@ def test_drive_viewer_mirrors_the_simulation():
         viewer.close()
         sim.close()
     assert viewer.keys() is None
+
+
+def test_drive_records_a_keyboard_trial_that_replays(tmp_path, monkeypatch):
+    """The drive loop end to end with scripted keys (up for 2 s, then up+left, then q) on a
+    DIRECT viewer, unpaced."""
+    import testbed.commands.drive as drive
+    from bridges.bag import read_trial_bag
+    from testbed.cli import main
+    from testbed.driving import replay_trial
+    from testbed.world import load_world
+
+    polls = iter([{KEY_UP}] * 50 + [{KEY_UP, KEY_LEFT}] * 25 + [{ord("q")}])
+    monkeypatch.setattr(drive, "has_display", lambda: True)
+    monkeypatch.setattr(drive._Viewer, "keys", lambda self: next(polls))
+    real_init = drive._Viewer.__init__
+    monkeypatch.setattr(drive._Viewer, "__init__", lambda self, world, sim: real_init(self, world, sim, gui=False))
+    monkeypatch.setattr(drive.time, "sleep", lambda s: None)
+    with pytest.raises(SystemExit) as exit_:
+        main(["drive", "--world", "scenario1", "--out", str(tmp_path), "--no-scan"])
+    assert exit_.value.code == 0
+    (bag,) = tmp_path.iterdir()
+    assert bag.name == "scenario1-keyboard-s0-000.bag"
+    trial = read_trial_bag(bag)
+    assert trial.operator == "keyboard" and trial.meta["end"] == "stopped" and len(trial.cmd) == 75
+    assert trial.cmd[-1, 0] == 0.5 and trial.cmd[-1, 1] == 0.9
+    assert trial.pose[-1, 1] - trial.pose[0, 1] > 1.0
+    assert replay_trial(load_world("scenario1"), trial).identical
