@@ -1,4 +1,5 @@
-"""A SICK LMS1xx-like 2-D lidar: 720 beams over 270 degrees, one rayTestBatch per scan.
+"""A SICK LMS1xx-like 2-D lidar: 720 beams over 270 degrees, one rayTestBatch per scan, the
+rays given in the frame of the robot base that carries the sensor.
 
 Beam i points at `angle_min + i * angle_increment` in the `base_laser` frame (x forward, y
 left), with angle_min = -3 pi / 4 and angle_increment = 270 deg / 720 = 0.375 deg, so the last
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from operator import itemgetter
 from typing import Sequence
 
 import numpy as np
@@ -59,17 +61,25 @@ class Lidar:
     range_min = RANGE_MIN
     range_max = RANGE_MAX
 
-    def __init__(self, client: int, config: LidarConfig):
+    def __init__(self, client: int, config: LidarConfig, *, body: int, base_frame: Sequence[float]):
+        """`body`: the robot; the lidar sits on its base (link -1: base_laser is a fixed link,
+        merged into the base with the other fixed links). `base_frame`: the origin, in
+        base_footprint, of the frame Bullet gives that base (the merged base's centre of mass,
+        axes parallel to base_footprint's), which is the frame rayTestBatch carries the rays
+        with for parentLinkIndex -1."""
         if BEAMS > MAX_RAYS_PER_BATCH:
             raise ValueError(f"{BEAMS} beams exceed one rayTestBatch ({MAX_RAYS_PER_BATCH} rays)")
-        self.client, self.config = client, config
+        self.client, self.config, self.body = client, config, body
         angles = ANGLE_MIN + ANGLE_INCREMENT * np.arange(BEAMS)
-        # The beams in base_laser (unit directions), and the sensor origin in the frame of the
-        # robot's base (base_footprint): base_link's height plus the fixed mount offset.
+        # The beams in base_laser (unit directions), and the sensor origin in base_footprint:
+        # base_link's height plus the fixed mount offset.
         self.directions = np.stack([np.cos(angles), np.sin(angles), np.zeros(BEAMS)], axis=1)
         self.origin = (LASER_OFFSET[0], LASER_OFFSET[1], LASER_OFFSET[2] + BASE_LINK_HEIGHT)
-        self._reach_x = RANGE_MAX * self.directions[:, :1]
-        self._reach_y = RANGE_MAX * self.directions[:, 1:2]
+        # The rays in Bullet's base frame, computed once: each scan passes the same arrays.
+        start = np.subtract(self.origin, base_frame)
+        self.ray_from = np.tile(start, (BEAMS, 1))
+        self.ray_to = start + RANGE_MAX * self.directions
+        self.ray_from.flags.writeable = self.ray_to.flags.writeable = False
 
     def geometry(self, scan_time: float | None = None) -> dict:
         """The LaserScan fields that describe this lidar (scan_time defaults to 1 / rate)."""
@@ -81,26 +91,30 @@ class Lidar:
             "rate": self.config.rate, "noise": self.config.noise,
         }
 
-    def scan(self, position: Sequence[float], orientation: Sequence[float], rng: np.random.Generator) -> np.ndarray:
-        """One scan from the robot base at `position` and quaternion `orientation` (x, y, z, w):
-        the 720 ranges (m), float64, with noise drawn from `rng`.
+    def cast(self) -> np.ndarray:
+        """The exact ranges (m, float64; REP 117 infinities) from the body's current pose.
 
-        The rays are the fixed base_laser beams carried into the world by the base pose (the
-        same transform rayTestBatch's parentObjectUniqueId would apply, which costs Bullet 2.5x
-        more time per batch)."""
-        x, y, z, w = orientation  # the base's axes in the world, in double precision
-        ex = np.array((1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)))
-        ey = np.array((2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)))
-        ez = np.array((2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))
-        ox, oy, oz = self.origin
-        start = np.array(position) + ox * ex + oy * ey + oz * ez
-        ends = start + self._reach_x * ex + self._reach_y * ey  # elementwise: no BLAS threads
-        hits = p.rayTestBatch(np.tile(start, (BEAMS, 1)), ends, collisionFilterMask=OBSTACLE_GROUP,
-                              physicsClientId=self.client)
-        ranges = np.array([h[2] if h[0] >= 0 else np.inf for h in hits]) * RANGE_MAX
-        close = ranges < RANGE_MIN
-        if self.config.noise > 0:
-            noisy = np.clip(ranges + rng.normal(0.0, self.config.noise, BEAMS), RANGE_MIN, RANGE_MAX)
-            ranges = np.where(np.isfinite(ranges), noisy, np.inf)
-        ranges[close] = -np.inf
+        One rayTestBatch with the constant rays in Bullet's base frame (parentObjectUniqueId,
+        parentLinkIndex -1): Bullet carries them into the world with the base's full 3-D pose
+        (a pitching chassis tilts the beams). A miss reports hit fraction 1.0, and a hit never
+        does (Bullet keeps only hits closer than the closest so far, which starts at 1.0), so
+        the fractions alone tell hits from misses."""
+        hits = p.rayTestBatch(self.ray_from, self.ray_to, parentObjectUniqueId=self.body, parentLinkIndex=-1,
+                              collisionFilterMask=OBSTACLE_GROUP, numThreads=1, physicsClientId=self.client)
+        fraction = np.fromiter(map(_FRACTION, hits), dtype=np.float64, count=BEAMS)
+        ranges = fraction * RANGE_MAX
+        ranges[fraction >= 1.0] = np.inf
+        ranges[ranges < RANGE_MIN] = -np.inf
         return ranges
+
+    def noisy(self, ranges: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """`ranges` (from cast()) with Gaussian noise from `rng` added to the finite ones and
+        clipped to [range_min, range_max] (a new array; the same array when noise is 0)."""
+        if self.config.noise == 0:
+            return ranges
+        noisy = np.clip(ranges + rng.normal(0.0, self.config.noise, BEAMS), RANGE_MIN, RANGE_MAX)
+        return np.where(np.isfinite(ranges), noisy, ranges)
+
+
+_FRACTION = itemgetter(2)
+"""The hit fraction of one rayTestBatch result (object id, link, fraction, position, normal)."""

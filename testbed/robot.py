@@ -206,7 +206,8 @@ class Husky:
         info = p.getDynamicsInfo(self.body, -1, physicsClientId=client)
         if max(abs(a - b) for a, b in zip(info[4], (0.0, 0.0, 0.0, 1.0))) > 1e-12:
             raise RuntimeError(f"husky.urdf: unexpected rotated base inertial frame {info[4]}")
-        self._com = tuple(info[3])
+        self.com: tuple[float, float, float] = tuple(info[3])
+        """Origin of Bullet's base frame (the merged base's centre of mass) in base_footprint."""
         self._lateral_max = LATERAL_FRICTION * self.mass * 9.81 / 4.0
         p.setCollisionFilterGroupMask(self.body, -1, CHASSIS_GROUP, GROUND_GROUP | OBSTACLE_GROUP,
                                       physicsClientId=client)
@@ -218,7 +219,7 @@ class Husky:
     def place(self, x: float, y: float, yaw: float) -> None:
         """Put the robot at rest at (x, y, yaw) with its wheels on the ground."""
         c = self.client
-        cx, cy, cz = self._com
+        cx, cy, cz = self.com
         cos, sin = math.cos(yaw), math.sin(yaw)
         p.resetBasePositionAndOrientation(self.body, [x + cos * cx - sin * cy, y + sin * cx + cos * cy, cz],
                                           [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)], physicsClientId=c)
@@ -233,7 +234,7 @@ class Husky:
         z, w), linear and angular velocity in the world frame, and yaw."""
         c = self.client
         com, self.orientation = p.getBasePositionAndOrientation(self.body, physicsClientId=c)
-        rx, ry, rz = _rotate(self.orientation, self._com)  # footprint -> centre of mass, world axes
+        rx, ry, rz = _rotate(self.orientation, self.com)  # footprint -> centre of mass, world axes
         self.position = (com[0] - rx, com[1] - ry, com[2] - rz)
         (vx, vy, vz), (wx, wy, wz) = p.getBaseVelocity(self.body, physicsClientId=c)
         self.linear = (vx - (wy * rz - wz * ry), vy - (wz * rx - wx * rz), vz - (wx * ry - wy * rx))

@@ -72,10 +72,10 @@ class Simulation:
             if abs(every - round(every)) > 1e-9 or round(every) < 1:
                 raise ValueError(f"LidarConfig.rate: {lidar.rate} Hz is not {1 / CONTROL_DT:g} Hz / n")
             self.scan_every = int(round(every))
-            self.lidar = Lidar(c, lidar)
+            self.lidar = Lidar(c, lidar, body=self.robot.body, base_frame=self.robot.com)
         self._scan: np.ndarray | None = None
+        self._exact: np.ndarray | None = None
         self._scan_tick = -1
-        self._scan_pose: tuple = ()
         self.reset(world.start.pose)
 
     # ---------------------------------------------------------------- control
@@ -159,15 +159,15 @@ class Simulation:
     def scan(self) -> np.ndarray:
         """The latest scan (720 ranges, +inf where nothing is hit), taken at `scan_tick`.
 
-        The rays are cast on the first call for that scan, from the base pose stored at
-        `scan_tick` (the world is static and the rays skip the robot, so this is exact), and
-        the noise comes from a stream keyed by (seed, scan_tick): reading scans or not never
-        changes any other result. The array is read-only."""
+        The rays are cast at the lidar tick itself (rayTestBatch carries them with the robot's
+        current pose); the noise is added on the first call for that scan, from a stream keyed
+        by (seed, scan_tick), so reading scans or not never changes any other result. The array
+        is read-only."""
         if self.lidar is None:
             raise RuntimeError("this Simulation has no lidar (lidar=None)")
         if self._scan is None:
             rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(LIDAR_STREAM, self._scan_tick)))
-            self._scan = self.lidar.scan(*self._scan_pose, rng)
+            self._scan = self.lidar.noisy(self._exact, rng)
             self._scan.flags.writeable = False
         return self._scan
 
@@ -184,10 +184,9 @@ class Simulation:
         self._velocity = (r.linear[0], r.linear[1], r.angular[2])
 
     def _take_scan(self) -> None:
-        """Mark this tick as a lidar tick; scan() casts the rays when first asked."""
+        """Cast the rays of this lidar tick; scan() adds the noise when first asked."""
         if self.lidar is not None:
-            self._scan, self._scan_tick = None, self.tick
-            self._scan_pose = (self.robot.position, self.robot.orientation)
+            self._exact, self._scan, self._scan_tick = self.lidar.cast(), None, self.tick
 
 
 def _disconnect(client: int) -> None:
@@ -236,7 +235,11 @@ def _cylinder(client: int, cx: float, cy: float, radius: float, height: float) -
 def _build_world(client: int, world: World) -> list[int]:
     """Ground plane, arena walls (when world.walls) and obstacles; returns the obstacle bodies."""
     plane = p.createMultiBody(0.0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client),
-                              physicsClientId=client)
+                              useMaximalCoordinates=True, physicsClientId=client)
+    # A fixed rigid body rather than a fixed multibody: the wheel and chassis contacts then cost
+    # the solver less (a physics step 58 -> 49 us on the bench drive) and the robot's motion is
+    # bit-identical. (The obstacles gain nothing measurable from it, and their contacts with the
+    # chassis would change in the last digits, so they stay multibodies.)
     p.changeDynamics(plane, -1, lateralFriction=1.0, physicsClientId=client)
     p.setCollisionFilterGroupMask(plane, -1, GROUND_GROUP, CHASSIS_GROUP | WHEEL_GROUP, physicsClientId=client)
     bodies = []
