@@ -4,7 +4,12 @@ Drives the same 60 s scripted drive (varied v and omega, arcs, spins in place, a
 the 1/240 s physics step and with the default step (PHYSICS_DT), each with the lidar at
 10 Hz and without it, and prints the real-time factor of each run (simulated time over
 wall-clock time, and over process CPU time, on one core) and how far the default-step
-trajectory strays from the 1/240 s one. Usage:
+trajectory strays from the 1/240 s one. It also times the scans of one drive side by side: the
+lidar's rays given in the robot base's frame (`Lidar.cast`, what the simulation does) against
+the same rays carried into the world in numpy first (the former method), and checks that both
+read the same ranges; and it times the physics ticks of the drive side by side with the ground
+plane built as a fixed multibody (as before) and as a fixed rigid body (what the simulation
+does), checking that the robot's poses are bit-identical. Usage:
 
     python tools/bench_sim.py [--duration 60] [--repeat 3]
 """
@@ -14,10 +19,14 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from contextlib import contextmanager
 
 import numpy as np
+import pybullet as p
 
-from testbed.lidar import LidarConfig
+import testbed.sim
+from testbed.lidar import BEAMS, RANGE_MAX, RANGE_MIN, LidarConfig
+from testbed.robot import OBSTACLE_GROUP
 from testbed.sim import CONTROL_DT, PHYSICS_DT, Simulation
 from testbed.world import parse_world
 
@@ -71,6 +80,102 @@ def drive(world, physics_dt: float, lidar: bool, duration: float) -> tuple[np.nd
     return np.array(poses), wall, cpu
 
 
+def world_frame_cast(sim: Simulation) -> np.ndarray:
+    """The former scan, for comparison: the base_laser rays carried into the world in numpy
+    with the base pose, one rayTestBatch without a parent body, results read per tuple."""
+    lidar, robot = sim.lidar, sim.robot
+    x, y, z, w = robot.orientation
+    ex = np.array((1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)))
+    ey = np.array((2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)))
+    ez = np.array((2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)))
+    ox, oy, oz = lidar.origin
+    start = np.array(robot.position) + ox * ex + oy * ey + oz * ez
+    ends = start + RANGE_MAX * lidar.directions[:, :1] * ex + RANGE_MAX * lidar.directions[:, 1:2] * ey
+    hits = p.rayTestBatch(np.tile(start, (BEAMS, 1)), ends, collisionFilterMask=OBSTACLE_GROUP, numThreads=1,
+                          physicsClientId=lidar.client)
+    ranges = np.array([h[2] if h[0] >= 0 else np.inf for h in hits]) * RANGE_MAX
+    ranges[ranges < RANGE_MIN] = -np.inf
+    return ranges
+
+
+def scan_costs(world, duration: float, repeat: int) -> tuple[float, float, float, int]:
+    """CPU microseconds per scan, world-frame rays vs sensor-frame rays (best of `repeat`
+    alternating runs at every lidar tick of the drive), the largest range difference between
+    the two (m) and the number of scans compared."""
+    with Simulation(world, seed=0, lidar=LidarConfig(noise=0.0)) as sim:
+        sim.reset((0.0, 0.0, 0.0))
+        old, new, gap, scans = [], [], 0.0, 0
+        for tick in range(int(round(duration / CONTROL_DT))):
+            if tick % COMMAND_EVERY == 0:
+                sim.command(*script(tick * CONTROL_DT))
+            sim.step()
+            if not sim.scan_due():
+                continue
+            a, b = world_frame_cast(sim), sim.lidar.cast()
+            hit = np.isfinite(a)
+            if not (np.array_equal(hit, np.isfinite(b)) and np.array_equal(a[~hit], b[~hit])):
+                raise AssertionError(f"tick {tick}: the two ray frames disagree on which beams hit")
+            gap, scans = max(gap, float(np.abs(a[hit] - b[hit]).max(initial=0.0))), scans + 1
+            for cast, times in ((world_frame_cast, old), (lambda s: s.lidar.cast(), new)):
+                best = math.inf
+                for _ in range(repeat):
+                    t = time.process_time()
+                    cast(sim)
+                    best = min(best, time.process_time() - t)
+                times.append(best)
+    return 1e6 * float(np.mean(old)), 1e6 * float(np.mean(new)), gap, scans
+
+
+class _MultibodyOnly:
+    """pybullet, except that createMultiBody ignores useMaximalCoordinates."""
+
+    def __getattr__(self, name: str):
+        return getattr(p, name)
+
+    @staticmethod
+    def createMultiBody(*args, **kwargs):  # noqa: N802 (pybullet's name)
+        kwargs.pop("useMaximalCoordinates", None)
+        return p.createMultiBody(*args, **kwargs)
+
+
+@contextmanager
+def multibody_plane():
+    """Simulations built inside get the ground plane as a fixed multibody (the former build)."""
+    testbed.sim.p = _MultibodyOnly()
+    try:
+        yield
+    finally:
+        testbed.sim.p = p
+
+
+def tick_costs(world, duration: float, repeat: int) -> tuple[float, float, bool]:
+    """CPU microseconds per control tick without lidar (best of `repeat` alternating drives)
+    with the ground plane as a fixed multibody and as a fixed rigid body, and whether the two
+    drives gave bit-identical poses."""
+    with multibody_plane():
+        before = Simulation(world, seed=0, lidar=None)
+    now = Simulation(world, seed=0, lidar=None)
+    best, poses = {}, {}
+    try:
+        for _ in range(repeat):
+            for name, sim in (("before", before), ("now", now)):
+                sim.reset((0.0, 0.0, 0.0))
+                run = []
+                t = time.process_time()
+                for tick in range(int(round(duration / CONTROL_DT))):
+                    if tick % COMMAND_EVERY == 0:
+                        sim.command(*script(tick * CONTROL_DT))
+                    sim.step()
+                    run.append(sim.pose)
+                t = time.process_time() - t
+                best[name], poses[name] = min(best.get(name, math.inf), t), run
+    finally:
+        before.close()
+        now.close()
+    ticks = int(round(duration / CONTROL_DT))
+    return 1e6 * best["before"] / ticks, 1e6 * best["now"] / ticks, poses["before"] == poses["now"]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=60.0)
@@ -97,6 +202,14 @@ def main() -> None:
     print(f"speed-up of 1/{round(1 / PHYSICS_DT)} s over 1/240 s with lidar: {rows[1][2] / rows[0][2]:.1f}x (wall)")
     print(f"trajectory 1/{round(1 / PHYSICS_DT)} s vs 1/240 s over {travelled:.1f} m driven: max position gap "
           f"{100 * gap.max():.1f} cm (final {100 * gap[-1]:.1f} cm), max heading gap {math.degrees(dyaw.max()):.2f} deg")
+    old, new, diff, scans = scan_costs(world, args.duration, args.repeat)
+    print(f"one scan (720 rays, CPU, mean over the {scans} scans of the drive, best of {args.repeat} each): rays in "
+          f"the world frame {old:.0f} us, in the sensor frame {new:.0f} us ({old / new:.2f}x); "
+          f"ranges agree within {diff:.1e} m")
+    before, now, same = tick_costs(world, args.duration, args.repeat)
+    print(f"one control tick without lidar (CPU, best of {args.repeat}): ground plane as a fixed multibody "
+          f"{before:.1f} us, as a fixed rigid body {now:.1f} us ({before / now:.2f}x); poses "
+          f"{'bit-identical' if same else 'DIFFER'}")
 
 
 if __name__ == "__main__":
