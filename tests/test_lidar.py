@@ -63,6 +63,32 @@ def test_wall_at_a_known_distance_reads_within_1_cm(distance):
         assert np.isposinf(scan[0]) and np.isposinf(scan[-1])
 
 
+def test_rays_start_at_the_sensor_origin_of_the_current_pose():
+    # The rays are given in Bullet's base frame (the merged base's centre of mass, 7 mm ahead
+    # of base_footprint and 0.16 m up): a wall reads its distance from the sensor's actual
+    # origin within 0.1 mm, and the beams sweep 0.5 m above the ground (not at the centre of
+    # mass's height, nor above 0.5 m).
+    wall = {"type": "box", "center": [6.0, 0.0], "size": [1.0, 40.0], "height": 2.0}
+    low = {"type": "box", "center": [0.0, 4.0], "size": [2.0, 1.0], "height": 0.45}
+    high = {"type": "box", "center": [0.0, -4.0], "size": [2.0, 1.0], "height": 0.55}
+    with Simulation(world([wall, low, high]), lidar=EXACT) as sim:
+        sim.reset((0.0, 0.0, 0.0))
+        for _ in range(30):  # moving on: cast from the pose at the lidar tick
+            sim.command(0.8, 0.0)
+            sim.step()
+        assert sim.scan_due()
+        r = sim.robot
+        qx, qy, qz, qw = r.orientation
+        ex = (1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy))
+        ez = (2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy))
+        ox, _, oz = sim.lidar.origin
+        origin_x = r.position[0] + ox * ex[0] + oz * ez[0]
+        scan = sim.scan()
+        assert scan[beam_of(0.0)] == pytest.approx(5.5 - origin_x, abs=1e-4)
+        assert np.isposinf(scan[beam_of(math.pi / 2)])  # the 0.45 m box is below the beams
+        assert np.isfinite(scan[beam_of(-math.pi / 2)])  # the 0.55 m one is not
+
+
 def test_rotated_box_and_cylinder_read_their_geometric_distance():
     box = {"type": "box", "center": [4.0, 0.0], "size": [1.0, 1.0], "yaw": math.pi / 4}  # corner points at the robot
     cyl = {"type": "cylinder", "center": [0.2206, 5.0], "radius": 0.5}  # straight left of the sensor
