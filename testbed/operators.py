@@ -46,6 +46,7 @@ class Profile:
     ambiguity_rate: float = 3.0  # extra pauses per minute when another goal has a similar bearing
     pause: tuple[float, float] = (0.3, 0.8)  # pause duration range
     replan_distance: float = 1.0  # re-plans when this far off its route
+    detour: float = 0.08  # a new goal's route may pass a random via point adding up to this fraction
     stuck_time: float = 1.5  # backs up and re-plans after pushing this long without getting anywhere
 
     def params(self) -> dict:
@@ -60,20 +61,20 @@ PROFILES: dict[str, Profile] = {
             "p1", "steady expert: near full speed, smooth, follows the route closely",
             reaction_delay=0.22, start_delay=(0.5, 1.0), speed=0.98, smoothing=0.12, lookahead=1.0,
             wander=0.10, wander_time=3.0, turn_slowdown=0.45, overshoot=0.3, hesitation_rate=0.6,
-            ambiguity_rate=3.0,
+            ambiguity_rate=3.0, detour=0.05,
         ),
         Profile(
             "p2", "fast corner-cutter: full stick, long look-ahead, overshoots goals",
             reaction_delay=0.20, start_delay=(0.6, 1.0), speed=1.0, smoothing=0.08, steer_gain=1.2,
             lookahead=1.9, tolerance=0.12, wander=0.12, wander_time=2.0, turn_slowdown=0.3, turn_in_place=1.9,
-            turn_creep=0.35, overshoot=0.8, hesitation_rate=0.6, ambiguity_rate=2.0,
+            turn_creep=0.35, overshoot=0.8, hesitation_rate=0.6, ambiguity_rate=2.0, detour=0.03,
         ),
         Profile(
             "p3", "cautious wanderer: slower, drifts off the route, hesitates between look-alike goals",
             reaction_delay=0.30, start_delay=(0.7, 1.3), speed=0.97, speed_wobble=0.04, smoothing=0.25,
             steer_gain=0.85, lookahead=1.3, wander=0.22, wander_time=4.0, turn_slowdown=0.45,
             turn_in_place=1.5, turn_creep=0.25, overshoot=0.3, hesitation_rate=1.2, ambiguity_rate=6.0,
-            pause=(0.4, 1.0),
+            pause=(0.4, 1.0), detour=0.15,
         ),
         Profile(
             "p4", "late reactor: long delay, abrupt corrections, corners late",
@@ -191,12 +192,36 @@ class SyntheticOperator:
         (the overshoot past a goal just reached)."""
         self.goal = goal
         self.hold_until = t + hold
-        self._plan(pose)
+        self._plan(pose, via=self._via_point(pose))
 
-    def _plan(self, pose: tuple[float, float, float]) -> None:
-        route = np.array(self.maps.route(self.goal_names[self.goal], pose[0], pose[1]), dtype=float)
+    def _via_point(self, pose: tuple[float, float, float], candidates: int = 24) -> np.ndarray | None:
+        """A random point the operator chooses to pass on its way to the new goal: in sight,
+        making progress, and costing at most a random fraction (up to `detour`) of extra path
+        length, so trials differ in how they go round obstacles, as people's do."""
+        if self.profile.detour <= 0.0:
+            return None
+        here = np.array(pose[:2], dtype=float)
+        direct = float(self.maps.path_lengths(here[0], here[1])[self.goal])
+        budget = direct * (1.0 + float(self.rng.uniform(0.0, self.profile.detour)))
+        radius = min(6.0, 0.7 * direct)
+        r = radius * np.sqrt(self.rng.uniform(0.1, 1.0, candidates))
+        a = self.rng.uniform(-math.pi, math.pi, candidates)
+        points = here + np.column_stack([r * np.cos(a), r * np.sin(a)])
+        remaining = self.maps.path_lengths_at(points)[:, self.goal]
+        cost = np.hypot(*(points - here).T) + remaining
+        ok = np.flatnonzero((cost <= budget) & (remaining < direct - 1.0) & self.maps.grid.free_at(points))
+        for k in self.rng.permutation(ok):
+            if self.clearance.straight(here, points[k], margin=2 * CUT_MARGIN):
+                return points[k]
+        return None
+
+    def _plan(self, pose: tuple[float, float, float], via: np.ndarray | None = None) -> None:
+        start = pose[:2] if via is None else via
+        route = np.array(self.maps.route(self.goal_names[self.goal], start[0], start[1]), dtype=float)
         if len(route) > 2:
             route[1:-1] = self.clearance.push(route[1:-1])
+        if via is not None:
+            route = np.vstack([pose[:2], route])
         self.route = route
         seg = np.diff(self.route, axis=0)
         self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
