@@ -174,3 +174,24 @@ def test_clearance_pushes_points_off_obstacle_edges(scenario1):
     assert moved[0, 0] < 35.5 - 0.97 - 0.2 and abs(moved[0, 1] - 6.5) < 0.05
     assert clearance.straight(np.array([30.0, 6.0]), np.array([30.0, 10.0]))
     assert not clearance.straight(np.array([33.0, 6.5]), np.array([37.0, 6.5]))
+
+
+def test_via_points_vary_the_route_within_the_detour_budget():
+    from dataclasses import replace
+
+    from testbed.maps import maps_for
+
+    world = load_world("scenario2")
+    maps = maps_for(world)
+    start = world.start.pose
+    direct = maps.path_lengths(start[0], start[1])[2]
+    firsts = set()
+    for seed in range(12):
+        op = SyntheticOperator(get_profile("p3"), maps, np.random.default_rng(seed), 0.04)
+        op.set_goal(2, start, 0.0)
+        assert op.cum[-1] <= direct * (1 + get_profile("p3").detour) + 0.3  # route length vs budget
+        firsts.add(tuple(op.route[1].round(2)))
+    assert len(firsts) > 6
+    op = SyntheticOperator(replace(get_profile("p3"), detour=0.0), maps, np.random.default_rng(0), 0.04)
+    op.set_goal(2, start, 0.0)
+    assert op.route[0].tolist() == list(start[:2]) and len(op.route) == len(maps.route("c", start[0], start[1]))
