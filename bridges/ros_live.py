@@ -79,7 +79,7 @@ class LiveBridge:
         ns = self._time_ns(msg.header)
         velocity = (0.0, 0.0, 0.0)
         if self.previous is not None and ns > self.previous[0]:
-            (t0, (x0, y0, yaw0)), dt = self.previous, (ns - self.previous[0]) * 1e-9
+            (_, (x0, y0, yaw0)), dt = self.previous, (ns - self.previous[0]) * 1e-9
             dyaw = (pose[2] - yaw0 + math.pi) % (2.0 * math.pi) - math.pi
             velocity = ((pose[0] - x0) / dt, (pose[1] - y0) / dt, dyaw / dt)
         self.previous = (ns, pose)

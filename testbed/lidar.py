@@ -17,7 +17,7 @@ from operator import itemgetter
 from typing import Sequence
 
 import numpy as np
-import pybullet as p
+from testbed.bullet import p
 
 from testbed.robot import BASE_LINK_HEIGHT, OBSTACLE_GROUP
 

@@ -112,8 +112,7 @@ def _footprints(world: World) -> list[tuple]:
 
 def _urdf_boxes(urdfs: list[UrdfObstacle], source: str) -> list[tuple[float, float, float, float]]:
     """World-frame x-y AABBs of URDF obstacles, from a throwaway pybullet DIRECT client."""
-    import pybullet as p
-    import pybullet_data
+    from testbed.bullet import p, pybullet_data
 
     client = p.connect(p.DIRECT)
     try:

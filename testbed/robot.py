@@ -16,41 +16,15 @@ friction left the skid-steer turning ill-conditioned: the yaw rate depended on t
 
 from __future__ import annotations
 
-import ctypes
 import hashlib
 import math
 import os
 import re
-import sys
 import tempfile
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
-import pybullet as p
-import pybullet_data
-
-_LIBC = ctypes.CDLL(None)
-
-
-@contextmanager
-def quiet_stdout() -> Iterator[None]:
-    """Silence C-level stdout, such as the URDF importer's warnings about links without inertia
-    (C stdio is flushed inside, so nothing buffered leaks out later, e.g. into --json output)."""
-    sys.stdout.flush()
-    _LIBC.fflush(None)
-    saved = os.dup(1)
-    null = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(null, 1)
-        yield
-    finally:
-        _LIBC.fflush(None)
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(null)
-
+from testbed.bullet import p, pybullet_data, quiet_fd
 
 WHEEL_RADIUS = 0.17775
 """Wheel radius (m), from husky.urdf."""
@@ -192,7 +166,7 @@ class Husky:
 
     def __init__(self, client: int):
         self.client = client
-        with quiet_stdout():
+        with quiet_fd(1):
             self.body = p.loadURDF(str(husky_urdf()), [0.0, 0.0, 0.0], flags=p.URDF_MERGE_FIXED_LINKS,
                                    physicsClientId=client)
         names = {p.getJointInfo(self.body, j, physicsClientId=client)[1].decode(): j

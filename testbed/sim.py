@@ -13,8 +13,7 @@ import weakref
 from typing import Sequence
 
 import numpy as np
-import pybullet as p
-import pybullet_data
+from testbed.bullet import p, pybullet_data
 
 from testbed.errors import InputError
 from testbed.lidar import Lidar, LidarConfig
