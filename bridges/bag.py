@@ -183,7 +183,9 @@ def _write(trial: Trial, path: Path, scan: bool) -> None:
 
 
 def _write_scans(trial: Trial, put, Header, stamp, LaserScan) -> None:
-    lidar = trial.meta.get("lidar") or {}
+    lidar = trial.meta.get("lidar")
+    if not lidar:
+        raise ValueError("the trial has scans but no LaserScan geometry in meta['lidar']")
     for k, t_scan in enumerate(trial.scan_t):
         t_ns = ns(t_scan)
         put(SCAN, t_ns, LaserScan(
@@ -301,16 +303,20 @@ def _commands(bag: _Bag) -> tuple[np.ndarray, np.ndarray]:
     return np.array(t, dtype=np.int64), np.array(cmd, dtype=float).reshape(-1, 2)
 
 
-def _scans(bag: _Bag) -> tuple[np.ndarray, np.ndarray] | tuple[None, None]:
+def _scans(bag: _Bag) -> tuple[np.ndarray | None, np.ndarray | None, dict | None]:
+    """Header stamps (ns), ranges (K, beams) and the LaserScan geometry of the first scan."""
     if not bag.has(SCAN):
-        return None, None
-    t, ranges = [], []
+        return None, None, None
+    t, ranges, geometry = [], [], None
     for _, m in bag.messages(SCAN, TYPES[SCAN]):
         t.append(_stamp_ns(m.header))
         ranges.append(np.asarray(m.ranges, dtype=np.float32))
+        if geometry is None:
+            geometry = {k: float(getattr(m, k)) for k in
+                        ("angle_min", "angle_max", "angle_increment", "range_min", "range_max", "scan_time")}
     if len({r.shape for r in ranges}) > 1:
         raise InputError(f"{bag.path}: {SCAN}: scans of different lengths")
-    return np.array(t, dtype=np.int64), (np.stack(ranges) if ranges else np.zeros((0, 0), np.float32))
+    return np.array(t, dtype=np.int64), (np.stack(ranges) if ranges else np.zeros((0, 0), np.float32)), geometry
 
 
 def _events(bag: _Bag) -> tuple[tuple[float, float, float], ...]:
@@ -351,7 +357,7 @@ def read_trial_bag(path: str | Path) -> Trial:
         pose, velocity = states_from_odometry(xy, quat, twist)
         times, goals = _goal_changes(bag, names) if bag.has(TRUE_GOAL) else (np.zeros(0, np.int64),) * 2
         cmd_ns, cmd = _commands(bag)
-        scan_ns, scans = _scans(bag)
+        scan_ns, scans, _ = _scans(bag)
         known = {"format", "world", "world_digest", "goals", "operator", "seed", "trial_index", "version",
                  "control_dt", "start_pose", "goal_sequence"}
         return Trial(
@@ -383,7 +389,7 @@ def read_any_bag(path: str | Path, *, world, odom_topic: str = ODOM) -> Trial:
             names = list(world.goals)
             times, goals = _goal_changes(bag, names) if bag.has(TRUE_GOAL) else (np.zeros(0, np.int64),) * 2
             cmd_ns, cmd = _commands(bag) if bag.has(CMD_VEL) else (np.zeros(0, np.int64), np.zeros((0, 2)))
-            scan_ns, scans = _scans(bag)
+            scan_ns, scans, lidar = _scans(bag)
             events = _events(bag)
     if own:
         trial = read_trial_bag(path)
@@ -402,7 +408,7 @@ def read_any_bag(path: str | Path, *, world, odom_topic: str = ODOM) -> Trial:
         cmd_t=(cmd_ns - r0) / 1e9, cmd=cmd,
         scan_t=None if scan_ns is None else (scan_ns - t0) / 1e9, scans=scans,
         events=tuple((t - t0 / 1e9, x, y) for t, x, y in events), orientation=quat, twist=twist,
-        meta={"source": str(path), "odom_topic": odom_topic},
+        meta={"source": str(path), "odom_topic": odom_topic, "lidar": lidar},
     )
 
 
