@@ -61,7 +61,7 @@ class Simulation:
         p.setPhysicsEngineParameter(fixedTimeStep=self.physics_dt, numSolverIterations=SOLVER_ITERATIONS,
                                     solverResidualThreshold=SOLVER_RESIDUAL, enableConeFriction=0,
                                     deterministicOverlappingPairs=1, physicsClientId=c)
-        self.obstacle_bodies = _build_world(c, world)
+        self.obstacle_bodies = build_world(c, world)
         self.robot = Husky(c)
         self.controller = SkidSteerController()
         self.lidar: Lidar | None = None
@@ -231,7 +231,7 @@ def _cylinder(client: int, cx: float, cy: float, radius: float, height: float) -
     return _static(client, shape, (cx, cy, height / 2))
 
 
-def _build_world(client: int, world: World) -> list[int]:
+def build_world(client: int, world: World) -> list[int]:
     """Ground plane, arena walls (when world.walls) and obstacles; returns the obstacle bodies."""
     plane = p.createMultiBody(0.0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client),
                               useMaximalCoordinates=True, physicsClientId=client)

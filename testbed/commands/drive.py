@@ -99,14 +99,14 @@ class _Viewer:
         import pybullet as p
 
         from testbed.robot import Husky
-        from testbed.sim import _build_world
+        from testbed.sim import build_world
 
         self.p, self.sim = p, sim
         self.client = p.connect(p.GUI if gui else p.DIRECT)
         c = self.client
         p.configureDebugVisualizer(p.COV_ENABLE_KEYBOARD_SHORTCUTS, 0, physicsClientId=c)
         p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
-        _build_world(c, world)
+        build_world(c, world)
         self.robot = Husky(c)
         self.goals = list(world.goals.items())
         for name, (x, y) in self.goals:
