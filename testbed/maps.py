@@ -113,18 +113,14 @@ def _footprints(world: World) -> list[tuple]:
 def _urdf_boxes(urdfs: list[UrdfObstacle], source: str) -> list[tuple[float, float, float, float]]:
     """World-frame x-y AABBs of URDF obstacles, from a throwaway pybullet DIRECT client."""
     from testbed.bullet import p, pybullet_data
+    from testbed.sim import load_urdf_obstacle
 
     client = p.connect(p.DIRECT)
     try:
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
         out = []
-        for i, o in enumerate(urdfs):
-            orientation = p.getQuaternionFromEuler((0.0, 0.0, o.pose[2]))
-            try:
-                body = p.loadURDF(o.path, (o.pose[0], o.pose[1], 0.0), orientation, useFixedBase=True,
-                                  globalScaling=o.scale, physicsClientId=client)
-            except p.error:
-                raise InputError(f"{source}: obstacles: cannot load URDF {o.path!r}") from None
+        for o in urdfs:
+            body = load_urdf_obstacle(client, o, f"{source}: obstacles")
             lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
             for link in range(-1, p.getNumJoints(body, physicsClientId=client)):
                 a, b = p.getAABB(body, link, physicsClientId=client)

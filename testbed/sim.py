@@ -254,11 +254,12 @@ def build_world(client: int, world: World) -> list[int]:
         elif isinstance(o, Cylinder):
             bodies.append(_cylinder(client, o.center[0], o.center[1], o.radius, o.height))
         elif isinstance(o, UrdfObstacle):
-            bodies.append(_load_urdf(client, o, f"{world.source or world.name}: obstacles[{i}].path"))
+            bodies.append(load_urdf_obstacle(client, o, f"{world.source or world.name}: obstacles[{i}].path"))
     return bodies
 
 
-def _load_urdf(client: int, o: UrdfObstacle, where: str) -> int:
+def load_urdf_obstacle(client: int, o: UrdfObstacle, where: str) -> int:
+    """Load a URDF obstacle, fixed at its pose, in the obstacle collision group."""
     orientation = p.getQuaternionFromEuler((0.0, 0.0, o.pose[2]))
     try:
         body = p.loadURDF(o.path, (o.pose[0], o.pose[1], 0.0), orientation, useFixedBase=True,
@@ -327,7 +328,7 @@ def _urdf_boxes(world: World) -> list[tuple[float, float, float, float, float]]:
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
         out = []
         for i, o in urdfs:
-            body = _load_urdf(client, o, f"{world.source or world.name}: obstacles[{i}].path")
+            body = load_urdf_obstacle(client, o, f"{world.source or world.name}: obstacles[{i}].path")
             lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
             for link in range(-1, p.getNumJoints(body, physicsClientId=client)):
                 a, b = p.getAABB(body, link, physicsClientId=client)
