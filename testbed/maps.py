@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.errors import InputError
-from testbed.world import Box, Cylinder, UrdfObstacle, World
+from testbed.world import Box, Cylinder, World
 
 # The Husky's footprint is 0.99 m x 0.67 m. The robot drives forward through gaps, so the
 # inflation uses its half-width (0.335 m) plus a 0.115 m margin rather than the 0.60 m
@@ -96,39 +96,18 @@ class OccupancyGrid:
 
 def _footprints(world: World) -> list[tuple]:
     """Obstacle footprints: ("box", cx, cy, hx, hy, yaw) or ("circle", cx, cy, r)."""
+    from testbed.sim import urdf_footprints
+
     shapes: list[tuple] = []
-    urdfs = [o for o in world.obstacles if isinstance(o, UrdfObstacle)]
-    boxes = dict(zip(map(id, urdfs), _urdf_boxes(urdfs, world.source))) if urdfs else {}
+    urdf = iter(urdf_footprints(world))
     for o in world.obstacles:
         if isinstance(o, Box):
             shapes.append(("box", o.center[0], o.center[1], o.size[0] / 2, o.size[1] / 2, o.yaw))
         elif isinstance(o, Cylinder):
             shapes.append(("circle", o.center[0], o.center[1], o.radius))
         else:
-            x0, y0, x1, y1 = boxes[id(o)]
-            shapes.append(("box", (x0 + x1) / 2, (y0 + y1) / 2, (x1 - x0) / 2, (y1 - y0) / 2, 0.0))
+            shapes.append(("box", *next(urdf)))
     return shapes
-
-
-def _urdf_boxes(urdfs: list[UrdfObstacle], source: str) -> list[tuple[float, float, float, float]]:
-    """World-frame x-y AABBs of URDF obstacles, from a throwaway pybullet DIRECT client."""
-    from testbed.bullet import p, pybullet_data
-    from testbed.sim import load_urdf_obstacle
-
-    client = p.connect(p.DIRECT)
-    try:
-        p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
-        out = []
-        for o in urdfs:
-            body = load_urdf_obstacle(client, o, f"{source}: obstacles")
-            lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-            for link in range(-1, p.getNumJoints(body, physicsClientId=client)):
-                a, b = p.getAABB(body, link, physicsClientId=client)
-                lo, hi = np.minimum(lo, a), np.maximum(hi, b)
-            out.append((float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])))
-        return out
-    finally:
-        p.disconnect(client)
 
 
 def rasterise(world: World, resolution: float, radius: float = ROBOT_RADIUS,

@@ -299,7 +299,7 @@ def _clearance_test(world: World, clearance: float = START_CLEARANCE):
             boxes.append((o.center[0], o.center[1], o.size[0] / 2, o.size[1] / 2, o.yaw))
         elif isinstance(o, Cylinder):
             circles.append((o.center[0], o.center[1], o.radius))
-    boxes += _urdf_boxes(world)
+    boxes += urdf_footprints(world)
     (x0, y0), (x1, y1) = world.arena_min, world.arena_max
 
     def free(x: float, y: float) -> bool:
@@ -318,8 +318,9 @@ def _clearance_test(world: World, clearance: float = START_CLEARANCE):
     return free
 
 
-def _urdf_boxes(world: World) -> list[tuple[float, float, float, float, float]]:
-    """Axis-aligned footprints (cx, cy, hx, hy, 0) of the URDF obstacles, from their collision AABBs."""
+def urdf_footprints(world: World) -> list[tuple[float, float, float, float, float]]:
+    """Axis-aligned footprints (cx, cy, hx, hy, 0) of the URDF obstacles, in their order, from
+    their collision AABBs in a throwaway DIRECT client."""
     urdfs = [(i, o) for i, o in enumerate(world.obstacles) if isinstance(o, UrdfObstacle)]
     if not urdfs:
         return []
