@@ -13,6 +13,7 @@ All randomness comes from the numpy Generator handed in, so a seed fixes the who
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections import deque
 from dataclasses import asdict, dataclass
 
@@ -115,6 +116,12 @@ class Clearance:
         self.grid = grid
         self.distance = ndimage.distance_transform_edt(~grid.occupied) * grid.resolution
         self.gradient = np.gradient(self.distance)  # (d/drow, d/dcol) per cell, in m per cell
+        # Plain-float copies for the per-command segment tests (numpy is slow on scalars).
+        self._rows, self._cols = self.distance.shape
+        self._flat = self.distance.ravel().tolist()
+        self._free = (~grid.occupied).ravel().tolist()
+        self._origin = (float(grid.origin[0]), float(grid.origin[1]))
+        self._resolution = float(grid.resolution)
 
     @classmethod
     def of(cls, grid) -> "Clearance":
@@ -144,15 +151,31 @@ class Clearance:
     def straight(self, p: np.ndarray, q: np.ndarray, margin: float = CUT_MARGIN) -> bool:
         """The segment p-q keeps `margin` from the occupied cells, beyond its first 0.3 m
         (the robot's own surroundings, which it is already in)."""
-        length = float(np.hypot(*(q - p)))
+        return self.straight_xy(float(p[0]), float(p[1]), float(q[0]), float(q[1]), margin)
+
+    def straight_xy(self, px: float, py: float, qx: float, qy: float, margin: float = CUT_MARGIN) -> bool:
+        """`straight` on plain floats: samples the segment like np.linspace from 0.3 m to q at
+        two cells per sample and stops at the first sample short of `margin` or off the grid."""
+        dx, dy = qx - px, qy - py
+        length = float(np.hypot(dx, dy))  # libm's hypot, as every earlier release used
+        ox, oy = self._origin
+        res = self._resolution
+        rows, cols = self._rows, self._cols
         if length <= 0.3:
-            return bool(self.grid.free_at(q))
-        u = np.linspace(0.3 / length, 1.0, max(2, int(math.ceil((length - 0.3) / (2 * self.grid.resolution))) + 1))
-        row, col = self.grid.cell_of(p + u[:, None] * (q - p))
-        rows, cols = self.distance.shape
-        if row.min() < 0 or col.min() < 0 or row.max() >= rows or col.max() >= cols:
-            return False
-        return bool(self.distance[row, col].min() >= margin)
+            row, col = math.floor((qy - oy) / res), math.floor((qx - ox) / res)
+            return 0 <= row < rows and 0 <= col < cols and self._free[row * cols + col]
+        start = 0.3 / length
+        div = max(2, int(math.ceil((length - 0.3) / (2 * res))) + 1) - 1
+        delta = 1.0 - start
+        step = delta / div
+        flat = self._flat
+        for k in range(div + 1):
+            # np.linspace's arithmetic, last sample exactly 1
+            u = 1.0 if k == div else (k * step if step != 0 else k / div * delta) + start
+            row, col = math.floor((py + u * dy - oy) / res), math.floor((px + u * dx - ox) / res)
+            if row < 0 or col < 0 or row >= rows or col >= cols or flat[row * cols + col] < margin:
+                return False
+        return True
 
 
 class SyntheticOperator:
@@ -226,6 +249,13 @@ class SyntheticOperator:
         seg = np.diff(self.route, axis=0)
         self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
         self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+        # per-segment arrays for _project and plain-float copies for _point, once per plan
+        self._ax, self._ay = route[:-1, 0].copy(), route[:-1, 1].copy()
+        self._dx, self._dy = seg[:, 0].copy(), seg[:, 1].copy()
+        self._l2 = np.maximum(self.seg_len ** 2, 1e-12)
+        self._segments = list(zip(route[:-1, 0].tolist(), route[:-1, 1].tolist(), seg[:, 0].tolist(),
+                                  seg[:, 1].tolist(), np.maximum(self.seg_len, 1e-12).tolist()))
+        self._cum = self.cum.tolist()
 
     # ------------------------------------------------------------------ control
 
@@ -303,41 +333,42 @@ class SyntheticOperator:
 
     def _project(self, x: float, y: float) -> tuple[float, float]:
         """Arc length of the closest route point to (x, y) and the distance to it."""
-        a = self.route[:-1]
-        d = self.route[1:] - a
-        L2 = np.maximum(self.seg_len ** 2, 1e-12)
-        u = np.clip(((x - a[:, 0]) * d[:, 0] + (y - a[:, 1]) * d[:, 1]) / L2, 0.0, 1.0)
-        px, py = a[:, 0] + u * d[:, 0], a[:, 1] + u * d[:, 1]
-        dist = np.hypot(px - x, py - y)
-        k = int(np.argmin(dist))
-        return float(self.cum[k] + u[k] * self.seg_len[k]), float(dist[k])
+        dx, dy = self._dx, self._dy
+        u = (x - self._ax) * dx
+        u += (y - self._ay) * dy
+        u /= self._l2
+        np.minimum(np.maximum(u, 0.0, out=u), 1.0, out=u)
+        dist = np.hypot(self._ax + u * dx - x, self._ay + u * dy - y)
+        k = int(dist.argmin())
+        uk = float(u[k])
+        return self._cum[k] + uk * float(self.seg_len[k]), float(dist[k])
 
-    def _point(self, s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Route point at arc length s and the unit tangent there."""
-        k = int(np.clip(np.searchsorted(self.cum, s, side="right") - 1, 0, len(self.seg_len) - 1))
-        u = (s - self.cum[k]) / max(self.seg_len[k], 1e-12)
-        a, b = self.route[k], self.route[k + 1]
-        tangent = (b - a) / max(self.seg_len[k], 1e-12)
-        return a + min(1.0, max(0.0, u)) * (b - a), tangent
+    def _point(self, s: float) -> tuple[float, float, float, float]:
+        """Route point (x, y) at arc length s and the unit tangent (tx, ty) there."""
+        k = min(max(bisect_right(self._cum, s) - 1, 0), len(self._segments) - 1)
+        ax, ay, dx, dy, length = self._segments[k]
+        u = min(1.0, max(0.0, (s - self._cum[k]) / length))
+        return ax + u * dx, ay + u * dy, dx / length, dy / length
 
-    def _target(self, x: float, y: float, s: float) -> tuple[np.ndarray, float]:
+    def _target(self, x: float, y: float, s: float) -> tuple[tuple[float, float], float]:
         """The look-ahead point, shifted sideways by the wander offset, that the robot can
         drive straight at with CUT_MARGIN to spare beyond the grid's inflation; shortened until
         one is found. Returns it and the route length left."""
-        total = float(self.cum[-1])
+        total = self._cum[-1]
         to_go = total - s
         if len(self.route) < 2 or to_go < 1e-9:
-            return self.goal_xy[self.goal], 0.0
-        here = np.array([x, y])
+            gx, gy = self.goal_xy[self.goal]
+            return (float(gx), float(gy)), 0.0
         ahead = min(self.profile.lookahead, to_go)
+        straight = self.clearance.straight_xy
         while True:
-            point, tangent = self._point(s + ahead)
-            fade = min(1.0, (to_go - ahead) / 2.0)  # converge on the goal itself
-            shifted = point + self.wander * fade * np.array([-tangent[1], tangent[0]])
-            if self.clearance.straight(here, shifted):
-                return shifted, to_go
-            if ahead <= 0.3 or self.clearance.straight(here, point):
-                return point, to_go
+            px, py, tx, ty = self._point(s + ahead)
+            shift = self.wander * min(1.0, (to_go - ahead) / 2.0)  # faded: converge on the goal itself
+            sx, sy = px + shift * -ty, py + shift * tx
+            if straight(x, y, sx, sy):
+                return (sx, sy), to_go
+            if ahead <= 0.3 or straight(x, y, px, py):
+                return (px, py), to_go
             ahead *= 0.5
 
     def _hesitates(self, t: float, x: float, y: float, yaw: float) -> bool:
