@@ -52,6 +52,10 @@ class Intent:
     position: int = 0
     reference: float = 0.0
 
+    def __post_init__(self) -> None:
+        self._goals = [(float(x), float(y)) for x, y in np.asarray(self.goal_xy, dtype=float).reshape(-1, 2)]
+        self._fraction = None if self.switch == "reach" else 1.0 - float(self.switch)
+
     def begin(self, x: float, y: float) -> None:
         self.reference = float(self.maps.path_lengths(x, y)[self.current])
 
@@ -66,19 +70,21 @@ class Intent:
     def update(self, x: float, y: float) -> str | None:
         """"done" when the last goal is reached, "reach" or "fraction" when the intent moves
         on (the new goal is `current`), else None."""
-        gx, gy = self.goal_xy[self.current]
+        current = self.sequence[self.position]
+        gx, gy = self._goals[current]
         near = math.hypot(x - gx, y - gy) < REACH_RADIUS
-        if self.last:
+        if self.position == len(self.sequence) - 1:
             return "done" if near else None
-        if self.switch == "reach":
+        if self._fraction is None:
             if not near:
                 return None
             kind = "reach"
+        elif near:
+            kind = "reach"
+        elif float(self.maps.path_lengths(x, y)[current]) <= self._fraction * self.reference:
+            kind = "fraction"
         else:
-            covered = float(self.maps.path_lengths(x, y)[self.current]) <= (1.0 - float(self.switch)) * self.reference
-            if not (covered or near):
-                return None
-            kind = "reach" if near else "fraction"
+            return None
         self.position += 1
         self.begin(x, y)
         return kind
