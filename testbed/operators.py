@@ -249,12 +249,11 @@ class SyntheticOperator:
         seg = np.diff(self.route, axis=0)
         self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
         self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
-        # per-segment arrays for _project and plain-float copies for _point, once per plan
-        self._ax, self._ay = route[:-1, 0].copy(), route[:-1, 1].copy()
-        self._dx, self._dy = seg[:, 0].copy(), seg[:, 1].copy()
-        self._l2 = np.maximum(self.seg_len ** 2, 1e-12)
+        # plain-float segments (start, direction, floored length and its square) once per plan
         self._segments = list(zip(route[:-1, 0].tolist(), route[:-1, 1].tolist(), seg[:, 0].tolist(),
-                                  seg[:, 1].tolist(), np.maximum(self.seg_len, 1e-12).tolist()))
+                                  seg[:, 1].tolist(), np.maximum(self.seg_len, 1e-12).tolist(),
+                                  np.maximum(self.seg_len ** 2, 1e-12).tolist()))
+        self._seg_len = self.seg_len.tolist()
         self._cum = self.cum.tolist()
 
     # ------------------------------------------------------------------ control
@@ -332,21 +331,35 @@ class SyntheticOperator:
         return self.hand[0], self.hand[1]
 
     def _project(self, x: float, y: float) -> tuple[float, float]:
-        """Arc length of the closest route point to (x, y) and the distance to it."""
-        dx, dy = self._dx, self._dy
-        u = (x - self._ax) * dx
-        u += (y - self._ay) * dy
-        u /= self._l2
-        np.minimum(np.maximum(u, 0.0, out=u), 1.0, out=u)
-        dist = np.hypot(self._ax + u * dx - x, self._ay + u * dy - y)
-        k = int(dist.argmin())
-        uk = float(u[k])
-        return self._cum[k] + uk * float(self.seg_len[k]), float(dist[k])
+        """Arc length of the closest route point to (x, y) and the distance to it.
+
+        The distance is libm's hypot (np.hypot), which math.hypot does not always match in the
+        last bit; it is taken only for the segments whose squared distance is within 1e-9 of
+        the least (rounding moves squares by ~1e-15), so the first segment of least hypot
+        distance is exactly the one a full np.hypot over all segments would pick."""
+        closest = []
+        least = math.inf
+        for k, (ax, ay, dx, dy, _, l2) in enumerate(self._segments):
+            u = ((x - ax) * dx + (y - ay) * dy) / l2
+            u = 0.0 if u < 0.0 else 1.0 if u > 1.0 else u
+            ex, ey = ax + u * dx - x, ay + u * dy - y
+            sq = ex * ex + ey * ey
+            closest.append((sq, k, u, ex, ey))
+            if sq < least:
+                least = sq
+        best_k, best_u, best_d = -1, 0.0, math.inf
+        bound = least * (1.0 + 1e-9)
+        for sq, k, u, ex, ey in closest:
+            if sq <= bound:
+                d = float(np.hypot(ex, ey))
+                if d < best_d:
+                    best_k, best_u, best_d = k, u, d
+        return self._cum[best_k] + best_u * self._seg_len[best_k], best_d
 
     def _point(self, s: float) -> tuple[float, float, float, float]:
         """Route point (x, y) at arc length s and the unit tangent (tx, ty) there."""
         k = min(max(bisect_right(self._cum, s) - 1, 0), len(self._segments) - 1)
-        ax, ay, dx, dy, length = self._segments[k]
+        ax, ay, dx, dy, length, _ = self._segments[k]
         u = min(1.0, max(0.0, (s - self._cum[k]) / length))
         return ax + u * dx, ay + u * dy, dx / length, dy / length
 
