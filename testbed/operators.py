@@ -157,7 +157,7 @@ class Clearance:
         """`straight` on plain floats: samples the segment like np.linspace from 0.3 m to q at
         two cells per sample and stops at the first sample short of `margin` or off the grid."""
         dx, dy = qx - px, qy - py
-        length = float(np.hypot(dx, dy))  # libm's hypot, as every earlier release used
+        length = float(np.hypot(dx, dy))  # libm hypot, as the array version: math.hypot may differ in the last bit
         ox, oy = self._origin
         res = self._resolution
         rows, cols = self._rows, self._cols
