@@ -107,12 +107,16 @@ class Lidar:
         ranges[ranges < RANGE_MIN] = -np.inf
         return ranges
 
-    def noisy(self, ranges: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """`ranges` (from cast()) with Gaussian noise from `rng` added to the finite ones and
-        clipped to [range_min, range_max] (a new array; the same array when noise is 0)."""
-        if self.config.noise == 0:
+    def draw_noise(self, rng: np.random.Generator) -> np.ndarray | None:
+        """One scan's Gaussian range noise (None when the noise is 0)."""
+        return rng.normal(0.0, self.config.noise, BEAMS) if self.config.noise > 0 else None
+
+    def noisy(self, ranges: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+        """`ranges` (from cast()) with `noise` (from draw_noise()) added to the finite ones and
+        clipped to [range_min, range_max] (a new array; the same array when noise is None)."""
+        if noise is None:
             return ranges
-        noisy = np.clip(ranges + rng.normal(0.0, self.config.noise, BEAMS), RANGE_MIN, RANGE_MAX)
+        noisy = np.clip(ranges + noise, RANGE_MIN, RANGE_MAX)
         return np.where(np.isfinite(ranges), noisy, ranges)
 
 

@@ -283,14 +283,17 @@ def checked_probabilities(probs: Any, n_goals: int) -> np.ndarray:
         raise ValueError(f"not a float array ({type(probs).__name__})") from None
     if p.shape != (n_goals,):
         raise ValueError(f"shape {p.shape}, expected ({n_goals},)")
+    # On the hot path: a few plain floats are cheaper than numpy reductions. NaN or an
+    # infinity makes the sum fail the test below, so only a failure needs a closer look.
+    values = p.tolist()
+    total = sum(values)
+    if min(values) >= 0.0 and abs(total - 1.0) <= SUM_TOLERANCE:
+        return p
     if not np.isfinite(p).all():
         raise ValueError("not finite")
     if p.min() < 0.0:
         raise ValueError("negative probability")
-    total = float(p.sum())
-    if abs(total - 1.0) > SUM_TOLERANCE:
-        raise ValueError(f"sums to {total:.9g}, not 1")
-    return p
+    raise ValueError(f"sums to {total:.9g}, not 1")
 
 
 def run_prepare(name: str, estimator: Estimator, world: Any, **options: Any) -> None:

@@ -39,7 +39,7 @@ START_CLEARANCE = 0.45
 """Clearance (m) a sampled start keeps from obstacles and walls without maps (as maps.ROBOT_RADIUS)."""
 START_DRAWS = 1000
 LIDAR_STREAM = 0x1DA5
-"""Spawn key (with the scan's tick) of the lidar-noise streams under the simulation seed."""
+"""Spawn key of the lidar-noise stream under the simulation seed (restarted by reset())."""
 
 
 class Simulation:
@@ -90,6 +90,7 @@ class Simulation:
         for _ in range(int(round(SETTLE_TIME / self.physics_dt))):
             self._physics_step()
         self.tick = 0
+        self._noise_rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(LIDAR_STREAM,)))
         self._read_state()
         self._take_scan()
 
@@ -159,14 +160,14 @@ class Simulation:
         """The latest scan (720 ranges, +inf where nothing is hit), taken at `scan_tick`.
 
         The rays are cast at the lidar tick itself (rayTestBatch carries them with the robot's
-        current pose); the noise is added on the first call for that scan, from a stream keyed
-        by (seed, scan_tick), so reading scans or not never changes any other result. The array
-        is read-only."""
+        current pose), and the noise is drawn there too, from the simulation's own lidar-noise
+        stream (seeded by the simulation seed, one draw per lidar tick), so reading scans or
+        not never changes any other result; it is added on the first call for that scan. The
+        array is read-only."""
         if self.lidar is None:
             raise RuntimeError("this Simulation has no lidar (lidar=None)")
         if self._scan is None:
-            rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(LIDAR_STREAM, self._scan_tick)))
-            self._scan = self.lidar.noisy(self._exact, rng)
+            self._scan = self.lidar.noisy(self._exact, self._noise)
             self._scan.flags.writeable = False
         return self._scan
 
@@ -183,9 +184,10 @@ class Simulation:
         self._velocity = (r.linear[0], r.linear[1], r.angular[2])
 
     def _take_scan(self) -> None:
-        """Cast the rays of this lidar tick; scan() adds the noise when first asked."""
+        """Cast the rays of this lidar tick and draw its noise; scan() adds it when first asked."""
         if self.lidar is not None:
             self._exact, self._scan, self._scan_tick = self.lidar.cast(), None, self.tick
+            self._noise = self.lidar.draw_noise(self._noise_rng)
 
 
 def _disconnect(client: int) -> None:

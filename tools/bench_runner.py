@@ -16,21 +16,25 @@ import sys
 import time
 
 
-def single_trial(world_name: str, estimators: dict) -> tuple[float, float, float]:
-    """(simulated seconds, wall seconds of simulation + features + estimators, of simulation alone)."""
+def single_trial(world_name: str, estimators: dict, repeat: int) -> tuple[float, float, float]:
+    """(simulated seconds, best wall seconds of simulation + features + estimators, best of the
+    simulation alone) over `repeat` runs of the same trial."""
     from testbed.driving import simulate_trial
     from testbed.runner import execute_trial, protocol_specs
     from testbed.world import load_world
 
     spec = protocol_specs(world_name, ["p1"], 1, seed=0)[0]
-    execute_trial(spec, estimators, rate=10.0)  # warm the map cache and imports
-    start = time.perf_counter()
-    result = execute_trial(spec, estimators, rate=10.0)
-    wall = time.perf_counter() - start
-    start = time.perf_counter()
-    simulate_trial(load_world(world_name), "p1", spec.seed, lidar=True)
-    sim_only = time.perf_counter() - start
-    return result.duration, wall, sim_only
+    world = load_world(world_name)
+    result = execute_trial(spec, estimators, rate=10.0)  # warm the map cache and imports
+    full, alone = [], []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        execute_trial(spec, estimators, rate=10.0)
+        full.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        simulate_trial(world, "p1", spec.seed, lidar=True)
+        alone.append(time.perf_counter() - start)
+    return result.duration, min(full), min(alone)
 
 
 def latencies(world_name: str, names: list[str]) -> dict[str, float]:
@@ -61,6 +65,7 @@ def latencies(world_name: str, names: list[str]) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-compare", action="store_true", help="Skip the full compare sweep.")
+    parser.add_argument("--repeat", type=int, default=5, help="Runs of each trial; the best is reported.")
     args = parser.parse_args()
 
     from testbed.plugins import estimator_infos
@@ -69,11 +74,12 @@ def main() -> None:
 
     names = [n for n, info in estimator_infos().items() if info.status == "ok" and info.distribution == "testbed"]
     print(f"built-in estimators: {', '.join(names)}")
-    for world in ("scenario1", "scenario4"):
+    for world in ("scenario1", "scenario2", "scenario3", "scenario4"):
         ests = prepare_estimators(names, load_world(world), quiet=True)
-        simulated, wall, sim_only = single_trial(world, ests)
+        simulated, wall, sim_only = single_trial(world, ests, args.repeat)
         print(f"{world}: one trial of {simulated:.1f} s simulated, lidar 10 Hz, all estimators at 10 Hz: "
-              f"{wall:.2f} s wall = {simulated / wall:.0f}x real time (simulation alone {simulated / sim_only:.0f}x)")
+              f"best of {args.repeat} {wall:.3f} s wall = {simulated / wall:.0f}x real time "
+              f"(simulation alone {simulated / sim_only:.0f}x)")
     print("per-update latency, median over one scenario4 trial (5 goals), features excluded:")
     for name, us in latencies("scenario4", names).items():
         print(f"  {name:<12} {us:8.1f} us")
