@@ -147,6 +147,15 @@ def load_model(path: str | Path) -> ForestModel:
     if not path.is_file():
         raise InputError(f"{where}: no such model file")
     try:
+        with path.open("rb") as fh:
+            magic = fh.read(4)
+    except OSError as exc:
+        raise InputError(f"{where}: cannot read ({exc.strerror})") from None
+    if magic[:1] == b"\x80":
+        raise InputError(f"{where}: refused: the file holds pickled objects")
+    if magic != b"PK\x03\x04":
+        raise InputError(f"{where}: not a model archive (.npz)")
+    try:
         with np.load(path, allow_pickle=False) as archive:
             if not isinstance(archive, np.lib.npyio.NpzFile):
                 raise InputError(f"{where}: not a model archive (.npz)")

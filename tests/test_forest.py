@@ -194,6 +194,10 @@ def test_random_bytes_and_missing_file_are_refused(tmp_path):
         load_model(path)
     with pytest.raises(InputError, match="no such model file"):
         load_model(tmp_path / "absent.npz")
+    text = tmp_path / "text.npz"
+    text.write_text("not a model\n")
+    with pytest.raises(InputError, match=r"text.npz: not a model archive \(.npz\)"):
+        load_model(text)
 
 
 def test_pickle_inside_npz_is_refused(model_file, tmp_path):
