@@ -37,9 +37,12 @@ def cache_dir() -> Path:
 def cache_path(world, *, trials: int, seed: int, n_estimators: int,
                operators: Sequence[str] = DEFAULT_OPERATORS) -> Path:
     """The cached model file of `world` for these training parameters."""
+    from testbed import __version__
     from testbed.forest import FORMAT_VERSION
 
-    key = f"v{FORMAT_VERSION}|{world.digest}|{trials}|{seed}|{n_estimators}|{','.join(operators)}|{DEFAULT_RATE!r}"
+    # The software version is in the key: the operators that make the training data may drive
+    # differently in another release, so its models are trained anew.
+    key = f"v{FORMAT_VERSION}|{__version__}|{world.digest}|{trials}|{seed}|{n_estimators}|{','.join(operators)}|{DEFAULT_RATE!r}"
     return cache_dir() / f"mloii-{world.name}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
 
 
