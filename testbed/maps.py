@@ -354,27 +354,69 @@ class WorldMaps:
         if not reached[r, c]:
             idx = ndimage.distance_transform_edt(~reached, return_distances=False, return_indices=True)
             r, c = int(idx[0][r, c]), int(idx[1][r, c])
-        moves, masks = self._moves()
-        step = np.array(moves)
-        cost = self.nav.resolution * np.hypot(step[:, 0], step[:, 1])
-        values = self.values[g]
-        goal = np.array(list(self.goals.values())[g])
-        path = [(r, c)]
+        # Steepest descent as a pointer walk in plain floats: per cell, the moves that stay in
+        # free cells are the set bits of one integer; the first cheapest neighbour is taken
+        # (np.argmin's tie rule), so the cells are exactly those of the per-cell numpy version.
+        offsets, cost, bits = self._walk_tables()
+        bits = memoryview(bits)
+        values = memoryview(np.ascontiguousarray(self.values[g]).reshape(-1))
+        gx, gy = self.goals[self.goal_names[g]]
+        gx, gy = float(gx), float(gy)
+        after = self._next_cells(g)
+        f = r * cols + c
+        path = [f]
         for _ in range(reached.size):
-            here = self.nav.centre(r, c)
-            if float(np.hypot(*(here - goal))) <= 1.5 * self.nav.resolution:
+            nf = after.get(f)
+            if nf is None:
+                nf = after[f] = self._next_cell(f, values, offsets, cost, bits[f], gx, gy)
+            if nf < 0:
                 break
-            ok = masks[:, r, c]
-            if not ok.any():
-                break
-            nr, nc = r + step[ok, 0], c + step[ok, 1]
-            total = values[nr, nc] + cost[ok]
-            best = int(np.argmin(total))
-            if values[nr[best], nc[best]] >= values[r, c]:
-                break
-            r, c = int(nr[best]), int(nc[best])
-            path.append((r, c))
-        return np.array(path, dtype=np.int64)
+            f = nf
+            path.append(f)
+        cells = np.array(path, dtype=np.int64)
+        return np.stack([cells // cols, cells % cols], axis=1)
+
+    def _next_cell(self, f: int, values: memoryview, offsets: list[int], cost: list[float], ok: int,
+                   gx: float, gy: float) -> int:
+        """The descent's move from flat cell `f` (-1: stop there): none within 1.5 cells of the
+        goal, when no move is allowed, or when the cheapest neighbour is not lower."""
+        res = self.nav.resolution
+        cols = self.nav.shape[1]
+        near = 1.5 * res
+        dx = self.nav.origin[0] + (f % cols + 0.5) * res - gx
+        dy = self.nav.origin[1] + (f // cols + 0.5) * res - gy
+        if (abs(dx) <= near and abs(dy) <= near and float(np.hypot(dx, dy)) <= near) or not ok:
+            return -1
+        best, best_total = -1, math.inf
+        for k in range(len(offsets)):
+            if ok >> k & 1:
+                total = values[f + offsets[k]] + cost[k]
+                if total < best_total or best < 0:
+                    best, best_total = k, total
+        nf = f + offsets[best]
+        return -1 if values[nf] >= values[f] else nf
+
+    def _next_cells(self, g: int) -> dict[int, int]:
+        """Goal g's memo of descent moves, flat cell -> next flat cell (-1: stop), filled as
+        routes walk (routes to one goal share most of their cells)."""
+        memo = self.__dict__.setdefault("_next_memo", {})
+        return memo.setdefault(g, {})
+
+    def _walk_tables(self) -> tuple[list[int], list[float], np.ndarray]:
+        """The descent's tables: flat-index offset and length of each move, and per cell the
+        bit set (uint32, bit k = move k stays in free cells) of the allowed moves."""
+        cached = self.__dict__.get("_walk_cache")
+        if cached is None:
+            moves, masks = self._moves()
+            cols = self.nav.shape[1]
+            step = np.array(moves)
+            cost = (self.nav.resolution * np.hypot(step[:, 0], step[:, 1])).tolist()
+            bits = np.zeros(masks.shape[1:], dtype=np.uint32)
+            for k in range(len(moves)):
+                bits |= masks[k].astype(np.uint32) << np.uint32(k)
+            cached = ([dr * cols + dc for dr, dc in moves], cost, bits.reshape(-1))
+            object.__setattr__(self, "_walk_cache", cached)
+        return cached
 
     def _moves(self) -> tuple[list[tuple[int, int]], np.ndarray]:
         cached = self.__dict__.get("_move_cache")
