@@ -44,8 +44,10 @@ class PairedTest:
     def p_text(self) -> str:
         if self.p is None:
             return "-"
-        shown = "p < .001" if self.p < 0.001 else f"p = {self.p:.3f}".replace("0.", ".", 1)
-        return f"{shown} {self.stars}"
+        if self.p < 0.001:
+            return f"p < .001 {self.stars}"
+        digits = 3 if round(self.p, 3) not in (0.01, 0.05) else 4  # .0103 is *, .0098 is **
+        return f"p = {self.p:.{digits}f} {self.stars}".replace("0.", ".", 1)
 
 
 def stars(p: float | None) -> str:

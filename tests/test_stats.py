@@ -37,3 +37,13 @@ def test_identical_values_are_not_significant():
     a = np.full(20, 50.0)
     t = paired_test("a", "b", "accuracy", a, a.copy())
     assert t.stars == "N.S." and t.statistic is None
+
+
+def test_p_values_near_a_threshold_keep_a_fourth_digit():
+    from testbed.stats import PairedTest
+
+    def text(p):
+        return PairedTest("a", "b", "accuracy", 0.5, "paired-t", 1.0, 19, p, stars(p)).p_text()
+
+    assert text(0.0103) == "p = .0103 *" and text(0.0098) == "p = .0098 **"
+    assert text(0.2345) == "p = .234 N.S." and text(0.0004) == "p < .001 ***"
