@@ -89,9 +89,17 @@ class OccupancyGrid:
     def line_of_sight(self, p: np.ndarray, q: np.ndarray) -> bool:
         """Every cell along the segment p-q (sampled at half a cell) is free."""
         p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
-        n = max(2, int(math.ceil(2.0 * float(np.hypot(*(q - p))) / self.resolution)) + 1)
-        t = np.linspace(0.0, 1.0, n)[:, None]
-        return bool(self.free_at(p + t * (q - p)).all())
+        d = q - p
+        n = max(2, int(math.ceil(2.0 * float(np.hypot(*d)) / self.resolution)) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        # The samples p + t (q - p) and their cells, per axis (the same arithmetic as free_at).
+        col = np.floor((p[0] + t * d[0] - self.origin[0]) / self.resolution).astype(np.int64)
+        row = np.floor((p[1] + t * d[1] - self.origin[1]) / self.resolution).astype(np.int64)
+        rows, cols = self.shape
+        if min(row[0], row[-1]) < 0 or max(row[0], row[-1]) >= rows or min(col[0], col[-1]) < 0 \
+                or max(col[0], col[-1]) >= cols:
+            return False
+        return not self.occupied[row, col].any()
 
 
 def _footprints(world: World) -> list[tuple]:
