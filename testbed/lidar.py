@@ -61,12 +61,14 @@ class Lidar:
     range_min = RANGE_MIN
     range_max = RANGE_MAX
 
-    def __init__(self, client: int, config: LidarConfig, *, body: int, base_frame: Sequence[float]):
+    def __init__(self, client: int, config: LidarConfig, *, body: int, base_frame: Sequence[float],
+                 walls: tuple[float, float, float, float, float] | None = None):
         """`body`: the robot; the lidar sits on its base (link -1: base_laser is a fixed link,
         merged into the base with the other fixed links). `base_frame`: the origin, in
         base_footprint, of the frame Bullet gives that base (the merged base's centre of mass,
         axes parallel to base_footprint's), which is the frame rayTestBatch carries the rays
-        with for parentLinkIndex -1."""
+        with for parentLinkIndex -1. `walls`: (x0, y0, x1, y1, height) of the arena walls'
+        inner faces, which the lidar intersects itself (see cast()), or None."""
         if BEAMS > MAX_RAYS_PER_BATCH:
             raise ValueError(f"{BEAMS} beams exceed one rayTestBatch ({MAX_RAYS_PER_BATCH} rays)")
         self.client, self.config, self.body = client, config, body
@@ -80,6 +82,7 @@ class Lidar:
         self.ray_from = np.tile(start, (BEAMS, 1))
         self.ray_to = start + RANGE_MAX * self.directions
         self.ray_from.flags.writeable = self.ray_to.flags.writeable = False
+        self.walls = walls
 
     def geometry(self, scan_time: float | None = None) -> dict:
         """The LaserScan fields that describe this lidar (scan_time defaults to 1 / rate)."""
@@ -94,18 +97,45 @@ class Lidar:
     def cast(self) -> np.ndarray:
         """The exact ranges (m, float64; REP 117 infinities) from the body's current pose.
 
-        One rayTestBatch with the constant rays in Bullet's base frame (parentObjectUniqueId,
+        One rayTestBatch with the rays in Bullet's base frame (parentObjectUniqueId,
         parentLinkIndex -1): Bullet carries them into the world with the base's full 3-D pose
         (a pitching chassis tilts the beams). A miss reports hit fraction 1.0, and a hit never
         does (Bullet keeps only hits closer than the closest so far, which starts at 1.0), so
-        the fractions alone tell hits from misses."""
-        hits = p.rayTestBatch(self.ray_from, self.ray_to, parentObjectUniqueId=self.body, parentLinkIndex=-1,
+        the fractions alone tell hits from misses.
+
+        With arena walls, each beam's inner wall face is intersected here, in closed form, and
+        the beam is cast only up to it: the walls are not in the rays' collision group, and a
+        beam that hits no obstacle reads the wall's distance. Casting long rays into the wall
+        meshes cost Bullet about a third of every scan."""
+        if self.walls is None:
+            ray_to, reach, wall = self.ray_to, RANGE_MAX, None
+        else:
+            wall = self._wall_distances()
+            reach = np.minimum(wall, RANGE_MAX)
+            ray_to = self.ray_from + reach[:, None] * self.directions
+        hits = p.rayTestBatch(self.ray_from, ray_to, parentObjectUniqueId=self.body, parentLinkIndex=-1,
                               collisionFilterMask=OBSTACLE_GROUP, numThreads=1, physicsClientId=self.client)
         fraction = np.fromiter(map(_FRACTION, hits), dtype=np.float64, count=BEAMS)
-        ranges = fraction * RANGE_MAX
-        ranges[fraction >= 1.0] = np.inf
+        ranges = fraction * reach
+        missed = fraction >= 1.0
+        ranges[missed] = np.inf if wall is None else np.where(wall[missed] <= RANGE_MAX, wall[missed], np.inf)
         ranges[ranges < RANGE_MIN] = -np.inf
         return ranges
+
+    def _wall_distances(self) -> np.ndarray:
+        """Distance along each beam to the arena's inner wall faces (inf where the beam passes
+        over or under the wall there), from the base's current pose."""
+        x0, y0, x1, y1, height = self.walls
+        position, orientation = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
+        rotation = np.array(p.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        ox, oy, oz = np.asarray(position) + rotation @ self.ray_from[0]
+        d = self.directions @ rotation.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tx = np.where(d[:, 0] > 0, (x1 - ox) / d[:, 0], np.where(d[:, 0] < 0, (x0 - ox) / d[:, 0], np.inf))
+            ty = np.where(d[:, 1] > 0, (y1 - oy) / d[:, 1], np.where(d[:, 1] < 0, (y0 - oy) / d[:, 1], np.inf))
+            t = np.minimum(tx, ty)
+            z = oz + t * d[:, 2]
+        return np.where((z >= 0.0) & (z <= height), t, np.inf)
 
     def draw_noise(self, rng: np.random.Generator) -> np.ndarray | None:
         """One scan's Gaussian range noise (None when the noise is 0)."""

@@ -59,10 +59,11 @@ LATERAL_FRICTION = 0.5
 LATERAL_STIFFNESS = 400.0
 """Sideways force per unit sideways slip speed of a tyre near zero slip (N per m/s)."""
 
-RAY_GROUP, GROUND_GROUP, CHASSIS_GROUP, WHEEL_GROUP, OBSTACLE_GROUP = 1, 2, 4, 8, 16
+RAY_GROUP, GROUND_GROUP, CHASSIS_GROUP, WHEEL_GROUP, OBSTACLE_GROUP, WALL_GROUP = 1, 2, 4, 8, 16, 32
 """Collision filter groups. Bullet's ray callbacks belong to group 1 (RAY_GROUP): only the
-obstacles accept it, so lidar rays see obstacles and walls but never the ground or the robot.
-The wheels touch the ground only; the chassis touches the ground and the obstacles."""
+obstacles accept it, so lidar rays see obstacles but never the ground, the robot or the arena
+walls (the lidar intersects those planes itself, see testbed.lidar). The wheels touch the
+ground only; the chassis touches the ground, the obstacles and the walls."""
 
 
 @dataclass(frozen=True)
@@ -183,7 +184,7 @@ class Husky:
         self.com: tuple[float, float, float] = tuple(info[3])
         """Origin of Bullet's base frame (the merged base's centre of mass) in base_footprint."""
         self._lateral_max = LATERAL_FRICTION * self.mass * 9.81 / 4.0
-        p.setCollisionFilterGroupMask(self.body, -1, CHASSIS_GROUP, GROUND_GROUP | OBSTACLE_GROUP,
+        p.setCollisionFilterGroupMask(self.body, -1, CHASSIS_GROUP, GROUND_GROUP | OBSTACLE_GROUP | WALL_GROUP,
                                       physicsClientId=client)
         for w in self.wheels:
             p.setCollisionFilterGroupMask(self.body, w, WHEEL_GROUP, GROUND_GROUP, physicsClientId=client)

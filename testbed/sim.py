@@ -18,7 +18,7 @@ from testbed.bullet import p, pybullet_data
 
 from testbed.errors import InputError
 from testbed.lidar import Lidar, LidarConfig
-from testbed.robot import (CHASSIS_GROUP, GROUND_GROUP, OBSTACLE_GROUP, RAY_GROUP, WHEEL_GROUP, Husky,
+from testbed.robot import (CHASSIS_GROUP, GROUND_GROUP, OBSTACLE_GROUP, RAY_GROUP, WALL_GROUP, WHEEL_GROUP, Husky,
                            SkidSteerController)
 from testbed.world import Box, Cylinder, UrdfObstacle, World
 
@@ -74,7 +74,8 @@ class Simulation:
             if abs(every - round(every)) > 1e-9 or round(every) < 1:
                 raise ValueError(f"LidarConfig.rate: {lidar.rate} Hz is not {1 / CONTROL_DT:g} Hz / n")
             self.scan_every = int(round(every))
-            self.lidar = Lidar(c, lidar, body=self.robot.body, base_frame=self.robot.com)
+            walls = (*world.arena_min, *world.arena_max, WALL_HEIGHT) if world.walls else None
+            self.lidar = Lidar(c, lidar, body=self.robot.body, base_frame=self.robot.com, walls=walls)
         self._scan: np.ndarray | None = None
         self._exact: np.ndarray | None = None
         self._scan_tick = -1
@@ -220,10 +221,13 @@ def _release_client(client: int) -> None:
         p.disconnect(client)
 
 
-def _static(client: int, shape: int, position: Sequence[float], yaw: float = 0.0) -> int:
+def _static(client: int, shape: int, position: Sequence[float], yaw: float = 0.0, wall: bool = False) -> int:
     body = p.createMultiBody(0.0, shape, basePosition=position,
                              baseOrientation=p.getQuaternionFromEuler((0.0, 0.0, yaw)), physicsClientId=client)
-    p.setCollisionFilterGroupMask(body, -1, OBSTACLE_GROUP, CHASSIS_GROUP | RAY_GROUP, physicsClientId=client)
+    if wall:
+        p.setCollisionFilterGroupMask(body, -1, WALL_GROUP, CHASSIS_GROUP, physicsClientId=client)
+    else:
+        p.setCollisionFilterGroupMask(body, -1, OBSTACLE_GROUP, CHASSIS_GROUP | RAY_GROUP, physicsClientId=client)
     return body
 
 
@@ -232,13 +236,14 @@ _BOX_FACES = (0, 1, 3, 0, 3, 2, 4, 6, 7, 4, 7, 5, 0, 4, 5, 0, 5, 1,
 """Triangles of a box whose vertex 4 ix + 2 iy + iz sits at the (ix, iy, iz) corner."""
 
 
-def _box(client: int, cx: float, cy: float, sx: float, sy: float, height: float, yaw: float = 0.0) -> int:
+def _box(client: int, cx: float, cy: float, sx: float, sy: float, height: float, yaw: float = 0.0,
+         wall: bool = False) -> int:
     """A static box as a 12-triangle mesh: exact, and Bullet casts rays at a mesh about twice as
     fast as at a convex box shape (the lidar dominates the cost of a step)."""
     corners = [[ix * sx - sx / 2, iy * sy - sy / 2, iz * height - height / 2]
                for ix in (0, 1) for iy in (0, 1) for iz in (0, 1)]
     shape = p.createCollisionShape(p.GEOM_MESH, vertices=corners, indices=list(_BOX_FACES), physicsClientId=client)
-    return _static(client, shape, (cx, cy, height / 2), yaw)
+    return _static(client, shape, (cx, cy, height / 2), yaw, wall)
 
 
 def _cylinder(client: int, cx: float, cy: float, radius: float, height: float) -> int:
@@ -273,8 +278,10 @@ def build_world(client: int, world: World) -> list[int]:
     if world.walls:
         t, h = WALL_THICKNESS, WALL_HEIGHT
         w, d = x1 - x0 + 2 * t, y1 - y0 + 2 * t
-        bodies += [_box(client, (x0 + x1) / 2, y0 - t / 2, w, t, h), _box(client, (x0 + x1) / 2, y1 + t / 2, w, t, h),
-                   _box(client, x0 - t / 2, (y0 + y1) / 2, t, d, h), _box(client, x1 + t / 2, (y0 + y1) / 2, t, d, h)]
+        bodies += [_box(client, (x0 + x1) / 2, y0 - t / 2, w, t, h, wall=True),
+                   _box(client, (x0 + x1) / 2, y1 + t / 2, w, t, h, wall=True),
+                   _box(client, x0 - t / 2, (y0 + y1) / 2, t, d, h, wall=True),
+                   _box(client, x1 + t / 2, (y0 + y1) / 2, t, d, h, wall=True)]
     for i, o in enumerate(world.obstacles):
         if isinstance(o, Box):
             bodies.append(_box(client, o.center[0], o.center[1], o.size[0], o.size[1], o.height, o.yaw))

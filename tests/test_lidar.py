@@ -179,3 +179,22 @@ def test_a_missing_urdf_names_the_field():
     bad = {"type": "urdf", "path": "no/such/model.urdf", "pose": [4.0, 0.0, 0.0]}
     with pytest.raises(InputError, match=r"obstacles\[0\]\.path: cannot load URDF"):
         Simulation(world([bad]))
+
+
+@pytest.mark.parametrize("pose", [(0.0, 0.0, 0.0), (3.0, -5.5, 2.3), (-6.0, 6.5, -0.7)])
+def test_arena_walls_read_like_the_same_walls_as_obstacles(pose):
+    """The lidar intersects the arena walls in closed form; the same walls built as ordinary
+    box obstacles, which Bullet's rays hit, read the same ranges."""
+    size, t, h = 8.0, 0.2, 1.0
+    boxes = [{"type": "box", "center": c, "size": s, "height": h} for c, s in (
+        ([0.0, -size - t / 2], [2 * size + 2 * t, t]), ([0.0, size + t / 2], [2 * size + 2 * t, t]),
+        ([-size - t / 2, 0.0], [t, 2 * size + 2 * t]), ([size + t / 2, 0.0], [t, 2 * size + 2 * t]))]
+    inner = [{"type": "cylinder", "center": [2.0, 3.0], "radius": 0.5}, {"type": "box", "center": [-3, -2], "size": [1, 2]}]
+    with Simulation(world(inner, walls=True, size=size), lidar=EXACT) as a, \
+            Simulation(world(inner + boxes, walls=False, size=size + 1.0), lidar=EXACT) as b:
+        a.reset(pose)
+        b.reset(pose)
+        assert a.pose == b.pose
+        ra, rb = a.scan(), b.scan()
+    assert np.isfinite(ra).all() and np.array_equal(np.isfinite(ra), np.isfinite(rb))
+    assert np.max(np.abs(ra - rb)) < 1e-6
