@@ -83,6 +83,7 @@ class Lidar:
         self.ray_to = start + RANGE_MAX * self.directions
         self.ray_from.flags.writeable = self.ray_to.flags.writeable = False
         self.walls = walls
+        self._cos, self._sin = self.directions[:, 0].copy(), self.directions[:, 1].copy()
 
     def geometry(self, scan_time: float | None = None) -> dict:
         """The LaserScan fields that describe this lidar (scan_time defaults to 1 / rate)."""
@@ -127,14 +128,17 @@ class Lidar:
         over or under the wall there), from the base's current pose."""
         x0, y0, x1, y1, height = self.walls
         position, orientation = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
-        rotation = np.array(p.getMatrixFromQuaternion(orientation)).reshape(3, 3)
-        ox, oy, oz = np.asarray(position) + rotation @ self.ray_from[0]
-        d = self.directions @ rotation.T
+        r = p.getMatrixFromQuaternion(orientation)  # row-major 3x3
+        sx, sy, sz = self.ray_from[0]
+        ox = position[0] + r[0] * sx + r[1] * sy + r[2] * sz
+        oy = position[1] + r[3] * sx + r[4] * sy + r[5] * sz
+        oz = position[2] + r[6] * sx + r[7] * sy + r[8] * sz
+        cos, sin = self._cos, self._sin  # the beams lie in the sensor's x-y plane
         with np.errstate(divide="ignore", invalid="ignore"):
-            tx = np.where(d[:, 0] > 0, (x1 - ox) / d[:, 0], np.where(d[:, 0] < 0, (x0 - ox) / d[:, 0], np.inf))
-            ty = np.where(d[:, 1] > 0, (y1 - oy) / d[:, 1], np.where(d[:, 1] < 0, (y0 - oy) / d[:, 1], np.inf))
-            t = np.minimum(tx, ty)
-            z = oz + t * d[:, 2]
+            dx, dy = r[0] * cos + r[1] * sin, r[3] * cos + r[4] * sin
+            # From inside the arena one face of each pair lies ahead (positive) and one behind.
+            t = np.minimum(np.maximum((x0 - ox) / dx, (x1 - ox) / dx), np.maximum((y0 - oy) / dy, (y1 - oy) / dy))
+            z = oz + t * (r[6] * cos + r[7] * sin)
         return np.where((z >= 0.0) & (z <= height), t, np.inf)
 
     def draw_noise(self, rng: np.random.Generator) -> np.ndarray | None:
