@@ -308,6 +308,21 @@ def load_urdf_obstacle(client: int, o: UrdfObstacle, where: str) -> int:
 # -------------------------------------------------------------------- start poses
 
 
+def settled_twist(sim: Simulation, v: float, omega: float, seconds: float = 5.0,
+                  settle: float = 2.5) -> tuple[float, float]:
+    """Mean body twist (v, omega) over the settled part (after `settle` s) of a `seconds` s
+    steady drive from rest at the origin: the drive calibration's measure."""
+    sim.reset((0.0, 0.0, 0.0))
+    samples = []
+    for _ in range(int(round(seconds / CONTROL_DT))):
+        sim.command(v, omega)
+        sim.step()
+        if sim.time > settle:
+            samples.append(sim.body_twist)
+    mean = np.mean(samples, axis=0)
+    return float(mean[0]), float(mean[1])
+
+
 def sample_start(world: World, rng: np.random.Generator, maps=None) -> tuple[float, float, float]:
     """A collision-free start pose: world.start.pose plus uniform(-jitter, +jitter) per component.
 

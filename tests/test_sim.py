@@ -11,7 +11,7 @@ import pytest
 from testbed import robot as R
 from testbed.errors import InputError
 from testbed.robot import DriveLimits, SkidSteerController
-from testbed.sim import CONTROL_DT, PHYSICS_DT, Simulation, sample_start
+from testbed.sim import CONTROL_DT, PHYSICS_DT, Simulation, sample_start, settled_twist
 from testbed.world import load_world, parse_world
 
 
@@ -19,17 +19,6 @@ def world(obstacles=(), walls=False, size=40.0, start=(0.0, 0.0, 0.0), jitter=(0
     return parse_world({"name": "t", "arena": {"min": [-size, -size], "max": [size, size], "walls": walls},
                         "obstacles": list(obstacles), "goals": {"a": [1, 0], "b": [0, 1]},
                         "start": {"pose": list(start), "jitter": list(jitter)}}, "test world")
-
-
-def settled_twist(sim: Simulation, v: float, w: float, seconds: float = 5.0, settle: float = 2.5):
-    sim.reset((0.0, 0.0, 0.0))
-    samples = []
-    for _ in range(int(round(seconds / CONTROL_DT))):
-        sim.command(v, w)
-        sim.step()
-        if sim.time > settle:
-            samples.append(sim.body_twist)
-    return np.mean(samples, axis=0)
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ import argparse
 import numpy as np
 
 from testbed.robot import WHEEL_Y
-from testbed.sim import CONTROL_DT, PHYSICS_DT, Simulation
+from testbed.sim import PHYSICS_DT, Simulation, settled_twist
 from testbed.world import parse_world
 
 PAIRS = [(0.5, 0.0), (1.0, 0.0), (0.5, 0.5), (0.3, -1.0), (0.0, 1.0), (0.8, 0.4), (0.0, -2.0), (1.0, 1.0),
@@ -28,22 +28,10 @@ def open_ground():
                         "goals": {"a": [1, 0], "b": [0, 1]}, "start": {"pose": [0, 0, 0]}}, "open ground")
 
 
-def settled_twist(sim: Simulation, v: float, omega: float) -> tuple[float, float]:
-    """Mean body twist over the settled part of a steady drive from rest at the origin."""
-    sim.reset((0.0, 0.0, 0.0))
-    samples = []
-    for _ in range(int(round(DRIVE_TIME / CONTROL_DT))):
-        sim.command(v, omega)
-        sim.step()
-        if sim.time > SETTLED_AFTER:
-            samples.append(sim.body_twist)
-    return tuple(np.mean(samples, axis=0))
-
-
 def measure(track: float, physics_dt: float) -> np.ndarray:
     with Simulation(open_ground(), lidar=None, physics_dt=physics_dt) as sim:
         sim.controller.track = track
-        return np.array([settled_twist(sim, v, w) for v, w in PAIRS])
+        return np.array([settled_twist(sim, v, w, DRIVE_TIME, SETTLED_AFTER) for v, w in PAIRS])
 
 
 def main() -> None:
