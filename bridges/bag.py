@@ -9,12 +9,12 @@ from the world it is given. Every problem with a file is an InputError naming th
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 
+from testbed.files import atomic_path, output_folder
 from testbed.errors import InputError
 from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry
 
@@ -80,35 +80,17 @@ def trial_metadata(trial: Trial) -> dict[str, Any]:
     }
 
 
-def output_folder(folder: str | Path) -> Path:
-    """Create `folder` if needed and check that bags can be written there (InputError if not)."""
-    folder = Path(folder)
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{folder}: cannot create the output folder ({exc.strerror})") from None
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise InputError(f"{folder}: the output folder is not writable")
-    return folder
-
-
 def write_trial_bag(trial: Trial, path: str | Path, scan: bool = True) -> Path:
     """Write `trial` as a ROS 1 bag at `path`, atomically: the bag is written under a hidden
     temporary name in the same folder and renamed when complete, so an interruption never
     leaves a partial bag under the final name. Returns the path."""
     path = Path(path)
     output_folder(path.parent)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    tmp.unlink(missing_ok=True)
     try:
-        _write(trial, tmp, scan)
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".partial") as tmp:
+            _write(trial, tmp, scan)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
         raise InputError(f"{path}: cannot write the bag ({exc.strerror or exc})") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.report import ensure_writable, fmt, numbers, to_json, write_atomic
+from testbed.files import output_folder, write_atomic
+from testbed.report import fmt, numbers, to_json
 from testbed.runner import RunResult
 from testbed.stats import PairedTest, paired_test
 
@@ -107,7 +108,7 @@ def plot_comparison(results: list[RunResult], out: Path) -> list[Path]:
 
 
 def write_comparison(results: list[RunResult], folder: str | Path) -> list[Path]:
-    out = ensure_writable(folder)
+    out = output_folder(folder)
     md = out / "compare.md"
     write_atomic(md, markdown_table(results))
     js = out / "compare.json"

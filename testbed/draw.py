@@ -4,12 +4,11 @@ optionally one goal's geodesic field and routes."""
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from testbed.files import atomic_path
 from testbed.maps import WorldMaps, _footprints
 from testbed.world import World
 
@@ -139,22 +138,7 @@ def _nice_step(span: float) -> float:
     return next(m * base for m in (1, 2, 5, 10) if m * base >= raw)
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def save_figure(fig, out: str | Path) -> None:
-    """Save a PNG atomically (temp file in the same folder, then os.replace)."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}", suffix=".png")
-    os.close(fd)
-    try:
+    """Save a PNG atomically (temp file in the same folder, then renamed)."""
+    with atomic_path(out, suffix=".png") as tmp:
         fig.savefig(tmp, format="png", bbox_inches="tight", pad_inches=0.1)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the usual permissions
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise

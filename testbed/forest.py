@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 import zlib
 from dataclasses import dataclass
@@ -39,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from testbed.files import atomic_path
 from testbed.errors import InputError
 
 FORMAT = "testbed-forest"
@@ -121,22 +121,15 @@ def export_forest(forest, classes: list[str], features: list[str], metadata: dic
 def save_model(model: ForestModel, path: str | Path) -> Path:
     """Write `model` to `path` atomically (a temporary file in the same folder, then rename)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     meta = np.frombuffer(json.dumps(model.metadata, sort_keys=True).encode("utf-8"), dtype=np.uint8)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as out:
-            np.savez_compressed(
-                out, tree_offsets=model.tree_offsets, children_left=model.children_left,
-                children_right=model.children_right, feature=model.feature, threshold=model.threshold,
-                value=model.value, metadata=meta,
-            )
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, tmp.open("wb") as out:
+        np.savez_compressed(
+            out, tree_offsets=model.tree_offsets, children_left=model.children_left,
+            children_right=model.children_right, feature=model.feature, threshold=model.threshold,
+            value=model.value, metadata=meta,
+        )
+        out.flush()
+        os.fsync(out.fileno())
     return path
 
 

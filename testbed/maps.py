@@ -24,13 +24,12 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from testbed.files import atomic_path
 from testbed.errors import InputError
 from testbed.world import Box, Cylinder, World
 
@@ -513,20 +512,13 @@ def clear_memory_cache() -> None:
 def _save(path: Path, key: str, maps: WorldMaps) -> None:
     """Write the maps atomically; a cache that cannot be written is skipped silently."""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(
-                    fh, key=np.array(key), occupied=maps.grid.occupied, nav=maps.nav.occupied,
-                    values=maps.values, reached=maps.reached,
-                    grid_geometry=np.array([*maps.grid.origin, maps.grid.resolution]),
-                    nav_geometry=np.array([*maps.nav.origin, maps.nav.resolution]),
-                )
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_path(path) as tmp, tmp.open("wb") as fh:
+            np.savez_compressed(
+                fh, key=np.array(key), occupied=maps.grid.occupied, nav=maps.nav.occupied,
+                values=maps.values, reached=maps.reached,
+                grid_geometry=np.array([*maps.grid.origin, maps.grid.resolution]),
+                nav_geometry=np.array([*maps.nav.origin, maps.nav.resolution]),
+            )
     except OSError:
         pass
 

@@ -6,13 +6,11 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from testbed.errors import InputError
+from testbed.files import output_folder, write_atomic
 from testbed.runner import RunResult
 
 
@@ -43,31 +41,6 @@ def run_table(result: RunResult) -> str:
     return "\n".join(out)
 
 
-def ensure_writable(folder: str | Path) -> Path:
-    """Create the output folder and check it can be written, before any work is done."""
-    path = Path(folder)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=path, prefix=".testbed-check-"):
-            pass
-    except OSError as exc:
-        raise InputError(f"{folder}: output folder cannot be written ({exc.strerror or exc})") from None
-    return path
-
-
-def write_atomic(path: Path, data: bytes | str) -> None:
-    """Write a file under a temporary name in the same folder, then rename it into place."""
-    raw = data.encode() if isinstance(data, str) else data
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(raw)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def trial_csv(result: RunResult, index: int) -> str:
     """t, true goal, then each estimator's probability of each goal (empty where it failed)."""
     tr = result.trials[index]
@@ -85,7 +58,7 @@ def trial_csv(result: RunResult, index: int) -> str:
 
 def write_run(result: RunResult, folder: str | Path) -> list[Path]:
     """results.json, one CSV per trial, and the plots; returns what was written."""
-    out = ensure_writable(folder)
+    out = output_folder(folder)
     written = []
     path = out / "results.json"
     write_atomic(path, to_json(result.as_dict()))

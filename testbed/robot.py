@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 import re
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from testbed.files import write_atomic
 from testbed.bullet import p, pybullet_data, quiet_fd
 
 WHEEL_RADIUS = 0.17775
@@ -144,11 +144,7 @@ def husky_urdf() -> Path:
         if path.exists():
             return path
         try:
-            folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(text)
-            os.replace(tmp, path)
+            write_atomic(path, text)
             return path
         except OSError:
             continue

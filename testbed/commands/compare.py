@@ -23,7 +23,8 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
             retrain, as_json, quiet, out_dir):
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
     from testbed.compare import comparison_dict, markdown_table, write_comparison
-    from testbed.report import ensure_writable, to_json
+    from testbed.files import output_folder
+    from testbed.report import to_json
     from testbed.runner import protocol_specs, resolve_estimators
     from testbed.world import load_world
 
@@ -31,7 +32,7 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
     names = resolve_estimators(estimators or DEFAULT_ESTIMATORS)
     loaded = [load_world(w) for w in (worlds or DEFAULT_WORLDS)]
     if out_dir:
-        ensure_writable(out_dir)
+        output_folder(out_dir)
     results = []
     for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):
         specs = protocol_specs(ref, ops, trials_per_operator, seed)

@@ -23,7 +23,7 @@ def bag_name(world: str, operator: str, seed: int, index: int) -> str:
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str, no_scan: bool, quiet: bool) -> None:
     """Drive TRIALS trials with a synthetic operator and write one bag per trial."""
-    from bridges.bag import output_folder
+    from testbed.files import output_folder
     from testbed.operators import get_profile
     from testbed.world import load_world
 

@@ -140,7 +140,8 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
 
     Example: testbed run --world scenario2 --estimator mloii
     """
-    from testbed.report import ensure_writable, run_table, to_json, write_run
+    from testbed.files import output_folder
+    from testbed.report import run_table, to_json, write_run
     from testbed.runner import bag_specs, protocol_specs, resolve_estimators
     from testbed.world import load_world
 
@@ -152,7 +153,7 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
     for folder in (out_dir, save_bags):
         if folder:
-            ensure_writable(folder)
+            output_folder(folder)
     world = load_world(world_name) if world_name else None
     if bag_file:
         if world is None:
