@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import io
 import itertools
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from testbed.files import output_folder, write_atomic
-from testbed.report import fmt, numbers, to_json
+from testbed.report import fmt, numbers, save_png, to_json
 from testbed.runner import RunResult
 from testbed.stats import PairedTest, paired_test
 
@@ -27,26 +27,40 @@ def pairwise_tests(result: RunResult) -> list[PairedTest]:
     return tests
 
 
-def comparison_dict(results: list[RunResult]) -> dict:
+@dataclass(frozen=True)
+class Compared:
+    """One scenario's run with its pairwise tests, computed once for the table, JSON and figures."""
+
+    result: RunResult
+    tests: list[PairedTest]
+
+
+def compare_results(results: list[RunResult]) -> list[Compared]:
+    return [Compared(r, pairwise_tests(r)) for r in results]
+
+
+def comparison_dict(compared: list[Compared]) -> dict:
     """The JSON of `testbed compare --json`."""
     scenarios = {}
-    for r in results:
+    for c in compared:
+        r = c.result
         summary = {n: {m: r.summary(n)[m] for m in METRICS} for n in r.estimators}
         scenarios[r.world] = {
             "trials": len(r.trials),
             "estimators": summary,
-            "tests": [t.as_dict() for t in pairwise_tests(r)],
+            "tests": [t.as_dict() for t in c.tests],
         }
     return {"scenarios": scenarios}
 
 
-def markdown_table(results: list[RunResult]) -> str:
+def markdown_table(compared: list[Compared]) -> str:
     """Table 1's layout: per scenario, each estimator's M and SD, then each pair's tests."""
     lines = [
         "| Scenario & method | accuracy (%) | test statistic | p-value (accuracy) | log-loss | test statistic | p-value (log-loss) |",
         "|---|---|---|---|---|---|---|",
     ]
-    for r in results:
+    for c in compared:
+        r = c.result
         lines.append(f"| **{r.world}** ({len(r.trials)} trials) | | | | | | |")
         for n in r.estimators:
             s = r.summary(n)
@@ -54,8 +68,7 @@ def markdown_table(results: list[RunResult]) -> str:
                 f"| {n} | M = {fmt(s['accuracy']['mean'], 2)}, SD = {fmt(s['accuracy']['sd'], 2)} | - | - "
                 f"| M = {fmt(s['log_loss']['mean'], 3)}, SD = {fmt(s['log_loss']['sd'], 3)} | - | - |"
             )
-        tests = pairwise_tests(r)
-        for acc, loss in zip(tests[0::2], tests[1::2]):
+        for acc, loss in zip(c.tests[0::2], c.tests[1::2]):
             lines.append(
                 f"| {acc.a} vs {acc.b} | - | {acc.statistic_text()} | {acc.p_text()} "
                 f"| - | {loss.statistic_text()} | {loss.p_text()} |"
@@ -66,7 +79,7 @@ def markdown_table(results: list[RunResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_comparison(results: list[RunResult], out: Path) -> list[Path]:
+def plot_comparison(compared: list[Compared], out: Path) -> list[Path]:
     """Accuracy and log-loss per scenario: grouped bars with SD and significance marks."""
     import matplotlib
 
@@ -74,6 +87,7 @@ def plot_comparison(results: list[RunResult], out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     written = []
+    results = [c.result for c in compared]
     names = results[0].estimators if results else []
     width = 0.8 / max(len(names), 1)
     for metric, ylabel in (("accuracy", "accuracy (%)"), ("log_loss", "log-loss (-log10 p)")):
@@ -86,8 +100,8 @@ def plot_comparison(results: list[RunResult], out: Path) -> list[Path]:
             ax.bar(xs, numbers(means), width, yerr=numbers(sds), capsize=3, label=name)
             top = max(top, float(np.max(numbers(means) + numbers(sds))))
         shown = 0
-        for i, r in enumerate(results):
-            marks = [t for t in pairwise_tests(r) if t.metric == metric and names[0] in (t.a, t.b)]
+        for i, c in enumerate(compared):
+            marks = [t for t in c.tests if t.metric == metric and names[0] in (t.a, t.b)]
             shown = max(shown, len(marks))
             text = "\n".join(f"{t.b if t.a == names[0] else t.a}: {t.stars}" for t in marks)
             ax.text(i, top * 1.03, text, ha="center", va="bottom", fontsize=7)
@@ -98,19 +112,16 @@ def plot_comparison(results: list[RunResult], out: Path) -> list[Path]:
         ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
         ax.grid(axis="y", alpha=0.3)
         fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=110)
-        plt.close(fig)
         path = out / f"compare-{metric}.png"
-        write_atomic(path, buf.getvalue())
+        save_png(fig, path)
         written.append(path)
     return written
 
 
-def write_comparison(results: list[RunResult], folder: str | Path) -> list[Path]:
+def write_comparison(compared: list[Compared], folder: str | Path) -> list[Path]:
     out = output_folder(folder)
     md = out / "compare.md"
-    write_atomic(md, markdown_table(results))
+    write_atomic(md, markdown_table(compared))
     js = out / "compare.json"
-    write_atomic(js, to_json(comparison_dict(results)))
-    return [md, js, *plot_comparison(results, out)]
+    write_atomic(js, to_json(comparison_dict(compared)))
+    return [md, js, *plot_comparison(compared, out)]

@@ -113,7 +113,7 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
               f"{result.world}: {metric.replace('_', '-')} over {len(result.trials)} trials (M, SD)")
         fig.tight_layout()
         path = out / f"{metric}.png"
-        _save(fig, path)
+        save_png(fig, path)
         written.append(path)
     for tr in result.trials:
         fig, axes = plt.subplots(len(names), 1, figsize=(8, 1.9 * len(names) + 0.6), sharex=True, squeeze=False)
@@ -136,12 +136,13 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
         axes[-1, 0].set_xlabel("time (s)")
         fig.tight_layout()
         path = out / f"trial-{tr.label}.png"
-        _save(fig, path)
+        save_png(fig, path)
         written.append(path)
     return written
 
 
-def _save(fig, path: Path) -> None:
+def save_png(fig, path: Path) -> None:
+    """Write a matplotlib figure as a PNG atomically and close it."""
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()

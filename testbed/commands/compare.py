@@ -22,7 +22,7 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
 def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
             retrain, as_json, quiet, out_dir):
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
-    from testbed.compare import comparison_dict, markdown_table, write_comparison
+    from testbed.compare import compare_results, comparison_dict, markdown_table, write_comparison
     from testbed.files import output_folder
     from testbed.report import to_json
     from testbed.runner import protocol_specs, resolve_estimators
@@ -40,10 +40,11 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
                            model_path=model_path, retrain=retrain, quiet=quiet, world=world)
         report_failures(result)
         results.append(result)
+    compared = compare_results(results)
     if out_dir:
-        written = write_comparison(results, out_dir)
+        written = write_comparison(compared, out_dir)
         if not quiet and not as_json:
             click.echo(f"wrote {', '.join(p.name for p in written)} to {out_dir}", err=True)
-    click.echo(to_json(comparison_dict(results)).rstrip() if as_json else markdown_table(results).rstrip())
+    click.echo(to_json(comparison_dict(compared)).rstrip() if as_json else markdown_table(compared).rstrip())
     if any(r.failures() for r in results):
         sys.exit(1)
