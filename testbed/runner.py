@@ -63,6 +63,7 @@ class TrialResult:
     outcomes: dict[str, EstimatorOutcome]
     duration: float
     bag: str | None = None
+    _scores: dict[str, TrialScore | None] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def has_truth(self) -> bool:
@@ -72,11 +73,12 @@ class TrialResult:
     def score(self, name: str) -> TrialScore | None:
         """One estimator's scores over the steps whose true goal is known, or None if it
         failed here or no step is labelled."""
-        outcome = self.outcomes[name]
-        if not outcome.ok or not self.has_truth:
-            return None
-        known = self.labels >= 0
-        return score_trial(outcome.probabilities[known], self.labels[known])
+        if name not in self._scores:
+            outcome = self.outcomes[name]
+            known = self.labels >= 0
+            self._scores[name] = (score_trial(outcome.probabilities[known], self.labels[known])
+                                  if outcome.ok and known.any() else None)
+        return self._scores[name]
 
 
 @dataclass
