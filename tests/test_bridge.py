@@ -201,13 +201,18 @@ def test_no_sim_pose_topic_with_a_goals_file(ros_master, ros_node, tmp_path):
     try:
         wait_until(lambda: connected(pub, probs.sub) or bridge.proc.poll() is not None, STARTUP_S, "the bridge")
         assert bridge.proc.poll() is None, bridge.output()
-        for k in range(30):
+        # Keep publishing until the bridge has answered 20 times: a subscriber that connects
+        # late drops the first poses, and a fixed burst could then fall short.
+        deadline = time.monotonic() + 10
+        k = 0
+        while probs.count() < 20 and time.monotonic() < deadline:
             msg = PoseWithCovarianceStamped()
             msg.header.stamp = rospy.Time.from_sec(5.0 + 0.1 * k)
             msg.header.frame_id = "map"
-            msg.pose.pose.position.y = -0.1 * k  # heading -y, towards "right"
+            msg.pose.pose.position.y = -0.1 * min(k, 30)  # heading -y, towards "right", never past it
             msg.pose.pose.orientation.z, msg.pose.pose.orientation.w = -math.sqrt(0.5), math.sqrt(0.5)
             pub.publish(msg)
+            k += 1
             time.sleep(0.01)
         wait_until(lambda: probs.count() >= 20, 10, "min-angle probabilities")
         last = probs.last()
