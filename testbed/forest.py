@@ -20,10 +20,11 @@ is an `InputError` naming the file and what is wrong.
 
 `CompiledForest` evaluates the forest exactly as scikit-learn's `predict_proba` does (inputs
 rounded to float32, `x <= threshold` goes left, per-tree leaf fractions averaged in tree
-order), vectorised over all trees at once: one row descends four levels per step through
+order), vectorised over all trees at once. A few rows (`predict_proba_rows`, one row in
+`predict_proba_row`) descend together, every (row, tree) pair four levels per step through
 "super nodes" (the 15 tests below a node gathered, compared and packed into one code that a
-table turns into the node four levels down); a batch descends level by level over every
-(row, tree) pair still above a leaf.
+table turns into the node four levels down); a big batch (`predict_proba`) descends level by
+level over every (row, tree) pair still above a leaf.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ LEAF = -1
 LEAF_FEATURE = -2
 SUPER_DEPTH = 4
 _SLOTS = 2**SUPER_DEPTH  # 15 node tests per super node, plus one always-false pad slot
+_SMALL_BATCH = 16  # up to this many rows, `predict_proba_rows` finds their offsets made at build time
 
 
 @dataclass(frozen=True)
@@ -293,6 +295,11 @@ def _outcome_table() -> np.ndarray:
     return (slot - (_SLOTS - 1)).astype(np.intp)
 
 
+def _row_offsets(k: int, n_trees: int, n_features: int) -> np.ndarray:
+    """Where each (row, tree) pair's row starts in k flattened rows, per slot: (k * n_trees, slots)."""
+    return np.repeat(np.arange(k, dtype=np.intp) * n_features, n_trees * _SLOTS).reshape(-1, _SLOTS)
+
+
 class CompiledForest:
     """Evaluates a `ForestModel` like scikit-learn's `predict_proba`, from its node arrays."""
 
@@ -355,33 +362,51 @@ class CompiledForest:
         step = np.zeros((m + 1, _SLOTS), dtype=np.intp)
         step[:m] = target - np.arange(m)[:, None]
         self._super_step = step.ravel()
-        self._super_roots = super_id[self._roots]
-        self._root_feature = self._super_feature[self._super_roots]
-        self._root_threshold = self._super_threshold[self._super_roots]
-        self._root_base = self._super_roots * _SLOTS
+        # The first step starts from the roots: their rows, and the super node each outcome
+        # slot leads to (tree by tree), are gathered once here.
+        super_roots = super_id[self._roots]
+        self._root_feature = self._super_feature[super_roots]
+        self._root_threshold = self._super_threshold[super_roots]
+        self._root_target = (super_roots[:, None] + step[super_roots]).ravel()
+        self._root_slot = np.arange(self.n_trees, dtype=np.intp) * _SLOTS
+        self._row_base = _row_offsets(_SMALL_BATCH, self.n_trees, self.n_features)
         self._table = _outcome_table()
 
     def predict_proba_row(self, x: np.ndarray) -> np.ndarray:
         """Class probabilities (n_classes,) for one feature row (n_features,)."""
-        x = np.asarray(x, dtype=np.float32).reshape(self.n_features)
-        if not np.isfinite(x).all():
+        return self.predict_proba_rows(np.asarray(x).reshape(1, self.n_features))[0]
+
+    def predict_proba_rows(self, X: np.ndarray) -> np.ndarray:
+        """Class probabilities (k, n_classes) for a few feature rows (k, n_features), e.g. one per
+        goal: every (row, tree) pair descends a super node per step in the same numpy calls."""
+        X = np.asarray(X, dtype=np.float32)
+        if X.ndim != 2 or X.shape[1] != self.n_features:
+            raise ValueError(f"expected rows of {self.n_features} features, got shape {X.shape}")
+        if not np.isfinite(X).all():
             raise ValueError("feature values must be finite")
-        m = self._n_super
+        k, n, m = len(X), self.n_trees, self._n_super
         features, thresholds, table, step = self._super_feature, self._super_threshold, self._table, self._super_step
-        # The first step starts from the roots: their rows are gathered once, at build time.
-        code = np.packbits((x.take(self._root_feature) > self._root_threshold).ravel(), bitorder="little").view("<u2")
-        s = self._super_roots + step.take(self._root_base + table.take(code))
-        half = self._levels // 2
+        # Pairs are numbered row * n_trees + tree; s is a pair's super node, or m + its leaf.
+        right = X.take(self._root_feature, axis=1) > self._root_threshold
+        code = np.packbits(right, axis=None, bitorder="little").view("<u2").reshape(k, n)
+        s = self._root_target.take(self._root_slot + table.take(code)).ravel()
+        flat = X.ravel()
+        base = self._row_base[: k * n] if k <= _SMALL_BATCH else _row_offsets(k, n, self.n_features)
+        half, last = self._levels // 2, self._levels - 1
         for level in range(1, self._levels):
-            r = np.minimum(s, m)
-            right = x.take(features.take(r, axis=0)) > thresholds.take(r, axis=0)
-            code = np.packbits(right.ravel(), bitorder="little").view("<u2")
-            r *= _SLOTS
+            # mode="clip" turns a leaf's s > m into row m: all tests false, step 0.
+            at = features.take(s, axis=0, mode="clip")
+            if k > 1:  # the first row starts at 0
+                at += base
+            right = flat.take(at) > thresholds.take(s, axis=0, mode="clip")
+            code = np.packbits(right, axis=None, bitorder="little").view("<u2")
+            r = s * _SLOTS
             r += table.take(code)
-            s += step.take(r)
-            if level >= half and s.min() >= m:
+            s += step.take(r, mode="clip")
+            if half <= level < last and s.min(initial=m) >= m:  # every pair at a leaf
                 break
-        return self._leaf_value[s - m].sum(axis=0) / self.n_trees
+        # Leaf fractions as (tree, row, class), summed over the trees in order as scikit-learn does.
+        return self._leaf_value.take((s - m).reshape(k, n).T, axis=0).sum(axis=0) / n
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:
         """Class probabilities (n_rows, n_classes) for feature rows (n_rows, n_features)."""
