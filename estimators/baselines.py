@@ -6,7 +6,7 @@ from typing import Sequence
 
 import numpy as np
 
-from estimators.boir import posterior, predict
+from testbed.intent_filter import posterior, predict
 from testbed.estimator import Context, Estimator
 from testbed.features import Step
 from testbed.hookspecs import hookimpl
