@@ -1,0 +1,111 @@
+"""The per-goal feature rows of mloii-bayes: values checked by hand on straight-line layouts,
+the same layout for any goal count, and the analytic path gradients of the maps."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from testbed.features import FeatureStage
+from testbed.goal_features import FEATURES, NO_GOAL, GoalFeatures, relative_to_others, smallest_of_others
+from testbed.maps import maps_for
+from testbed.world import load_world
+
+
+def column(rows: np.ndarray, name: str) -> np.ndarray:
+    return rows[:, FEATURES.index(name)]
+
+
+def drive_straight(goals: dict, steps: int, speed: float = 0.5, rate: float = 10.0, maps=None) -> list[np.ndarray]:
+    """Rows while the robot drives along +x from the origin at `speed`."""
+    stage = FeatureStage(goals, maps)
+    features = GoalFeatures()
+    features.reset(list(goals), goals, maps)
+    out = []
+    for k in range(steps):
+        t = k / rate
+        out.append(features.rows(stage.step(t, (speed * t, 0.0, 0.0), (speed, 0.0, 0.0))))
+    return out
+
+
+def test_helpers_compare_with_the_other_goals():
+    assert relative_to_others(np.array([1.0, 3.0, 2.0])).tolist() == [-2.0, 1.0, -1.0]
+    assert relative_to_others(np.array([5.0])).tolist() == [0.0]
+    assert smallest_of_others(np.array([4.0, 1.0, 2.0])).tolist() == [1.0, 2.0, 1.0]
+    assert smallest_of_others(np.array([4.0])).tolist() == [NO_GOAL]
+
+
+def test_straight_line_values_by_hand():
+    goals = {"ahead": (5.0, 0.0), "left": (0.0, 5.0), "far": (10.0, 0.0)}
+    rows = drive_straight(goals, 31)
+    first, last = rows[0], rows[-1]
+    assert first.shape == (3, len(FEATURES))
+    # Heading along +x: the way to "ahead" and "far" is straight on, "left" is 90 degrees off.
+    assert column(first, "path_cos") == pytest.approx([1.0, 0.0, 1.0], abs=1e-12)
+    assert column(first, "path_speed") == pytest.approx([0.5, 0.0, 0.5], abs=1e-12)
+    assert column(first, "path_angle") == pytest.approx([0.0, math.pi / 2, 0.0], abs=1e-12)
+    # After 3 s at 0.5 m/s: 1.5 m covered towards "ahead" and "far".
+    assert column(last, "progress") == pytest.approx([1.5, 5.0 - math.hypot(1.5, 5.0), 1.5])
+    assert column(last, "progress_1s") == pytest.approx([0.5, (math.hypot(1.0, 5.0) - math.hypot(1.5, 5.0)), 0.5])
+    assert column(last, "progress_3s") == pytest.approx([0.5, (5.0 - math.hypot(1.5, 5.0)) / 3.0, 0.5])
+    assert column(last, "progress_fraction") == pytest.approx([1.5 / 5.0, (5.0 - math.hypot(1.5, 5.0)) / 5.0, 1.5 / 10.0])
+    assert column(last, "rel_progress_1s")[1] < 0 and column(last, "rel_progress_1s")[0] == 0.0
+    assert column(last, "rel_path_length") == pytest.approx([0.0, math.hypot(1.5, 5.0) - 3.5, 5.0])
+    assert column(last, "speed") == pytest.approx([0.5] * 3)
+    # "far" lies beyond "ahead" on the same line: via for far, beyond for ahead are 0.
+    assert column(last, "via")[2] == pytest.approx(0.0, abs=1e-12)
+    assert column(last, "via_path_length")[2] == pytest.approx(3.5)
+    assert column(last, "beyond")[0] == pytest.approx(0.0, abs=1e-12)
+    assert column(last, "beyond")[2] > 0 and column(last, "via")[0] > 0
+    assert column(last, "reached").tolist() == [0.0, 0.0, 0.0]
+
+
+def test_reached_closest_and_retreat():
+    goals = {"near": (1.0, 0.0), "far": (8.0, 0.0)}
+    rows = drive_straight(goals, 41)  # up to x = 2.0: past "near"
+    last = rows[-1]
+    assert column(last, "closest")[0] == pytest.approx(0.0, abs=1e-12)
+    assert column(last, "reached").tolist() == [1.0, 0.0]
+    assert column(last, "retreat")[0] == pytest.approx(1.0)
+    assert column(last, "others_closest")[1] == pytest.approx(0.0, abs=1e-12)
+    assert column(last, "others_distance").tolist() == pytest.approx([6.0, 1.0])
+    # Just before x = 0.3 the robot was more than REACH_RADIUS from "near".
+    assert column(rows[5], "reached")[0] == 0.0 and column(rows[7], "reached")[0] == 1.0
+
+
+@pytest.mark.parametrize("n", [1, 2, 4, 6])
+def test_any_goal_count_gives_one_row_per_goal(n):
+    goals = {f"g{i}": (5.0 * math.cos(i), 5.0 * math.sin(i)) for i in range(n)}
+    rows = drive_straight(goals, 12)
+    assert all(r.shape == (n, len(FEATURES)) and np.isfinite(r).all() for r in rows)
+
+
+def test_without_a_pose_the_straight_line_values_stand_in():
+    from testbed.features import Step
+
+    features = GoalFeatures()
+    features.reset(["a", "b"])
+    z = np.zeros(2)
+    step = Step(0.0, ("a", "b"), np.array([3.0, 4.0]), z, np.array([0.2, 1.0]), np.array([0.4, 0.1]), np.array([3.0, 4.0]))
+    rows = features.rows(step)
+    assert column(rows, "path_cos") == pytest.approx(np.cos([0.2, 1.0]))
+    assert column(rows, "path_speed").tolist() == [0.4, 0.1]
+    assert column(rows, "speed").tolist() == [0.0, 0.0]
+    assert column(rows, "via").tolist() == [NO_GOAL, NO_GOAL]
+
+
+def test_maps_path_follows_the_geodesic_around_an_obstacle():
+    world = load_world("scenario2")
+    maps = maps_for(world)
+    for x, y in [(14.4, -8.86), (5.3, -4.1), (10.123, -12.77), (-1.0, -20.0)]:
+        lengths, gradient = maps.path_gradients(x, y)
+        assert lengths == pytest.approx(maps.path_lengths(x, y), abs=1e-12)
+        h = 1e-4
+        fd = np.column_stack([(maps.path_lengths(x + h, y) - maps.path_lengths(x - h, y)) / (2 * h),
+                              (maps.path_lengths(x, y + h) - maps.path_lengths(x, y - h)) / (2 * h)])
+        assert gradient == pytest.approx(fd, abs=1e-6)
+    # Inside the arena a path gradient has about unit length (path length grows 1 m per metre).
+    _, gradient = maps.path_gradients(14.4, -8.86)
+    assert np.hypot(gradient[:, 0], gradient[:, 1]) == pytest.approx(np.ones(3), abs=0.05)
