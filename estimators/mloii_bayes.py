@@ -1,0 +1,180 @@
+"""mloii-bayes: one forest scores every goal from that goal's own features; a recursive filter
+with BOIR's transition model accumulates the scores over time.
+
+Each update: the per-goal rows of `testbed.goal_features` go through the forest in one call,
+giving s_g = P(g is intended | g's features). The filter predicts with BOIR's transition
+(switching probability D) and weighs with
+
+    log L_g = alpha * log(s_g / (1 - s_g)) - path_weight * P_g - angle_weight * A_g
+
+(s clipped to [score_clip, 1 - score_clip], P_g the path length in metres, A_g the angle in
+radians), then normalises. alpha, path_weight, angle_weight and D are fitted in training on
+out-of-fold scores (`testbed.goal_training`), so the same model and filter serve any number of
+goals in any layout. The model is trained in the training worlds only, never in the world it
+runs in. See docs/estimators.md.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from testbed.errors import InputError
+from testbed.estimator import Context, Estimator
+from testbed.features import Step
+from testbed.goal_training import MAX_SWITCH_PROB
+from testbed.hookspecs import hookimpl
+from testbed.intent_filter import posterior, predict
+
+FILTER_KEYS = ("alpha", "path_weight", "angle_weight", "switch_prob", "score_clip")
+
+
+def cache_path(*, trials: int, seed: int, n_estimators: int) -> Path:
+    """The cached model for these training parameters (user_cache_dir("testbed")/models)."""
+    from estimators.mloii import cache_dir
+    from testbed import __version__
+    from testbed.forest import FORMAT_VERSION
+    from testbed.goal_features import FEATURES
+    from testbed.goal_training import DEFAULT_OPERATORS, DEFAULT_RATE, TRAINING_WORLDS
+    from testbed.world import load_world
+
+    digests = ",".join(load_world(w).digest for w in TRAINING_WORLDS)
+    key = (f"v{FORMAT_VERSION}|{__version__}|{digests}|{trials}|{seed}|{n_estimators}|"
+           f"{','.join(DEFAULT_OPERATORS)}|{DEFAULT_RATE!r}|{','.join(FEATURES)}")
+    return cache_dir() / f"mloii-bayes-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
+
+
+def check_goal_model(model, where: str) -> dict[str, float]:
+    """The model must be an mloii-bayes model with this feature layout and a valid filter;
+    returns the filter parameters."""
+    from testbed.goal_features import FEATURES
+
+    meta = model.metadata
+    if meta.get("estimator") != "mloii-bayes":
+        raise InputError(f"{where}: metadata.estimator: expected 'mloii-bayes', got {meta.get('estimator')!r}")
+    if model.classes != ["other", "goal"]:
+        raise InputError(f"{where}: metadata.classes: expected ['other', 'goal'], got {model.classes}")
+    if list(meta["features"]) != list(FEATURES):
+        raise InputError(f"{where}: metadata.features: not this testbed's per-goal feature layout")
+    params = meta.get("filter")
+    if not isinstance(params, dict):
+        raise InputError(f"{where}: metadata.filter: expected an object with {', '.join(FILTER_KEYS)}")
+    for key in FILTER_KEYS:
+        value = params.get(key)
+        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
+            raise InputError(f"{where}: metadata.filter.{key}: expected a finite number >= 0, got {value!r}")
+    if not params["switch_prob"] <= MAX_SWITCH_PROB or not params["score_clip"] < 0.5:
+        raise InputError(f"{where}: metadata.filter: switch_prob must be at most {MAX_SWITCH_PROB} "
+                         "and score_clip below 0.5")
+    return {key: float(params[key]) for key in FILTER_KEYS}
+
+
+class _Progress:
+    """tqdm bars for driving the training trials and for the fits (stderr; nothing when quiet)."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.bars: dict[str, object] = {}
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        from tqdm import tqdm
+
+        bar = self.bars.get(stage)
+        if bar is None:
+            unit = "trial" if stage == "drive" else "fit"
+            bar = self.bars[stage] = tqdm(total=total, desc=f"mloii-bayes: {'driving' if stage == 'drive' else 'fitting'}",
+                                          unit=unit, file=sys.stderr, leave=False)
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
+
+
+def train_and_save(path: Path, *, trials: int, seed: int, n_estimators: int, quiet: bool = False):
+    """Train the model in the training worlds and write it atomically to `path`."""
+    from testbed.forest import save_model
+    from testbed.goal_training import train_goal_model
+
+    model = train_goal_model(trials=trials, seed=seed, n_estimators=n_estimators, progress=_Progress(quiet))
+    save_model(model, path)
+    return model
+
+
+class MLOIIBayes(Estimator):
+    """Per-goal random forest scores fed to a recursive Bayesian filter; any goal count, any layout."""
+
+    def __init__(self, trials: int = 300, seed: int = 0, n_estimators: int = 40):
+        self.trials = trials
+        self.seed = seed
+        self.n_estimators = n_estimators
+
+    def prepare(self, world, *, model_path: str | Path | None = None, retrain: bool = False,
+                quiet: bool = False) -> None:
+        """Load the model (given file, or the cached one), training it in the training worlds
+        when needed; `world` is not used: the model is the same for every world."""
+        from testbed.forest import load_model
+        from testbed.goal_training import describe_goal_model
+
+        path = Path(model_path) if model_path is not None else cache_path(
+            trials=self.trials, seed=self.seed, n_estimators=self.n_estimators)
+        model = None
+        if path.is_file() and not retrain:
+            try:
+                model = load_model(path)
+                check_goal_model(model, str(path))
+            except InputError as exc:
+                if model_path is not None:
+                    raise
+                model = None
+                if not quiet:
+                    print(f"mloii-bayes: cached model unusable, training again ({exc})", file=sys.stderr)
+        elif model_path is not None and not retrain:
+            raise InputError(f"{path}: no such model file")
+        if model is None:
+            model = train_and_save(path, trials=self.trials, seed=self.seed, n_estimators=self.n_estimators, quiet=quiet)
+            if not quiet:
+                print(f"mloii-bayes: trained {describe_goal_model(model, path)}", file=sys.stderr)
+        self._use(model, path)
+
+    def _use(self, model, where) -> None:
+        from testbed.forest import CompiledForest
+
+        self.filter_ = check_goal_model(model, str(where))
+        self.model_path_ = where
+        self.forest_ = CompiledForest(model)
+        self._goal_column = model.classes.index("goal")
+
+    def reset(self, goals: Sequence[str], context: Context) -> None:
+        from testbed.goal_features import GoalFeatures
+
+        if not hasattr(self, "forest_"):
+            raise RuntimeError("mloii-bayes: prepare() was not called (no model loaded)")
+        n = len(goals)
+        self.belief_ = np.full(n, 1.0 / n)
+        self.features_ = GoalFeatures()
+        self.features_.reset(goals, context.positions, context.maps)
+        f = self.filter_
+        self._low, self._high = f["score_clip"], 1.0 - f["score_clip"]
+
+    def scores(self, step: Step) -> np.ndarray:
+        """The forest's P(goal is intended) for every goal, from this step's rows."""
+        rows = self.features_.rows(step)
+        return self.forest_.predict_proba_rows(rows)[:, self._goal_column]
+
+    def update(self, step: Step) -> np.ndarray:
+        f = self.filter_
+        s = np.clip(self.scores(step), self._low, self._high)
+        log_l = f["alpha"] * np.log(s / (1.0 - s)) - f["path_weight"] * step.path_length - f["angle_weight"] * step.angle
+        self.belief_ = posterior(predict(self.belief_, f["switch_prob"]), log_l)
+        return self.belief_.copy()
+
+
+@hookimpl
+def register_estimators(register) -> None:
+    register("mloii-bayes", MLOIIBayes)

@@ -1,0 +1,156 @@
+"""mloii-bayes end to end: training in the training worlds only (a few trials), the update
+checked against the filter formula, one model for 3, 4 and 5 goals, and bad model files."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from estimators.mloii_bayes import MLOIIBayes, cache_path, check_goal_model
+from testbed import goal_training
+from testbed.driving import simulate_trial
+from testbed.errors import InputError
+from testbed.estimator import Context
+from testbed.forest import ForestModel, load_model, save_model
+from testbed.goal_features import FEATURES
+from testbed.intent_filter import posterior, predict
+from testbed.maps import maps_for
+from testbed.observe import observe
+from testbed.plugins import estimator_infos
+from testbed.runner import trial_seed
+from testbed.world import load_world
+
+TRIALS = 3
+TREES = 4
+
+
+@pytest.fixture(scope="module")
+def cache_home(tmp_path_factory):
+    home = tmp_path_factory.mktemp("xdg")
+    old = os.environ.get("XDG_CACHE_HOME")
+    os.environ["XDG_CACHE_HOME"] = str(home)
+    yield home
+    if old is None:
+        del os.environ["XDG_CACHE_HOME"]
+    else:
+        os.environ["XDG_CACHE_HOME"] = old
+
+
+@pytest.fixture(scope="module")
+def trained(cache_home):
+    est = MLOIIBayes(trials=TRIALS, n_estimators=TREES)
+    est.prepare(load_world("scenario1"), quiet=True)
+    return est
+
+
+def steps_of(world_name: str, seed: int = 3):
+    world = load_world(world_name)
+    maps = maps_for(world)
+    trial = simulate_trial(world, "p2", seed, lidar=False, max_time=12.0)
+    obs = observe(trial, maps, 10.0)
+    return obs, Context(positions=dict(trial.goals), world=world, maps=maps)
+
+
+def test_registered_through_the_entry_point():
+    info = estimator_infos()["mloii-bayes"]
+    assert info.status == "ok"
+
+
+def test_trained_in_the_training_worlds_only_and_cached(trained, cache_home):
+    path = cache_path(trials=TRIALS, seed=0, n_estimators=TREES)
+    assert trained.model_path_ == path and path.is_file()
+    assert str(path).startswith(str(cache_home))
+    meta = load_model(path).metadata
+    assert sorted(meta["training"]["worlds"]) == ["training1", "training2"]
+    assert meta["training"]["trials"] == 2 * TRIALS
+    assert 0.0 <= meta["filter"]["switch_prob"] <= goal_training.MAX_SWITCH_PROB
+    # The same model whatever world it is prepared for: no training in the evaluation world.
+    other = MLOIIBayes(trials=TRIALS, n_estimators=TREES)
+    other.prepare(load_world("scenario4"), quiet=True)
+    assert other.model_path_ == path
+
+
+def test_training_seeds_never_meet_evaluation_seeds():
+    plan = goal_training.plan_goal_training(TRIALS, ["p1", "p2"], seed=0)
+    assert {t.world for t in plan} == set(goal_training.TRAINING_WORLDS)
+    assert all(2**31 <= t.seed < 2**32 for t in plan)
+    assert all(trial_seed(s, "p1", k) < 2**31 for s in range(3) for k in range(20))
+    assert len({t.seed for t in plan}) == len(plan)
+    assert {len(t.sequence) for t in goal_training.plan_goal_training(12, ["p1"], seed=1)} >= {1, 2}
+
+
+def test_update_is_the_filter_formula(trained):
+    obs, context = steps_of("scenario1")
+    trained.reset(list(context.positions), context)
+    f = trained.filter_
+    belief = np.full(3, 1.0 / 3)
+    probe = MLOIIBayes(trials=TRIALS, n_estimators=TREES)
+    probe._use(load_model(trained.model_path_), trained.model_path_)
+    probe.reset(list(context.positions), context)
+    for step in obs.steps[:40]:
+        s = np.clip(probe.scores(step), f["score_clip"], 1 - f["score_clip"])
+        log_l = f["alpha"] * np.log(s / (1 - s)) - f["path_weight"] * step.path_length - f["angle_weight"] * step.angle
+        belief = posterior(predict(belief, f["switch_prob"]), log_l)
+        assert trained.update(step) == pytest.approx(belief, abs=1e-12)
+
+
+@pytest.mark.parametrize("world_name, n", [("scenario1", 3), ("unseen4", 4), ("scenario4", 5)])
+def test_one_model_serves_any_goal_count(trained, world_name, n):
+    obs, context = steps_of(world_name)
+    trained.reset(list(context.positions), context)
+    out = np.array([trained.update(step) for step in obs.steps])
+    assert out.shape == (len(obs.steps), n)
+    assert np.isfinite(out).all() and np.allclose(out.sum(axis=1), 1.0)
+
+
+def test_filter_fit_improves_on_its_starting_point():
+    rng = np.random.default_rng(0)
+    trials, scores = [], []
+    for _ in range(6):
+        labels = np.repeat(rng.integers(3), 30)
+        rows = np.zeros((30, 3, len(FEATURES)), dtype=np.float32)
+        s = np.clip(rng.normal(0.3, 0.1, (30, 3)), 0.01, 0.99)
+        s[np.arange(30), labels] += 0.3
+        trials.append((rows, labels, 3.0))
+        scores.append(s)
+    groups = goal_training.filter_groups(trials, scores)
+    start = goal_training.filtered_log_loss(goal_training.FILTER_START, groups)
+    params, loss = goal_training.fit_filter(groups)
+    assert loss < start and loss == pytest.approx(goal_training.filtered_log_loss(params, groups))
+
+
+def tampered(trained, tmp_path, **changes) -> str:
+    model = load_model(trained.model_path_)
+    meta = json.loads(json.dumps(model.metadata))
+    for key, value in changes.items():
+        target = meta
+        *parents, last = key.split(".")
+        for p in parents:
+            target = target[p]
+        target[last] = value
+    path = tmp_path / "model.npz"
+    save_model(ForestModel(model.tree_offsets, model.children_left, model.children_right, model.feature,
+                           model.threshold, model.value, meta), path)
+    return str(path)
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"estimator": "mloii"}, "metadata.estimator: expected 'mloii-bayes'"),
+    ({"filter.switch_prob": 0.9}, "switch_prob must be at most 0.5"),
+    ({"filter.alpha": "x"}, "metadata.filter.alpha: expected a finite number"),
+])
+def test_bad_model_files_are_refused_in_one_line(trained, tmp_path, change, message):
+    path = tampered(trained, tmp_path, **change)
+    with pytest.raises(InputError, match=message):
+        check_goal_model(load_model(path), path)
+    result = subprocess.run([sys.executable, "-m", "testbed", "run", "--world", "scenario1", "--estimator", "mloii-bayes",
+                             "--model", path, "--trials-per-operator", "1", "--operators", "p1", "--quiet"],
+                            capture_output=True, text=True)
+    assert result.returncode == 2, result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
