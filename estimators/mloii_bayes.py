@@ -40,11 +40,11 @@ def cache_path(*, trials: int, seed: int, n_estimators: int) -> Path:
     from testbed import __version__
     from testbed.forest import FORMAT_VERSION
     from testbed.goal_features import FEATURES
-    from testbed.goal_training import DEFAULT_OPERATORS, DEFAULT_RATE, TRAINING_WORLDS
+    from testbed.goal_training import DEFAULT_OPERATORS, DEFAULT_RATE, FOREST_PARAMS, TRAINING_WORLDS
     from testbed.world import load_world
 
     digests = ",".join(load_world(w).digest for w in TRAINING_WORLDS)
-    key = (f"v{FORMAT_VERSION}|{__version__}|{digests}|{trials}|{seed}|{n_estimators}|"
+    key = (f"v{FORMAT_VERSION}|{__version__}|{digests}|{trials}|{seed}|{n_estimators}|{sorted(FOREST_PARAMS.items())}|"
            f"{','.join(DEFAULT_OPERATORS)}|{DEFAULT_RATE!r}|{','.join(FEATURES)}")
     return cache_dir() / f"mloii-bayes-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
 
@@ -109,7 +109,7 @@ def train_and_save(path: Path, *, trials: int, seed: int, n_estimators: int, qui
 class MLOIIBayes(Estimator):
     """Per-goal random forest scores fed to a recursive Bayesian filter; any goal count, any layout."""
 
-    def __init__(self, trials: int = 300, seed: int = 0, n_estimators: int = 40):
+    def __init__(self, trials: int = 300, seed: int = 0, n_estimators: int = 25):
         self.trials = trials
         self.seed = seed
         self.n_estimators = n_estimators
@@ -169,7 +169,7 @@ class MLOIIBayes(Estimator):
 
     def update(self, step: Step) -> np.ndarray:
         f = self.filter_
-        s = np.clip(self.scores(step), self._low, self._high)
+        s = np.minimum(np.maximum(self.scores(step), self._low), self._high)  # np.clip, without its overhead
         log_l = f["alpha"] * np.log(s / (1.0 - s)) - f["path_weight"] * step.path_length - f["angle_weight"] * step.angle
         self.belief_ = posterior(predict(self.belief_, f["switch_prob"]), log_l)
         return self.belief_.copy()

@@ -54,27 +54,36 @@ FEATURES = (
 REACH_RADIUS = 0.7
 NO_GOAL = 1e3
 WINDOWS = (0.5, 1.0, 3.0)
+WINDOW_ARRAY = np.array(WINDOWS)[:, None]
 
 
 def relative_to_others(x: np.ndarray) -> np.ndarray:
-    """x minus the largest value among the other entries (0 for a single entry)."""
-    if x.shape[0] == 1:
-        return np.zeros(1)
-    top = int(np.argmax(x))
-    rest = np.delete(x, top)
-    others = np.full(x.shape[0], x[top])
-    others[top] = rest.max()
-    return x - others
+    """x minus the largest value among the other entries along the last axis (0 for one entry)."""
+    if x.shape[-1] == 1:
+        return np.zeros_like(x)
+    ordered = np.sort(x, axis=-1)
+    top, second = ordered[..., -1:], ordered[..., -2:-1]
+    return x - np.where(x >= top, second, top)
 
 
 def smallest_of_others(x: np.ndarray) -> np.ndarray:
-    """The smallest value among the other entries (NO_GOAL for a single entry)."""
-    if x.shape[0] == 1:
-        return np.full(1, NO_GOAL)
-    low = int(np.argmin(x))
-    others = np.full(x.shape[0], x[low])
-    others[low] = np.delete(x, low).min()
-    return others
+    """The smallest value among the other entries along the last axis (NO_GOAL for one entry)."""
+    if x.shape[-1] == 1:
+        return np.full_like(x, NO_GOAL)
+    ordered = np.sort(x, axis=-1)
+    low, second = ordered[..., :1], ordered[..., 1:2]
+    return np.where(x <= low, second, low)
+
+
+def _index(*names: str) -> list[int]:
+    return [FEATURES.index(n) for n in names]
+
+
+# Where the rel_* and others_* features come from, and where they go.
+RELATIVE_FROM = _index("progress_1s", "path_cos", "progress", "progress_3s", "path_speed")
+RELATIVE_TO = _index("rel_progress_1s", "rel_path_cos", "rel_progress", "rel_progress_3s", "rel_path_speed")
+OTHERS_FROM = _index("closest", "distance")
+OTHERS_TO = _index("others_closest", "others_distance")
 
 
 class GoalFeatures:
@@ -88,9 +97,8 @@ class GoalFeatures:
         self.positions = None if positions is None else np.array([positions[g] for g in goals], dtype=float)
         self.between: np.ndarray | None = None
         self.times: list[float] = []
-        self.lengths: list[np.ndarray] = []
-        self.angles: list[np.ndarray] = []
-        self.cos_sums: list[np.ndarray] = [np.zeros(self.n)]
+        # Per recorded step: path lengths, path angles and the running sum of path_cos.
+        self.history = np.empty((64, 3, self.n))
         self.closest = np.full(self.n, np.inf)
         self.last_pose: tuple[float, float, float] | None = None
         self.mask = np.where(np.eye(self.n, dtype=bool), NO_GOAL, 0.0)
@@ -118,16 +126,14 @@ class GoalFeatures:
             return np.cos(step.angle), np.asarray(step.angle), np.asarray(step.approach_speed)
         x, y, yaw = step.pose
         _, gradient = self.maps.path_gradients(x, y)
-        norm = np.hypot(gradient[:, 0], gradient[:, 1])
-        norm[norm < 1e-9] = 1.0
-        gx, gy = gradient[:, 0] / norm, gradient[:, 1] / norm
+        norm = np.maximum(np.hypot(gradient[:, 0], gradient[:, 1]), 1e-9)  # 0 at a goal: u = 0
         c, s = math.cos(yaw), math.sin(yaw)
-        path_cos = -(gx * c + gy * s)
-        path_angle = np.abs(np.arctan2(gx * s - gy * c, path_cos))
-        if step.velocity is None:
-            path_speed = np.asarray(step.approach_speed)
-        else:
-            path_speed = -(gx * step.velocity[0] + gy * step.velocity[1])
+        vx, vy = (0.0, 0.0) if step.velocity is None else step.velocity[:2]
+        # Unit path direction u = -gradient / norm against heading, its normal and the velocity.
+        dots = (gradient / norm[:, None]) @ np.array([[c, s, vx], [s, -c, vy]])
+        path_cos = -dots[:, 0]
+        path_angle = np.abs(np.arctan2(dots[:, 1], path_cos))
+        path_speed = np.asarray(step.approach_speed) if step.velocity is None else -dots[:, 2]
         return path_cos, path_angle, path_speed
 
     def _speed(self, step: Step) -> float:
@@ -148,35 +154,44 @@ class GoalFeatures:
         d = np.asarray(step.distance)
         speed = self._speed(step)
         path_cos, path_angle, path_speed = self._direction(step)
+        k = len(self.times)
+        if k == len(self.history):
+            self.history = np.concatenate([self.history, np.empty_like(self.history)])
+        h = self.history
+        h[k, 0] = P
+        h[k, 1] = path_angle
+        if k:
+            np.add(h[k - 1, 2], path_cos, out=h[k, 2])
+        else:
+            h[k, 2] = path_cos
         self.times.append(t)
-        self.lengths.append(P)
-        self.angles.append(path_angle)
-        self.cos_sums.append(self.cos_sums[-1] + path_cos)
         self.last_pose = step.pose
         np.minimum(self.closest, d, out=self.closest)
-        k = len(self.times)
-        first = self.lengths[0]
-        progress = [(self.lengths[self._back(t, w)] - P) / w for w in WINDOWS]
+        if not k:
+            self.first_scale = 1.0 / np.maximum(P, 1.0)
+        first = h[0, 0]
+        back = [self._back(t, w) for w in WINDOWS]
+        progress = (h[back, 0] - P) / WINDOW_ARRAY
         covered = first - P
         one_second = bisect.bisect_right(self.times, t - 1.0 + 1e-9)
-        path_cos_1s = (self.cos_sums[k] - self.cos_sums[one_second]) / (k - one_second)
-        turn = path_angle - self.angles[self._back(t, 0.5)]
+        since = h[k, 2] - h[one_second - 1, 2] if one_second else h[k, 2]
+        path_cos_1s = since / (k + 1 - one_second)
+        turn = path_angle - h[back[0], 1]
         G = self._goal_paths(step)
+        out = np.empty((len(FEATURES), self.n))
+        (out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7], out[8], out[9], out[11], out[14],
+         out[15], out[16], out[17], out[18], out[19], out[21], out[23]) = (
+            P, d, step.angle, step.approach_speed, path_cos, path_speed, progress[1], progress[2], covered,
+            covered * self.first_scale, P - P.min(), speed, self.closest, d - self.closest, progress[0],
+            path_cos_1s, turn, path_angle, self.closest < REACH_RADIUS)
+        out[RELATIVE_TO] = relative_to_others(out[RELATIVE_FROM])
+        out[OTHERS_TO] = smallest_of_others(out[OTHERS_FROM])
         if G is None:
-            via = via_length = beyond = np.full(self.n, NO_GOAL)
+            out[26:29] = NO_GOAL
         else:
             through = P[:, None] + G  # [h, g]: to g by way of h
-            best = np.argmin(through, axis=0)
-            via = through[best, np.arange(self.n)] - P
-            via_length = P[best]
-            beyond = (P[:, None] + G - P[None, :]).min(axis=1)
-        out = np.empty((self.n, len(FEATURES)))
-        for column, values in enumerate((
-            P, d, step.angle, step.approach_speed, path_cos, path_speed,
-            progress[1], progress[2], covered, covered / np.maximum(first, 1.0), relative_to_others(progress[1]),
-            P - P.min(), relative_to_others(path_cos), relative_to_others(covered), speed, self.closest, d - self.closest,
-            progress[0], path_cos_1s, turn, relative_to_others(progress[2]), path_angle, relative_to_others(path_speed),
-            self.closest < REACH_RADIUS, smallest_of_others(self.closest), smallest_of_others(d), via, via_length, beyond,
-        )):
-            out[:, column] = values
-        return out
+            best = through.argmin(axis=0)
+            out[26] = through.min(axis=0) - P
+            out[27] = P[best]
+            out[28] = (through - P[None, :]).min(axis=1)
+        return out.T

@@ -42,6 +42,8 @@ MIN_START_PATH = 2.5
 SEQUENCE_LENGTHS = (1, 2, 3)
 SEQUENCE_WEIGHTS = (0.40, 0.35, 0.25)
 SCORE_CLIP = 1e-3
+# Leaves of at least 5 rows and depth 16 keep an update within budget (four super-node steps).
+FOREST_PARAMS = {"criterion": "gini", "max_features": "sqrt", "min_samples_leaf": 5, "max_depth": 16}
 # Above 1/2 the transition would keep less of the belief on a goal than it moves to another
 # with two goals: it would push the belief away from what the evidence said.
 MAX_SWITCH_PROB = 0.5
@@ -154,12 +156,11 @@ def flatten(trials: Sequence[tuple[np.ndarray, np.ndarray, float]]) -> tuple[np.
 
 
 def make_goal_forest(n_estimators: int, seed: int, n_jobs: int):
-    """The per-goal forest: bootstrapped gini trees, sqrt features, leaves of 5 rows, depth 20."""
+    """The per-goal forest: bootstrapped trees with FOREST_PARAMS."""
     from sklearn.ensemble import RandomForestClassifier
 
-    return RandomForestClassifier(n_estimators=n_estimators, criterion="gini", max_features="sqrt",
-                                  min_samples_leaf=5, max_depth=20, bootstrap=True, random_state=seed,
-                                  n_jobs=n_jobs)
+    return RandomForestClassifier(n_estimators=n_estimators, bootstrap=True, random_state=seed, n_jobs=n_jobs,
+                                  **FOREST_PARAMS)
 
 
 def log_odds(scores: np.ndarray) -> np.ndarray:
@@ -235,7 +236,7 @@ def fit_filter(groups: list[dict]) -> tuple[dict[str, float], float]:
 
 
 def train_goal_model(*, trials: int = DEFAULT_TRIALS, operators: Sequence[str] = DEFAULT_OPERATORS,
-                     seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = 40, n_jobs: int = -1,
+                     seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = 25, n_jobs: int = -1,
                      worlds: Sequence[str] = TRAINING_WORLDS,
                      progress: Callable[[str, int, int], None] | None = None):
     """The whole offline phase: plan, drive, fit the forest and the filter; returns a
@@ -285,6 +286,7 @@ def train_goal_model(*, trials: int = DEFAULT_TRIALS, operators: Sequence[str] =
             "seed_namespace": "mloii-bayes:{seed}:{world}:{index} hashed, in [2**31, 2**32)",
             "rate": rate,
             "n_estimators": n_estimators,
+            "forest": FOREST_PARAMS,
             "rows": int(len(y)),
             "steps": int(sum(len(labels) for _, labels, _ in data)),
             "simulated_seconds": round(float(sum(d for _, _, d in data)), 3),

@@ -351,7 +351,7 @@ class WorldMaps:
             [-(1 - tx) / res, -tx / res, (1 - tx) / res, tx / res],
         ])
         out = weights @ corners
-        lengths, gradient = out[0], out[1:].T.copy()
+        lengths, gradient = out[0], out[1:].T
         gap = math.hypot(fx - cx, fy - cy)
         if gap > 0.0:
             lengths += gap * res
