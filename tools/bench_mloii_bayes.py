@@ -1,0 +1,94 @@
+"""Benchmark: one mloii-bayes online update (budget: under 100 us), side by side with BOIR.
+
+For 3, 4 and 5 goals (scenario1, unseen4, scenario4) it drives one trial, then replays its
+update steps through the estimators several times, timing every `update` call round-robin so
+that load from other processes falls on all alike. The mloii-bayes figure is the whole update:
+the per-goal feature rows, the forest over all goals in one call and the filter. It also times
+the three parts on their own. The model is the cached one (trained on first use).
+
+    python tools/bench_mloii_bayes.py [--passes N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from estimators.boir import BOIR
+from estimators.mloii_bayes import MLOIIBayes
+from testbed.driving import simulate_trial
+from testbed.estimator import Context
+from testbed.maps import maps_for
+from testbed.observe import observe
+from testbed.world import load_world
+
+BUDGET_US = 100.0
+WORLDS = ("scenario1", "unseen4", "scenario4")
+
+
+def timed_passes(estimators: dict, steps: list, goals: list, context: Context, passes: int) -> dict[str, float]:
+    """Median microseconds per update of each estimator over `passes` replays of `steps`."""
+    clock = time.perf_counter_ns
+    times: dict[str, list[int]] = {name: [] for name in estimators}
+    for _ in range(passes):
+        for est in estimators.values():
+            est.reset(goals, context)
+        for step in steps:
+            for name, est in estimators.items():
+                t0 = clock()
+                est.update(step)
+                times[name].append(clock() - t0)
+    return {name: statistics.median(ts) / 1000.0 for name, ts in times.items()}
+
+
+def part_medians(est: MLOIIBayes, steps: list, goals: list, context: Context) -> dict[str, float]:
+    """Median microseconds of the feature rows, the forest call and the filter, one at a time."""
+    from testbed.intent_filter import posterior, predict
+
+    clock = time.perf_counter_ns
+    est.reset(goals, context)
+    rows, forest, filt = [], [], []
+    f = est.filter_
+    belief = np.full(len(goals), 1.0 / len(goals))
+    for step in steps:
+        t0 = clock()
+        r = est.features_.rows(step)
+        t1 = clock()
+        s = est.forest_.predict_proba_rows(r)[:, est._goal_column]
+        t2 = clock()
+        s = np.clip(s, est._low, est._high)
+        log_l = f["alpha"] * np.log(s / (1.0 - s)) - f["path_weight"] * step.path_length - f["angle_weight"] * step.angle
+        belief = posterior(predict(belief, f["switch_prob"]), log_l)
+        t3 = clock()
+        rows.append(t1 - t0), forest.append(t2 - t1), filt.append(t3 - t2)
+    return {k: statistics.median(v) / 1000.0 for k, v in (("rows", rows), ("forest", forest), ("filter", filt))}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--passes", type=int, default=5, help="replays of each trial's steps")
+    args = parser.parse_args()
+    bayes = MLOIIBayes()
+    bayes.prepare(None, quiet=True)
+    print(f"model: {bayes.model_path_} ({bayes.forest_.n_trees} trees)")
+    print(f"{'world':10} {'goals':>5} {'steps':>6} {'mloii-bayes us':>15} {'boir us':>8} "
+          f"{'rows us':>8} {'forest us':>10} {'filter us':>10} {'budget / mloii-bayes':>21}")
+    for name in WORLDS:
+        world = load_world(name)
+        maps = maps_for(world)
+        trial = simulate_trial(world, "p1", 1, lidar=False)
+        steps = observe(trial, maps, 10.0).steps
+        goals = list(trial.goals)
+        context = Context(positions=dict(trial.goals), world=world, maps=maps)
+        medians = timed_passes({"mloii-bayes": bayes, "boir": BOIR()}, steps, goals, context, args.passes)
+        parts = part_medians(bayes, steps, goals, context)
+        print(f"{name:10} {len(goals):5d} {len(steps):6d} {medians['mloii-bayes']:15.1f} {medians['boir']:8.1f} "
+              f"{parts['rows']:8.1f} {parts['forest']:10.1f} {parts['filter']:10.1f} "
+              f"{BUDGET_US / medians['mloii-bayes']:20.2f}x")
+
+
+if __name__ == "__main__":
+    main()
