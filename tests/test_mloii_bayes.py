@@ -154,3 +154,13 @@ def test_bad_model_files_are_refused_in_one_line(trained, tmp_path, change, mess
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_run_command_scores_with_a_given_model(trained, tmp_path):
+    result = subprocess.run([sys.executable, "-m", "testbed", "run", "--world", "unseen4", "--estimator", "mloii-bayes",
+                             "--estimator", "boir", "--model", str(trained.model_path_), "--trials-per-operator", "1",
+                             "--operators", "p1", "--quiet", "--json"], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)["estimators"]
+    assert set(summary) == {"mloii-bayes", "boir"}
+    assert 0.0 <= summary["mloii-bayes"]["accuracy"]["mean"] <= 100.0
