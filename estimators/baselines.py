@@ -6,7 +6,7 @@ from typing import Sequence
 
 import numpy as np
 
-from testbed.intent_filter import posterior, predict
+from testbed.intent_filter import update as filter_update
 from testbed.estimator import Context, Estimator
 from testbed.features import Step
 from testbed.hookspecs import hookimpl
@@ -39,7 +39,7 @@ class Nearest(Estimator):
         self.belief_ = np.full(len(goals), 1.0 / len(goals))
 
     def update(self, step: Step) -> np.ndarray:
-        self.belief_ = posterior(predict(self.belief_, self.switch_prob), -self.c * step.distance)
+        self.belief_ = filter_update(self.belief_, -self.c * step.distance, self.switch_prob)
         return self.belief_.copy()
 
 

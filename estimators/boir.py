@@ -25,7 +25,7 @@ import numpy as np
 from testbed.estimator import Context, Estimator
 from testbed.features import Indication, Step
 from testbed.hookspecs import hookimpl
-from testbed.intent_filter import posterior, predict
+from testbed.intent_filter import update as filter_update
 
 
 def goal_positions(step: Step, context_positions: dict | None) -> np.ndarray:
@@ -98,7 +98,7 @@ class BOIR(Estimator):
                 return self.belief_.copy()
         # log L_g = -(A_g in degrees / max_angle) / w_angle - (P_g / max_path) / w_path
         log_l = step.angle * self.angle_weight_ + step.path_length * self.path_weight_
-        belief = posterior(predict(self.belief_, self.switch_prob), log_l)
+        belief = filter_update(self.belief_, log_l, self.switch_prob)
         if self.airm_goal_ is not None:
             self.airm_k_ += 1
             d_k = self.airm_start - (self.airm_start - self.airm_end) * self.airm_k_ / self.airm_steps

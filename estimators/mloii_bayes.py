@@ -29,7 +29,7 @@ from testbed.estimator import Context, Estimator
 from testbed.features import Step
 from testbed.goal_training import MAX_SWITCH_PROB
 from testbed.hookspecs import hookimpl
-from testbed.intent_filter import posterior, predict
+from testbed.intent_filter import update as filter_update
 
 FILTER_KEYS = ("alpha", "path_weight", "angle_weight", "switch_prob", "score_clip")
 
@@ -168,10 +168,19 @@ class MLOIIBayes(Estimator):
         return self.forest_.predict_proba_rows(rows)[:, self._goal_column]
 
     def update(self, step: Step) -> np.ndarray:
+        return self.weigh(self.scores(step), step)
+
+    def weigh(self, scores: np.ndarray, step: Step) -> np.ndarray:
+        """The filter step: predict, weigh with the log-likelihood of `scores` and `step`'s path
+        lengths and angles, normalise; returns the new belief."""
         f = self.filter_
-        s = np.minimum(np.maximum(self.scores(step), self._low), self._high)  # np.clip, without its overhead
-        log_l = f["alpha"] * np.log(s / (1.0 - s)) - f["path_weight"] * step.path_length - f["angle_weight"] * step.angle
-        self.belief_ = posterior(predict(self.belief_, f["switch_prob"]), log_l)
+        alpha, path_weight, angle_weight = f["alpha"], f["path_weight"], f["angle_weight"]
+        low, high = self._low, self._high
+        log_l = []
+        for score, path, angle in zip(scores.tolist(), step.path_length.tolist(), step.angle.tolist()):
+            s = min(max(score, low), high)
+            log_l.append(alpha * math.log(s / (1.0 - s)) - path_weight * path - angle_weight * angle)
+        self.belief_ = filter_update(self.belief_, log_l, f["switch_prob"])
         return self.belief_.copy()
 
 

@@ -54,86 +54,87 @@ FEATURES = (
 REACH_RADIUS = 0.7
 NO_GOAL = 1e3
 WINDOWS = (0.5, 1.0, 3.0)
-WINDOW_ARRAY = np.array(WINDOWS)[:, None]
 
 
-def relative_to_others(x: np.ndarray) -> np.ndarray:
-    """x minus the largest value among the other entries along the last axis (0 for one entry)."""
-    if x.shape[-1] == 1:
-        return np.zeros_like(x)
-    ordered = np.sort(x, axis=-1)
-    top, second = ordered[..., -1:], ordered[..., -2:-1]
-    return x - np.where(x >= top, second, top)
+def relative_to_others(x: list[float]) -> list[float]:
+    """Each value minus the largest of the other values (0 for a single value)."""
+    if len(x) == 1:
+        return [0.0]
+    ordered = sorted(x)
+    top, second = ordered[-1], ordered[-2]
+    return [v - (second if v >= top else top) for v in x]
 
 
-def smallest_of_others(x: np.ndarray) -> np.ndarray:
-    """The smallest value among the other entries along the last axis (NO_GOAL for one entry)."""
-    if x.shape[-1] == 1:
-        return np.full_like(x, NO_GOAL)
-    ordered = np.sort(x, axis=-1)
-    low, second = ordered[..., :1], ordered[..., 1:2]
-    return np.where(x <= low, second, low)
-
-
-def _index(*names: str) -> list[int]:
-    return [FEATURES.index(n) for n in names]
-
-
-# Where the rel_* and others_* features come from, and where they go.
-RELATIVE_FROM = _index("progress_1s", "path_cos", "progress", "progress_3s", "path_speed")
-RELATIVE_TO = _index("rel_progress_1s", "rel_path_cos", "rel_progress", "rel_progress_3s", "rel_path_speed")
-OTHERS_FROM = _index("closest", "distance")
-OTHERS_TO = _index("others_closest", "others_distance")
+def smallest_of_others(x: list[float]) -> list[float]:
+    """The smallest of the other values, for each value (NO_GOAL for a single value)."""
+    if len(x) == 1:
+        return [NO_GOAL]
+    ordered = sorted(x)
+    low, second = ordered[0], ordered[1]
+    return [second if v <= low else low for v in x]
 
 
 class GoalFeatures:
-    """Turns the steps of one trial into per-goal feature rows; `reset` before each trial."""
+    """Turns the steps of one trial into per-goal feature rows; `reset` before each trial.
+
+    The goals are few (a handful of values per feature), so the row is computed with Python
+    floats: numpy's per-call overhead would cost more than the arithmetic.
+    """
 
     def reset(self, goals: Sequence[str], positions: dict[str, tuple[float, float]] | None = None,
               maps: WorldMaps | None = None) -> None:
         """Start a trial over `goals`; `positions` and `maps` as the estimator's context gives them."""
         self.n = len(goals)
         self.maps = maps
-        self.positions = None if positions is None else np.array([positions[g] for g in goals], dtype=float)
-        self.between: np.ndarray | None = None
+        self.positions = None if positions is None else [tuple(map(float, positions[g])) for g in goals]
+        self.between: list[list[float]] | None = None
         self.times: list[float] = []
         # Per recorded step: path lengths, path angles and the running sum of path_cos.
-        self.history = np.empty((64, 3, self.n))
-        self.closest = np.full(self.n, np.inf)
+        self.lengths: list[list[float]] = []
+        self.angles: list[list[float]] = []
+        self.cos_sums: list[list[float]] = []
+        self.closest = [math.inf] * self.n
+        self.first_scale: list[float] = []
         self.last_pose: tuple[float, float, float] | None = None
-        self.mask = np.where(np.eye(self.n, dtype=bool), NO_GOAL, 0.0)
 
-    def _goal_paths(self, step: Step) -> np.ndarray | None:
-        """G[h, g], the path length from goal h to goal g, once the goal positions are known."""
+    def _goal_paths(self, step: Step) -> list[list[float]] | None:
+        """G[h][g], the path length from goal h to goal g (NO_GOAL for h == g), once the goal
+        positions are known."""
         if self.between is None:
             xy = self.positions
             if xy is None and step.pose is not None:
                 x, y, yaw = step.pose
-                heading = yaw + step.bearing
-                xy = np.column_stack([x + step.distance * np.cos(heading), y + step.distance * np.sin(heading)])
+                xy = [(x + r * math.cos(yaw + b), y + r * math.sin(yaw + b))
+                      for r, b in zip(step.distance.tolist(), step.bearing.tolist())]
             if xy is None:
                 return None
             if self.maps is not None:
-                self.between = np.stack([self.maps.path_lengths(gx, gy) for gx, gy in xy])
+                between = [self.maps.path_lengths(gx, gy).tolist() for gx, gy in xy]
             else:
-                self.between = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
-            self.between = self.between + self.mask
+                between = [[math.hypot(hx - gx, hy - gy) for gx, gy in xy] for hx, hy in xy]
+            for h in range(self.n):
+                between[h][h] += NO_GOAL
+            self.between = between
+            self.into = [list(column) for column in zip(*between)]  # into[g][h] = G[h][g]
         return self.between
 
-    def _direction(self, step: Step) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _direction(self, step: Step, angle: list[float], approach: list[float]) -> tuple[list[float], list[float], list[float]]:
         """path_cos, path_angle and path_speed of every goal."""
         if self.maps is None or step.pose is None:
-            return np.cos(step.angle), np.asarray(step.angle), np.asarray(step.approach_speed)
+            return [math.cos(a) for a in angle], angle, approach
         x, y, yaw = step.pose
         _, gradient = self.maps.path_gradients(x, y)
-        norm = np.maximum(np.hypot(gradient[:, 0], gradient[:, 1]), 1e-9)  # 0 at a goal: u = 0
         c, s = math.cos(yaw), math.sin(yaw)
-        vx, vy = (0.0, 0.0) if step.velocity is None else step.velocity[:2]
-        # Unit path direction u = -gradient / norm against heading, its normal and the velocity.
-        dots = (gradient / norm[:, None]) @ np.array([[c, s, vx], [s, -c, vy]])
-        path_cos = -dots[:, 0]
-        path_angle = np.abs(np.arctan2(dots[:, 1], path_cos))
-        path_speed = np.asarray(step.approach_speed) if step.velocity is None else -dots[:, 2]
+        moving = step.velocity is not None
+        vx, vy = (step.velocity[0], step.velocity[1]) if moving else (0.0, 0.0)
+        path_cos, path_angle, path_speed = [], [], []
+        for g, (gx, gy) in enumerate(gradient.tolist()):
+            norm = max(math.hypot(gx, gy), 1e-9)  # 0 at a goal: the direction is then 0
+            ux, uy = gx / norm, gy / norm  # minus the unit direction the path leaves in
+            cos = -(ux * c + uy * s)
+            path_cos.append(cos)
+            path_angle.append(abs(math.atan2(ux * s - uy * c, cos)))
+            path_speed.append(-(ux * vx + uy * vy) if moving else approach[g])
         return path_cos, path_angle, path_speed
 
     def _speed(self, step: Step) -> float:
@@ -149,49 +150,57 @@ class GoalFeatures:
 
     def rows(self, step: Step) -> np.ndarray:
         """The feature rows (n_goals, len(FEATURES)) of `step`, in FEATURES order."""
-        t = step.t
-        P = np.asarray(step.path_length)
-        d = np.asarray(step.distance)
+        t, n = step.t, self.n
+        P = step.path_length.tolist()
+        d = step.distance.tolist()
+        angle = step.angle.tolist()
+        approach = step.approach_speed.tolist()
         speed = self._speed(step)
-        path_cos, path_angle, path_speed = self._direction(step)
+        path_cos, path_angle, path_speed = self._direction(step, angle, approach)
         k = len(self.times)
-        if k == len(self.history):
-            self.history = np.concatenate([self.history, np.empty_like(self.history)])
-        h = self.history
-        h[k, 0] = P
-        h[k, 1] = path_angle
-        if k:
-            np.add(h[k - 1, 2], path_cos, out=h[k, 2])
-        else:
-            h[k, 2] = path_cos
+        if not k:
+            self.first_scale = [1.0 / max(p, 1.0) for p in P]
+        self.cos_sums.append([a + b for a, b in zip(self.cos_sums[-1], path_cos)] if k else list(path_cos))
+        self.lengths.append(P)
+        self.angles.append(path_angle)
         self.times.append(t)
         self.last_pose = step.pose
-        np.minimum(self.closest, d, out=self.closest)
-        if not k:
-            self.first_scale = 1.0 / np.maximum(P, 1.0)
-        first = h[0, 0]
-        back = [self._back(t, w) for w in WINDOWS]
-        progress = (h[back, 0] - P) / WINDOW_ARRAY
-        covered = first - P
+        closest = self.closest = [min(a, b) for a, b in zip(self.closest, d)]
+        first = self.lengths[0]
+        i05, i1, i3 = (self._back(t, w) for w in WINDOWS)
+        b05, b1, b3 = self.lengths[i05], self.lengths[i1], self.lengths[i3]
+        p05 = [(a - b) / WINDOWS[0] for a, b in zip(b05, P)]
+        p1 = [(a - b) / WINDOWS[1] for a, b in zip(b1, P)]
+        p3 = [(a - b) / WINDOWS[2] for a, b in zip(b3, P)]
+        covered = [a - b for a, b in zip(first, P)]
         one_second = bisect.bisect_right(self.times, t - 1.0 + 1e-9)
-        since = h[k, 2] - h[one_second - 1, 2] if one_second else h[k, 2]
-        path_cos_1s = since / (k + 1 - one_second)
-        turn = path_angle - h[back[0], 1]
-        G = self._goal_paths(step)
-        out = np.empty((len(FEATURES), self.n))
-        (out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7], out[8], out[9], out[11], out[14],
-         out[15], out[16], out[17], out[18], out[19], out[21], out[23]) = (
-            P, d, step.angle, step.approach_speed, path_cos, path_speed, progress[1], progress[2], covered,
-            covered * self.first_scale, P - P.min(), speed, self.closest, d - self.closest, progress[0],
-            path_cos_1s, turn, path_angle, self.closest < REACH_RADIUS)
-        out[RELATIVE_TO] = relative_to_others(out[RELATIVE_FROM])
-        out[OTHERS_TO] = smallest_of_others(out[OTHERS_FROM])
-        if G is None:
-            out[26:29] = NO_GOAL
+        count = k + 1 - one_second
+        latest = self.cos_sums[k]
+        if one_second:
+            before = self.cos_sums[one_second - 1]
+            cos_1s = [(a - b) / count for a, b in zip(latest, before)]
         else:
-            through = P[:, None] + G  # [h, g]: to g by way of h
-            best = through.argmin(axis=0)
-            out[26] = through.min(axis=0) - P
-            out[27] = P[best]
-            out[28] = (through - P[None, :]).min(axis=1)
-        return out.T
+            cos_1s = [a / count for a in latest]
+        angle_back = self.angles[i05]  # 0.5 s ago
+        nearest = min(P)
+        G = self._goal_paths(step)
+        if G is None:
+            via = via_length = beyond = [NO_GOAL] * n
+        else:
+            via, via_length, beyond = [], [], []
+            for g, (to_g, from_g, p) in enumerate(zip(self.into, G, P)):
+                through = [a + b for a, b in zip(P, to_g)]  # to g by way of each h
+                shortest = min(through)
+                via.append(shortest - p)
+                via_length.append(P[through.index(shortest)])
+                beyond.append(min([p + a - b for a, b in zip(from_g, P)]))
+        columns = (
+            P, d, angle, approach, path_cos, path_speed, p1, p3, covered,
+            [a * b for a, b in zip(covered, self.first_scale)], relative_to_others(p1),
+            [p - nearest for p in P], relative_to_others(path_cos), relative_to_others(covered), [speed] * n,
+            closest, [a - b for a, b in zip(d, closest)], p05, cos_1s,
+            [a - b for a, b in zip(path_angle, angle_back)], relative_to_others(p3), path_angle,
+            relative_to_others(path_speed), [float(c < REACH_RADIUS) for c in closest], smallest_of_others(closest),
+            smallest_of_others(d), via, via_length, beyond,
+        )
+        return np.array(list(zip(*columns)))  # one row per goal, C-ordered

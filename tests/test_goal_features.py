@@ -31,10 +31,11 @@ def drive_straight(goals: dict, steps: int, speed: float = 0.5, rate: float = 10
 
 
 def test_helpers_compare_with_the_other_goals():
-    assert relative_to_others(np.array([1.0, 3.0, 2.0])).tolist() == [-2.0, 1.0, -1.0]
-    assert relative_to_others(np.array([5.0])).tolist() == [0.0]
-    assert smallest_of_others(np.array([4.0, 1.0, 2.0])).tolist() == [1.0, 2.0, 1.0]
-    assert smallest_of_others(np.array([4.0])).tolist() == [NO_GOAL]
+    assert relative_to_others([1.0, 3.0, 2.0]) == [-2.0, 1.0, -1.0]
+    assert relative_to_others([2.0, 2.0, 1.0]) == [0.0, 0.0, -1.0]
+    assert relative_to_others([5.0]) == [0.0]
+    assert smallest_of_others([4.0, 1.0, 2.0]) == [1.0, 2.0, 1.0]
+    assert smallest_of_others([4.0]) == [NO_GOAL]
 
 
 def test_straight_line_values_by_hand():

@@ -18,7 +18,7 @@ from testbed.errors import InputError
 from testbed.estimator import Context
 from testbed.forest import ForestModel, load_model, save_model
 from testbed.goal_features import FEATURES
-from testbed.intent_filter import posterior, predict
+from testbed.intent_filter import update as filter_update
 from testbed.maps import maps_for
 from testbed.observe import observe
 from testbed.plugins import estimator_infos
@@ -95,7 +95,7 @@ def test_update_is_the_filter_formula(trained):
     for step in obs.steps[:40]:
         s = np.clip(probe.scores(step), f["score_clip"], 1 - f["score_clip"])
         log_l = f["alpha"] * np.log(s / (1 - s)) - f["path_weight"] * step.path_length - f["angle_weight"] * step.angle
-        belief = posterior(predict(belief, f["switch_prob"]), log_l)
+        belief = filter_update(belief, log_l, f["switch_prob"])
         assert trained.update(step) == pytest.approx(belief, abs=1e-12)
 
 

@@ -15,7 +15,6 @@ import argparse
 import statistics
 import time
 
-import numpy as np
 
 from estimators.boir import BOIR
 from estimators.mloii_bayes import MLOIIBayes
@@ -46,22 +45,16 @@ def timed_passes(estimators: dict, steps: list, goals: list, context: Context, p
 
 def part_medians(est: MLOIIBayes, steps: list, goals: list, context: Context) -> dict[str, float]:
     """Median microseconds of the feature rows, the forest call and the filter, one at a time."""
-    from testbed.intent_filter import posterior, predict
-
     clock = time.perf_counter_ns
     est.reset(goals, context)
     rows, forest, filt = [], [], []
-    f = est.filter_
-    belief = np.full(len(goals), 1.0 / len(goals))
     for step in steps:
         t0 = clock()
         r = est.features_.rows(step)
         t1 = clock()
-        s = est.forest_.predict_proba_rows(r)[:, est._goal_column]
+        scores = est.forest_.predict_proba_rows(r)[:, est._goal_column]
         t2 = clock()
-        s = np.clip(s, est._low, est._high)
-        log_l = f["alpha"] * np.log(s / (1.0 - s)) - f["path_weight"] * step.path_length - f["angle_weight"] * step.angle
-        belief = posterior(predict(belief, f["switch_prob"]), log_l)
+        est.weigh(scores, step)
         t3 = clock()
         rows.append(t1 - t0), forest.append(t2 - t1), filt.append(t3 - t2)
     return {k: statistics.median(v) / 1000.0 for k, v in (("rows", rows), ("forest", forest), ("filter", filt))}
