@@ -183,24 +183,24 @@ class GoalFeatures:
             cos_1s = [a / count for a in latest]
         angle_back = self.angles[i05]  # 0.5 s ago
         nearest = min(P)
+        rel_p1, rel_cos, rel_covered = relative_to_others(p1), relative_to_others(path_cos), relative_to_others(covered)
+        rel_p3, rel_speed = relative_to_others(p3), relative_to_others(path_speed)
+        others_closest, others_distance = smallest_of_others(closest), smallest_of_others(d)
         G = self._goal_paths(step)
-        if G is None:
-            via = via_length = beyond = [NO_GOAL] * n
-        else:
-            via, via_length, beyond = [], [], []
-            for g, (to_g, from_g, p) in enumerate(zip(self.into, G, P)):
-                through = [a + b for a, b in zip(P, to_g)]  # to g by way of each h
+        rows = []
+        for g in range(n):
+            p, c = P[g], closest[g]
+            if G is None:
+                via = via_length = beyond = NO_GOAL
+            else:
+                through = [a + b for a, b in zip(P, self.into[g])]  # to g by way of each h
                 shortest = min(through)
-                via.append(shortest - p)
-                via_length.append(P[through.index(shortest)])
-                beyond.append(min([p + a - b for a, b in zip(from_g, P)]))
-        columns = (
-            P, d, angle, approach, path_cos, path_speed, p1, p3, covered,
-            [a * b for a, b in zip(covered, self.first_scale)], relative_to_others(p1),
-            [p - nearest for p in P], relative_to_others(path_cos), relative_to_others(covered), [speed] * n,
-            closest, [a - b for a, b in zip(d, closest)], p05, cos_1s,
-            [a - b for a, b in zip(path_angle, angle_back)], relative_to_others(p3), path_angle,
-            relative_to_others(path_speed), [float(c < REACH_RADIUS) for c in closest], smallest_of_others(closest),
-            smallest_of_others(d), via, via_length, beyond,
-        )
-        return np.array(list(zip(*columns)))  # one row per goal, C-ordered
+                via, via_length = shortest - p, P[through.index(shortest)]
+                beyond = min([p + a - b for a, b in zip(G[g], P)])
+            rows.append((
+                p, d[g], angle[g], approach[g], path_cos[g], path_speed[g], p1[g], p3[g], covered[g],
+                covered[g] * self.first_scale[g], rel_p1[g], p - nearest, rel_cos[g], rel_covered[g], speed,
+                c, d[g] - c, p05[g], cos_1s[g], path_angle[g] - angle_back[g], rel_p3[g], path_angle[g],
+                rel_speed[g], float(c < REACH_RADIUS), others_closest[g], others_distance[g], via, via_length, beyond,
+            ))
+        return np.array(rows)
