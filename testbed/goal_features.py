@@ -88,6 +88,7 @@ class GoalFeatures:
         self.maps = maps
         self.positions = None if positions is None else [tuple(map(float, positions[g])) for g in goals]
         self.between: list[list[float]] | None = None
+        self.into: list[list[float]] = []
         self.times: list[float] = []
         # Per recorded step: path lengths, path angles and the running sum of path_cos.
         self.lengths: list[list[float]] = []
