@@ -34,7 +34,7 @@ from testbed.intent_filter import update as filter_update
 FILTER_KEYS = ("alpha", "path_weight", "angle_weight", "switch_prob", "score_clip")
 
 
-def cache_path(*, trials: int, seed: int, n_estimators: int) -> Path:
+def cache_path(*, trials: int, seed: int, n_estimators: int, operators: Sequence[str] | None = None) -> Path:
     """The cached model for these training parameters (user_cache_dir("testbed")/models)."""
     from estimators.mloii import cache_dir
     from testbed import __version__
@@ -45,7 +45,7 @@ def cache_path(*, trials: int, seed: int, n_estimators: int) -> Path:
 
     digests = ",".join(load_world(w).digest for w in TRAINING_WORLDS)
     key = (f"v{FORMAT_VERSION}|{__version__}|{digests}|{trials}|{seed}|{n_estimators}|{sorted(FOREST_PARAMS.items())}|"
-           f"{','.join(DEFAULT_OPERATORS)}|{DEFAULT_RATE!r}|{','.join(FEATURES)}")
+           f"{','.join(operators or DEFAULT_OPERATORS)}|{DEFAULT_RATE!r}|{','.join(FEATURES)}")
     return cache_dir() / f"mloii-bayes-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
 
 
@@ -96,12 +96,14 @@ class _Progress:
             bar.close()
 
 
-def train_and_save(path: Path, *, trials: int, seed: int, n_estimators: int, quiet: bool = False):
+def train_and_save(path: Path, *, trials: int, seed: int, n_estimators: int, operators: Sequence[str] | None = None,
+                   quiet: bool = False):
     """Train the model in the training worlds and write it atomically to `path`."""
     from testbed.forest import save_model
-    from testbed.goal_training import train_goal_model
+    from testbed.goal_training import DEFAULT_OPERATORS, train_goal_model
 
-    model = train_goal_model(trials=trials, seed=seed, n_estimators=n_estimators, progress=_Progress(quiet))
+    model = train_goal_model(trials=trials, seed=seed, n_estimators=n_estimators,
+                             operators=operators or DEFAULT_OPERATORS, progress=_Progress(quiet))
     save_model(model, path)
     return model
 

@@ -164,3 +164,29 @@ def test_run_command_scores_with_a_given_model(trained, tmp_path):
     summary = json.loads(result.stdout)["estimators"]
     assert set(summary) == {"mloii-bayes", "boir"}
     assert 0.0 <= summary["mloii-bayes"]["accuracy"]["mean"] <= 100.0
+
+
+def testbed_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
+
+
+def test_train_command_writes_a_model_run_can_use(cache_home, tmp_path):
+    out = tmp_path / "bayes.npz"
+    result = testbed_cli("train", "--estimator", "mloii-bayes", "--trials", "2", "--operators", "p1,p3",
+                         "--out", str(out), "--quiet")
+    assert result.returncode == 0, result.stderr
+    assert "trained mloii-bayes" in result.stdout and "training1, training2" in result.stdout
+    model = load_model(out)
+    check_goal_model(model, str(out))
+    assert model.metadata["training"]["trials"] == 4 and model.metadata["training"]["operators"] == ["p1", "p3"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (("--estimator", "mloii-bayes", "--world", "scenario1"), "--world: mloii-bayes trains in the training worlds only"),
+    (("--estimator", "mloii"), "--world: mloii trains in the world it is for"),
+    (("--estimator", "mloii-bayes", "--trials", "0"), "--trials: expected at least 1"),
+])
+def test_train_command_refuses_bad_options_in_one_line(args, message):
+    result = testbed_cli("train", *args)
+    assert result.returncode == 2
+    assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1

@@ -1,4 +1,5 @@
-"""`testbed train`: MLOII's offline phase for one world (docs/mloii.md)."""
+"""`testbed train`: a learned estimator's offline phase: MLOII in one world (docs/mloii.md), or
+mloii-bayes in the training worlds (docs/estimators.md)."""
 
 from __future__ import annotations
 
@@ -6,8 +7,12 @@ import click
 
 
 @click.command()
-@click.option("--world", "world_name", required=True, help="The world to train for (name or YAML file).")
-@click.option("--trials", type=int, default=None, help="Training trials to drive [default: the mloii default].")
+@click.option("--estimator", type=click.Choice(["mloii", "mloii-bayes"]), default="mloii", show_default=True,
+              help="Which model to train.")
+@click.option("--world", "world_name", default=None,
+              help="The world to train for (name or YAML file); mloii only: mloii-bayes trains in the training worlds.")
+@click.option("--trials", type=int, default=None,
+              help="Training trials to drive (mloii-bayes: per training world) [default: the estimator's].")
 @click.option("--operators", default="p1,p2,p3,p4", show_default=True,
               help="Comma-separated operator profiles, driving in turn.")
 @click.option("--seed", type=int, default=0, show_default=True,
@@ -15,28 +20,56 @@ import click
 @click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
               help="Model file to write [default: the cache, where `run` and `score` find it].")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def train(world_name: str, trials: int | None, operators: str, seed: int, out: str | None, quiet: bool) -> None:
-    """Drive training trials, fit MLOII's forest and write the model file."""
+def train(estimator: str, world_name: str | None, trials: int | None, operators: str, seed: int, out: str | None,
+          quiet: bool) -> None:
+    """Drive training trials, fit the estimator's model and write the model file."""
     import time
     from pathlib import Path
 
-    from estimators.mloii import cache_path, describe, train_and_save
     from testbed.errors import InputError
-    from testbed.training import DEFAULT_TRIALS
-    from testbed.world import load_world
 
-    world = load_world(world_name)
-    trials = DEFAULT_TRIALS if trials is None else trials
-    if trials < 1:
+    if trials is not None and trials < 1:
         raise InputError(f"--trials: expected at least 1, got {trials}")
     names = [p.strip() for p in operators.split(",") if p.strip()]
     if not names:
         raise InputError("--operators: expected at least one operator profile")
-    path = Path(out) if out else cache_path(world, trials=trials, seed=seed, n_estimators=50, operators=names)
     started = time.perf_counter()
+    if estimator == "mloii-bayes":
+        _train_goal_model(world_name, trials, names, seed, out, quiet)
+        click.echo(f"in {time.perf_counter() - started:.1f} s")
+        return
+    from estimators.mloii import cache_path, describe, train_and_save
+    from testbed.training import DEFAULT_TRIALS
+    from testbed.world import load_world
+
+    if world_name is None:
+        raise InputError("--world: mloii trains in the world it is for; give one")
+    world = load_world(world_name)
+    trials = DEFAULT_TRIALS if trials is None else trials
+    path = Path(out) if out else cache_path(world, trials=trials, seed=seed, n_estimators=50, operators=names)
     model = train_and_save(world, path, trials=trials, seed=seed, n_estimators=50, operators=names, quiet=quiet)
     t = model.metadata["training"]
     click.echo(f"trained mloii for {world.name}: {t['trials']} trials ({t['simulated_seconds']:.0f} s simulated), "
                f"{t['rows_balanced']} balanced steps ({t['rows_train']} train / {t['rows_test']} test) "
                f"in {time.perf_counter() - started:.1f} s")
     click.echo(describe(model, path))
+
+
+def _train_goal_model(world_name: str | None, trials: int | None, operators: list[str], seed: int,
+                      out: str | None, quiet: bool) -> None:
+    """mloii-bayes's offline phase into `out` or the cache, where `run` finds it."""
+    from pathlib import Path
+
+    from estimators.mloii_bayes import MLOIIBayes, cache_path, train_and_save
+    from testbed.errors import InputError
+    from testbed.goal_training import describe_goal_model
+
+    if world_name is not None:
+        raise InputError("--world: mloii-bayes trains in the training worlds only, whatever world it runs in")
+    defaults = MLOIIBayes()
+    trials = defaults.trials if trials is None else trials
+    path = Path(out) if out else cache_path(trials=trials, seed=seed, n_estimators=defaults.n_estimators,
+                                            operators=operators)
+    model = train_and_save(path, trials=trials, seed=seed, n_estimators=defaults.n_estimators,
+                           operators=operators, quiet=quiet)
+    click.echo(f"trained mloii-bayes: {describe_goal_model(model, path)}")
