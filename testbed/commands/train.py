@@ -35,8 +35,8 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
         raise InputError("--operators: expected at least one operator profile")
     started = time.perf_counter()
     if estimator == "mloii-bayes":
-        _train_goal_model(world_name, trials, names, seed, out, quiet)
-        click.echo(f"in {time.perf_counter() - started:.1f} s")
+        description = _train_goal_model(world_name, trials, names, seed, out, quiet)
+        click.echo(f"trained mloii-bayes in {time.perf_counter() - started:.1f} s: {description}")
         return
     from estimators.mloii import cache_path, describe, train_and_save
     from testbed.training import DEFAULT_TRIALS
@@ -56,8 +56,9 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
 
 
 def _train_goal_model(world_name: str | None, trials: int | None, operators: list[str], seed: int,
-                      out: str | None, quiet: bool) -> None:
-    """mloii-bayes's offline phase into `out` or the cache, where `run` finds it."""
+                      out: str | None, quiet: bool) -> str:
+    """mloii-bayes's offline phase into `out` or the cache, where `run` finds it; returns the
+    model's one-line description."""
     from pathlib import Path
 
     from estimators.mloii_bayes import MLOIIBayes, cache_path, train_and_save
@@ -72,4 +73,4 @@ def _train_goal_model(world_name: str | None, trials: int | None, operators: lis
                                             operators=operators)
     model = train_and_save(path, trials=trials, seed=seed, n_estimators=defaults.n_estimators,
                            operators=operators, quiet=quiet)
-    click.echo(f"trained mloii-bayes: {describe_goal_model(model, path)}")
+    return describe_goal_model(model, path)
