@@ -4,7 +4,6 @@ estimator's updates, seeds disjoint from evaluation, and the train / score comma
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -26,19 +25,6 @@ from testbed.world import load_world
 
 TRIALS = 6
 EXAMPLE_LOG = Path(__file__).resolve().parents[1] / "docs" / "examples" / "scenario1-example.csv"
-
-
-@pytest.fixture(scope="module")
-def cache_home(tmp_path_factory):
-    """XDG_CACHE_HOME in a temporary folder for the whole module (maps and models land there)."""
-    home = tmp_path_factory.mktemp("xdg")
-    old = os.environ.get("XDG_CACHE_HOME")
-    os.environ["XDG_CACHE_HOME"] = str(home)
-    yield home
-    if old is None:
-        del os.environ["XDG_CACHE_HOME"]
-    else:
-        os.environ["XDG_CACHE_HOME"] = old
 
 
 @pytest.fixture(scope="module")

@@ -4,9 +4,6 @@ checked against the filter formula, one model for 3, 4 and 5 goals, and bad mode
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -24,21 +21,10 @@ from testbed.observe import observe
 from testbed.plugins import estimator_infos
 from testbed.runner import trial_seed
 from testbed.world import load_world
+from testbed_cli import run_testbed
 
 TRIALS = 3
 TREES = 4
-
-
-@pytest.fixture(scope="module")
-def cache_home(tmp_path_factory):
-    home = tmp_path_factory.mktemp("xdg")
-    old = os.environ.get("XDG_CACHE_HOME")
-    os.environ["XDG_CACHE_HOME"] = str(home)
-    yield home
-    if old is None:
-        del os.environ["XDG_CACHE_HOME"]
-    else:
-        os.environ["XDG_CACHE_HOME"] = old
 
 
 @pytest.fixture(scope="module")
@@ -148,31 +134,26 @@ def test_bad_model_files_are_refused_in_one_line(trained, tmp_path, change, mess
     path = tampered(trained, tmp_path, **change)
     with pytest.raises(InputError, match=message):
         check_goal_model(load_model(path), path)
-    result = subprocess.run([sys.executable, "-m", "testbed", "run", "--world", "scenario1", "--estimator", "mloii-bayes",
-                             "--model", path, "--trials-per-operator", "1", "--operators", "p1", "--quiet"],
-                            capture_output=True, text=True)
+    result = run_testbed("run", "--world", "scenario1", "--estimator", "mloii-bayes", "--model", path,
+                         "--trials-per-operator", "1", "--operators", "p1", "--quiet")
     assert result.returncode == 2, result.stderr
     assert message in result.stderr and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
 
 
 def test_run_command_scores_with_a_given_model(trained, tmp_path):
-    result = subprocess.run([sys.executable, "-m", "testbed", "run", "--world", "unseen4", "--estimator", "mloii-bayes",
-                             "--estimator", "boir", "--model", str(trained.model_path_), "--trials-per-operator", "1",
-                             "--operators", "p1", "--quiet", "--json"], capture_output=True, text=True)
+    result = run_testbed("run", "--world", "unseen4", "--estimator", "mloii-bayes", "--estimator", "boir",
+                         "--model", str(trained.model_path_), "--trials-per-operator", "1", "--operators", "p1",
+                         "--quiet", "--json")
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)["estimators"]
     assert set(summary) == {"mloii-bayes", "boir"}
     assert 0.0 <= summary["mloii-bayes"]["accuracy"]["mean"] <= 100.0
 
 
-def testbed_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
-
-
 def test_train_command_writes_a_model_run_can_use(cache_home, tmp_path):
     out = tmp_path / "bayes.npz"
-    result = testbed_cli("train", "--estimator", "mloii-bayes", "--trials", "2", "--operators", "p1,p3",
+    result = run_testbed("train", "--estimator", "mloii-bayes", "--trials", "2", "--operators", "p1,p3",
                          "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr
     assert "trained mloii-bayes" in result.stdout and "training1, training2" in result.stdout
@@ -187,6 +168,6 @@ def test_train_command_writes_a_model_run_can_use(cache_home, tmp_path):
     (("--estimator", "mloii-bayes", "--trials", "0"), "--trials: expected at least 1"),
 ])
 def test_train_command_refuses_bad_options_in_one_line(args, message):
-    result = testbed_cli("train", *args)
+    result = run_testbed("train", *args)
     assert result.returncode == 2
     assert message in result.stderr and len(result.stderr.strip().splitlines()) == 1

@@ -90,34 +90,30 @@ def test_broken_plugins_are_reported_by_name_and_the_rest_still_load(plugin_dir)
         plugins.make_estimator("tb_broken")
 
 
-def test_a_taken_name_is_reported_against_the_later_plugin(tmp_path, monkeypatch):
-    fake_distribution(tmp_path, "copycat", {"tb_copycat": """
+def infos_with_one_plugin(tmp_path, monkeypatch, dist: str, module: str, hook: str, name: str) -> dict:
+    """The estimator infos with one more installed plugin whose `hook` registers Uniform as `name`."""
+    fake_distribution(tmp_path, dist, {module: f"""
         from testbed.hookspecs import hookimpl
         from estimators.baselines import Uniform
 
         @hookimpl
-        def register_estimators(register):
-            register("boir", Uniform)
+        def {hook}(register):
+            register("{name}", Uniform)
     """})
     monkeypatch.syspath_prepend(str(tmp_path))
     infos = plugins.estimator_infos()
-    sys.modules.pop("tb_copycat", None)
+    sys.modules.pop(module, None)
+    return infos
+
+
+def test_a_taken_name_is_reported_against_the_later_plugin(tmp_path, monkeypatch):
+    infos = infos_with_one_plugin(tmp_path, monkeypatch, "copycat", "tb_copycat", "register_estimators", "boir")
     assert infos["boir"].distribution == "testbed" and infos["boir"].status == "ok"
     assert "already registered by testbed" in infos["tb_copycat"].status
 
 
 def test_a_misspelt_hook_is_reported_not_ignored(tmp_path, monkeypatch):
-    fake_distribution(tmp_path, "typo", {"tb_typo": """
-        from testbed.hookspecs import hookimpl
-        from estimators.baselines import Uniform
-
-        @hookimpl
-        def register_estimator(register):
-            register("typo", Uniform)
-    """})
-    monkeypatch.syspath_prepend(str(tmp_path))
-    infos = plugins.estimator_infos()
-    sys.modules.pop("tb_typo", None)
+    infos = infos_with_one_plugin(tmp_path, monkeypatch, "typo", "tb_typo", "register_estimator", "typo")
     assert infos["tb_typo"].status == ("error: unknown hook 'register_estimator' "
                                        "(hooks: register_estimators, register_worlds)")
 

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -13,6 +11,7 @@ import pytest
 from testbed.estimator import Estimator
 from testbed.observe import stream_digest
 from testbed.runner import RunResult, TrialSpec, execute_trial, protocol_specs, run_trials
+from testbed_cli import run_testbed
 
 
 class Spy(Estimator):
@@ -38,10 +37,6 @@ class Broken(Estimator):
         if self.k == 3:
             raise RuntimeError("boom")
         return np.full(self.n, 1.0 / self.n)
-
-
-def cli(*args: str, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True, **kw)
 
 
 def test_every_estimator_sees_the_identical_stream():
@@ -79,11 +74,11 @@ def test_parallel_results_equal_serial(tmp_path):
 
 
 def test_saved_bags_score_like_the_live_run(tmp_path):
-    live = cli("run", "--world", "scenario1", "--estimator", "boir", "--estimator", "nearest",
+    live = run_testbed("run", "--world", "scenario1", "--estimator", "boir", "--estimator", "nearest",
                        "--operators", "p1,p4", "--trials-per-operator", "1", "--seed", "5", "--jobs", "1",
                        "--save-bags", str(tmp_path / "bags"), "--json", "--quiet")
     assert live.returncode == 0, live.stderr
-    replayed = cli("run", "--bags", str(tmp_path / "bags"), "--estimator", "boir", "--estimator", "nearest",
+    replayed = run_testbed("run", "--bags", str(tmp_path / "bags"), "--estimator", "boir", "--estimator", "nearest",
                            "--jobs", "1", "--json", "--quiet")
     assert replayed.returncode == 0, replayed.stderr
     a, b = json.loads(live.stdout), json.loads(replayed.stdout)
@@ -95,7 +90,7 @@ def test_saved_bags_score_like_the_live_run(tmp_path):
 
 def test_out_folder_has_results_csvs_and_plots(tmp_path):
     out = tmp_path / "out"
-    r = cli("run", "--world", "scenario1", "--estimator", "boir", "--estimator", "uniform",
+    r = run_testbed("run", "--world", "scenario1", "--estimator", "boir", "--estimator", "uniform",
                     "--operators", "p1", "--trials-per-operator", "2", "--jobs", "1", "--out", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
     assert "boir" in r.stdout and "accuracy M (SD) %" in r.stdout
@@ -121,7 +116,7 @@ def test_out_folder_has_results_csvs_and_plots(tmp_path):
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, needle):
-    r = cli("run", *args, "--quiet")
+    r = run_testbed("run", *args, "--quiet")
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr
@@ -135,12 +130,12 @@ def test_bag_without_odometry_is_refused(tmp_path):
     trial = simulate_trial(load_world("scenario1"), "p1", 1, lidar=False)
     path = tmp_path / "t.bag"
     write_trial_bag(trial, path, scan=False)
-    r = cli("run", "--world", "scenario1", "--bag", str(path), "--odom-topic", "/nope", "--estimator", "boir", "--quiet")
+    r = run_testbed("run", "--world", "scenario1", "--bag", str(path), "--odom-topic", "/nope", "--estimator", "boir", "--quiet")
     assert r.returncode == 2 and "/nope" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_compare_json_has_table_layout(tmp_path):
-    r = cli("compare", "--world", "scenario1", "--estimator", "boir", "--estimator", "nearest",
+    r = run_testbed("compare", "--world", "scenario1", "--estimator", "boir", "--estimator", "nearest",
                     "--estimator", "uniform", "--operators", "p1,p2,p3", "--trials-per-operator", "1",
                     "--jobs", "2", "--json", "--quiet", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
@@ -166,7 +161,7 @@ def test_dask_backend_runs_a_small_sweep():
     serial = list(run_trials(specs, ests, jobs=1, lidar=False))
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
                                   processes=True) as cluster:
-        r = cli("run", "--world", "scenario1", "--estimator", "boir", "--operators", "p1,p2",
+        r = run_testbed("run", "--world", "scenario1", "--estimator", "boir", "--operators", "p1,p2",
                         "--trials-per-operator", "1", "--seed", "2", "--backend", "dask",
                         "--scheduler", cluster.scheduler_address, "--jobs", "2", "--json", "--quiet")
     assert r.returncode == 0, r.stderr
@@ -189,7 +184,7 @@ def test_cli_reports_an_exploding_plugin_and_writes_the_others(tmp_path):
     fake_distribution(tmp_path / "site", "exploding-plugin", {"tb_explodes": UPDATE_RAISES})
     env = dict(os.environ, PYTHONPATH=str(tmp_path / "site"))
     out = tmp_path / "out"
-    r = cli("run", "--world", "scenario1", "--estimator", "explodes", "--estimator", "boir", "--operators", "p1",
+    r = run_testbed("run", "--world", "scenario1", "--estimator", "explodes", "--estimator", "boir", "--operators", "p1",
             "--trials-per-operator", "1", "--jobs", "1", "--out", str(out), "--quiet", env=env)
     assert r.returncode == 1
     assert "estimator 'explodes' failed in trial p1-00: ZeroDivisionError: kaboom" in r.stderr
