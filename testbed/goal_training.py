@@ -24,7 +24,6 @@ is then the forest fitted on every trial. Nothing from the evaluation worlds is 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 import time
 from dataclasses import dataclass
@@ -52,8 +51,9 @@ FILTER_START = {"alpha": 0.5, "path_weight": 0.02, "angle_weight": 0.1, "switch_
 
 def goal_training_seed(seed: int, world: str, index: int) -> int:
     """The simulation seed of training trial `index` in `world`: in [2**31, 2**32)."""
-    digest = hashlib.sha256(f"mloii-bayes:{seed}:{world}:{index}".encode()).digest()
-    return int.from_bytes(digest[:4], "little") | 0x80000000
+    from testbed.training import namespace_seed
+
+    return namespace_seed(f"mloii-bayes:{seed}:{world}:{index}")
 
 
 @dataclass(frozen=True)
@@ -133,14 +133,10 @@ def drive(item: GoalTrial, rate: float) -> tuple[np.ndarray, np.ndarray, float]:
 def generate(plan: list[GoalTrial], *, rate: float = DEFAULT_RATE, n_jobs: int = -1,
              progress: Callable[[int, int], None] | None = None) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """Drive every planned trial, in parallel with joblib unless n_jobs is 1."""
-    from joblib import Parallel, delayed
+    from testbed.parallel import ordered_map
 
     results = []
-    if n_jobs == 1:
-        runs = (drive(item, rate) for item in plan)
-    else:
-        runs = Parallel(n_jobs=n_jobs, return_as="generator")(delayed(drive)(item, rate) for item in plan)
-    for result in runs:
+    for result in ordered_map(drive, ((item, rate) for item in plan), n_jobs):
         results.append(result)
         if progress:
             progress(len(results), len(plan))

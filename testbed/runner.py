@@ -206,17 +206,11 @@ def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, 
                progress: Callable[[TrialResult], None] | None = None) -> Iterator[TrialResult]:
     """Run trials in parallel through joblib; results come back in the order of `specs`, and
     are identical whatever `jobs` is (each trial is seeded on its own)."""
-    from joblib import Parallel, delayed
+    from testbed.parallel import ordered_map
 
-    if jobs == 1 or len(specs) <= 1:
-        for spec in specs:
-            result = execute_trial(spec, estimators, rate, lidar, save_bags)
-            if progress:
-                progress(result)
-            yield result
-        return
-    parallel = Parallel(n_jobs=jobs, backend=None if backend == "dask" else backend, return_as="generator")
-    for result in parallel(delayed(execute_trial)(s, estimators, rate, lidar, save_bags) for s in specs):
+    calls = ((s, estimators, rate, lidar, save_bags) for s in specs)
+    n_jobs = 1 if len(specs) <= 1 else jobs
+    for result in ordered_map(execute_trial, calls, n_jobs, None if backend == "dask" else backend):
         if progress:
             progress(result)
         yield result

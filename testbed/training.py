@@ -53,10 +53,16 @@ def feature_rows(steps: Sequence) -> np.ndarray:
     return np.stack([np.column_stack([s.distance, s.bearing, s.approach_speed]).ravel() for s in steps])
 
 
+def namespace_seed(key: str) -> int:
+    """A simulation seed hashed from `key` with the top bit of 32 set: in [2**31, 2**32), the
+    training namespace, never an evaluation seed (those are below 2**31)."""
+    digest = hashlib.sha256(key.encode()).digest()
+    return int.from_bytes(digest[:4], "little") | 0x80000000
+
+
 def training_seed(seed: int, index: int) -> int:
     """The simulation seed of training trial `index`: in [2**31, 2**32), never an evaluation seed."""
-    digest = hashlib.sha256(f"training:{seed}:{index}".encode()).digest()
-    return int.from_bytes(digest[:4], "little") | 0x80000000
+    return namespace_seed(f"training:{seed}:{index}")
 
 
 @dataclass(frozen=True)
@@ -153,24 +159,15 @@ class TrainingData:
 def generate(world, plan: list[TrainingTrial], *, rate: float = DEFAULT_RATE, n_jobs: int = 1,
              progress: Callable[[int], None] | None = None) -> TrainingData:
     """Drive every planned trial (in parallel with joblib unless n_jobs is 1; -1: all cores)."""
-    from joblib import Parallel, delayed
-
     from testbed.maps import maps_for
+    from testbed.parallel import ordered_map
 
     maps_for(world)  # build and cache the maps once, before the workers need them
-    if n_jobs == 1:
-        results = []
-        for t in plan:
-            results.append(drive(world, t, rate))
-            if progress:
-                progress(1)
-    else:
-        results = []
-        parallel = Parallel(n_jobs=n_jobs, return_as="generator")
-        for r in parallel(delayed(drive)(world, t, rate) for t in plan):
-            results.append(r)
-            if progress:
-                progress(1)
+    results = []
+    for r in ordered_map(drive, ((world, t, rate) for t in plan), n_jobs):
+        results.append(r)
+        if progress:
+            progress(1)
     X = np.concatenate([r[0] for r in results]) if results else np.zeros((0, 3 * len(world.goals)))
     y = np.concatenate([r[1] for r in results]) if results else np.zeros(0, dtype=np.int64)
     trial = np.concatenate([np.full(len(r[1]), t.index) for r, t in zip(results, plan)])
