@@ -55,31 +55,28 @@ def describe(model, path: Path) -> str:
             f"(random 70/30 split), {by_trial_text} (split by trial)")
 
 
-class _Progress:
-    """A tqdm bar over the training trials, then the fit (stderr; nothing when quiet)."""
+class TrainingProgress:
+    """tqdm bars on stderr for a training run's stages ("drive": trials, "fit": fits), each
+    closed when its count reaches its total; nothing when quiet."""
 
     def __init__(self, quiet: bool, title: str):
         self.quiet = quiet
         self.title = title
-        self.bar = None
+        self.bars: dict[str, object] = {}
 
     def __call__(self, stage: str, done: int, total: int) -> None:
         if self.quiet:
             return
         from tqdm import tqdm
 
-        if stage == "drive":
-            if self.bar is None:
-                self.bar = tqdm(total=total, desc=f"{self.title}: driving", unit="trial", file=sys.stderr, leave=False)
-            self.bar.update(done - self.bar.n)
-        elif done == 0:
-            if self.bar is not None:
-                self.bar.close()
-            self.bar = tqdm(total=1, desc=f"{self.title}: fitting", unit="fit", file=sys.stderr, leave=False)
-        else:
-            self.bar.update(1)
-            self.bar.close()
-            self.bar = None
+        bar = self.bars.get(stage)
+        if bar is None:
+            label, unit = ("driving", "trial") if stage == "drive" else ("fitting", "fit")
+            bar = self.bars[stage] = tqdm(total=total, desc=f"{self.title}: {label}", unit=unit, file=sys.stderr,
+                                          leave=False)
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
 
 
 def train_and_save(world, path: Path, *, trials: int, seed: int, n_estimators: int,
@@ -89,7 +86,7 @@ def train_and_save(world, path: Path, *, trials: int, seed: int, n_estimators: i
     from testbed.training import train_model
 
     model = train_model(world, trials=trials, operators=operators, seed=seed, n_estimators=n_estimators,
-                        progress=_Progress(quiet, f"mloii {world.name}"))
+                        progress=TrainingProgress(quiet, f"mloii {world.name}"))
     save_model(model, path)
     return model
 

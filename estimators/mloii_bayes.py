@@ -74,36 +74,15 @@ def check_goal_model(model, where: str) -> dict[str, float]:
     return {key: float(params[key]) for key in FILTER_KEYS}
 
 
-class _Progress:
-    """tqdm bars for driving the training trials and for the fits (stderr; nothing when quiet)."""
-
-    def __init__(self, quiet: bool):
-        self.quiet = quiet
-        self.bars: dict[str, object] = {}
-
-    def __call__(self, stage: str, done: int, total: int) -> None:
-        if self.quiet:
-            return
-        from tqdm import tqdm
-
-        bar = self.bars.get(stage)
-        if bar is None:
-            unit = "trial" if stage == "drive" else "fit"
-            bar = self.bars[stage] = tqdm(total=total, desc=f"mloii-bayes: {'driving' if stage == 'drive' else 'fitting'}",
-                                          unit=unit, file=sys.stderr, leave=False)
-        bar.update(done - bar.n)
-        if done >= total:
-            bar.close()
-
-
 def train_and_save(path: Path, *, trials: int, seed: int, n_estimators: int, operators: Sequence[str] | None = None,
                    quiet: bool = False):
     """Train the model in the training worlds and write it atomically to `path`."""
+    from estimators.mloii import TrainingProgress
     from testbed.forest import save_model
     from testbed.goal_training import DEFAULT_OPERATORS, train_goal_model
 
     model = train_goal_model(trials=trials, seed=seed, n_estimators=n_estimators,
-                             operators=operators or DEFAULT_OPERATORS, progress=_Progress(quiet))
+                             operators=operators or DEFAULT_OPERATORS, progress=TrainingProgress(quiet, "mloii-bayes"))
     save_model(model, path)
     return model
 
