@@ -33,7 +33,7 @@ import numpy as np
 
 from testbed.errors import InputError
 
-TRAINING_WORLDS = ("training1", "training2")
+TRAINING_WORLDS = ("training1", "training2", "training3")
 DEFAULT_OPERATORS = ("p1", "p2", "p3", "p4")
 DEFAULT_TRIALS = 300
 DEFAULT_RATE = 10.0

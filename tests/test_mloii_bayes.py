@@ -52,8 +52,8 @@ def test_trained_in_the_training_worlds_only_and_cached(trained, cache_home):
     assert trained.model_path_ == path and path.is_file()
     assert str(path).startswith(str(cache_home))
     meta = load_model(path).metadata
-    assert sorted(meta["training"]["worlds"]) == ["training1", "training2"]
-    assert meta["training"]["trials"] == 2 * TRIALS
+    assert sorted(meta["training"]["worlds"]) == ["training1", "training2", "training3"]
+    assert meta["training"]["trials"] == 3 * TRIALS
     assert 0.0 <= meta["filter"]["switch_prob"] <= goal_training.MAX_SWITCH_PROB
     # The same model whatever world it is prepared for: no training in the evaluation world.
     other = MLOIIBayes(trials=TRIALS, n_estimators=TREES)
@@ -156,10 +156,10 @@ def test_train_command_writes_a_model_run_can_use(cache_home, tmp_path):
     result = run_testbed("train", "--estimator", "mloii-bayes", "--trials", "2", "--operators", "p1,p3",
                          "--out", str(out), "--quiet")
     assert result.returncode == 0, result.stderr
-    assert "trained mloii-bayes" in result.stdout and "training1, training2" in result.stdout
+    assert "trained mloii-bayes" in result.stdout and "training1, training2, training3" in result.stdout
     model = load_model(out)
     check_goal_model(model, str(out))
-    assert model.metadata["training"]["trials"] == 4 and model.metadata["training"]["operators"] == ["p1", "p3"]
+    assert model.metadata["training"]["trials"] == 6 and model.metadata["training"]["operators"] == ["p1", "p3"]
 
 
 @pytest.mark.parametrize("args, message", [

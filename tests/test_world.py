@@ -33,7 +33,7 @@ VALID = {
 
 def test_every_packaged_world_loads():
     names = set(packaged_world_files())
-    assert {"scenario1", "scenario2", "scenario3", "scenario4", "training1", "training2"} <= names
+    assert {"scenario1", "scenario2", "scenario3", "scenario4", "training1", "training2", "training3"} <= names
     for name in names:
         world = load_world(name)
         assert world.name == name
