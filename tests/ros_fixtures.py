@@ -60,6 +60,16 @@ class RosMaster:
         subscribers = self.proxy().getSystemState("/probe")[2][1]
         return {topic for topic, nodes in subscribers if node in nodes}
 
+    def sends(self, node: str, topic: str) -> bool:
+        """True once `node` has an outbound connection on `topic` (its publisher's side of the
+        handshake done: a subscriber counts its connection a moment before the publisher does,
+        and a message published in between never reaches it)."""
+        code, _, uri = self.proxy().lookupNode("/probe", node)
+        if code != 1:
+            return False
+        bus = xmlrpc.client.ServerProxy(uri).getBusInfo("/probe")[2]
+        return any(entry[4] == topic and entry[2] == "o" for entry in bus)
+
     def param(self, name: str):
         """A parameter's value, or None when it is not set."""
         code, _, value = self.proxy().getParam("/probe", name)

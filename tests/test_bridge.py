@@ -358,7 +358,7 @@ def test_sim_nan_twist_is_ignored_and_the_last_command_holds_until_the_timeout(r
     pub.unregister()
 
 
-def test_sim_intent_topics_and_the_goal_tool_indication(ros_node, sim_bridge):
+def test_sim_intent_topics_and_the_goal_tool_indication(ros_master, ros_node, sim_bridge):
     from geometry_msgs.msg import PoseStamped
     from std_msgs.msg import Float64MultiArray, String
 
@@ -373,8 +373,8 @@ def test_sim_intent_topics_and_the_goal_tool_indication(ros_node, sim_bridge):
     probs = Recorder(rospy, "/intent/boir/probabilities", Float64MultiArray)
     echoed = Recorder(rospy, "/intent/indication", PointStamped)
     pub = rospy.Publisher("/move_base_simple/goal", PoseStamped, queue_size=1)
-    wait_until(lambda: pub.get_num_connections() > 0 and echoed.sub.get_num_connections() > 0, 10,
-               "the goal-tool and /intent/indication connections")
+    wait_until(lambda: pub.get_num_connections() > 0 and ros_master.sends("/testbed_bridge", "/intent/indication"),
+               10, "the goal-tool and /intent/indication connections")
     goal = PoseStamped()
     goal.header.frame_id = "odom"
     goal.pose.position.x, goal.pose.position.y = 33.76, 12.60  # goal c
