@@ -202,7 +202,7 @@ def test_cache_key_changes_with_the_world_and_parameters():
     assert key != maps_module.cache_key(world, 0.05, 0.05, 0.5)
 
 
-@pytest.mark.parametrize("name", ["scenario1", "scenario2", "scenario3", "scenario4", "training1", "training2", "training3"])
+@pytest.mark.parametrize("name", ["scenario1", "scenario2", "scenario3", "scenario4", "training1", "training2", "training3", "unseen4"])
 def test_packaged_worlds_start_and_goals_are_free_and_reachable(name):
     world = load_world(name)
     maps = build_maps(world)
