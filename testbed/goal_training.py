@@ -2,10 +2,10 @@
 per-goal forest, then fit the filter's parameters on predictions for trials it did not see.
 
 Trials: in each training world (`TRAINING_WORLDS`), operators p1-p4 in turn drive from a start
-drawn from the world's start and jitter (at least MIN_START_PATH of path from the first goal)
-through a task drawn per trial: one goal (40 %), or two (35 %) or three (25 %) distinct goals,
-the intent moving on when a goal is reached (half of the multi-goal trials) or once a fraction
-uniform in [0.3, 0.7] of the path is covered. Every update step gives one row per goal
+drawn from the world's start and jitter (`training.jittered_start`: at least MIN_START_PATH of
+path from the first goal) through a task drawn per trial: one goal (40 %), or two (35 %) or
+three (25 %) distinct goals, the intent moving on when a goal is reached (half of the
+multi-goal trials) or once a fraction uniform in [0.3, 0.7] of the path is covered. Every update step gives one row per goal
 (`testbed.goal_features`), labelled 1 for the goal intended at that step and 0 for the others.
 
 Seeds: trial k of world W with `--seed S` uses a seed hashed from ("mloii-bayes", S, W, k) with
@@ -37,7 +37,6 @@ TRAINING_WORLDS = ("training1", "training2", "training3")
 DEFAULT_OPERATORS = ("p1", "p2", "p3", "p4")
 DEFAULT_TRIALS = 300
 DEFAULT_RATE = 10.0
-MIN_START_PATH = 2.5
 SEQUENCE_LENGTHS = (1, 2, 3)
 SEQUENCE_WEIGHTS = (0.40, 0.35, 0.25)
 SCORE_CLIP = 1e-3
@@ -73,16 +72,10 @@ def plan_goal_training(trials: int, operators: Sequence[str], seed: int,
                        worlds: Sequence[str] = TRAINING_WORLDS) -> list[GoalTrial]:
     """`trials` trials per training world, as the module docstring says."""
     from testbed.maps import maps_for
-    from testbed.operators import get_profile
-    from testbed.sim import sample_start
+    from testbed.training import check_plan, jittered_start
     from testbed.world import load_world
 
-    if trials < 1:
-        raise InputError(f"--trials: expected at least 1, got {trials}")
-    if not operators:
-        raise InputError("--operators: expected at least one operator profile")
-    for op in operators:
-        get_profile(op)
+    check_plan(trials, operators)
     plan = []
     for name in worlds:
         world = load_world(name)
@@ -94,11 +87,7 @@ def plan_goal_training(trials: int, operators: Sequence[str], seed: int,
             length = min(len(goals), int(rng.choice(SEQUENCE_LENGTHS, p=SEQUENCE_WEIGHTS)))
             sequence = tuple(goals[int(i)] for i in rng.choice(len(goals), size=length, replace=False))
             switch: str | float = "reach" if rng.random() < 0.5 else float(rng.uniform(0.3, 0.7))
-            first = goals.index(sequence[0])
-            for _ in range(100):
-                start = tuple(float(v) for v in sample_start(world, rng, maps))
-                if maps.path_lengths(start[0], start[1])[first] >= MIN_START_PATH:
-                    break
+            start = jittered_start(world, maps, goals.index(sequence[0]), rng)
             plan.append(GoalTrial(world.name, k, s, operators[k % len(operators)], start, sequence, switch))
     return plan
 

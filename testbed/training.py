@@ -96,9 +96,8 @@ def uniform_start(maps, goal: int, rng: np.random.Generator) -> tuple[float, flo
     raise InputError(f"world {maps.world}: could not draw a free start pose")
 
 
-def plan_training(world, maps, trials: int, operators: Sequence[str], seed: int) -> list[TrainingTrial]:
-    """The training trials: operators in turn, goals in shuffled rounds (each goal equally often
-    up to one round), start poses as the module docstring says."""
+def check_plan(trials: int, operators: Sequence[str]) -> None:
+    """A training plan needs at least one trial and known operator profiles (InputError)."""
     from testbed.operators import get_profile
 
     if trials < 1:
@@ -107,6 +106,24 @@ def plan_training(world, maps, trials: int, operators: Sequence[str], seed: int)
         raise InputError("--operators: expected at least one operator profile")
     for op in operators:
         get_profile(op)
+
+
+def jittered_start(world, maps, goal: int, rng: np.random.Generator) -> tuple[float, float, float]:
+    """A start pose drawn from the world's start and jitter (`sim.sample_start`), drawn again
+    (up to 100 times) while it is closer than MIN_START_PATH (geodesic) to `goal`."""
+    from testbed.sim import sample_start
+
+    for _ in range(100):
+        start = tuple(float(v) for v in sample_start(world, rng, maps))
+        if maps.path_lengths(start[0], start[1])[goal] >= MIN_START_PATH:
+            break
+    return start
+
+
+def plan_training(world, maps, trials: int, operators: Sequence[str], seed: int) -> list[TrainingTrial]:
+    """The training trials: operators in turn, goals in shuffled rounds (each goal equally often
+    up to one round), start poses as the module docstring says."""
+    check_plan(trials, operators)
     goals = list(world.goals)
     order_rng = np.random.default_rng(training_seed(seed, -1))
     rounds = [order_rng.permutation(len(goals)) for _ in range(-(-trials // len(goals)))]
@@ -117,15 +134,7 @@ def plan_training(world, maps, trials: int, operators: Sequence[str], seed: int)
         s = training_seed(seed, k)
         rng = np.random.default_rng(s)
         g = int(picks[k])
-        if jitter:
-            from testbed.sim import sample_start
-
-            for _ in range(100):
-                start = tuple(float(v) for v in sample_start(world, rng, maps))
-                if maps.path_lengths(start[0], start[1])[g] >= MIN_START_PATH:
-                    break
-        else:
-            start = uniform_start(maps, g, rng)
+        start = jittered_start(world, maps, g, rng) if jitter else uniform_start(maps, g, rng)
         plan.append(TrainingTrial(k, s, operators[k % len(operators)], goals[g], start))
     return plan
 
