@@ -14,7 +14,8 @@ and radians:
   and 3 s, per second (from the first step while the trial is younger than the window);
   `progress`: covered since the first step; `progress_fraction`: that over max(1 m, the first
   step's path length).
-- `closest`: the smallest distance to g so far; `reached`: 1 once it is below REACH_RADIUS;
+- `closest`: the smallest distance to g so far; `reached`: 1 once it is below
+  `driving.REACH_RADIUS` (the radius at which a trial counts a goal as reached);
   `retreat`: distance minus closest; `others_closest`, `others_distance`: the smallest
   `closest` and `distance` over the other goals.
 - `via`: how much longer a path to g through another goal h is than the shortest (about 0 when
@@ -40,6 +41,8 @@ from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from testbed.driving import REACH_RADIUS
+
 if TYPE_CHECKING:
     from testbed.features import Step
     from testbed.maps import WorldMaps
@@ -51,7 +54,6 @@ FEATURES = (
     "progress_0.5s", "path_cos_1s", "turn", "rel_progress_3s", "path_angle", "rel_path_speed",
     "reached", "others_closest", "others_distance", "via", "via_path_length", "beyond",
 )
-REACH_RADIUS = 0.7
 NO_GOAL = 1e3
 WINDOWS = (0.5, 1.0, 3.0)
 
