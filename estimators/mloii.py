@@ -16,7 +16,7 @@ from __future__ import annotations
 import hashlib
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -44,6 +44,27 @@ def cache_path(world, *, trials: int, seed: int, n_estimators: int,
     # differently in another release, so its models are trained anew.
     key = f"v{FORMAT_VERSION}|{__version__}|{world.digest}|{trials}|{seed}|{n_estimators}|{','.join(operators)}|{DEFAULT_RATE!r}"
     return cache_dir() / f"mloii-{world.name}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
+
+
+def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe: Callable[[Any], str], *,
+                      retrain: bool, quiet: bool, check: Callable[[Any], object] | None = None):
+    """The model cached at `path` when it loads and passes `check`, else `train()`'s (which
+    writes it to `path`); `retrain` skips the cache. Says on stderr why it trains, and what."""
+    from testbed.forest import load_model
+
+    if path.is_file() and not retrain:
+        try:
+            model = load_model(path)
+            if check is not None:
+                check(model)
+            return model
+        except InputError as exc:
+            if not quiet:
+                print(f"{title}: cached model unusable, training again ({exc})", file=sys.stderr)
+    model = train()
+    if not quiet:
+        print(f"{title}: trained {describe(model)}", file=sys.stderr)
+    return model
 
 
 def describe(model, path: Path) -> str:
@@ -112,18 +133,11 @@ class MLOII(Estimator):
         else:
             path = Path(model_path) if model_path is not None else cache_path(
                 world, trials=self.trials, seed=self.seed, n_estimators=self.n_estimators)
-            model = None
-            if path.is_file() and not retrain:
-                try:
-                    model = load_model(path)
-                except InputError as exc:
-                    if not quiet:
-                        print(f"mloii: cached model unusable, training again ({exc})", file=sys.stderr)
-            if model is None:
-                model = train_and_save(world, path, trials=self.trials, seed=self.seed,
-                                       n_estimators=self.n_estimators, quiet=quiet)
-                if not quiet:
-                    print(f"mloii: trained {describe(model, path)}", file=sys.stderr)
+            model = cached_or_trained(
+                path, "mloii",
+                lambda: train_and_save(world, path, trials=self.trials, seed=self.seed,
+                                       n_estimators=self.n_estimators, quiet=quiet),
+                lambda m: describe(m, path), retrain=retrain, quiet=quiet)
         if world is not None:
             check_model_for(model, str(path), list(world.goals), feature_names(list(world.goals)))
         self._use(model, path)

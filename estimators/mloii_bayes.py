@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -99,28 +98,21 @@ class MLOIIBayes(Estimator):
                 quiet: bool = False) -> None:
         """Load the model (given file, or the cached one), training it in the training worlds
         when needed; `world` is not used: the model is the same for every world."""
+        from estimators.mloii import cached_or_trained
         from testbed.forest import load_model
         from testbed.goal_training import describe_goal_model
 
         path = Path(model_path) if model_path is not None else cache_path(
             trials=self.trials, seed=self.seed, n_estimators=self.n_estimators)
-        model = None
-        if path.is_file() and not retrain:
-            try:
-                model = load_model(path)
-                check_goal_model(model, str(path))
-            except InputError as exc:
-                if model_path is not None:
-                    raise
-                model = None
-                if not quiet:
-                    print(f"mloii-bayes: cached model unusable, training again ({exc})", file=sys.stderr)
-        elif model_path is not None and not retrain:
-            raise InputError(f"{path}: no such model file")
-        if model is None:
-            model = train_and_save(path, trials=self.trials, seed=self.seed, n_estimators=self.n_estimators, quiet=quiet)
-            if not quiet:
-                print(f"mloii-bayes: trained {describe_goal_model(model, path)}", file=sys.stderr)
+        if model_path is not None and not retrain:
+            model = load_model(path)  # checked by _use: a wrong file is refused, not replaced
+        else:
+            model = cached_or_trained(
+                path, "mloii-bayes",
+                lambda: train_and_save(path, trials=self.trials, seed=self.seed, n_estimators=self.n_estimators,
+                                       quiet=quiet),
+                lambda m: describe_goal_model(m, path), retrain=retrain, quiet=quiet,
+                check=lambda m: check_goal_model(m, str(path)))
         self._use(model, path)
 
     def _use(self, model, where) -> None:
