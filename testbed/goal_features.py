@@ -23,14 +23,18 @@ and radians:
   P_g + G(g, h) - P_h over the other goals (about 0 when some goal h lies beyond g). G is the
   goal-to-goal path length (straight line without maps).
 - `speed`: the robot's speed; `path_cos_1s`: path_cos averaged over the last second;
-  `turn`: the change of path_angle over the last 0.5 s (negative: turning towards g).
+  `turn`: the change of path_angle over the last 0.5 s (negative: turning towards g);
+  `steer`: path_angle minus the angle between the heading of 0.5 s ago and the same path
+  direction, i.e. the operator's own turn towards g (negative) or away from it, without the
+  swing of the path direction that driving past a corner or a goal brings (which `turn` has).
 - `rel_*`: the feature minus its largest value over the other goals (0 with one goal), for
-  path_cos, path_speed, progress_1s, progress_3s and progress; `rel_path_length`: path length
-  minus the smallest one.
+  path_cos, path_speed, progress_1s, progress_3s, progress and approach_speed;
+  `rel_path_length`: path length minus the smallest one; `rel_angle`: the angle minus the
+  smallest angle of the other goals (0 with one goal).
 
 Without a pose (a feature log without pose columns) the goal positions, the heading and the
 speed are unknown: `path_*` fall back to the straight-line values, `speed` reads 0, and
-`via`, `beyond` read NO_GOAL.
+`via`, `beyond` read NO_GOAL; without maps or a pose `steer` reads 0.
 """
 
 from __future__ import annotations
@@ -53,6 +57,7 @@ FEATURES = (
     "rel_path_length", "rel_path_cos", "rel_progress", "speed", "closest", "retreat",
     "progress_0.5s", "path_cos_1s", "turn", "rel_progress_3s", "path_angle", "rel_path_speed",
     "reached", "others_closest", "others_distance", "via", "via_path_length", "beyond",
+    "rel_angle", "rel_approach_speed", "steer",
 )
 NO_GOAL = 1e3
 WINDOWS = (0.5, 1.0, 3.0)
@@ -99,6 +104,7 @@ class GoalFeatures:
         self.closest = [math.inf] * self.n
         self.first_scale: list[float] = []
         self.last_pose: tuple[float, float, float] | None = None
+        self.yaws: list[float | None] = []
 
     def _goal_paths(self, step: Step) -> list[list[float]] | None:
         """G[h][g], the path length from goal h to goal g (NO_GOAL for h == g), once the goal
@@ -121,24 +127,29 @@ class GoalFeatures:
             self.into = [list(column) for column in zip(*between)]  # into[g][h] = G[h][g]
         return self.between
 
-    def _direction(self, step: Step, angle: list[float], approach: list[float]) -> tuple[list[float], list[float], list[float]]:
-        """path_cos, path_angle and path_speed of every goal."""
+    def _direction(self, step: Step, angle: list[float], approach: list[float],
+                   yaw_back: float | None) -> tuple[list[float], list[float], list[float], list[float]]:
+        """path_cos, path_angle, path_speed and steer of every goal (`yaw_back`: the heading
+        0.5 s ago, None on the first step)."""
         if self.maps is None or step.pose is None:
-            return [math.cos(a) for a in angle], angle, approach
+            return [math.cos(a) for a in angle], angle, approach, [0.0] * self.n
         x, y, yaw = step.pose
-        _, gradient = self.maps.path_gradients(x, y)
+        gradient = self.maps.path_gradients(x, y)
         c, s = math.cos(yaw), math.sin(yaw)
+        cb, sb = (c, s) if yaw_back is None else (math.cos(yaw_back), math.sin(yaw_back))
         moving = step.velocity is not None
         vx, vy = (step.velocity[0], step.velocity[1]) if moving else (0.0, 0.0)
-        path_cos, path_angle, path_speed = [], [], []
-        for g, (gx, gy) in enumerate(gradient.tolist()):
+        path_cos, path_angle, path_speed, steer = [], [], [], []
+        for g, (gx, gy) in enumerate(gradient):
             norm = max(math.hypot(gx, gy), 1e-9)  # 0 at a goal: the direction is then 0
             ux, uy = gx / norm, gy / norm  # minus the unit direction the path leaves in
             cos = -(ux * c + uy * s)
+            here = abs(math.atan2(ux * s - uy * c, cos))
             path_cos.append(cos)
-            path_angle.append(abs(math.atan2(ux * s - uy * c, cos)))
+            path_angle.append(here)
             path_speed.append(-(ux * vx + uy * vy) if moving else approach[g])
-        return path_cos, path_angle, path_speed
+            steer.append(here - abs(math.atan2(ux * sb - uy * cb, -(ux * cb + uy * sb))))
+        return path_cos, path_angle, path_speed, steer
 
     def _speed(self, step: Step) -> float:
         if step.velocity is not None:
@@ -159,14 +170,16 @@ class GoalFeatures:
         angle = step.angle.tolist()
         approach = step.approach_speed.tolist()
         speed = self._speed(step)
-        path_cos, path_angle, path_speed = self._direction(step, angle, approach)
         k = len(self.times)
+        yaw_back = self.yaws[self._back(t, WINDOWS[0])] if k else None
+        path_cos, path_angle, path_speed, steer = self._direction(step, angle, approach, yaw_back)
         if not k:
             self.first_scale = [1.0 / max(p, 1.0) for p in P]
         self.cos_sums.append([a + b for a, b in zip(self.cos_sums[-1], path_cos)] if k else list(path_cos))
         self.lengths.append(P)
         self.angles.append(path_angle)
         self.times.append(t)
+        self.yaws.append(None if step.pose is None else step.pose[2])
         self.last_pose = step.pose
         closest = self.closest = [min(a, b) for a, b in zip(self.closest, d)]
         first = self.lengths[0]
@@ -188,6 +201,8 @@ class GoalFeatures:
         nearest = min(P)
         rel_p1, rel_cos, rel_covered = relative_to_others(p1), relative_to_others(path_cos), relative_to_others(covered)
         rel_p3, rel_speed = relative_to_others(p3), relative_to_others(path_speed)
+        rel_angle = [a - b for a, b in zip(angle, smallest_of_others(angle))] if n > 1 else [0.0]
+        rel_approach = relative_to_others(approach)
         others_closest, others_distance = smallest_of_others(closest), smallest_of_others(d)
         G = self._goal_paths(step)
         rows = []
@@ -205,5 +220,6 @@ class GoalFeatures:
                 covered[g] * self.first_scale[g], rel_p1[g], p - nearest, rel_cos[g], rel_covered[g], speed,
                 c, d[g] - c, p05[g], cos_1s[g], path_angle[g] - angle_back[g], rel_p3[g], path_angle[g],
                 rel_speed[g], float(c < REACH_RADIUS), others_closest[g], others_distance[g], via, via_length, beyond,
+                rel_angle[g], rel_approach[g], steer[g],
             ))
-        return np.array(rows)
+        return np.array(rows, dtype=float)

@@ -328,11 +328,12 @@ class WorldMaps:
             out += math.hypot(fx - cx, fy - cy) * nav.resolution
         return out
 
-    def path_gradients(self, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
-        """Path lengths (n_goals,) from (x, y), as `path_lengths`, and their gradients
-        (n_goals, 2) in metres per metre: minus the gradient is the direction the shortest path
-        to each goal leaves (x, y) in. Beyond the outermost cell centres the gradient points
-        away from the nearest centre."""
+    def path_gradients(self, x: float, y: float) -> list[tuple[float, float]]:
+        """The gradient (d/dx, d/dy) of every goal's path length at (x, y), in metres per metre
+        and goal order: minus it is the direction the shortest path to the goal leaves (x, y)
+        in. Bilinear like `path_lengths`; beyond the outermost cell centres it points away from
+        the nearest centre. The goals are few, so this is done with Python floats (numpy's
+        per-call overhead would cost more)."""
         nav = self.nav
         rows, cols = nav.occupied.shape
         if rows < 2 or cols < 2:
@@ -341,22 +342,15 @@ class WorldMaps:
         fx = (x - nav.origin[0]) / res - 0.5
         fy = (y - nav.origin[1]) / res - 0.5
         cx, cy = min(max(fx, 0.0), cols - 1.0), min(max(fy, 0.0), rows - 1.0)
-        c0, r0 = min(int(cx), cols - 2), min(int(cy), rows - 2)
-        tx, ty = cx - c0, cy - r0
-        corners = self._by_cell[r0:r0 + 2, c0:c0 + 2].reshape(4, -1)  # v00, v01, v10, v11
-        # One product: the bilinear value and its x and y derivatives from the four corners.
-        weights = np.array([
-            [(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty],
-            [-(1 - ty) / res, (1 - ty) / res, -ty / res, ty / res],
-            [-(1 - tx) / res, -tx / res, (1 - tx) / res, tx / res],
-        ])
-        out = weights @ corners
-        lengths, gradient = out[0], out[1:].T
         gap = math.hypot(fx - cx, fy - cy)
         if gap > 0.0:
-            lengths += gap * res
-            gradient[:] = ((fx - cx) / gap, (fy - cy) / gap)
-        return lengths, gradient
+            return [((fx - cx) / gap, (fy - cy) / gap)] * len(self.goals)
+        c0, r0 = min(int(cx), cols - 2), min(int(cy), rows - 2)
+        tx, ty = cx - c0, cy - r0
+        (v00, v01), (v10, v11) = self._by_cell[r0:r0 + 2, c0:c0 + 2].tolist()
+        sx, sy = 1.0 - tx, 1.0 - ty
+        return [(((b - a) * sy + (d - c) * ty) / res, ((c - a) * sx + (d - b) * tx) / res)
+                for a, b, c, d in zip(v00, v01, v10, v11)]
 
     def path_lengths_at(self, xy: np.ndarray) -> np.ndarray:
         """Path lengths (..., n_goals) from points `xy` (..., 2) to every goal."""

@@ -101,12 +101,36 @@ def test_maps_path_follows_the_geodesic_around_an_obstacle():
     world = load_world("scenario2")
     maps = maps_for(world)
     for x, y in [(14.4, -8.86), (5.3, -4.1), (10.123, -12.77), (-1.0, -20.0)]:
-        lengths, gradient = maps.path_gradients(x, y)
-        assert lengths == pytest.approx(maps.path_lengths(x, y), abs=1e-12)
+        gradient = np.array(maps.path_gradients(x, y))
         h = 1e-4
         fd = np.column_stack([(maps.path_lengths(x + h, y) - maps.path_lengths(x - h, y)) / (2 * h),
                               (maps.path_lengths(x, y + h) - maps.path_lengths(x, y - h)) / (2 * h)])
         assert gradient == pytest.approx(fd, abs=1e-6)
     # Inside the arena a path gradient has about unit length (path length grows 1 m per metre).
-    _, gradient = maps.path_gradients(14.4, -8.86)
+    gradient = np.array(maps.path_gradients(14.4, -8.86))
     assert np.hypot(gradient[:, 0], gradient[:, 1]) == pytest.approx(np.ones(3), abs=0.05)
+
+
+def test_steer_is_the_heading_turn_alone(tmp_path):
+    """Turning on the spot towards "left" over 0.5 s: steer is minus the turn for "left", plus
+    it for "right"; driving straight past a goal swings the path direction (turn) but not the
+    heading (steer)."""
+    path = tmp_path / "open.yaml"
+    path.write_text("name: open\narena: {min: [-10.0, -10.0], max: [10.0, 10.0], walls: true}\n"
+                    "goals: {left: [0.0, 6.0], right: [0.0, -6.0], side: [3.0, 1.0]}\n"
+                    "start: {pose: [0.0, 0.0, 0.0]}\ntask: {goals: [left]}\n")
+    world = load_world(str(path))
+    maps = maps_for(world)
+    goals = dict(world.goals)
+    stage = FeatureStage(goals, maps)
+    features = GoalFeatures()
+    features.reset(list(goals), goals, maps)
+    rows = [features.rows(stage.step(k / 10, (0.0, 0.0, 0.06 * k), (0.0, 0.0, 0.6))) for k in range(6)]
+    assert column(rows[0], "steer").tolist() == [0.0, 0.0, 0.0]
+    assert column(rows[5], "steer")[:2] == pytest.approx([-0.3, 0.3], abs=0.02)
+
+    features.reset(list(goals), goals, maps)
+    rows = [features.rows(stage.step(k / 10, (0.5 * k / 10, 0.0, 0.0), (0.5, 0.0, 0.0))) for k in range(60)]
+    # Passing "side" 1 m off the line swings the direction of its path (turn), not the heading.
+    assert max(abs(column(r, "turn")[2]) for r in rows) > 0.2
+    assert all(column(r, "steer") == pytest.approx([0.0, 0.0, 0.0], abs=1e-12) for r in rows)
