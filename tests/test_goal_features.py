@@ -47,6 +47,9 @@ def test_straight_line_values_by_hand():
     assert column(first, "path_cos") == pytest.approx([1.0, 0.0, 1.0], abs=1e-12)
     assert column(first, "path_speed") == pytest.approx([0.5, 0.0, 0.5], abs=1e-12)
     assert column(first, "path_angle") == pytest.approx([0.0, math.pi / 2, 0.0], abs=1e-12)
+    # Straight-line angle and closing speed against the best of the other goals.
+    assert column(first, "rel_angle") == pytest.approx([0.0, math.pi / 2, 0.0], abs=1e-12)
+    assert column(first, "rel_approach_speed") == pytest.approx([0.0, -0.5, 0.0], abs=1e-12)
     # After 3 s at 0.5 m/s: 1.5 m covered towards "ahead" and "far".
     assert column(last, "progress") == pytest.approx([1.5, 5.0 - math.hypot(1.5, 5.0), 1.5])
     assert column(last, "progress_1s") == pytest.approx([0.5, (math.hypot(1.0, 5.0) - math.hypot(1.5, 5.0)), 0.5])
@@ -81,6 +84,8 @@ def test_any_goal_count_gives_one_row_per_goal(n):
     goals = {f"g{i}": (5.0 * math.cos(i), 5.0 * math.sin(i)) for i in range(n)}
     rows = drive_straight(goals, 12)
     assert all(r.shape == (n, len(FEATURES)) and np.isfinite(r).all() for r in rows)
+    if n == 1:  # no other goal to compare with
+        assert [column(rows[-1], f)[0] for f in ("rel_angle", "rel_approach_speed", "rel_path_cos")] == [0.0, 0.0, 0.0]
 
 
 def test_without_a_pose_the_straight_line_values_stand_in():
