@@ -5,8 +5,9 @@ Trials: in each training world (`TRAINING_WORLDS`), operators p1-p4 in turn driv
 drawn from the world's start and jitter (`training.jittered_start`: at least MIN_START_PATH of
 path from the first goal) through a task drawn per trial: one goal (40 %), or two (35 %) or
 three (25 %) distinct goals, the intent moving on when a goal is reached (half of the
-multi-goal trials) or once a fraction uniform in [0.3, 0.7] of the path is covered. Every update step gives one row per goal
-(`testbed.goal_features`), labelled 1 for the goal intended at that step and 0 for the others.
+multi-goal trials) or once a fraction uniform in [0.3, 0.7] of the path is covered. Every
+update step gives one row per goal (`testbed.goal_features`), labelled 1 for the goal intended
+at that step and 0 for the others.
 
 Seeds: trial k of world W with `--seed S` uses a seed hashed from ("mloii-bayes", S, W, k) with
 the top bit of 32 set, in [2**31, 2**32): never an evaluation seed (`testbed.runner.trial_seed`,

@@ -309,6 +309,18 @@ class WorldMaps:
         # goal-last copy of the fields: one point's four neighbours are 4 contiguous vectors
         object.__setattr__(self, "_by_cell", np.ascontiguousarray(np.moveaxis(self.values, 0, -1)))
 
+    def _cell(self, x: float, y: float) -> tuple[int, int, float, float, float, float]:
+        """Where (x, y) falls among the cell centres (a grid of at least 2 x 2): the row and
+        column of the cell's lower corner, the bilinear weights tx, ty in [0, 1] within it, and
+        how far, in cells, (x, y) lies beyond the outermost centres in x and y (0 inside)."""
+        nav = self.nav
+        rows, cols = nav.occupied.shape
+        fx = (x - nav.origin[0]) / nav.resolution - 0.5
+        fy = (y - nav.origin[1]) / nav.resolution - 0.5
+        cx, cy = min(max(fx, 0.0), cols - 1.0), min(max(fy, 0.0), rows - 1.0)
+        c0, r0 = min(int(cx), cols - 2), min(int(cy), rows - 2)
+        return r0, c0, cx - c0, cy - r0, fx - cx, fy - cy
+
     def path_lengths(self, x: float, y: float) -> np.ndarray:
         """Path lengths (n_goals,) from (x, y) to every goal, in goal order (scalar fast path of
         `path_lengths_at`, same values)."""
@@ -316,16 +328,12 @@ class WorldMaps:
         rows, cols = nav.occupied.shape
         if rows < 2 or cols < 2:
             return _bilinear(nav, self.values, np.array([x, y], dtype=float))
-        fx = (x - nav.origin[0]) / nav.resolution - 0.5
-        fy = (y - nav.origin[1]) / nav.resolution - 0.5
-        cx, cy = min(max(fx, 0.0), cols - 1.0), min(max(fy, 0.0), rows - 1.0)
-        c0, r0 = min(int(cx), cols - 2), min(int(cy), rows - 2)
-        tx, ty = cx - c0, cy - r0
+        r0, c0, tx, ty, off_x, off_y = self._cell(x, y)
         weights = np.array([(1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty])
         corners = self._by_cell[r0:r0 + 2, c0:c0 + 2].reshape(4, -1)
         out = weights @ corners
-        if fx != cx or fy != cy:
-            out += math.hypot(fx - cx, fy - cy) * nav.resolution
+        if off_x or off_y:
+            out += math.hypot(off_x, off_y) * nav.resolution
         return out
 
     def path_gradients(self, x: float, y: float) -> list[tuple[float, float]]:
@@ -334,19 +342,14 @@ class WorldMaps:
         in. Bilinear like `path_lengths`; beyond the outermost cell centres it points away from
         the nearest centre. The goals are few, so this is done with Python floats (numpy's
         per-call overhead would cost more)."""
-        nav = self.nav
-        rows, cols = nav.occupied.shape
+        rows, cols = self.nav.occupied.shape
         if rows < 2 or cols < 2:
             raise ValueError("path gradients need a grid of at least 2 x 2 cells")
-        res = nav.resolution
-        fx = (x - nav.origin[0]) / res - 0.5
-        fy = (y - nav.origin[1]) / res - 0.5
-        cx, cy = min(max(fx, 0.0), cols - 1.0), min(max(fy, 0.0), rows - 1.0)
-        gap = math.hypot(fx - cx, fy - cy)
+        r0, c0, tx, ty, off_x, off_y = self._cell(x, y)
+        gap = math.hypot(off_x, off_y)
         if gap > 0.0:
-            return [((fx - cx) / gap, (fy - cy) / gap)] * len(self.goals)
-        c0, r0 = min(int(cx), cols - 2), min(int(cy), rows - 2)
-        tx, ty = cx - c0, cy - r0
+            return [(off_x / gap, off_y / gap)] * len(self.goals)
+        res = self.nav.resolution
         (v00, v01), (v10, v11) = self._by_cell[r0:r0 + 2, c0:c0 + 2].tolist()
         sx, sy = 1.0 - tx, 1.0 - ty
         return [(((b - a) * sy + (d - c) * ty) / res, ((c - a) * sx + (d - b) * tx) / res)
