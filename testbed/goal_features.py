@@ -171,7 +171,10 @@ class GoalFeatures:
         approach = step.approach_speed.tolist()
         speed = self._speed(step)
         k = len(self.times)
-        yaw_back = self.yaws[self._back(t, WINDOWS[0])] if k else None
+        # The steps 0.5, 1 and 3 s back (the first while the trial is younger): recording this
+        # step below does not move them.
+        i05, i1, i3 = (self._back(t, w) for w in WINDOWS)
+        yaw_back = self.yaws[i05] if k else None
         path_cos, path_angle, path_speed, steer = self._direction(step, angle, approach, yaw_back)
         if not k:
             self.first_scale = [1.0 / max(p, 1.0) for p in P]
@@ -183,7 +186,6 @@ class GoalFeatures:
         self.last_pose = step.pose
         closest = self.closest = [min(a, b) for a, b in zip(self.closest, d)]
         first = self.lengths[0]
-        i05, i1, i3 = (self._back(t, w) for w in WINDOWS)
         b05, b1, b3 = self.lengths[i05], self.lengths[i1], self.lengths[i3]
         p05 = [(a - b) / WINDOWS[0] for a, b in zip(b05, P)]
         p1 = [(a - b) / WINDOWS[1] for a, b in zip(b1, P)]
