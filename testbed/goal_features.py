@@ -41,6 +41,8 @@ from __future__ import annotations
 
 import bisect
 import math
+from itertools import repeat
+from operator import add, sub
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -212,11 +214,11 @@ class GoalFeatures:
             p, c = P[g], closest[g]
             if G is None:
                 via = via_length = beyond = NO_GOAL
-            else:
-                through = [a + b for a, b in zip(P, self.into[g])]  # to g by way of each h
+            else:  # min-plus over the goals with C-level maps: the hot spot of the row
+                through = list(map(add, P, self.into[g]))  # to g by way of each h
                 shortest = min(through)
                 via, via_length = shortest - p, P[through.index(shortest)]
-                beyond = min([p + a - b for a, b in zip(G[g], P)])
+                beyond = min(map(sub, map(add, repeat(p), G[g]), P))  # (p + G[g][h]) - P[h]
             rows.append((
                 p, d[g], angle[g], approach[g], path_cos[g], path_speed[g], p1[g], p3[g], covered[g],
                 covered[g] * self.first_scale[g], rel_p1[g], p - nearest, rel_cos[g], rel_covered[g], speed,
