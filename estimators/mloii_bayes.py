@@ -149,10 +149,9 @@ class MLOIIBayes(Estimator):
         f = self.filter_
         alpha, path_weight, angle_weight = f["alpha"], f["path_weight"], f["angle_weight"]
         low, high = self._low, self._high
-        log_l = []
-        for score, path, angle in zip(scores.tolist(), step.path_length.tolist(), step.angle.tolist()):
-            s = min(max(score, low), high)
-            log_l.append(alpha * math.log(s / (1.0 - s)) - path_weight * path - angle_weight * angle)
+        clipped = [low if s < low else high if s > high else s for s in scores.tolist()]
+        log_l = [alpha * math.log(s / (1.0 - s)) - path_weight * path - angle_weight * angle
+                 for s, path, angle in zip(clipped, step.path_length.tolist(), step.angle.tolist())]
         self.belief_ = filter_update(self.belief_, log_l, f["switch_prob"])
         return self.belief_.copy()
 

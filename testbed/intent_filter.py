@@ -15,8 +15,11 @@ from typing import Sequence
 import numpy as np
 
 
-def _floats(values: Sequence[float] | np.ndarray) -> list[float]:
-    return values.tolist() if isinstance(values, np.ndarray) else [float(v) for v in values]
+def _floats(values: Sequence[float] | np.ndarray) -> list[float] | Sequence[float]:
+    """Python floats to compute with: an array's as a list; a list is used as it is."""
+    if isinstance(values, np.ndarray):
+        return values.tolist()
+    return values if isinstance(values, list) else [float(v) for v in values]
 
 
 def predict(belief: Sequence[float] | np.ndarray, switch_prob: float) -> list[float]:
