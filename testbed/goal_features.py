@@ -42,7 +42,7 @@ from __future__ import annotations
 import bisect
 import math
 from itertools import repeat
-from operator import add, sub
+from operator import add, mul, sub
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -209,21 +209,22 @@ class GoalFeatures:
         rel_approach = relative_to_others(approach)
         others_closest, others_distance = smallest_of_others(closest), smallest_of_others(d)
         G = self._goal_paths(step)
-        rows = []
-        for g in range(n):
-            p, c = P[g], closest[g]
-            if G is None:
-                via = via_length = beyond = NO_GOAL
-            else:  # min-plus over the goals with C-level maps: the hot spot of the row
+        if G is None:
+            via = via_length = beyond = [NO_GOAL] * n
+        else:  # min-plus over the goals with C-level maps: the hot spot of the row
+            via, via_length, beyond = [], [], []
+            for g, p in enumerate(P):
                 through = list(map(add, P, self.into[g]))  # to g by way of each h
                 shortest = min(through)
-                via, via_length = shortest - p, P[through.index(shortest)]
-                beyond = min(map(sub, map(add, repeat(p), G[g]), P))  # (p + G[g][h]) - P[h]
-            rows.append((
-                p, d[g], angle[g], approach[g], path_cos[g], path_speed[g], p1[g], p3[g], covered[g],
-                covered[g] * self.first_scale[g], rel_p1[g], p - nearest, rel_cos[g], rel_covered[g], speed,
-                c, d[g] - c, p05[g], cos_1s[g], path_angle[g] - angle_back[g], rel_p3[g], path_angle[g],
-                rel_speed[g], float(c < REACH_RADIUS), others_closest[g], others_distance[g], via, via_length, beyond,
-                rel_angle[g], rel_approach[g], steer[g],
-            ))
+                via.append(shortest - p)
+                via_length.append(P[through.index(shortest)])
+                beyond.append(min(map(sub, map(add, repeat(p), G[g]), P)))  # (p + G[g][h]) - P[h]
+        # The row of each goal, column by column in FEATURES order, turned into rows by zip.
+        rows = list(zip(
+            P, d, angle, approach, path_cos, path_speed, p1, p3, covered, map(mul, covered, self.first_scale),
+            rel_p1, [p - nearest for p in P], rel_cos, rel_covered, repeat(speed, n), closest, map(sub, d, closest),
+            p05, cos_1s, map(sub, path_angle, angle_back), rel_p3, path_angle, rel_speed,
+            [float(c < REACH_RADIUS) for c in closest], others_closest, others_distance, via, via_length, beyond,
+            rel_angle, rel_approach, steer,
+        ))
         return np.array(rows, dtype=float)
