@@ -138,7 +138,7 @@ class MLOIIBayes(Estimator):
     def scores(self, step: Step) -> np.ndarray:
         """The forest's P(goal is intended) for every goal, from this step's rows."""
         rows = self.features_.rows(step)
-        return self.forest_.predict_proba_rows(rows)[:, self._goal_column]
+        return self.forest_.predict_proba(rows)[:, self._goal_column]
 
     def update(self, step: Step) -> np.ndarray:
         return self.weigh(self.scores(step), step)

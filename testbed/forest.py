@@ -19,16 +19,14 @@ has exactly one parent), feature indices, finite thresholds and probability rows
 is an `InputError` naming the file and what is wrong.
 
 `CompiledForest` evaluates the forest exactly as scikit-learn's `predict_proba` does (inputs
-rounded to float32, `x <= threshold` goes left, per-tree leaf fractions averaged in tree
-order), vectorised over all trees at once. A few rows (`predict_proba_rows`, one row in
-`predict_proba_row`) descend together, every (row, tree) pair four levels per step through
-"super nodes" (the 15 tests below a node gathered, compared and packed into one code that a
-table turns into the node four levels down); a big batch (`predict_proba`) descends level by
-level over every (row, tree) pair still above a leaf.
+rounded to float32, `x <= threshold` goes left, per-tree leaf fractions summed in tree order and
+divided by the number of trees): each (row, tree) pair walks down its tree in a loop compiled by
+numba on first use (and cached on disk), a few microseconds for the rows of one update.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import zipfile
@@ -47,9 +45,6 @@ FORMAT_VERSION = 1
 ARRAY_KEYS = ("tree_offsets", "children_left", "children_right", "feature", "threshold", "value", "metadata")
 LEAF = -1
 LEAF_FEATURE = -2
-SUPER_DEPTH = 4
-_SLOTS = 2**SUPER_DEPTH  # 15 node tests per super node, plus one always-false pad slot
-_SMALL_BATCH = 16  # up to this many rows, `predict_proba_rows` finds their offsets made at build time
 
 
 @dataclass(frozen=True)
@@ -285,150 +280,60 @@ def _float32_below(threshold: np.ndarray) -> np.ndarray:
     return t32
 
 
-def _outcome_table() -> np.ndarray:
-    """Packed 16-bit test results of one super node (heap order, bit i = test i goes right) ->
-    which of its 16 descendants four levels down is reached."""
-    codes = np.arange(2**_SLOTS)
-    slot = np.zeros_like(codes)
-    for _ in range(SUPER_DEPTH):
-        slot = 2 * slot + 1 + ((codes >> slot) & 1)
-    return (slot - (_SLOTS - 1)).astype(np.intp)
+def _descend(X, roots, left, right, feature, threshold, value, out):
+    """Sum into out (n_rows, n_classes) the leaf fractions every tree gives every row, then
+    divide by the number of trees. left[node] < 0 at a leaf; go right when x > threshold."""
+    n_trees = roots.shape[0]
+    for i in range(X.shape[0]):
+        for t in range(n_trees):
+            node = roots[t]
+            while left[node] >= 0:
+                node = right[node] if X[i, feature[node]] > threshold[node] else left[node]
+            for c in range(out.shape[1]):
+                out[i, c] += value[node, c]
+    out /= n_trees
 
 
-def _row_offsets(k: int, n_trees: int, n_features: int) -> np.ndarray:
-    """Where each (row, tree) pair's row starts in k flattened rows, per slot: (k * n_trees, slots)."""
-    return np.repeat(np.arange(k, dtype=np.intp) * n_features, n_trees * _SLOTS).reshape(-1, _SLOTS)
+@functools.cache
+def _compiled_descend():
+    """`_descend` compiled by numba (imported here: only forest evaluation needs it), cached on
+    disk where numba finds a writable place, else compiled in memory once per process."""
+    from numba import njit
+
+    try:
+        return njit(cache=True, nogil=True)(_descend)
+    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
+        return njit(nogil=True)(_descend)
 
 
 class CompiledForest:
     """Evaluates a `ForestModel` like scikit-learn's `predict_proba`, from its node arrays."""
 
     def __init__(self, model: ForestModel):
-        offsets = model.tree_offsets.astype(np.intp)
+        offsets = model.tree_offsets.astype(np.int32)
         starts = np.repeat(offsets[:-1], np.diff(offsets))
-        n = len(model.feature)
+        leaf = model.children_left == LEAF
         self.n_trees = model.n_trees
         self.n_features = model.n_features
         self.n_classes = model.n_classes
-        leaf = model.children_left == LEAF
-        node = np.arange(n, dtype=np.intp)
-        left = np.where(leaf, node, model.children_left + starts).astype(np.intp)
-        right = np.where(leaf, node, model.children_right + starts).astype(np.intp)
-        feature = np.where(leaf, 0, model.feature).astype(np.intp)
-        # A leaf compares against +inf: never true, so it loops on itself.
-        threshold = np.where(leaf, np.float32(np.inf), _float32_below(model.threshold))
         self._roots = offsets[:-1].copy()
-        leaves = np.flatnonzero(leaf)
-        self._leaf_value = model.value[leaves]
-        leaf_id = np.full(n, -1, dtype=np.intp)
-        leaf_id[leaves] = np.arange(len(leaves))
-
-        # Batch evaluation: per node, the two children side by side (leaves point to themselves).
-        self._leaf = leaf
-        self._leaf_id = leaf_id
-        self._children = np.column_stack([left, right]).ravel()
-        self._feature = feature
-        self._threshold = threshold
-
-        # Row evaluation: super nodes every SUPER_DEPTH levels, numbered in the order found;
-        # leaves reached get the numbers after them.
-        slot_lists, out_lists = [], []
-        frontier = self._roots
-        while frontier.size:
-            slots = np.empty((frontier.size, _SLOTS - 1), dtype=np.intp)
-            slots[:, 0] = frontier
-            for i in range(_SLOTS // 2 - 1):
-                slots[:, 2 * i + 1] = left[slots[:, i]]
-                slots[:, 2 * i + 2] = right[slots[:, i]]
-            bottom = slots[:, _SLOTS // 2 - 1:]
-            outs = np.stack([left[bottom], right[bottom]], axis=2).reshape(frontier.size, _SLOTS)
-            slot_lists.append(slots)
-            out_lists.append(outs)
-            reached = np.unique(outs)
-            frontier = reached[~leaf[reached]]
-        slots = np.concatenate(slot_lists)
-        outs = np.concatenate(out_lists)
-        m = len(slots)
-        super_id = np.full(n, -1, dtype=np.intp)
-        super_id[slots[:, 0]] = np.arange(m)
-        target = np.where(leaf[outs], m + leaf_id[outs], super_id[outs])
-        # Row m stands for every leaf: all tests false, no move.
-        self._n_super = m
-        self._levels = len(slot_lists)
-        self._super_feature = np.zeros((m + 1, _SLOTS), dtype=np.intp)
-        self._super_feature[:m, :-1] = feature[slots]
-        self._super_threshold = np.full((m + 1, _SLOTS), np.inf, dtype=np.float32)
-        self._super_threshold[:m, :-1] = threshold[slots]
-        step = np.zeros((m + 1, _SLOTS), dtype=np.intp)
-        step[:m] = target - np.arange(m)[:, None]
-        self._super_step = step.ravel()
-        # The first step starts from the roots: their rows, and the super node each outcome
-        # slot leads to (tree by tree), are gathered once here.
-        super_roots = super_id[self._roots]
-        self._root_feature = self._super_feature[super_roots]
-        self._root_threshold = self._super_threshold[super_roots]
-        self._root_target = (super_roots[:, None] + step[super_roots]).ravel()
-        self._root_slot = np.arange(self.n_trees, dtype=np.intp) * _SLOTS
-        self._row_base = _row_offsets(_SMALL_BATCH, self.n_trees, self.n_features)
-        self._table = _outcome_table()
+        self._left = np.where(leaf, -1, model.children_left + starts).astype(np.int32)
+        self._right = np.where(leaf, -1, model.children_right + starts).astype(np.int32)
+        self._feature = np.where(leaf, 0, model.feature).astype(np.int32)
+        self._threshold = _float32_below(np.where(leaf, 0.0, model.threshold))
+        self._value = np.ascontiguousarray(model.value, dtype=np.float64)
 
     def predict_proba_row(self, x: np.ndarray) -> np.ndarray:
         """Class probabilities (n_classes,) for one feature row (n_features,)."""
-        return self.predict_proba_rows(np.asarray(x).reshape(1, self.n_features))[0]
+        return self.predict_proba(np.asarray(x).reshape(1, self.n_features))[0]
 
-    def predict_proba_rows(self, X: np.ndarray) -> np.ndarray:
-        """Class probabilities (k, n_classes) for a few feature rows (k, n_features), e.g. one per
-        goal: every (row, tree) pair descends a super node per step in the same numpy calls."""
-        X = np.asarray(X, dtype=np.float32)
+    def predict_proba(self, X: np.ndarray) -> np.ndarray:
+        """Class probabilities (n_rows, n_classes) for feature rows (n_rows, n_features)."""
+        X = np.ascontiguousarray(X, dtype=np.float32)
         if X.ndim != 2 or X.shape[1] != self.n_features:
             raise ValueError(f"expected rows of {self.n_features} features, got shape {X.shape}")
         if not np.isfinite(X).all():
             raise ValueError("feature values must be finite")
-        k, n, m = len(X), self.n_trees, self._n_super
-        features, thresholds, table, step = self._super_feature, self._super_threshold, self._table, self._super_step
-        # Pairs are numbered row * n_trees + tree; s is a pair's super node, or m + its leaf.
-        right = X.take(self._root_feature, axis=1) > self._root_threshold
-        code = np.packbits(right, axis=None, bitorder="little").view("<u2").reshape(k, n)
-        s = self._root_target.take(self._root_slot + table.take(code)).ravel()
-        flat = X.ravel()
-        base = self._row_base[: k * n] if k <= _SMALL_BATCH else _row_offsets(k, n, self.n_features)
-        half, last = self._levels // 2, self._levels - 1
-        for level in range(1, self._levels):
-            # mode="clip" turns a leaf's s > m into row m: all tests false, step 0.
-            at = features.take(s, axis=0, mode="clip")
-            if k > 1:  # the first row starts at 0
-                at += base
-            right = flat.take(at) > thresholds.take(s, axis=0, mode="clip")
-            code = np.packbits(right, axis=None, bitorder="little").view("<u2")
-            r = s * _SLOTS
-            r += table.take(code)
-            s += step.take(r, mode="clip")
-            if half <= level < last and s.min(initial=m) >= m:  # every pair at a leaf
-                break
-        # Leaf fractions as (tree, row, class), summed over the trees in order as scikit-learn does.
-        return self._leaf_value.take((s - m).reshape(k, n).T, axis=0).sum(axis=0) / n
-
-    def predict_proba(self, X: np.ndarray) -> np.ndarray:
-        """Class probabilities (n_rows, n_classes) for feature rows (n_rows, n_features)."""
-        X = np.asarray(X, dtype=np.float32)
-        if X.ndim != 2 or X.shape[1] != self.n_features:
-            raise ValueError(f"expected rows of {self.n_features} features, got shape {X.shape}")
-        if not np.all(np.isfinite(X)):
-            raise ValueError("feature values must be finite")
-        n_rows = len(X)
-        flat = X.ravel()
-        node = np.tile(self._roots, n_rows)
-        base = np.repeat(np.arange(n_rows, dtype=np.intp) * self.n_features, self.n_trees)
-        where = np.arange(node.size)
-        reached = np.empty(node.size, dtype=np.intp)
-        while node.size:
-            for _ in range(SUPER_DEPTH):
-                right = flat.take(base + self._feature.take(node)) > self._threshold.take(node)
-                node = self._children.take(2 * node + right)
-            done = self._leaf.take(node)
-            if done.any():
-                reached[where[done]] = node[done]
-                keep = ~done
-                node, base, where = node[keep], base[keep], where[keep]
-        values = self._leaf_value[self._leaf_id[reached]].reshape(n_rows, self.n_trees, self.n_classes)
-        return values.sum(axis=1) / self.n_trees
+        out = np.zeros((len(X), self.n_classes))
+        _compiled_descend()(X, self._roots, self._left, self._right, self._feature, self._threshold, self._value, out)
+        return out

@@ -68,15 +68,15 @@ def binary():
 @pytest.mark.parametrize("which", ["binary", "multiclass"])
 def test_small_batches_equal_predict_proba_exactly(which, binary, fitted):
     forest, compiled = binary if which == "binary" else (fitted[0], CompiledForest(fitted[1]))
-    assert max(e.tree_.max_depth for e in forest.estimators_) >= 12  # every super-node level is used
+    assert max(e.tree_.max_depth for e in forest.estimators_) >= 12  # long walks down the trees
     rng = np.random.default_rng(13)
-    sizes = [1, 1, 2, 3, 5, 8, 10, 40] + rng.integers(1, 11, size=200).tolist()  # 40: past the prepared offsets
+    sizes = [1, 1, 2, 3, 5, 8, 10, 40] + rng.integers(1, 11, size=200).tolist()
     X = random_rows(forest, sum(sizes), seed=17)
     start = 0
     for k in sizes:
         batch = X[start:start + k]
         start += k
-        got = compiled.predict_proba_rows(batch)
+        got = compiled.predict_proba(batch)
         assert got.shape == (k, forest.n_classes_)
         assert np.array_equal(got, forest.predict_proba(batch)), k
     assert np.array_equal(compiled.predict_proba_row(X[0]), forest.predict_proba(X[:1])[0])
@@ -86,12 +86,12 @@ def test_small_batches_refuse_bad_shapes_and_values(binary):
     _, compiled = binary
     for shape in [(3, 8), (9,), (1, 3, 9), (2, 10)]:
         with pytest.raises(ValueError, match="expected rows of 9 features"):
-            compiled.predict_proba_rows(np.zeros(shape))
+            compiled.predict_proba(np.zeros(shape))
     for bad in (np.nan, np.inf, -np.inf):
         X = np.zeros((4, 9))
         X[2, 5] = bad
         with pytest.raises(ValueError, match="finite"):
-            compiled.predict_proba_rows(X)
+            compiled.predict_proba(X)
 
 
 def test_round_trip_keeps_arrays_and_metadata(fitted, model_file):

@@ -52,7 +52,7 @@ def part_medians(est: MLOIIBayes, steps: list, goals: list, context: Context) ->
         t0 = clock()
         r = est.features_.rows(step)
         t1 = clock()
-        scores = est.forest_.predict_proba_rows(r)[:, est._goal_column]
+        scores = est.forest_.predict_proba(r)[:, est._goal_column]
         t2 = clock()
         est.weigh(scores, step)
         t3 = clock()
