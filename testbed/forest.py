@@ -21,7 +21,8 @@ is an `InputError` naming the file and what is wrong.
 `CompiledForest` evaluates the forest exactly as scikit-learn's `predict_proba` does (inputs
 rounded to float32, `x <= threshold` goes left, per-tree leaf fractions summed in tree order and
 divided by the number of trees): each (row, tree) pair walks down its tree in a loop compiled by
-numba on first use (and cached on disk), a few microseconds for the rows of one update.
+numba when the first `CompiledForest` is built (and cached on disk), a few microseconds for the
+rows of one update.
 """
 
 from __future__ import annotations
@@ -296,8 +297,10 @@ def _descend(X, roots, left, right, feature, threshold, value, out):
 
 @functools.cache
 def _compiled_descend():
-    """`_descend` compiled by numba (imported here: only forest evaluation needs it), cached on
-    disk where numba finds a writable place, else compiled in memory once per process."""
+    """`_descend` compiled by numba (imported here: only forest evaluation needs it) at its first
+    call for each kind of arrays given (writable, or read-only as joblib's workers get them).
+    The machine code is cached on disk where numba finds a writable place, else kept in memory
+    for the process."""
     from numba import njit
 
     try:
@@ -322,6 +325,7 @@ class CompiledForest:
         self._feature = np.where(leaf, 0, model.feature).astype(np.int32)
         self._threshold = _float32_below(np.where(leaf, 0.0, model.threshold))
         self._value = np.ascontiguousarray(model.value, dtype=np.float64)
+        self.predict_proba(np.zeros((1, self.n_features)))  # compile or load the walk now, not in a first update
 
     def predict_proba_row(self, x: np.ndarray) -> np.ndarray:
         """Class probabilities (n_classes,) for one feature row (n_features,)."""
