@@ -107,27 +107,19 @@ def test_no_scan(tmp_path):
 
 def test_ctrl_c_leaves_no_partial_bag(tmp_path):
     """SIGINT while a bag is being written: completed bags stay, the partial one is removed."""
+    # The child gets SIGINT's default action, as a terminal's foreground job has: a suite started in
+    # the background of a non-interactive shell inherits SIGINT ignored, and Python keeps it so.
     proc = subprocess.Popen([*TESTBED, "record", "--world", "scenario3", "--operator", "p1", "--trials", "50",
                              "--seed", "1", "--out", str(tmp_path), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 60
     # wait until a temporary bag exists (the rosbags Writer has the file open)
     while not any(p.name.endswith(".partial") for p in tmp_path.iterdir()):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.005)
-    # Ctrl-C again if the process runs on, as a user would: once in CI a first SIGINT was lost
-    # without a trace (the recording ran on to its end and exited 0; the cause was not found).
-    # What is tested is what happens once the interrupt is taken.
-    for _ in range(5):
-        proc.send_signal(signal.SIGINT)
-        try:
-            _, err = proc.communicate(timeout=10)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    else:
-        proc.kill()
-        pytest.fail("testbed record ignored five SIGINTs")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
     # 130, or killed by SIGINT when the interrupt lands in code rosbags compiles with exec()
     # (CPython 3.11 then re-raises the signal at exit, which a shell also reports as 130)
     assert proc.returncode in (130, -signal.SIGINT) and err.strip().endswith("testbed: interrupted"), err
