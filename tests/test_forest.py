@@ -94,6 +94,45 @@ def test_small_batches_refuse_bad_shapes_and_values(binary):
             compiled.predict_proba(X)
 
 
+def test_read_only_arrays_as_joblib_workers_get_them(binary):
+    """A forest sent to a worker arrives with its arrays memory-mapped read-only; the walk is
+    compiled for those too, with the same results."""
+    import joblib
+
+    forest, compiled = binary
+    X = random_rows(forest, 50, seed=23)
+    mapped = joblib.Parallel(n_jobs=2, max_nbytes=1)(  # memory-map every array, however small
+        joblib.delayed(lambda c, x: (c._left.flags.writeable, c.predict_proba(x)))(compiled, X[i:i + 5])
+        for i in range(0, 50, 5))
+    assert not any(writeable for writeable, _ in mapped)
+    assert np.array_equal(np.concatenate([p for _, p in mapped]), forest.predict_proba(X))
+
+
+def test_walk_is_compiled_in_memory_where_numba_cannot_cache(binary, monkeypatch):
+    """numba refuses cache=True when it finds no writable place (a read-only install as another
+    user); the walk is then compiled without a cache."""
+    import numba
+
+    from testbed import forest as forest_module
+
+    real = numba.njit
+
+    def njit(*args, cache=False, **kwargs):
+        if cache:
+            raise RuntimeError("cannot cache function '_descend': no locator available for file 'forest.py'")
+        return real(*args, **kwargs)
+
+    forest, _ = binary
+    X = random_rows(forest, 20, seed=29)
+    monkeypatch.setattr(numba, "njit", njit)
+    forest_module._compiled_descend.cache_clear()
+    try:
+        compiled = CompiledForest(export_forest(forest, ["no", "yes"], [f"x{i}" for i in range(9)]))
+        assert np.array_equal(compiled.predict_proba(X), forest.predict_proba(X))
+    finally:
+        forest_module._compiled_descend.cache_clear()
+
+
 def test_round_trip_keeps_arrays_and_metadata(fitted, model_file):
     _, model = fitted
     loaded = load_model(model_file)
