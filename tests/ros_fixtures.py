@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from testbed_cli import default_sigint
 
 
 def free_port() -> int:
@@ -91,7 +92,7 @@ def ros_master(tmp_path_factory) -> RosMaster:
     env = ros_env(uri, home)
     with open(home / "master.log", "wb") as log:
         proc = subprocess.Popen(["rosmaster", "--core", "-p", str(port)], env=env, stdout=log,
-                                stderr=subprocess.STDOUT)
+                                stderr=subprocess.STDOUT, preexec_fn=default_sigint)
     deadline = time.monotonic() + 20
     while not master_answers(uri):
         if proc.poll() is not None or time.monotonic() > deadline:
@@ -132,7 +133,7 @@ class Bridge:
         self.args = args
         with open(self.out, "wb") as log:
             self.proc = subprocess.Popen([sys.executable, "-m", "testbed", "bridge", *args], env=env or master.env,
-                                         stdout=log, stderr=subprocess.STDOUT)
+                                         stdout=log, stderr=subprocess.STDOUT, preexec_fn=default_sigint)
 
     def output(self) -> str:
         return self.out.read_text(errors="replace")

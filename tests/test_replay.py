@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from bridges.bag import read_trial_bag, write_trial_bag
+from testbed_cli import default_sigint
 
 TESTBED = [sys.executable, "-m", "testbed"]
 
@@ -107,12 +108,10 @@ def test_no_scan(tmp_path):
 
 def test_ctrl_c_leaves_no_partial_bag(tmp_path):
     """SIGINT while a bag is being written: completed bags stay, the partial one is removed."""
-    # The child gets SIGINT's default action, as a terminal's foreground job has: a suite started in
-    # the background of a non-interactive shell inherits SIGINT ignored, and Python keeps it so.
     proc = subprocess.Popen([*TESTBED, "record", "--world", "scenario3", "--operator", "p1", "--trials", "50",
                              "--seed", "1", "--out", str(tmp_path), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            preexec_fn=default_sigint)
     deadline = time.monotonic() + 60
     # wait until a temporary bag exists (the rosbags Writer has the file open)
     while not any(p.name.endswith(".partial") for p in tmp_path.iterdir()):

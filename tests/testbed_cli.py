@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 
@@ -9,3 +10,10 @@ import sys
 def run_testbed(*args: str, **kw) -> subprocess.CompletedProcess:
     """`python -m testbed ARGS`, output captured as text; `kw` goes to subprocess.run."""
     return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True, **kw)
+
+
+def default_sigint() -> None:
+    """`preexec_fn` for a child the tests stop with SIGINT: give it SIGINT's default action, as a
+    terminal's foreground job has. A suite started in the background of a non-interactive shell
+    inherits SIGINT ignored, and Python (rosmaster, testbed) keeps it so."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
