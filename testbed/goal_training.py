@@ -41,7 +41,7 @@ DEFAULT_RATE = 10.0
 SEQUENCE_LENGTHS = (1, 2, 3)
 SEQUENCE_WEIGHTS = (0.40, 0.35, 0.25)
 SCORE_CLIP = 1e-3
-# Leaves of at least 5 rows and depth 16: deeper trees gave the same results on the tuning seed.
+# Leaves of at least 5 rows, depth 16: bigger forests (40-50 trees, depth 20-24) did no better on the tuning seed.
 FOREST_PARAMS = {"criterion": "gini", "max_features": "sqrt", "min_samples_leaf": 5, "max_depth": 16}
 # Above 1/2 the transition would keep less of the belief on a goal than it moves to another
 # with two goals: it would push the belief away from what the evidence said.
