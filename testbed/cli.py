@@ -50,6 +50,13 @@ def main(argv: list[str] | None = None) -> None:
     except click.exceptions.Abort:
         click.echo("testbed: interrupted", err=True)
         sys.exit(130)
+    except click.UsageError as exc:
+        if isinstance(exc, getattr(click.exceptions, "NoArgsIsHelpError", ())):
+            exc.show()  # bare `testbed`: the help, as click gives it
+            sys.exit(exc.exit_code)
+        where = exc.ctx.command_path if exc.ctx is not None else "testbed"
+        click.echo(f"testbed: error: {exc.format_message()} (see '{where} --help')", err=True)
+        sys.exit(exc.exit_code)
     except click.ClickException as exc:
         exc.show()
         sys.exit(exc.exit_code)

@@ -19,7 +19,7 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--world", "world_name", default=None, help="World name or YAML path.")
-@click.option("--estimator", "estimators", multiple=True, help="Estimator to run (repeatable; default: boir).")
+@click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator to run (repeatable; default: boir).")
 @click.option("--no-sim", is_flag=True, help="No simulation: estimate from odometry or a pose published by others.")
 @click.option("--goals", "goals_file", type=click.Path(dir_okay=False), default=None,
               help="--no-sim: goals YAML file (goals: {a: [x, y], ...}) instead of --world.")

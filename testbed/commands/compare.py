@@ -14,7 +14,7 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
 
 @click.command()
 @click.option("--world", "worlds", multiple=True, help="World (repeatable; default: scenario1-4).")
-@click.option("--estimator", "estimators", multiple=True,
+@click.option("--estimator", "-e", "estimators", multiple=True,
               help="Estimator (repeatable, or 'all'; default: mloii and boir).")
 @trial_options
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
