@@ -396,4 +396,7 @@ def load_world(name_or_path: str | Path) -> World:
     known = world_files()
     if text not in known:
         raise InputError(f"unknown world {text!r} (known worlds: {', '.join(sorted(known))})")
-    return load_world_file(known[text])
+    world = load_world_file(known[text])
+    if world.name != text:
+        raise InputError(f"{known[text]}: name: {world.name!r}, but the file is registered as world {text!r}")
+    return world

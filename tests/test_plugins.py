@@ -79,6 +79,24 @@ def test_hook_register_worlds(plugin_dir):
     assert "plugged" in world_files() and load_world("plugged").name == "plugged"
 
 
+def test_a_plugin_world_that_does_not_load_is_listed_with_its_error(plugin_dir):
+    """A misnamed or malformed world file: `testbed worlds` lists it with the error and the
+    rest; `--world` refuses it in one line."""
+    (plugin_dir / "plugged.yaml").write_text(WORLD.replace("name: plugged", "name: other"))
+    listed = run_cli("worlds", "--json", env_extra={"PYTHONPATH": str(plugin_dir)})
+    assert listed.returncode == 0, listed.stderr
+    found = {w["name"]: w for w in json.loads(listed.stdout)["worlds"]}
+    assert found["plugged"] == {"name": "plugged", "error": f"{plugin_dir / 'plugged.yaml'}: name: 'other', "
+                                "but the file is registered as world 'plugged'"}
+    assert found["scenario1"]["goals"]
+    (plugin_dir / "plugged.yaml").write_text("name: [plugged\n")
+    listed = run_cli("worlds", env_extra={"PYTHONPATH": str(plugin_dir)})
+    assert listed.returncode == 0 and "plugged\n  error: " in listed.stdout and "invalid YAML" in listed.stdout
+    refused = run_cli("run", "--world", "plugged", "-e", "boir", env_extra={"PYTHONPATH": str(plugin_dir)})
+    assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
+    assert "plugged.yaml" in refused.stderr and "invalid YAML" in refused.stderr
+
+
 def test_broken_plugins_are_reported_by_name_and_the_rest_still_load(plugin_dir):
     infos = plugins.estimator_infos()
     assert infos["tb_broken"].status == "error: failed to load: RuntimeError: this plugin is broken on purpose"

@@ -7,16 +7,31 @@ import json
 import click
 
 
+def _summary(name: str) -> dict:
+    """A world's summary, or its name and the one-line error that keeps it from loading."""
+    from testbed.errors import InputError
+    from testbed.world import load_world
+
+    try:
+        return load_world(name).summary()
+    except InputError as exc:
+        return {"name": name, "error": str(exc)}
+
+
 @click.command()
 @click.option("--json", "as_json", is_flag=True, help="Print the list as JSON.")
 def worlds(as_json: bool) -> None:
-    """List every known world: name, goals and description."""
-    from testbed.world import load_world_file, world_files
+    """List every known world: name, goals and description (or why a plugin's world does not
+    load)."""
+    from testbed.world import world_files
 
-    found = [load_world_file(path).summary() for _, path in sorted(world_files().items())]
+    found = [_summary(name) for name in sorted(world_files())]
     if as_json:
         click.echo(json.dumps({"worlds": found}, indent=2))
         return
     for w in found:
+        if "error" in w:
+            click.echo(f"{w['name']}\n  error: {w['error']}\n")
+            continue
         goals = ", ".join(f"{k} ({x:g}, {y:g})" for k, (x, y) in w["goals"].items())
         click.echo(f"{w['name']}\n  goals: {goals}\n  {w['description']}\n")
