@@ -85,7 +85,8 @@ def _normalise(distribution: str) -> str:
     return re.sub(r"[-_.]+", "-", distribution.strip()).lower()
 
 
-def _describe(exc: BaseException) -> str:
+def describe_error(exc: BaseException) -> str:
+    """An exception as one line: its type and the first line of its message."""
     return f"{type(exc).__name__}: {exc}".splitlines()[0]
 
 
@@ -116,7 +117,7 @@ def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: R
         module = ep.load()
         manager.register(module, name=f"{source.distribution}:{ep.name}")
     except Exception as exc:  # noqa: BLE001 - any import-time failure is the plugin's
-        registry.errors.append(PluginError(ep.name, source, f"failed to load: {_describe(exc)}"))
+        registry.errors.append(PluginError(ep.name, source, f"failed to load: {describe_error(exc)}"))
         return
     estimators: dict[str, Registered] = {}
     worlds: dict[str, Path] = {}
@@ -153,7 +154,7 @@ def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: R
             try:
                 impl.function(**{arg: callbacks[caller.name] for arg in impl.argnames})
             except Exception as exc:  # noqa: BLE001 - a hook's failure is the plugin's
-                registry.errors.append(PluginError(ep.name, source, f"{caller.name} raised {_describe(exc)}"))
+                registry.errors.append(PluginError(ep.name, source, f"{caller.name} raised {describe_error(exc)}"))
                 return
     registry.estimators.update(estimators)
     registry.worlds.update(worlds)
@@ -231,9 +232,9 @@ def estimator_infos() -> dict[str, EstimatorInfo]:
     for entry in registry().estimators.values():
         status = "ok"
         try:
-            params = entry.factory().get_params()
-        except Exception as exc:  # noqa: BLE001 - reported as the estimator's status
-            status = f"error: cannot construct with defaults: {_describe(exc)}"
+            params = make_estimator(entry.name).get_params()
+        except EstimatorFailure as failure:  # reported as the estimator's status
+            status = f"error: {failure.problem}"
             params = constructor_params(entry.factory) if inspect.isclass(entry.factory) else {}
         infos[entry.name] = EstimatorInfo(
             entry.name, entry.source.distribution, entry.source.version, entry.source.entry_point,
@@ -248,6 +249,18 @@ def estimator_infos() -> dict[str, EstimatorInfo]:
     return infos
 
 
+def unknown_estimator(name: str) -> InputError:
+    """The error for an estimator name nobody registered: it lists the registered ones."""
+    known = ", ".join(sorted(registry().estimators))
+    return InputError(f"--estimator: unknown estimator {name!r} (known estimators: {known})")
+
+
+def is_known_estimator(name: str) -> bool:
+    """Whether `name` is a registered estimator or a plugin's that failed to load."""
+    reg = registry()
+    return name in reg.estimators or any(failure.name == name for failure in reg.errors)
+
+
 def make_estimator(name: str, **params: Any) -> Estimator:
     """A new estimator by registered name.
 
@@ -259,7 +272,7 @@ def make_estimator(name: str, **params: Any) -> Estimator:
         for failure in reg.errors:
             if failure.name == name:
                 raise EstimatorFailure(name, f"is unavailable ({failure.source.distribution}: {failure.error})")
-        raise InputError(f"--estimator: unknown estimator {name!r} (known estimators: {', '.join(sorted(reg.estimators))})")
+        raise unknown_estimator(name)
     factory = reg.estimators[name].factory
     if inspect.isclass(factory):
         known = constructor_params(factory)
@@ -269,7 +282,7 @@ def make_estimator(name: str, **params: Any) -> Estimator:
     try:
         estimator = factory(**params)
     except Exception as exc:  # noqa: BLE001 - reported against this estimator only
-        raise EstimatorFailure(name, f"cannot be constructed: {_describe(exc)}") from exc
+        raise EstimatorFailure(name, f"cannot be constructed: {describe_error(exc)}") from exc
     if not isinstance(estimator, Estimator):
         raise EstimatorFailure(name, f"factory returned {type(estimator).__name__}, not an Estimator")
     return estimator
@@ -297,29 +310,30 @@ def checked_probabilities(probs: Any, n_goals: int) -> np.ndarray:
 
 
 def run_prepare(name: str, estimator: Estimator, world: Any, **options: Any) -> None:
-    """`estimator.prepare(world, **options)`; failures other than bad input -> EstimatorFailure."""
+    """`estimator.prepare(world, **options)`; bad input (e.g. a model file) -> InputError naming
+    the estimator, any other failure -> EstimatorFailure."""
     try:
         estimator.prepare(world, **options)
-    except InputError:
-        raise
-    except Exception as exc:  # noqa: BLE001
-        raise EstimatorFailure(name, f"failed in prepare: {_describe(exc)}") from exc
+    except InputError as exc:
+        raise InputError(f"estimator {name!r}: {exc}") from None
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a plugin's exit is its own failure
+        raise EstimatorFailure(name, f"failed in prepare: {describe_error(exc)}") from exc
 
 
 def run_reset(name: str, estimator: Estimator, goals: Sequence[str], context: Context) -> None:
     """`estimator.reset(goals, context)`; anything it raises -> EstimatorFailure."""
     try:
         estimator.reset(tuple(goals), context)
-    except Exception as exc:  # noqa: BLE001
-        raise EstimatorFailure(name, f"failed in reset: {_describe(exc)}") from exc
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a plugin's exit is its own failure
+        raise EstimatorFailure(name, f"failed in reset: {describe_error(exc)}") from exc
 
 
 def run_update(name: str, estimator: Estimator, step: Any) -> np.ndarray:
     """`estimator.update(step)`, checked; a raise or an invalid output -> EstimatorFailure."""
     try:
         probs = estimator.update(step)
-    except Exception as exc:  # noqa: BLE001
-        raise EstimatorFailure(name, f"failed in update at t={step.t:g}: {_describe(exc)}") from exc
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a plugin's exit is its own failure
+        raise EstimatorFailure(name, f"failed in update at t={step.t:g}: {describe_error(exc)}") from exc
     try:
         return checked_probabilities(probs, len(step.goals))
     except ValueError as exc:

@@ -103,6 +103,7 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     written = []
     names = result.estimators
@@ -131,7 +132,10 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
             ax.set_ylim(0, 1.08)
             ax.set_ylabel(name)
             ax.grid(alpha=0.3)
-        axes[0, 0].legend(loc="upper right", ncol=len(tr.goals), fontsize=8, title="goal", title_fontsize=8)
+        # the goal colours, also when the top estimator failed and drew nothing
+        goal_lines = [Line2D([], [], color=f"C{j}", lw=1.4, label=g) for j, g in enumerate(tr.goals)]
+        axes[0, 0].legend(handles=goal_lines, loc="upper right", ncol=len(tr.goals), fontsize=8, title="goal",
+                          title_fontsize=8)
         axes[0, 0].set_title(f"{result.world} {tr.label}: p(goal) over time (top strip: true goal colour)")
         axes[-1, 0].set_xlabel("time (s)")
         fig.tight_layout()

@@ -149,21 +149,20 @@ def bag_specs(world: str, paths: Iterable[Path], odom_topic: str = "/odom") -> l
     return [TrialSpec(world=world, label=Path(p).stem, bag=str(p), odom_topic=odom_topic) for p in paths]
 
 
-def run_estimator(estimator, steps, goals, context) -> EstimatorOutcome:
-    """Run one estimator over one trial; an exception or invalid output becomes its error."""
-    from testbed.plugins import checked_probabilities
+def run_estimator(name: str, estimator, steps, goals, context) -> EstimatorOutcome:
+    """Run one estimator over one trial; what it raises or returns invalid becomes its error
+    (`testbed.plugins.run_reset` / `run_update`, as every runner reports it)."""
+    from testbed.plugins import EstimatorFailure, run_reset, run_update
 
     if isinstance(estimator, Unavailable):
         return EstimatorOutcome(None, estimator.problem)
-    n = len(goals)
-    out = np.empty((len(steps), n))
+    out = np.empty((len(steps), len(goals)))
     try:
-        estimator.reset(list(goals), context)
+        run_reset(name, estimator, goals, context)
         for i, step in enumerate(steps):
-            out[i] = checked_probabilities(estimator.update(step), n)
-    except Exception as exc:  # noqa: BLE001 - a plugin's failure is reported, never fatal
-        where = f"step {i}" if steps else "reset"
-        return EstimatorOutcome(None, f"{exc.__class__.__name__}: {exc} (at {where})")
+            out[i] = run_update(name, estimator, step)
+    except EstimatorFailure as failure:
+        return EstimatorOutcome(None, failure.problem)
     return EstimatorOutcome(out)
 
 
@@ -193,12 +192,32 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     obs = observe(trial, maps, rate)
     goals = list(trial.goals)
     context = Context(positions=dict(trial.goals), world=world, maps=maps)
-    outcomes = {name: run_estimator(est, obs.steps, goals, context) for name, est in estimators.items()}
+    outcomes = {name: run_estimator(name, est, obs.steps, goals, context) for name, est in estimators.items()}
     return TrialResult(
         label=spec.label, operator=spec.operator or getattr(trial, "operator", ""), seed=spec.seed,
         goals=goals, t=obs.t, labels=obs.labels, digest=obs.digest(), outcomes=outcomes,
         duration=float(trial.t[-1] - trial.t[0]) if len(trial.t) else 0.0, bag=spec.bag,
     )
+
+
+def shippable(estimators: dict) -> dict:
+    """The estimators as parallel workers will get them: one that cannot be pickled (it holds
+    a lock, a socket, ...) becomes Unavailable, saying so, and the others still run."""
+    try:  # what joblib's workers are sent with: cloudpickle when it is installed
+        from cloudpickle import dumps
+    except ImportError:
+        from pickle import dumps
+
+    from testbed.plugins import describe_error
+
+    out = {}
+    for name, est in estimators.items():
+        try:
+            dumps(est)
+        except Exception as exc:  # noqa: BLE001 - whatever pickling raises, the estimator stays here
+            est = Unavailable(f"cannot be sent to the parallel workers ({describe_error(exc)}); run it with --jobs 1")
+        out[name] = est
+    return out
 
 
 def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, jobs: int = 1,
@@ -208,8 +227,10 @@ def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, 
     are identical whatever `jobs` is (each trial is seeded on its own)."""
     from testbed.parallel import ordered_map
 
-    calls = ((s, estimators, rate, lidar, save_bags) for s in specs)
     n_jobs = 1 if len(specs) <= 1 else jobs
+    if n_jobs != 1:
+        estimators = shippable(estimators)
+    calls = ((s, estimators, rate, lidar, save_bags) for s in specs)
     for result in ordered_map(execute_trial, calls, n_jobs, None if backend == "dask" else backend):
         if progress:
             progress(result)
@@ -234,18 +255,17 @@ def prepare_estimators(names: list[str], world, *, model_path: str | None = None
 
 
 def resolve_estimators(requested: tuple[str, ...]) -> list[str]:
-    """Expand `all` and check every name; unknown names list the known ones."""
-    from testbed.plugins import estimator_infos
+    """Expand `all` (the estimators whose status is ok) and check every name: an unknown one
+    is bad input; a registered one that cannot load stays in, to be reported in the results
+    (`prepare_estimators`) while the others run."""
+    from testbed.plugins import estimator_infos, is_known_estimator, unknown_estimator
 
-    infos = estimator_infos()
-    ok = [n for n, info in infos.items() if info.status == "ok"]
+    ok = [n for n, info in estimator_infos().items() if info.status == "ok"]
     names: list[str] = []
     for name in requested or ("all",):
         for n in ok if name == "all" else [name]:
-            if n not in infos:
-                raise InputError(f"--estimator: unknown estimator {n!r} (known: {', '.join(sorted(infos))})")
-            if infos[n].status != "ok":
-                raise InputError(f"--estimator: estimator {n!r} cannot load: {infos[n].status}")
+            if not is_known_estimator(n):
+                raise unknown_estimator(n)
             if n not in names:
                 names.append(n)
     return names

@@ -69,3 +69,43 @@ UPDATE_RAISES = """
     def register_estimators(register):
         register("explodes", Explodes)
 """
+MISBEHAVING = """
+    import sys
+    import threading
+
+    from testbed.estimator import Estimator
+    from testbed.hookspecs import hookimpl
+
+    class Uniformish(Estimator):
+        def reset(self, goals, context):
+            self.n_ = len(goals)
+        def update(self, step):
+            return [1.0 / self.n_] * self.n_
+
+    class ResetRaises(Uniformish):
+        '''Raises in reset.'''
+        def reset(self, goals, context):
+            raise KeyError("no such goal")
+
+    class Exits(Uniformish):
+        '''Calls sys.exit in update.'''
+        def update(self, step):
+            sys.exit(3)
+
+    class Locked(Uniformish):
+        '''Holds a lock after prepare: cannot be pickled.'''
+        def prepare(self, world, **options):
+            self.lock_ = threading.Lock()
+
+    class CannotBuild(Uniformish):
+        '''Its constructor raises.'''
+        def __init__(self):
+            raise ValueError("ctor boom")
+
+    @hookimpl
+    def register_estimators(register):
+        register("reset-raises", ResetRaises)
+        register("exits", Exits)
+        register("locked", Locked)
+        register("cannot-build", CannotBuild)
+"""

@@ -109,7 +109,7 @@ def test_out_folder_has_results_csvs_and_plots(tmp_path):
     "args, needle",
     [
         (["--world", "nowhere", "--estimator", "boir"], "unknown world 'nowhere' (known worlds:"),
-        (["--world", "scenario1", "--estimator", "nope"], "unknown estimator 'nope' (known:"),
+        (["--world", "scenario1", "--estimator", "nope"], "unknown estimator 'nope' (known estimators:"),
         (["--world", "scenario1", "--estimator", "boir", "--jobs", "0"], "--jobs: expected at least 1"),
         (["--world", "scenario1", "--estimator", "boir", "--out", "/proc/testbed-no"], "/proc/testbed-no: output folder cannot be written"),
         (["--world", "scenario1", "--estimator", "boir", "--operators", "zz"], "zz"),
@@ -187,7 +187,7 @@ def test_cli_reports_an_exploding_plugin_and_writes_the_others(tmp_path):
     r = run_testbed("run", "--world", "scenario1", "--estimator", "explodes", "--estimator", "boir", "--operators", "p1",
             "--trials-per-operator", "1", "--jobs", "1", "--out", str(out), "--quiet", env=env)
     assert r.returncode == 1
-    assert "estimator 'explodes' failed in trial p1-00: ZeroDivisionError: kaboom" in r.stderr
+    assert "estimator 'explodes' failed in update at t=0.2: ZeroDivisionError: kaboom (trial p1-00)" in r.stderr
     data = json.loads((out / "results.json").read_text())
     assert data["estimators"]["boir"]["accuracy"]["mean"] > 0
     assert "kaboom" in data["estimators"]["explodes"]["trials"][0]["error"]
@@ -204,3 +204,43 @@ def test_only_labelled_steps_are_scored():
     assert s.log_loss == pytest.approx(-(np.log10(0.6) + np.log10(0.7)) / 2)
     unlabelled = TrialResult("bag", "", 0, ["a", "b"], np.arange(4.0), np.full(4, -1), "", {"e": EstimatorOutcome(probs)}, 3.0)
     assert unlabelled.score("e") is None
+
+
+def _misbehaving(tmp_path):
+    from fakeplugins import MISBEHAVING, fake_distribution
+
+    fake_distribution(tmp_path / "site", "misbehaving-plugin", {"tb_misbehaving": MISBEHAVING})
+    return dict(os.environ, PYTHONPATH=str(tmp_path / "site"))
+
+
+def test_estimators_failing_in_reset_update_construction_or_pickling_are_reported_and_dropped(tmp_path):
+    env = _misbehaving(tmp_path)
+    out = tmp_path / "out"
+    r = run_testbed("run", "--world", "scenario1", "-e", "reset-raises", "-e", "exits", "-e", "locked",
+                    "-e", "cannot-build", "-e", "boir", "--operators", "p1", "--trials-per-operator", "2",
+                    "--jobs", "2", "--out", str(out), "--quiet", env=env)
+    assert r.returncode == 1, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert lines == [
+        "testbed: estimator 'reset-raises' failed in reset: KeyError: 'no such goal' (all 2 trials)",
+        "testbed: estimator 'exits' failed in update at t=0: SystemExit: 3 (all 2 trials)",
+        "testbed: estimator 'locked' cannot be sent to the parallel workers (TypeError: cannot pickle "
+        "'_thread.lock' object); run it with --jobs 1 (all 2 trials)",
+        "testbed: estimator 'cannot-build' cannot be constructed: ValueError: ctor boom (all 2 trials)",
+    ], r.stderr
+    data = json.loads((out / "results.json").read_text())
+    assert data["estimators"]["boir"]["accuracy"]["mean"] > 0
+
+
+def test_an_unpicklable_estimator_runs_with_one_job(tmp_path):
+    r = run_testbed("run", "--world", "scenario1", "-e", "locked", "--operators", "p1", "--trials-per-operator", "2",
+                    "--jobs", "1", "--json", "--quiet", env=_misbehaving(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["estimators"]["locked"]["accuracy"]["mean"] > 0
+
+
+def test_a_usage_error_is_one_line_exit_2():
+    r = run_testbed("run", "--no-such-option")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "testbed: error: No such option '--no-such-option'. (see 'testbed run --help')"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -117,14 +118,30 @@ class _backend:
 
 
 def report_failures(result) -> None:
-    """One line per failed estimator run; the other estimators' results stand."""
+    """One line per estimator and error: the same failure in several trials (the same
+    message but for its time) is listed once, as in its first trial; the other estimators'
+    results stand."""
+    first: dict[tuple[str, str], str] = {}
+    trials: dict[tuple[str, str], list[str]] = {}
     for name, trial, error in result.failures():
-        click.echo(f"testbed: estimator {name!r} failed in trial {trial}: {error}", err=True)
+        key = (name, re.sub(r" at t=[^:]*:", ":", error))
+        first.setdefault(key, error)
+        trials.setdefault(key, []).append(trial)
+    total = len(result.trials)
+    for key, where in trials.items():
+        name, error = key[0], first[key]
+        if len(where) == 1:
+            which = f"trial {where[0]}"
+        elif len(where) == total:
+            which = f"all {total} trials"
+        else:
+            which = f"{len(where)} of {total} trials, first {where[0]}"
+        click.echo(f"testbed: estimator {name!r} {error} ({which})", err=True)
 
 
 @click.command()
 @click.option("--world", "world_name", default=None, help="World name or path to a YAML world file.")
-@click.option("--estimator", "estimators", multiple=True, help="Estimator name (repeatable), or 'all'.")
+@click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator name (repeatable), or 'all'.")
 @trial_options
 @click.option("--bags", "bags_dir", type=click.Path(file_okay=False), default=None,
               help="Score the trials recorded earlier in this folder instead of simulating.")
