@@ -41,11 +41,17 @@ cli.add_command(drive)
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: bad input prints one line and exits 2, never a traceback."""
+    """Entry point: bad input, or a file that cannot be written, prints one line and exits 2,
+    never a traceback."""
     try:
         cli.main(args=argv, prog_name="testbed", standalone_mode=False)
     except InputError as exc:
         click.echo(f"testbed: error: {exc}", err=True)
+        sys.exit(2)
+    except OSError as exc:
+        if exc.filename is None:
+            raise
+        click.echo(f"testbed: error: {exc.filename}: {exc.strerror or exc}", err=True)  # e.g. disk full
         sys.exit(2)
     except click.exceptions.Abort:
         click.echo("testbed: interrupted", err=True)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.files import output_folder, write_atomic
+from testbed.files import staged_output, write_atomic
 from testbed.report import fmt, numbers, save_png, to_json
 from testbed.runner import RunResult
 from testbed.stats import PairedTest, paired_test
@@ -119,9 +119,10 @@ def plot_comparison(compared: list[Compared], out: Path) -> list[Path]:
 
 
 def write_comparison(compared: list[Compared], folder: str | Path) -> list[Path]:
-    out = output_folder(folder)
-    md = out / "compare.md"
-    write_atomic(md, markdown_table(compared))
-    js = out / "compare.json"
-    write_atomic(js, to_json(comparison_dict(compared)))
-    return [md, js, *plot_comparison(compared, out)]
+    """compare.md, compare.json and the two figures, replacing earlier ones all together
+    (`files.staged_output`); returns what was written."""
+    with staged_output(folder) as stage:
+        write_atomic(stage / "compare.md", markdown_table(compared))
+        write_atomic(stage / "compare.json", to_json(comparison_dict(compared)))
+        written = [stage / "compare.md", stage / "compare.json", *plot_comparison(compared, stage)]
+    return [Path(folder) / p.name for p in written]

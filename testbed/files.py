@@ -1,10 +1,13 @@
-"""Writing files so that nothing is ever left half-written, and checking output folders."""
+"""Writing files so that nothing is ever left half-written, and checking output folders and files."""
 
 from __future__ import annotations
 
 import os
 import secrets
+import shutil
+import signal
 import tempfile
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -52,3 +55,50 @@ def output_folder(folder: str | Path) -> Path:
     except OSError as exc:
         raise InputError(f"{folder}: output folder cannot be written ({exc.strerror or exc})") from None
     return path
+
+
+def output_file(path: str | Path) -> Path:
+    """Check, before any work is done, that a file can be written at `path` (its folder is
+    created if needed); InputError naming it if not."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder; expected a file name")
+    output_folder(path.parent)
+    return path
+
+
+@contextmanager
+def sigint_deferred() -> Iterator[None]:
+    """Hold off Ctrl-C (SIGINT) for the block and deliver it afterwards: for steps that must
+    not stop halfway. Outside the main thread the block just runs."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    received: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if received:
+            signal.raise_signal(signal.SIGINT)
+
+
+@contextmanager
+def staged_output(folder: str | Path) -> Iterator[Path]:
+    """A hidden staging folder in `folder` for the block to write a set of files into. When the
+    block ends cleanly the files replace their namesakes in `folder` all together (Ctrl-C is
+    held off for those renames); when it fails or is interrupted `folder` is left as it was."""
+    out = output_folder(folder)
+    stage = Path(tempfile.mkdtemp(prefix=".testbed-staging-", dir=out))
+    try:
+        yield stage
+        names = sorted(p.name for p in stage.iterdir())
+        for name in names:
+            if (out / name).is_dir():
+                raise InputError(f"{out / name}: a folder is in the way of this output file; nothing was written")
+        with sigint_deferred():
+            for name in names:
+                os.replace(stage / name, out / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

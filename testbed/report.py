@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.files import output_folder, write_atomic
+from testbed.files import staged_output, write_atomic
 from testbed.runner import RunResult
 
 
@@ -57,18 +57,15 @@ def trial_csv(result: RunResult, index: int) -> str:
 
 
 def write_run(result: RunResult, folder: str | Path) -> list[Path]:
-    """results.json, one CSV per trial, and the plots; returns what was written."""
-    out = output_folder(folder)
-    written = []
-    path = out / "results.json"
-    write_atomic(path, to_json(result.as_dict()))
-    written.append(path)
-    for i, tr in enumerate(result.trials):
-        path = out / f"trial-{tr.label}.csv"
-        write_atomic(path, trial_csv(result, i))
-        written.append(path)
-    written += plot_run(result, out)
-    return written
+    """results.json, one CSV per trial, and the plots, replacing earlier ones all together
+    (`files.staged_output`); returns what was written."""
+    with staged_output(folder) as stage:
+        write_atomic(stage / "results.json", to_json(result.as_dict()))
+        for i, tr in enumerate(result.trials):
+            write_atomic(stage / f"trial-{tr.label}.csv", trial_csv(result, i))
+        written = [stage / "results.json", *(stage / f"trial-{tr.label}.csv" for tr in result.trials),
+                   *plot_run(result, stage)]
+    return [Path(folder) / p.name for p in written]
 
 
 def to_json(obj) -> str:

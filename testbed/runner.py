@@ -241,8 +241,11 @@ def prepare_estimators(names: list[str], world, *, model_path: str | None = None
                        quiet: bool = False) -> dict:
     """Build every estimator by name and let learned ones load or train what they need; one
     that fails here stays in the result as Unavailable, reported in every trial."""
+    from testbed.files import output_file
     from testbed.plugins import EstimatorFailure, make_estimator, run_prepare
 
+    if retrain and model_path is not None:
+        output_file(model_path)  # before any training, not after it
     built = {}
     for name in names:
         try:

@@ -158,6 +158,18 @@ def test_train_bad_options():
     assert isinstance(result.exception, InputError) and "p9" in str(result.exception)
 
 
+def test_an_unwritable_model_file_is_refused_before_training(tmp_path):
+    in_the_way = tmp_path / "a-file"
+    in_the_way.write_text("")
+    model = str(in_the_way / "m.npz")
+    for args in (["train", "--world", "scenario1", "--out", model],
+                 ["score", "--features", str(EXAMPLE_LOG), "--world", "scenario1", "-e", "mloii", "--retrain",
+                  "--model", model]):
+        result = CliRunner().invoke(cli, args)
+        assert isinstance(result.exception, InputError), result.output
+        assert "output folder cannot be written" in str(result.exception) and "trained" not in result.output
+
+
 def test_fit_in_memory_matches_scikit_learn(world):
     from sklearn.ensemble import RandomForestClassifier
 

@@ -244,3 +244,15 @@ def test_a_usage_error_is_one_line_exit_2():
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [
         "testbed: error: No such option '--no-such-option'. (see 'testbed run --help')"]
+
+
+def test_an_output_folder_with_a_folder_in_the_way_is_left_as_it_was(tmp_path):
+    out = tmp_path / "out"
+    (out / "results.json").mkdir(parents=True)
+    (out / "trial-p1-00.csv").write_text("earlier")
+    r = run_testbed("run", "--world", "scenario1", "-e", "nearest", "--operators", "p1", "--trials-per-operator", "1",
+                    "--out", str(out), "--quiet")
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        f"testbed: error: {out / 'results.json'}: a folder is in the way of this output file; nothing was written"]
+    assert sorted(p.name for p in out.iterdir()) == ["results.json", "trial-p1-00.csv"]
+    assert (out / "trial-p1-00.csv").read_text() == "earlier"

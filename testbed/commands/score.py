@@ -82,6 +82,10 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
     from testbed.featurelog import read_feature_log
 
     logs = [read_feature_log(path) for path in (*features, *more_features)]
+    if retrain and model_path is not None:
+        from testbed.files import output_file
+
+        output_file(model_path)  # before any training, not after it
     loaded = maps = None
     if world is not None:
         from testbed.maps import maps_for

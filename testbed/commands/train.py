@@ -27,12 +27,15 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
     from pathlib import Path
 
     from testbed.errors import InputError
+    from testbed.files import output_file
 
     if trials is not None and trials < 1:
         raise InputError(f"--trials: expected at least 1, got {trials}")
     names = [p.strip() for p in operators.split(",") if p.strip()]
     if not names:
         raise InputError("--operators: expected at least one operator profile")
+    if out:
+        output_file(out)  # before the training, not after it
     started = time.perf_counter()
     if estimator == "mloii-bayes":
         description = _train_goal_model(world_name, trials, names, seed, out, quiet)
