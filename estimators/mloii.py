@@ -47,11 +47,14 @@ def cache_path(world, *, trials: int, seed: int, n_estimators: int,
 
 
 def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe: Callable[[Any], str], *,
-                      retrain: bool, quiet: bool, check: Callable[[Any], object] | None = None):
+                      retrain: bool, quiet: bool, check: Callable[[Any], object] | None = None,
+                      duration: str = "a minute or less"):
     """The model cached at `path` when it loads and passes `check`, else `train()`'s (which
-    writes it to `path`); `retrain` skips the cache. Says on stderr why it trains, and what."""
+    writes it to `path`); `retrain` skips the cache. Says on stderr why it trains, how long
+    that takes (`duration`), and what it trained."""
     from testbed.forest import load_model
 
+    reason = "retraining as asked" if retrain else "no trained model yet"
     if path.is_file() and not retrain:
         try:
             model = load_model(path)
@@ -59,8 +62,9 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
                 check(model)
             return model
         except InputError as exc:
-            if not quiet:
-                print(f"{title}: cached model unusable, training again ({exc})", file=sys.stderr)
+            reason = f"cached model unusable ({exc})"
+    if not quiet:
+        print(f"{title}: {reason}; training it now ({duration}, once: then it is cached)", file=sys.stderr)
     model = train()
     if not quiet:
         print(f"{title}: trained {describe(model)}", file=sys.stderr)

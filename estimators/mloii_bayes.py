@@ -112,7 +112,7 @@ class MLOIIBayes(Estimator):
                 lambda: train_and_save(path, trials=self.trials, seed=self.seed, n_estimators=self.n_estimators,
                                        quiet=quiet),
                 lambda m: describe_goal_model(m, path), retrain=retrain, quiet=quiet,
-                check=lambda m: check_goal_model(m, str(path)))
+                check=lambda m: check_goal_model(m, str(path)), duration="about 10 minutes on 2 cores")
         self._use(model, path)
 
     def _use(self, model, where) -> None:

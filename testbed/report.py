@@ -36,7 +36,8 @@ def run_table(result: RunResult) -> str:
         ))
     widths = [max(len(r[i]) for r in (header, *rows)) for i in range(3)]
     line = "  ".join("{:<%d}" % w for w in widths)
-    out = [f"{result.world}: {len(result.trials)} trials", line.format(*header), line.format(*("-" * w for w in widths))]
+    n = len(result.trials)
+    out = [f"{result.world}: {n} trial{'' if n == 1 else 's'}", line.format(*header), line.format(*("-" * w for w in widths))]
     out += [line.format(*r) for r in rows]
     return "\n".join(out)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,8 @@ from testbed.estimator import Estimator
 from testbed.observe import stream_digest
 from testbed.runner import RunResult, TrialSpec, execute_trial, protocol_specs, run_trials
 from testbed_cli import run_testbed
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 class Spy(Estimator):
@@ -256,3 +259,12 @@ def test_an_output_folder_with_a_folder_in_the_way_is_left_as_it_was(tmp_path):
         f"testbed: error: {out / 'results.json'}: a folder is in the way of this output file; nothing was written"]
     assert sorted(p.name for p in out.iterdir()) == ["results.json", "trial-p1-00.csv"]
     assert (out / "trial-p1-00.csv").read_text() == "earlier"
+
+
+def test_bad_input_writes_no_output_folder_and_a_world_is_compared_once(tmp_path):
+    r = run_testbed("run", "--world", "nowhere", "-e", "boir", "--out", str(tmp_path / "out"), "--quiet")
+    assert r.returncode == 2 and not (tmp_path / "out").exists()
+    r = run_testbed("compare", "--world", "scenario1", "--world", str(ROOT / "worlds/scenario1.yaml"), "-e", "boir")
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        f"testbed: error: --world: scenario1 and {ROOT / 'worlds/scenario1.yaml'} are both world 'scenario1'; "
+        "give each world once"]

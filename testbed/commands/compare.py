@@ -7,6 +7,7 @@ import sys
 import click
 
 from testbed.commands.run import check_trial_options, report_failures, run_world, trial_options
+from testbed.errors import InputError
 
 DEFAULT_WORLDS = ("scenario1", "scenario2", "scenario3", "scenario4")
 DEFAULT_ESTIMATORS = ("mloii", "boir")
@@ -31,6 +32,12 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
     names = resolve_estimators(estimators or DEFAULT_ESTIMATORS)
     loaded = [load_world(w) for w in (worlds or DEFAULT_WORLDS)]
+    seen: dict[str, str] = {}
+    for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):
+        if world.name in seen:
+            raise InputError(f"--world: {seen[world.name]} and {ref} are both world {world.name!r}; "
+                             "give each world once")
+        seen[world.name] = ref
     if out_dir:
         output_folder(out_dir)
     results = []

@@ -168,9 +168,6 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
         raise InputError("--bags and --bag: give one or the other")
     if world_name is None and not bags_dir:
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
-    for folder in (out_dir, save_bags):
-        if folder:
-            output_folder(folder)
     world = load_world(world_name) if world_name else None
     if bag_file:
         if world is None:
@@ -188,6 +185,9 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
         specs = bag_specs(world_name, paths, odom_topic)
     else:
         specs = protocol_specs(world_name, ops, trials_per_operator, seed)
+    for folder in (out_dir, save_bags):  # checked once the input is known good, before the work
+        if folder:
+            output_folder(folder)
     result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
                        model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world)
     report_failures(result)
