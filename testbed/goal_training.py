@@ -240,8 +240,9 @@ def train_goal_model(*, trials: int = DEFAULT_TRIALS, operators: Sequence[str] =
     data = generate(plan, rate=rate, n_jobs=n_jobs,
                     progress=(lambda done, total: progress("drive", done, total)) if progress else None)
     drive_seconds = time.perf_counter() - started
+    # Fitting progress in halves of the data: one per half's forest, two for the final one.
     if progress:
-        progress("fit", 0, 3)
+        progress("fit", 0, 4)
     halves = [[i for i in range(len(data)) if i % 2 == k] for k in (0, 1)]
     scores: list[np.ndarray] = [np.empty(0)] * len(data)
     for k, held_out in enumerate(halves):
@@ -254,12 +255,12 @@ def train_goal_model(*, trials: int = DEFAULT_TRIALS, operators: Sequence[str] =
             rows = data[i][0]
             scores[i] = _goal_scores(forest, rows.reshape(-1, rows.shape[2])).reshape(rows.shape[:2])
         if progress:
-            progress("fit", k + 1, 3)
+            progress("fit", k + 1, 4)
     params, loss = fit_filter(filter_groups(data, scores))
     X, y = flatten(data)
     forest = make_goal_forest(n_estimators, seed, n_jobs).fit(X, y)
     if progress:
-        progress("fit", 3, 3)
+        progress("fit", 4, 4)
     metadata = {
         "estimator": "mloii-bayes",
         "filter": {**params, "score_clip": SCORE_CLIP},
