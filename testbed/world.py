@@ -16,6 +16,9 @@ import yaml
 from testbed.errors import InputError
 
 TOP_LEVEL_FIELDS = {"name", "description", "arena", "obstacles", "goals", "start", "task"}
+# A world's name is part of file names (bags, cached maps and models): no path separators,
+# no leading dot, nothing a file system could refuse.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")
 
 
 @dataclass(frozen=True)
@@ -219,6 +222,9 @@ def parse_world(document: Any, source: str) -> World:
         if required not in doc:
             raise f.fail(required, "missing required field")
     name = f.text(doc["name"], "name")
+    if not NAME_PATTERN.fullmatch(name):
+        raise f.fail("name", "expected up to 64 letters, digits, '-', '_' or '.', not starting with '.', "
+                             f"got {_show(name)}")
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise f.fail("description", f"expected a string, got {_show(description)}")

@@ -86,6 +86,12 @@ BAD = [
     (("task", "goals"), ["a", "z"], 'task.goals[1]: unknown goal "z"'),
     (("task", "goals"), [["a"]], 'task.goals[0]: unknown goal ["a"]'),
     (("name",), "", 'name: expected a non-empty string, got ""'),
+    (("name",), "../../escaped", "name: expected up to 64 letters, digits, '-', '_' or '.', not starting with '.', "
+                                 'got "../../escaped"'),
+    (("name",), "/tmp/abs", 'not starting with \'.\', got "/tmp/abs"'),
+    (("name",), ".hidden", 'got ".hidden"'),
+    (("name",), "a\x00b", 'got "a\\u0000b"'),
+    (("name",), "x" * 65, "name: expected up to 64 letters"),
     (("colour",), "red", "colour: unknown field"),
     (("obstacles",), [{"type": "cone"}], 'obstacles[0].type: expected box, cylinder or urdf, got "cone"'),
     (("obstacles",), [{"type": "box", "center": [1, 1], "size": [0, 1]}], "obstacles[0].size: expected positive sizes"),
@@ -125,6 +131,16 @@ def test_bad_world_file_through_the_cli(tmp_path):
     assert result.returncode == 2
     assert result.stderr.strip() == f'testbed: error: {bad}: goals.a: expected [x, y] numbers, got [1, "x"]'
     assert result.stdout == "" and not out.exists()
+
+
+def test_a_name_that_is_no_file_name_is_refused_before_anything_is_written(tmp_path):
+    bad = tmp_path / "x.yaml"
+    bad.write_text(yaml.safe_dump(_with(("name",), "../escaped")))
+    result = _cli("record", "--world", str(bad), "--out", str(tmp_path / "bags"), "--no-scan", "--quiet")
+    assert result.returncode == 2
+    assert result.stderr.startswith(f'testbed: error: {bad}: name: expected up to 64 letters')
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.yaml"]
 
 
 def test_invalid_yaml_and_unknown_world_through_the_cli(tmp_path):
