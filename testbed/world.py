@@ -19,6 +19,9 @@ TOP_LEVEL_FIELDS = {"name", "description", "arena", "obstacles", "goals", "start
 # A world's name is part of file names (bags, cached maps and models): no path separators,
 # no leading dot, nothing a file system could refuse.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")
+# The maps (0.05 m cells) take about 2 KB of memory per cell to build: an 80 m x 80 m arena
+# (2.6 million cells) 5.5 GB, the largest packaged world (22 m x 18 m) 0.34 GB.
+MAX_ARENA_SIDE = 80.0
 
 
 @dataclass(frozen=True)
@@ -238,6 +241,10 @@ def parse_world(document: Any, source: str) -> World:
     amax = f.vector(arena["max"], "arena.max", 2, "x, y")
     if not (amax[0] > amin[0] and amax[1] > amin[1]):
         raise f.fail("arena", f"max {list(amax)} must exceed min {list(amin)} in x and y")
+    size = (amax[0] - amin[0], amax[1] - amin[1])
+    if max(size) > MAX_ARENA_SIDE:
+        raise f.fail("arena", f"{size[0]:g} m x {size[1]:g} m is larger than the {MAX_ARENA_SIDE:g} m per side "
+                              "an arena may have")
     walls = arena.get("walls", True)
     if not isinstance(walls, bool):
         raise f.fail("arena.walls", f"expected true or false, got {_show(walls)}")

@@ -67,6 +67,11 @@ def test_valid_document_round_trip(tmp_path):
     assert parse_world(copy.deepcopy(VALID), "y").digest == w.digest
 
 
+def test_an_arena_of_80_m_per_side_loads():
+    doc = _with(("arena",), {"min": [-40, -40], "max": [40, 40]})
+    assert parse_world(doc, "x").arena_max == (40.0, 40.0)
+
+
 def test_default_task_is_one_random_goal():
     doc = copy.deepcopy(VALID)
     del doc["task"]
@@ -79,6 +84,8 @@ BAD = [
     (("goals", "a"), [1, 2, 3], "goals.a: expected [x, y] numbers, got [1, 2, 3]"),
     (("goals", "a"), [50, 2], "goals.a: [50.0, 2.0] lies outside the arena"),
     (("arena", "max"), [-1, 8], "arena: max [-1.0, 8.0] must exceed min"),
+    (("arena", "max"), [80.5, 8], "arena: 80.5 m x 8 m is larger than the 80 m per side an arena may have"),
+    (("arena", "min"), [-1.0e300, 0], "arena: 1e+300 m x 8 m is larger than the 80 m per side"),
     (("arena", "walls"), "yes please", 'arena.walls: expected true or false, got "yes please"'),
     (("start", "pose"), [1, 1], "start.pose: expected [x, y, yaw] numbers, got [1, 1]"),
     (("start", "jitter"), [1, -1, 0], "start.jitter: expected non-negative ranges"),

@@ -23,8 +23,8 @@ DRIVE_TIME, SETTLED_AFTER = 6.0, 3.0
 
 
 def open_ground():
-    """A large world without walls or obstacles."""
-    return parse_world({"name": "open", "arena": {"min": [-60, -60], "max": [60, 60], "walls": False},
+    """A large world without walls or obstacles (the ground plane is unbounded)."""
+    return parse_world({"name": "open", "arena": {"min": [-40, -40], "max": [40, 40], "walls": False},
                         "goals": {"a": [1, 0], "b": [0, 1]}, "start": {"pose": [0, 0, 0]}}, "open ground")
 
 
