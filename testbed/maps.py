@@ -517,19 +517,37 @@ def cache_key(world: World, resolution: float, field_resolution: float, radius: 
 
 def maps_for(world: World, *, resolution: float = DEFAULT_RESOLUTION,
              field_resolution: float = DEFAULT_FIELD_RESOLUTION, radius: float = ROBOT_RADIUS,
-             use_disk: bool = True) -> WorldMaps:
-    """The maps of `world`, from the in-memory cache, the disk cache or built (and cached)."""
+             use_disk: bool = True, check: bool = True) -> WorldMaps:
+    """The maps of `world`, from the in-memory cache, the disk cache or built (and cached).
+    With `check`, a world no trial can be driven in is refused (`check_world`)."""
     key = cache_key(world, resolution, field_resolution, radius)
-    if key in _MEMORY:
-        return _MEMORY[key]
-    path = cache_dir() / f"{key}.npz"
-    maps = _load(path, key, world) if use_disk else None
+    maps = _MEMORY.get(key)
     if maps is None:
-        maps = build_maps(world, resolution=resolution, field_resolution=field_resolution, radius=radius)
-        if use_disk:
-            _save(path, key, maps)
-    _MEMORY[key] = maps
+        path = cache_dir() / f"{key}.npz"
+        maps = _load(path, key, world) if use_disk else None
+        if maps is None:
+            maps = build_maps(world, resolution=resolution, field_resolution=field_resolution, radius=radius)
+            if use_disk:
+                _save(path, key, maps)
+        _MEMORY[key] = maps
+    if check:
+        check_world(world, maps, radius)
     return maps
+
+
+def check_world(world: World, maps: WorldMaps, radius: float = ROBOT_RADIUS) -> None:
+    """InputError naming the field unless the start and every goal lie in free space and every
+    goal is reachable from the start: otherwise a trial drives until its time runs out."""
+    where = world.source or world.name
+    blocked = f"lies inside an obstacle or within {radius:g} m (the robot's radius) of an obstacle or wall"
+    start = list(world.start.pose[:2])
+    if not maps.grid.is_free(*start):
+        raise InputError(f"{where}: start.pose: {start} {blocked}")
+    for goal, xy in world.goals.items():
+        if not maps.grid.is_free(*xy):
+            raise InputError(f"{where}: goals.{goal}: {list(xy)} {blocked}")
+        if not maps.reachable(goal, *start):
+            raise InputError(f"{where}: goals.{goal}: {list(xy)} is not reachable from the start {start}")
 
 
 def clear_memory_cache() -> None:

@@ -1,15 +1,20 @@
-"""Maps: rasterisation, geodesic fields against an exact visibility graph, routes, caching."""
+"""Maps: rasterisation, geodesic fields against an exact visibility graph, routes, caching, and
+the check that the start and goals are free and the goals reachable."""
 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
+import yaml
 
 import testbed.maps as maps_module
+from testbed.errors import InputError
 from testbed.maps import ROBOT_RADIUS, build_maps, maps_for, rasterise
 from testbed.world import Box, Cylinder, load_world, parse_world
+from testbed_cli import run_testbed
 from visibility import VisibilityGraph
 
 LAYOUT = {
@@ -122,16 +127,48 @@ def test_lookups_are_finite_everywhere_including_obstacles_and_outside():
     assert np.allclose([maps.path_lengths(x, y) for x, y in flat], values.reshape(-1, 3)[::7], rtol=0, atol=1e-12)
 
 
+ENCLOSED = dict(LAYOUT, obstacles=[{"type": "box", "center": [3, 5], "size": [4, 0.2]},
+                                   {"type": "box", "center": [3, 7], "size": [4, 0.2]},
+                                   {"type": "box", "center": [1, 6], "size": [0.2, 2.2]},
+                                   {"type": "box", "center": [5, 6], "size": [0.2, 2.2]}],
+                goals={"a": [3, 6], "b": [10, 6]})
+
+
 def test_an_enclosed_goal_is_unreachable_but_finite():
-    doc = dict(LAYOUT, obstacles=[{"type": "box", "center": [3, 5], "size": [4, 0.2]},
-                                  {"type": "box", "center": [3, 7], "size": [4, 0.2]},
-                                  {"type": "box", "center": [1, 6], "size": [0.2, 2.2]},
-                                  {"type": "box", "center": [5, 6], "size": [0.2, 2.2]}],
-               goals={"a": [3, 6], "b": [10, 6]})
-    maps = build_maps(_world(doc))
+    maps = build_maps(_world(ENCLOSED))
     assert not maps.reachable("a", 10, 2) and maps.reachable("b", 10, 2)
     assert np.isfinite(maps.path_lengths(10, 2)).all()
     assert maps.path_length("a", 10, 2) > 7.0
+
+
+BLOCKED = "lies inside an obstacle or within 0.45 m (the robot's radius) of an obstacle or wall"
+
+
+@pytest.mark.parametrize("doc, message", [
+    (dict(LAYOUT, goals={"a": [9, 3], "b": [13, 8.5]}), f"goals.a: [9.0, 3.0] {BLOCKED}"),
+    (dict(LAYOUT, goals={"a": [1.5, 5], "b": [13, 9.7]}), f"goals.b: [13.0, 9.7] {BLOCKED}"),  # at the wall
+    (dict(LAYOUT, start={"pose": [4, 5, 0]}), f"start.pose: [4.0, 5.0] {BLOCKED}"),
+    (ENCLOSED, "goals.a: [3.0, 6.0] is not reachable from the start [7.0, 5.0]"),
+])
+def test_a_world_no_trial_can_be_driven_in_is_refused_with_its_maps(doc, message):
+    world = _world(doc)
+    with pytest.raises(InputError) as err:
+        maps_for(world, use_disk=False)
+    assert str(err.value) == f"layout.yaml: {message}"
+    maps_for(world, use_disk=False, check=False)  # what `testbed show` draws
+
+
+def test_commands_refuse_an_unreachable_goal_but_show_draws_it(tmp_path):
+    path = tmp_path / "enclosed.yaml"
+    path.write_text(yaml.safe_dump(ENCLOSED))
+    env = {**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    message = f"{path}: goals.a: [3.0, 6.0] is not reachable from the start [7.0, 5.0]"
+    result = run_testbed("record", "--world", str(path), "--out", str(tmp_path / "bags"), "--quiet", env=env)
+    assert result.returncode == 2 and result.stderr == f"testbed: error: {message}\n"
+    assert not list((tmp_path / "bags").glob("*"))
+    result = run_testbed("show", "--world", str(path), "--out", str(tmp_path / "e.png"), env=env)
+    assert result.returncode == 0 and result.stderr == f"testbed: warning: {message}\n"
+    assert (tmp_path / "e.png").is_file()
 
 
 def _check_route(world, maps, goal, start):

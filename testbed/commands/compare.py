@@ -24,6 +24,7 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
     from testbed.compare import compare_results, comparison_dict, markdown_table, write_comparison
     from testbed.files import output_folder
+    from testbed.maps import maps_for
     from testbed.report import to_json
     from testbed.runner import protocol_specs, resolve_estimators
     from testbed.world import load_world
@@ -31,6 +32,8 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
     names = resolve_estimators(estimators or DEFAULT_ESTIMATORS)
     loaded = [load_world(w) for w in (worlds or DEFAULT_WORLDS)]
+    for world in loaded:
+        maps_for(world)  # refuses a world no trial can be driven in before the first world runs
     if out_dir:
         output_folder(out_dir)
     results = []

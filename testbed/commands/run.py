@@ -70,10 +70,12 @@ def run_world(world_name: str, names: list[str], specs, *, rate: float, jobs: in
               scheduler: str | None, model_path: str | None, retrain: bool, quiet: bool,
               save_bags: str | None = None, world=None):
     """Prepare the estimators for one world and run its trials; returns a RunResult."""
+    from testbed.maps import maps_for
     from testbed.runner import RunResult, prepare_estimators, run_trials
     from testbed.world import load_world
 
     world = world or load_world(world_name)
+    maps_for(world)  # refuses a world no trial can be driven in before estimators train in it
     estimators = prepare_estimators(names, world, model_path=model_path, retrain=retrain, quiet=quiet)
     result = RunResult(world=world.name, estimators=names)
     bar = progress_bar(len(specs), f"{world.name} trials", quiet)

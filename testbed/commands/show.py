@@ -13,10 +13,12 @@ import click
               help="Colour the map by the geodesic distance to this goal, with contours.")
 @click.option("--routes/--no-routes", default=False, help="Draw the route from the start to every goal.")
 def show(world_name: str, out: str, field_goal: str | None, routes: bool) -> None:
-    """Draw a world from above: obstacles, inflated free-space boundary, goals and start pose."""
+    """Draw a world from above: obstacles, inflated free-space boundary, goals and start pose.
+
+    A world whose start or goals are blocked or unreachable is drawn too, with a warning."""
     from testbed.draw import draw_world, save_figure
     from testbed.errors import InputError
-    from testbed.maps import maps_for
+    from testbed.maps import check_world, maps_for
     from testbed.world import load_world
 
     world = load_world(world_name)
@@ -24,7 +26,12 @@ def show(world_name: str, out: str, field_goal: str | None, routes: bool) -> Non
         raise InputError(f"--field: unknown goal {field_goal!r} (goals of {world.name} are {', '.join(world.goals)})")
     if not out.lower().endswith(".png"):
         raise InputError(f"--out: expected a .png file name, got {out!r}")
-    fig = draw_world(world, maps_for(world), field=field_goal, routes=routes)
+    maps = maps_for(world, check=False)
+    try:
+        check_world(world, maps)
+    except InputError as exc:
+        click.echo(f"testbed: warning: {exc}", err=True)
+    fig = draw_world(world, maps, field=field_goal, routes=routes)
     try:
         save_figure(fig, out)
     except OSError as exc:
