@@ -163,7 +163,8 @@ def load_model(path: str | Path) -> ForestModel:
         if "pickle" in str(exc):
             raise InputError(f"{where}: refused: the file holds pickled objects") from None
         raise InputError(f"{where}: not a readable model file ({_one_line(exc)})") from None
-    except (OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+    except (OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error, MemoryError) as exc:
+        # MemoryError: an array header claiming more than there is memory for
         raise InputError(f"{where}: not a readable model file ({_one_line(exc)})") from None
     meta_bytes = arrays.pop("metadata")
     if meta_bytes.dtype != np.uint8 or meta_bytes.ndim != 1:
@@ -172,6 +173,8 @@ def load_model(path: str | Path) -> ForestModel:
         metadata = json.loads(meta_bytes.tobytes().decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"{where}: metadata: not valid JSON ({_one_line(exc)})") from None
+    except RecursionError:
+        raise InputError(f"{where}: metadata: not valid JSON (nested too deeply)") from None
     model = ForestModel(metadata=metadata, **arrays)
     validate_model(model, where)
     return model
@@ -260,7 +263,7 @@ def validate_model(model: ForestModel, where: str) -> None:
     sums = value.sum(axis=1)
     if np.any(np.abs(sums - 1.0) > 1e-9):
         i = int(np.flatnonzero(np.abs(sums - 1.0) > 1e-9)[0])
-        raise fail("value", f"node {i}: class fractions sum to {sums[i]!r}, not 1")
+        raise fail("value", f"node {i}: class fractions sum to {float(sums[i])}, not 1")
 
 
 def check_model_for(model: ForestModel, where: str, classes: list[str], features: list[str]) -> None:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import io
 import json
+import zipfile
 
 import numpy as np
 import pytest
@@ -191,7 +193,7 @@ def tamper_feature(a):
 
 
 def tamper_value_sum(a):
-    a["value"][0, 0] += 0.5
+    a["value"][0] = [1.0, 0.5, 0.5]
 
 
 def tamper_negative_value(a):
@@ -220,6 +222,10 @@ def tamper_metadata_json(a):
     a["metadata"] = np.frombuffer(b"{not json", dtype=np.uint8)
 
 
+def tamper_deep_metadata(a):
+    a["metadata"] = np.frombuffer(b"[" * 100_000 + b"]" * 100_000, dtype=np.uint8)
+
+
 def tamper_missing_array(a):
     del a["threshold"]
 
@@ -236,13 +242,14 @@ def tamper_n_trees(a):
     (tamper_shared_child, "not a tree"),
     (tamper_nan_threshold, "threshold"),
     (tamper_feature, "feature"),
-    (tamper_value_sum, "sum to"),
+    (tamper_value_sum, "value: node 0: class fractions sum to 2.0, not 1"),
     (tamper_negative_value, "non-negative"),
     (tamper_value_shape, "value"),
     (tamper_offsets, "tree_offsets"),
     (tamper_dtype, "children_left"),
     (tamper_version, "format_version"),
     (tamper_metadata_json, "not valid JSON"),
+    (tamper_deep_metadata, "metadata: not valid JSON (nested too deeply)"),
     (tamper_missing_array, "missing arrays threshold"),
     (tamper_n_trees, "n_trees"),
 ])
@@ -255,6 +262,22 @@ def test_tampered_files_are_refused_with_one_line(model_file, tmp_path, tamper, 
         load_model(path)
     message = str(info.value)
     assert message.startswith(str(path)) and expected in message and "\n" not in message
+
+
+def test_an_array_header_claiming_terabytes_is_refused(model_file, tmp_path):
+    """value.npy's header claims 1e11 x 3 floats (2.4 TB): a bad file, not a MemoryError."""
+    path = tmp_path / "huge.npz"
+    with zipfile.ZipFile(model_file) as original, zipfile.ZipFile(path, "w") as out:
+        for name in original.namelist():
+            data = original.read(name)
+            if name == "value.npy":
+                header = io.BytesIO()
+                np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False,
+                                                              "shape": (10**11, 3)})
+                data = header.getvalue() + bytes(64)
+            out.writestr(name, data)
+    with pytest.raises(InputError, match=r"huge.npz: not a readable model file \("):
+        load_model(path)
 
 
 def test_truncated_file_is_refused(model_file, tmp_path):
