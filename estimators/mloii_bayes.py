@@ -31,6 +31,9 @@ from testbed.hookspecs import hookimpl
 from testbed.intent_filter import update as filter_update
 
 FILTER_KEYS = ("alpha", "path_weight", "angle_weight", "switch_prob", "score_clip")
+# The smallest score clip: at 0 a score of 0 has no log-odds, and below about 1e-16 1 - score_clip
+# rounds to 1, so a score of 1 divides by zero.
+MIN_SCORE_CLIP = 1e-15
 
 
 def cache_path(*, trials: int, seed: int, n_estimators: int, operators: Sequence[str] | None = None) -> Path:
@@ -67,9 +70,13 @@ def check_goal_model(model, where: str) -> dict[str, float]:
         value = params.get(key)
         if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
             raise InputError(f"{where}: metadata.filter.{key}: expected a finite number >= 0, got {value!r}")
-    if not params["switch_prob"] <= MAX_SWITCH_PROB or not params["score_clip"] < 0.5:
-        raise InputError(f"{where}: metadata.filter: switch_prob must be at most {MAX_SWITCH_PROB} "
-                         "and score_clip below 0.5")
+    # switch_prob 0 lets a belief underflow to 0 for good, and the update then divides by zero
+    if not 0.0 < params["switch_prob"] <= MAX_SWITCH_PROB:
+        raise InputError(f"{where}: metadata.filter.switch_prob: expected a number in (0, {MAX_SWITCH_PROB}], "
+                         f"got {params['switch_prob']!r}")
+    if not MIN_SCORE_CLIP <= params["score_clip"] < 0.5:
+        raise InputError(f"{where}: metadata.filter.score_clip: expected a number in [{MIN_SCORE_CLIP:g}, 0.5), "
+                         f"got {params['score_clip']!r}")
     return {key: float(params[key]) for key in FILTER_KEYS}
 
 

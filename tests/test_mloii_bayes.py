@@ -4,6 +4,7 @@ checked against the filter formula, one model for 3, 4 and 5 goals, and bad mode
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -127,12 +128,15 @@ def tampered(trained, tmp_path, **changes) -> str:
 
 @pytest.mark.parametrize("change, message", [
     ({"estimator": "mloii"}, "metadata.estimator: expected 'mloii-bayes'"),
-    ({"filter.switch_prob": 0.9}, "switch_prob must be at most 0.5"),
+    ({"filter.switch_prob": 0.9}, "metadata.filter.switch_prob: expected a number in (0, 0.5], got 0.9"),
+    ({"filter.switch_prob": 0}, "metadata.filter.switch_prob: expected a number in (0, 0.5], got 0"),
+    ({"filter.score_clip": 0}, "metadata.filter.score_clip: expected a number in [1e-15, 0.5), got 0"),
+    ({"filter.score_clip": 1e-20}, "metadata.filter.score_clip: expected a number in [1e-15, 0.5), got 1e-20"),
     ({"filter.alpha": "x"}, "metadata.filter.alpha: expected a finite number"),
 ])
 def test_bad_model_files_are_refused_in_one_line(trained, tmp_path, change, message):
     path = tampered(trained, tmp_path, **change)
-    with pytest.raises(InputError, match=message):
+    with pytest.raises(InputError, match=re.escape(message)):
         check_goal_model(load_model(path), path)
     result = run_testbed("run", "--world", "scenario1", "--estimator", "mloii-bayes", "--model", path,
                          "--trials-per-operator", "1", "--operators", "p1", "--quiet")
