@@ -138,6 +138,8 @@ class MLOII(Estimator):
                 lambda: train_and_save(world, path, trials=self.trials, seed=self.seed,
                                        n_estimators=self.n_estimators, quiet=quiet),
                 lambda m: describe(m, path), retrain=retrain, quiet=quiet)
+        if model.metadata.get("estimator") != "mloii":
+            raise InputError(f"{path}: metadata.estimator: expected 'mloii', got {model.metadata.get('estimator')!r}")
         if world is not None:
             check_model_for(model, str(path), list(world.goals), feature_names(list(world.goals)))
         self._use(model, path)

@@ -3,6 +3,7 @@ estimator's updates, seeds disjoint from evaluation, and the train / score comma
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from testbed.cli import cli
 from testbed.errors import InputError
 from testbed.estimator import Context
 from testbed.features import FeatureStage
-from testbed.forest import load_model
+from testbed.forest import load_model, save_model
 from testbed.maps import maps_for
 from testbed.runner import trial_seed
 from testbed.training import balance, feature_names, plan_training, training_seed, uniform_start
@@ -105,6 +106,18 @@ def test_model_for_other_goals_is_refused(trained):
         MLOII().prepare(other, model_path=trained.model_path_)
     with pytest.raises(InputError, match="needs a world"):
         MLOII().prepare(None)
+
+
+def test_another_estimators_model_is_refused(trained, tmp_path):
+    model = load_model(trained.model_path_)
+    path = save_model(dataclasses.replace(model, metadata={**model.metadata, "estimator": "mloii-bayes"}),
+                      tmp_path / "bayes.npz")
+    message = f"{path}: metadata.estimator: expected 'mloii', got 'mloii-bayes'"
+    with pytest.raises(InputError) as err:
+        MLOII().prepare(None, model_path=path)
+    assert str(err.value) == message
+    result = CliRunner().invoke(cli, ["score", "--features", str(EXAMPLE_LOG), "--estimator", "mloii", "--model", str(path)])
+    assert isinstance(result.exception, InputError) and str(result.exception) == f"estimator 'mloii': {message}"
 
 
 def test_training_seeds_never_meet_evaluation_seeds():
