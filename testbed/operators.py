@@ -87,12 +87,13 @@ PROFILES: dict[str, Profile] = {
 }
 
 
-def get_profile(name: str) -> Profile:
-    """The named profile, or InputError listing the known ones."""
+def get_profile(name: str, option: str = "--operator") -> Profile:
+    """The named profile, or InputError naming `option` (where the name came from) and listing
+    the known ones."""
     try:
         return PROFILES[name]
     except KeyError:
-        raise InputError(f"--operator: unknown operator profile {name!r} (known: {', '.join(PROFILES)})") from None
+        raise InputError(f"{option}: unknown operator profile {name!r} (known: {', '.join(PROFILES)})") from None
 
 
 def wrap(angle: float) -> float:

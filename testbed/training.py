@@ -105,7 +105,7 @@ def check_plan(trials: int, operators: Sequence[str]) -> None:
     if not operators:
         raise InputError("--operators: expected at least one operator profile")
     for op in operators:
-        get_profile(op)
+        get_profile(op, "--operators")
 
 
 def jittered_start(world, maps, goal: int, rng: np.random.Generator) -> tuple[float, float, float]:

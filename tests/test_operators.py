@@ -4,7 +4,9 @@ import math
 
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
+from testbed.cli import cli
 from testbed.driving import COMMAND_EVERY, REACH_RADIUS, intent_sequence, seed_streams, simulate_trial
 from testbed.errors import InputError
 from testbed.operators import PROFILES, Clearance, SyntheticOperator, get_profile
@@ -32,6 +34,15 @@ def test_at_least_four_named_profiles():
 def test_unknown_profile():
     with pytest.raises(InputError, match=r"--operator: unknown operator profile 'zz' \(known: p1, p2, p3, p4\)"):
         get_profile("zz")
+
+
+@pytest.mark.parametrize("args", [["run", "--world", "scenario1", "--operators", "p1,zz"],
+                                  ["compare", "--operators", "zz"],
+                                  ["train", "--world", "scenario1", "--operators", "zz"]])
+def test_unknown_profile_names_the_option_it_came_from(args):
+    result = CliRunner().invoke(cli, args)
+    assert isinstance(result.exception, InputError)
+    assert str(result.exception) == "--operators: unknown operator profile 'zz' (known: p1, p2, p3, p4)"
 
 
 def test_same_seed_same_trial(scenario1, trials):

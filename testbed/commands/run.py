@@ -48,7 +48,7 @@ def check_trial_options(operators: str, trials_per_operator: int, rate: float, j
 
     names = _operators(operators)
     for name in names:
-        get_profile(name)
+        get_profile(name, "--operators")
     if trials_per_operator < 1:
         raise InputError(f"--trials-per-operator: expected at least 1, got {trials_per_operator}")
     if not 0 < rate <= 50:
