@@ -109,7 +109,7 @@ def read_feature_log(path: str | Path) -> FeatureLog:
     """Read and validate one feature log."""
     name = str(path)
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:  # -sig: a spreadsheet's byte-order mark
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise InputError(f"{name}: cannot read feature log ({exc.__class__.__name__}: {exc})") from None

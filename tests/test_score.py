@@ -78,6 +78,13 @@ def test_logs_without_optional_columns(tmp_path):
     assert math.isinf(step.path_length[0])
 
 
+def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + EXAMPLE.read_bytes())
+    log, example = read_feature_log(path), read_feature_log(EXAMPLE)
+    assert log.goals == example.goals and np.array_equal(log.t, example.t)
+
+
 @pytest.mark.parametrize("edit, message", [
     (lambda rows: [r.pop(10) for r in rows], "row 1: column 'a.angle': missing column"),
     (lambda rows: rows[4].__setitem__(1, "z"), "row 5: column 'label': 'z' is no goal (goals: a, b, c)"),
