@@ -402,8 +402,8 @@ def world_files() -> dict[str, Path]:
 def load_world(name_or_path: str | Path) -> World:
     """Load a world by packaged/plugin name or by path to a YAML file."""
     text = str(name_or_path)
-    if "\x00" in text:
-        raise InputError(f"--world: expected a world name or file path, got {_show(text)}")
+    if not text or "\x00" in text:  # "" would be the current folder
+        raise InputError(f"--world: expected a world name or file path, got {text!r}")
     if text.endswith((".yaml", ".yml")) or Path(text).exists():
         return load_world_file(text)
     known = world_files()

@@ -164,6 +164,13 @@ def test_invalid_yaml_and_unknown_world_through_the_cli(tmp_path):
     assert result.returncode == 2 and result.stderr.startswith("testbed: error: --field: unknown goal 'q'")
 
 
+@pytest.mark.parametrize("name, shown", [("", "''"), ("a\x00b", "'a\\x00b'")])
+def test_a_world_option_that_is_no_name_or_path(name, shown):
+    with pytest.raises(InputError) as err:
+        load_world(name)
+    assert str(err.value) == f"--world: expected a world name or file path, got {shown}"
+
+
 def test_missing_file_is_an_input_error(tmp_path):
     with pytest.raises(InputError, match="cannot read world file"):
         load_world_file(tmp_path / "absent.yaml")
