@@ -16,6 +16,12 @@ import yaml
 from testbed.errors import InputError
 
 TOP_LEVEL_FIELDS = {"name", "description", "arena", "obstacles", "goals", "start", "task"}
+# A world's name is part of file names (bags, cached maps and models): no path separators,
+# no leading dot, nothing a file system could refuse.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")
+# The maps (0.05 m cells) take about 2 KB of memory per cell to build: an 80 m x 80 m arena
+# (2.6 million cells) 5.5 GB, the largest packaged world (22 m x 18 m) 0.34 GB.
+MAX_ARENA_SIDE = 80.0
 
 
 @dataclass(frozen=True)
@@ -219,6 +225,9 @@ def parse_world(document: Any, source: str) -> World:
         if required not in doc:
             raise f.fail(required, "missing required field")
     name = f.text(doc["name"], "name")
+    if not NAME_PATTERN.fullmatch(name):
+        raise f.fail("name", "expected up to 64 letters, digits, '-', '_' or '.', not starting with '.', "
+                             f"got {_show(name)}")
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise f.fail("description", f"expected a string, got {_show(description)}")
@@ -232,6 +241,10 @@ def parse_world(document: Any, source: str) -> World:
     amax = f.vector(arena["max"], "arena.max", 2, "x, y")
     if not (amax[0] > amin[0] and amax[1] > amin[1]):
         raise f.fail("arena", f"max {list(amax)} must exceed min {list(amin)} in x and y")
+    size = (amax[0] - amin[0], amax[1] - amin[1])
+    if max(size) > MAX_ARENA_SIDE:
+        raise f.fail("arena", f"{size[0]:g} m x {size[1]:g} m is larger than the {MAX_ARENA_SIDE:g} m per side "
+                              "an arena may have")
     walls = arena.get("walls", True)
     if not isinstance(walls, bool):
         raise f.fail("arena.walls", f"expected true or false, got {_show(walls)}")
@@ -389,8 +402,8 @@ def world_files() -> dict[str, Path]:
 def load_world(name_or_path: str | Path) -> World:
     """Load a world by packaged/plugin name or by path to a YAML file."""
     text = str(name_or_path)
-    if "\x00" in text:
-        raise InputError(f"--world: expected a world name or file path, got {_show(text)}")
+    if not text or "\x00" in text:  # "" would be the current folder
+        raise InputError(f"--world: expected a world name or file path, got {text!r}")
     if text.endswith((".yaml", ".yml")) or Path(text).exists():
         return load_world_file(text)
     known = world_files()

@@ -67,6 +67,11 @@ def test_valid_document_round_trip(tmp_path):
     assert parse_world(copy.deepcopy(VALID), "y").digest == w.digest
 
 
+def test_an_arena_of_80_m_per_side_loads():
+    doc = _with(("arena",), {"min": [-40, -40], "max": [40, 40]})
+    assert parse_world(doc, "x").arena_max == (40.0, 40.0)
+
+
 def test_default_task_is_one_random_goal():
     doc = copy.deepcopy(VALID)
     del doc["task"]
@@ -79,6 +84,8 @@ BAD = [
     (("goals", "a"), [1, 2, 3], "goals.a: expected [x, y] numbers, got [1, 2, 3]"),
     (("goals", "a"), [50, 2], "goals.a: [50.0, 2.0] lies outside the arena"),
     (("arena", "max"), [-1, 8], "arena: max [-1.0, 8.0] must exceed min"),
+    (("arena", "max"), [80.5, 8], "arena: 80.5 m x 8 m is larger than the 80 m per side an arena may have"),
+    (("arena", "min"), [-1.0e300, 0], "arena: 1e+300 m x 8 m is larger than the 80 m per side"),
     (("arena", "walls"), "yes please", 'arena.walls: expected true or false, got "yes please"'),
     (("start", "pose"), [1, 1], "start.pose: expected [x, y, yaw] numbers, got [1, 1]"),
     (("start", "jitter"), [1, -1, 0], "start.jitter: expected non-negative ranges"),
@@ -86,6 +93,12 @@ BAD = [
     (("task", "goals"), ["a", "z"], 'task.goals[1]: unknown goal "z"'),
     (("task", "goals"), [["a"]], 'task.goals[0]: unknown goal ["a"]'),
     (("name",), "", 'name: expected a non-empty string, got ""'),
+    (("name",), "../../escaped", "name: expected up to 64 letters, digits, '-', '_' or '.', not starting with '.', "
+                                 'got "../../escaped"'),
+    (("name",), "/tmp/abs", 'not starting with \'.\', got "/tmp/abs"'),
+    (("name",), ".hidden", 'got ".hidden"'),
+    (("name",), "a\x00b", 'got "a\\u0000b"'),
+    (("name",), "x" * 65, "name: expected up to 64 letters"),
     (("colour",), "red", "colour: unknown field"),
     (("obstacles",), [{"type": "cone"}], 'obstacles[0].type: expected box, cylinder or urdf, got "cone"'),
     (("obstacles",), [{"type": "box", "center": [1, 1], "size": [0, 1]}], "obstacles[0].size: expected positive sizes"),
@@ -127,6 +140,16 @@ def test_bad_world_file_through_the_cli(tmp_path):
     assert result.stdout == "" and not out.exists()
 
 
+def test_a_name_that_is_no_file_name_is_refused_before_anything_is_written(tmp_path):
+    bad = tmp_path / "x.yaml"
+    bad.write_text(yaml.safe_dump(_with(("name",), "../escaped")))
+    result = _cli("record", "--world", str(bad), "--out", str(tmp_path / "bags"), "--no-scan", "--quiet")
+    assert result.returncode == 2
+    assert result.stderr.startswith(f'testbed: error: {bad}: name: expected up to 64 letters')
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.yaml"]
+
+
 def test_invalid_yaml_and_unknown_world_through_the_cli(tmp_path):
     bad = tmp_path / "broken.yaml"
     bad.write_text("name: x\ngoals: [1, 2\n")
@@ -139,6 +162,13 @@ def test_invalid_yaml_and_unknown_world_through_the_cli(tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1
     result = _cli("show", "--world", "scenario1", "--out", str(tmp_path / "d.png"), "--field", "q")
     assert result.returncode == 2 and result.stderr.startswith("testbed: error: --field: unknown goal 'q'")
+
+
+@pytest.mark.parametrize("name, shown", [("", "''"), ("a\x00b", "'a\\x00b'")])
+def test_a_world_option_that_is_no_name_or_path(name, shown):
+    with pytest.raises(InputError) as err:
+        load_world(name)
+    assert str(err.value) == f"--world: expected a world name or file path, got {shown}"
 
 
 def test_missing_file_is_an_input_error(tmp_path):

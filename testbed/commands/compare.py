@@ -25,6 +25,7 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
     from testbed.compare import compare_results, comparison_dict, markdown_table, write_comparison
     from testbed.files import output_folder
+    from testbed.maps import maps_for
     from testbed.report import to_json
     from testbed.runner import protocol_specs, resolve_estimators
     from testbed.world import load_world
@@ -38,6 +39,7 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
             raise InputError(f"--world: {seen[world.name]} and {ref} are both world {world.name!r}; "
                              "give each world once")
         seen[world.name] = ref
+        maps_for(world)  # refuses a world no trial can be driven in before the first world runs
     if out_dir:
         output_folder(out_dir)
     results = []
