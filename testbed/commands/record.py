@@ -24,6 +24,7 @@ def bag_name(world: str, operator: str, seed: int, index: int) -> str:
 def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str, no_scan: bool, quiet: bool) -> None:
     """Drive TRIALS trials with a synthetic operator and write one bag per trial."""
     from testbed.files import output_folder
+    from testbed.maps import maps_for
     from testbed.operators import get_profile
     from testbed.world import load_world
 
@@ -32,6 +33,7 @@ def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str,
     if trials < 1:
         raise InputError(f"--trials: expected at least 1, got {trials}")
     world = load_world(world_name)
+    maps_for(world)  # a world no trial can be driven in is refused before the folder is made
     out = output_folder(out_dir)
 
     from tqdm import tqdm

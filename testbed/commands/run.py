@@ -160,6 +160,7 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     Example: testbed run --world scenario2 --estimator mloii
     """
     from testbed.files import output_folder
+    from testbed.maps import maps_for
     from testbed.report import run_table, to_json, write_run
     from testbed.runner import bag_specs, protocol_specs, resolve_estimators
     from testbed.world import load_world
@@ -187,6 +188,7 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
         specs = bag_specs(world_name, paths, odom_topic)
     else:
         specs = protocol_specs(world_name, ops, trials_per_operator, seed)
+    maps_for(world)  # a world no trial can be driven in is refused before any folder is made
     for folder in (out_dir, save_bags):  # checked once the input is known good, before the work
         if folder:
             output_folder(folder)
