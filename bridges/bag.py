@@ -272,9 +272,10 @@ def _goal_changes(bag: _Bag, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _labels(at_ns: np.ndarray, times: np.ndarray, goals: np.ndarray) -> np.ndarray:
-    """The latest goal announced at or before each time; UNKNOWN_GOAL before the first."""
-    k = np.searchsorted(times, at_ns, side="right") - 1
-    return np.where(k >= 0, goals[np.maximum(k, 0)], UNKNOWN_GOAL).astype(np.int64)
+    """The latest goal announced at or before each time; UNKNOWN_GOAL before the first (and
+    everywhere when no goal was announced)."""
+    k = np.searchsorted(times, at_ns, side="right")
+    return np.r_[UNKNOWN_GOAL, goals].astype(np.int64)[k]
 
 
 def _commands(bag: _Bag) -> tuple[np.ndarray, np.ndarray]:

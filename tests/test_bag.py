@@ -165,6 +165,24 @@ def test_foreign_bag_with_unknown_goal(tmp_path):
         read_any_bag(path, world=load_world("scenario1"), odom_topic="/husky/odometry")
 
 
+def test_without_true_goal_nothing_is_scored(tmp_path):
+    """No /intent/true_goal topic, or the topic without messages: every step is unknown, and
+    `run --bag` scores nothing (exit 0) instead of failing."""
+    world = load_world("scenario1")
+    absent = _without(tmp_path, _foreign_bag(tmp_path / "robot.bag"), "/intent/true_goal")
+    silent = _foreign_bag(tmp_path / "silent.bag", with_truth=False)
+    for path in (absent, silent):
+        assert set(read_any_bag(path, world=world, odom_topic="/husky/odometry").true_goal) == {-1}
+        proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(path), "--odom-topic",
+                               "/husky/odometry", "--world", "scenario1", "-e", "nearest", "--json", "--quiet"],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        (trial,) = json.loads(proc.stdout)["estimators"]["nearest"]["trials"]
+        assert trial["error"] == "no ground truth in this trial"
+    own = write_trial_bag(make_trial(), tmp_path / "own" / "a.bag")
+    assert set(read_trial_bag(_without(own.parent, own, "/intent/true_goal")).true_goal) == {-1}
+
+
 # --------------------------------------------------------------------------- bad input, through the CLI
 
 

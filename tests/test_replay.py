@@ -83,6 +83,15 @@ def test_replay_check_fails_on_a_changed_command(recorded, tmp_path):
     assert deviation > 0.01 and "NOT bit-identical" in proc.stdout
 
 
+def test_replay_without_true_goal(recorded, tmp_path):
+    """The true goal is not needed to re-drive a trial: a bag without it replays bit-identically."""
+    from test_bag import _without
+
+    proc = run_cli("replay", _without(tmp_path, recorded[0] / "scenario1-p1-s7-000.bag", "/intent/true_goal"),
+                   "--check")
+    assert proc.returncode == 0 and "(bit-identical)" in proc.stdout, proc.stderr
+
+
 def test_replay_names_an_unknown_world(recorded, tmp_path):
     trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
     trial.world = "atlantis"
