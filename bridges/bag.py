@@ -9,8 +9,10 @@ from the world it is given. Every problem with a file is an InputError naming th
 from __future__ import annotations
 
 import json
+import math
+import sys
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -318,11 +320,58 @@ def _metadata(bag: _Bag) -> dict[str, Any]:
             meta = json.loads(m.data)
         except json.JSONDecodeError as exc:
             raise InputError(f"{bag.path}: {TRIAL}: invalid JSON ({exc.msg})") from None
+        except (ValueError, RecursionError) as exc:  # an integer of over 4300 digits, nesting too deep
+            raise InputError(f"{bag.path}: {TRIAL}: invalid JSON ({exc.__class__.__name__})") from None
+        if not isinstance(meta, dict):
+            raise InputError(f"{bag.path}: {TRIAL}: expected a JSON object, got {_show(meta)}")
         missing = [k for k in ("world", "world_digest", "goals", "operator", "seed", "control_dt") if k not in meta]
-        if not isinstance(meta, dict) or missing:
-            raise InputError(f"{bag.path}: {TRIAL}: missing field(s) {', '.join(missing) or 'all'}")
+        if missing:
+            raise InputError(f"{bag.path}: {TRIAL}: missing field(s) {', '.join(missing)}")
+        _check_metadata(bag.path, meta)
         return meta
     raise InputError(f"{bag.path}: {TRIAL}: no message")
+
+
+def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
+    """InputError naming the first field the readers use whose value they cannot use."""
+    fields: list[tuple[str, Callable[[Any], bool], str]] = [
+        ("world", lambda v: isinstance(v, str) and v != "", "a world name"),
+        ("world_digest", lambda v: isinstance(v, str), "a string"),
+        ("goals", lambda v: isinstance(v, dict) and bool(v) and all(_numbers(p, 2) for p in v.values()),
+         "an object of goal name -> [x, y], at least one goal"),
+        ("operator", lambda v: isinstance(v, str), "a string"),
+        ("seed", _count, "an integer >= 0"),
+        ("control_dt", lambda v: _number(v) and 1 <= v * 1e9 < math.inf, "a positive number of seconds"),
+        ("version", lambda v: isinstance(v, str), "a string"),
+        ("trial_index", _count, "an integer >= 0"),
+        ("sim_seed", _count, "an integer >= 0"),
+        ("start_pose", lambda v: v is None or _numbers(v, 3), "null or [x, y, yaw]"),
+        ("goal_sequence", lambda v: isinstance(v, list) and all(isinstance(g, str) and g in meta["goals"] for g in v),
+         "a list of goal names"),
+    ]
+    for key, ok, expected in fields:
+        if key in meta and not ok(meta[key]):
+            raise InputError(f"{path}: {TRIAL}: {key}: expected {expected}, got {_show(meta[key])}")
+
+
+def _number(v: Any) -> bool:
+    """A JSON number that is a finite float (not a boolean)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= sys.float_info.max
+
+
+def _numbers(v: Any, n: int) -> bool:
+    return isinstance(v, list) and len(v) == n and all(_number(x) for x in v)
+
+
+def _count(v: Any) -> bool:
+    """A JSON integer >= 0 (not a boolean)."""
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _show(value: Any, limit: int = 60) -> str:
+    """A JSON value for an error message, cut at `limit` characters."""
+    text = json.dumps(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def read_trial_bag(path: str | Path) -> Trial:

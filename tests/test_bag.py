@@ -186,21 +186,31 @@ def test_without_true_goal_nothing_is_scored(tmp_path):
 # --------------------------------------------------------------------------- bad input, through the CLI
 
 
-def _without(tmp_path, source, drop: str):
-    """A copy of the bag `source` without topic `drop`."""
+def _edited(source, out, topic: str, edit=None):
+    """A copy of the bag `source` at `out` in which the k-th message m on `topic` becomes
+    `edit(k, m)`; without `edit` the topic is left out."""
     from rosbags.rosbag1 import Reader, Writer
 
-    out = tmp_path / f"no{drop.replace('/', '_')}.bag"
+    store = typestore()
+    seen = 0
     with Reader(source) as reader, Writer(out) as writer:
         conns = {}
         for c, t, raw in reader.messages():
-            if c.topic == drop:
-                continue
+            if c.topic == topic:
+                if edit is None:
+                    continue
+                raw = store.serialize_ros1(edit(seen, store.deserialize_ros1(raw, c.msgtype)), c.msgtype)
+                seen += 1
             if c.topic not in conns:
                 conns[c.topic] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest,
                                                        latching=c.ext.latching)
             writer.write(conns[c.topic], t, raw)
     return out
+
+
+def _without(tmp_path, source, drop: str):
+    """A copy of the bag `source` without topic `drop`."""
+    return _edited(source, tmp_path / f"no{drop.replace('/', '_')}.bag", drop)
 
 
 def _bad_inputs(tmp_path):
@@ -236,6 +246,53 @@ def test_bad_bags_give_one_line_and_exit_2(tmp_path):
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and "Traceback" not in proc.stderr, (case, proc.stderr)
         assert lines[0].startswith(f"testbed: error: {path}: ") and message in lines[0], (case, lines[0])
+
+
+def _with_metadata(tmp_path, source, name: str, change):
+    """A copy of the bag `source` whose /testbed/trial JSON is `change(metadata)` (a JSON text)."""
+    String = typestore().types["std_msgs/msg/String"]
+    return _edited(source, tmp_path / f"{name}.bag", "/testbed/trial",
+                   lambda k, m: String(data=change(json.loads(m.data))))
+
+
+def test_bad_metadata_names_the_field(tmp_path):
+    from testbed.errors import InputError
+
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
+
+    def field(key, value):
+        return lambda meta: json.dumps({**meta, key: value})
+
+    cases = {
+        "data5": (lambda meta: "5", "expected a JSON object, got 5"),
+        "datanull": (lambda meta: "null", "expected a JSON object, got null"),
+        "goalslist": (field("goals", [[1, 2]]), "goals: expected an object of goal name -> [x, y]"),
+        "goalsnull": (field("goals", None), "goals: expected an object of goal name -> [x, y]"),
+        "goalsword": (field("goals", {"a": [1, "x"]}), 'goals: expected an object of goal name -> [x, y], at least '
+                                                       'one goal, got {"a": [1, "x"]}'),
+        "dtword": (field("control_dt", "abc"), 'control_dt: expected a positive number of seconds, got "abc"'),
+        "dtnan": (field("control_dt", float("nan")), "control_dt: expected a positive number of seconds, got NaN"),
+        "dtneg": (field("control_dt", -0.02), "control_dt: expected a positive number of seconds, got -0.02"),
+        "dt0": (field("control_dt", 0), "control_dt: expected a positive number of seconds, got 0"),
+        "seed": (field("seed", "7"), 'seed: expected an integer >= 0, got "7"'),
+        "index": (field("trial_index", -1), "trial_index: expected an integer >= 0, got -1"),
+        "simseed": (field("sim_seed", None), "sim_seed: expected an integer >= 0, got null"),
+        "start": (field("start_pose", [1, "a"]), 'start_pose: expected null or [x, y, yaw], got [1, "a"]'),
+        "sequence": (field("goal_sequence", ["zz"]), 'goal_sequence: expected a list of goal names, got ["zz"]'),
+    }
+    world = load_world("scenario1")
+    for name, (change, message) in cases.items():
+        path = _with_metadata(tmp_path, good, name, change)
+        for read in (read_trial_bag, lambda p: read_any_bag(p, world=world)):
+            with pytest.raises(InputError) as info:
+                read(path)
+            assert str(info.value).startswith(f"{path}: /testbed/trial: {message}"), (name, str(info.value))
+    # through the CLI: one line, exit 2 (control_dt 0 crashed replay and gave run --bag a bogus 100 %)
+    path = tmp_path / "dt0.bag"
+    for args in (["replay", str(path)], ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
+        proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
+        assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {path}: /testbed/trial: control_dt: "
+                                                        "expected a positive number of seconds, got 0\n"), proc.stderr
 
 
 def test_unknown_operator_profile(tmp_path):
