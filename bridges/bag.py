@@ -257,6 +257,10 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
         twist.append((tw.linear.x, tw.linear.y, tw.angular.z))
     if not stamps:
         raise InputError(f"{bag.path}: {topic}: no odometry messages")
+    for part, values in (("position", xy), ("orientation", quat), ("twist", twist)):
+        bad = np.flatnonzero(~np.isfinite(np.array(values)).all(axis=1))
+        if bad.size:
+            raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the {part} is not finite")
     order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
     return tuple(np.asarray(a)[order] for a in (np.array(stamps, dtype=np.int64), np.array(received, dtype=np.int64),
                                                 np.array(xy), np.array(quat), np.array(twist)))  # type: ignore[return-value]

@@ -295,6 +295,23 @@ def test_bad_metadata_names_the_field(tmp_path):
                                                         "expected a positive number of seconds, got 0\n"), proc.stderr
 
 
+def test_odometry_that_is_not_finite(tmp_path):
+    """NaN in /odom (crashed run --bag; replay reported 'deviation nan'): one line naming the
+    bag, the topic and the message."""
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
+
+    def nan_at_10(k, m):
+        if k == 10:
+            m.pose.pose.position.x = float("nan")
+        return m
+
+    path = _edited(good, tmp_path / "nan.bag", "/odom", nan_at_10)
+    for args in (["replay", str(path)], ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
+        proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
+        assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {path}: /odom: message 10 (counting from 0): "
+                                                        "the position is not finite\n"), (args, proc.stderr)
+
+
 def test_unknown_operator_profile(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--operator", "p9",
                            "--out", str(tmp_path)], capture_output=True, text=True)
