@@ -16,7 +16,7 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from testbed.files import atomic_path, output_folder
+from testbed.files import atomic_path, output_folder, remove_temporaries
 from testbed.errors import InputError
 from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry
 
@@ -42,6 +42,7 @@ BASE_FRAME = "base_link"
 LASER_FRAME = "base_laser"
 TRUE_GOAL_PERIOD = 1.0  # s: /intent/true_goal is repeated at 1 Hz besides every change
 FORMAT = 1  # version of the /testbed/trial JSON layout
+PARTIAL = ".partial"  # suffix of a bag being written (.<name>.<pid>.<token>.partial)
 
 TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
 
@@ -89,11 +90,17 @@ def write_trial_bag(trial: Trial, path: str | Path, scan: bool = True) -> Path:
     path = Path(path)
     output_folder(path.parent)
     try:
-        with atomic_path(path, suffix=".partial") as tmp:
+        with atomic_path(path, suffix=PARTIAL) as tmp:
             _write(trial, tmp, scan)
     except OSError as exc:
         raise InputError(f"{path}: cannot write the bag ({exc.strerror or exc})") from None
     return path
+
+
+def remove_partial_bags(path: str | Path) -> None:
+    """Remove the temporary files of bags being written to `path` whose writers were killed
+    (joblib terminates its worker processes on an error or Ctrl-C without their cleanup)."""
+    remove_temporaries(path, PARTIAL)
 
 
 def _write(trial: Trial, path: Path, scan: bool) -> None:

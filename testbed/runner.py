@@ -149,6 +149,11 @@ def bag_specs(world: str, paths: Iterable[Path], odom_topic: str = "/odom") -> l
     return [TrialSpec(world=world, label=Path(p).stem, bag=str(p), odom_topic=odom_topic) for p in paths]
 
 
+def saved_bag(folder: str | Path, world: str, label: str) -> Path:
+    """Where `execute_trial` keeps trial `label` of `world` as a bag (`--save-bags folder`)."""
+    return Path(folder) / f"{world}-{label}.bag"
+
+
 def run_estimator(name: str, estimator, steps, goals, context) -> EstimatorOutcome:
     """Run one estimator over one trial; what it raises or returns invalid becomes its error
     (`testbed.plugins.run_reset` / `run_update`, as every runner reports it)."""
@@ -182,7 +187,7 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
         if save_bags:
             from bridges.bag import write_trial_bag
 
-            write_trial_bag(trial, Path(save_bags) / f"{world.name}-{spec.label}.bag", scan=lidar)
+            write_trial_bag(trial, saved_bag(save_bags, world.name, spec.label), scan=lidar)
     else:
         from bridges.bag import read_any_bag
 

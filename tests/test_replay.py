@@ -137,6 +137,37 @@ def test_ctrl_c_leaves_no_partial_bag(tmp_path):
         read_trial_bag(tmp_path / name)
 
 
+def test_run_save_bags_ctrl_c_leaves_no_partial_bag(tmp_path):
+    """SIGINT to `testbed run --save-bags --jobs 2` alone (not its workers): joblib kills the
+    workers mid-write, without their cleanup; still no .partial is left, completed bags stay."""
+    proc = subprocess.Popen([*TESTBED, "run", "--world", "scenario3", "-e", "nearest", "--save-bags", str(tmp_path),
+                             "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
+    deadline = time.monotonic() + 120
+    # a completed bag and one being written
+    while not {p.suffix for p in tmp_path.iterdir()} >= {".bag", ".partial"}:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode in (130, -signal.SIGINT) and err.strip().endswith("testbed: interrupted"), err
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left and not any(n.endswith(".partial") for n in left), left
+    for name in left:
+        read_trial_bag(tmp_path / name)
+
+
+def test_run_save_bags_refuses_a_folder_in_the_way(tmp_path):
+    """A folder where a trial's bag goes is bad input found before any trial runs (it used to
+    fail that trial and leave the other workers' partial bags)."""
+    (tmp_path / "scenario1-p1-01.bag").mkdir()
+    proc = run_cli("run", "--world", "scenario1", "-e", "nearest", "--operators", "p1", "--trials-per-operator", 3,
+                   "--save-bags", tmp_path, "--jobs", 2, "--quiet")
+    assert proc.returncode == 2
+    assert proc.stderr == f"testbed: error: {tmp_path / 'scenario1-p1-01.bag'}: cannot write the bag (Is a directory)\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["scenario1-p1-01.bag"]
+
+
 def test_stock_rosbag_reads_a_recorded_bag(recorded):
     try:
         import rosbag

@@ -69,18 +69,28 @@ def progress_bar(total: int, desc: str, quiet: bool):
 def run_world(world_name: str, names: list[str], specs, *, rate: float, jobs: int, backend: str,
               scheduler: str | None, model_path: str | None, retrain: bool, quiet: bool,
               save_bags: str | None = None, world=None):
-    """Prepare the estimators for one world and run its trials; returns a RunResult."""
-    from testbed.runner import RunResult, prepare_estimators, run_trials
+    """Prepare the estimators for one world and run its trials; returns a RunResult. With
+    `save_bags`, no partial bag is left there, whatever stops the run."""
+    from bridges.bag import remove_partial_bags
+    from testbed.runner import RunResult, prepare_estimators, run_trials, saved_bag
     from testbed.world import load_world
 
     world = world or load_world(world_name)
+    bags = [saved_bag(save_bags, world.name, s.label) for s in specs if s.bag is None] if save_bags else []
+    for path in bags:
+        if path.is_dir():
+            raise InputError(f"{path}: cannot write the bag (Is a directory)")
     estimators = prepare_estimators(names, world, model_path=model_path, retrain=retrain, quiet=quiet)
     result = RunResult(world=world.name, estimators=names)
     bar = progress_bar(len(specs), f"{world.name} trials", quiet)
-    with _backend(backend, scheduler):
-        for trial in run_trials(specs, estimators, rate=rate, jobs=jobs, save_bags=save_bags,
-                                backend=backend, progress=lambda _: bar.update(1)):
-            result.trials.append(trial)
+    try:
+        with _backend(backend, scheduler):
+            for trial in run_trials(specs, estimators, rate=rate, jobs=jobs, save_bags=save_bags,
+                                    backend=backend, progress=lambda _: bar.update(1)):
+                result.trials.append(trial)
+    finally:  # a worker killed mid-write (another trial failed, Ctrl-C) leaves its temporary bag
+        for path in bags:
+            remove_partial_bags(path)
     bar.close()
     return result
 
