@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import sys
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -209,6 +210,10 @@ class _Bag:
             raise InputError(f"{self.path}: not a readable ROS 1 bag ({_reason(exc)})") from None
         except OSError as exc:
             raise InputError(f"{self.path}: cannot read ({exc.strerror})") from None
+        # what rosbags raises on damage it does not check itself: a field name that is not UTF-8,
+        # an unknown record type, an offset out of range, an index record of the wrong size
+        except (ValueError, AssertionError, struct.error, LookupError) as exc:
+            raise InputError(f"{self.path}: not a readable ROS 1 bag (damaged: {_reason(exc)})") from None
         self.store = typestore()
         self.topics = {c.topic: c for c in self.reader.connections}
 
@@ -229,6 +234,8 @@ class _Bag:
                 raise InputError(f"{self.path}: {topic}: expected {_ros1(expected)}, found {_ros1(c.msgtype)}")
         try:
             for c, t_ns, raw in self.reader.messages(connections=conns):
+                if c.topic != topic:  # a damaged connection id: the index leads to another topic's message
+                    raise self._error(f"a {topic} index entry leads to a {c.topic} message")
                 yield t_ns, self.store.deserialize_ros1(raw, c.msgtype)
         except self._error as exc:
             raise InputError(f"{self.path}: damaged bag ({_reason(exc)})") from None

@@ -2,7 +2,9 @@
 
 import json
 import os
+import re
 import shutil
+import struct
 import subprocess
 import sys
 
@@ -246,6 +248,51 @@ def test_bad_bags_give_one_line_and_exit_2(tmp_path):
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and "Traceback" not in proc.stderr, (case, proc.stderr)
         assert lines[0].startswith(f"testbed: error: {path}: ") and message in lines[0], (case, lines[0])
+
+
+def _damaged_bags(tmp_path):
+    """Bytes of a good bag changed where rosbags' reader does not check them itself, with what
+    used to escape: {case: (path, message)}."""
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag")
+    data = good.read_bytes()
+
+    def u32(at: int) -> int:
+        return struct.unpack_from("<I", data, at)[0]
+
+    def damaged(name: str, at: int, new: bytes):
+        path = tmp_path / f"{name}.bag"
+        path.write_bytes(data[:at] + new + data[at + len(new):])
+        return path
+
+    index_pos = struct.unpack_from("<Q", data, data.index(b"index_pos=") + len(b"index_pos="))[0]
+    # records are <header length> <header> <data length> <data>: the first chunk follows the bag
+    # header record, its data length follows its header
+    chunk = 13 + 4 + u32(13) + 4 + u32(13 + 4 + u32(13))
+    size_at = chunk + 4 + u32(chunk)
+    unreadable = "not a readable ROS 1 bag (damaged: "
+    return {
+        "UnicodeDecodeError": (damaged("name", data.index(b"index_pos="), b"\x90"), unreadable + "'utf-8' codec can't decode byte 0x90"),
+        "ValueError": (damaged("op", data.index(b"op=\x03") + 3, b"\xfc"), unreadable + "252 is not a valid RecordType)"),
+        "AssertionError": (damaged("size1", size_at, struct.pack("<I", u32(size_at) + 1)), unreadable + "AssertionError)"),
+        "struct.error": (damaged("size2", size_at, struct.pack("<I", len(data) - 2 - (size_at + 4))),
+                         unreadable + "unpack_from requires a buffer of at least 4 bytes"),
+        # the /testbed/trial connection given the id of /cmd_vel: Twist messages read as metadata
+        "AttributeError": (damaged("conn", data.index(b"conn=", index_pos) + 5, struct.pack("<I", 1)),
+                           "damaged bag (a /testbed/trial index entry leads to a /cmd_vel message)"),
+    }
+
+
+def test_damaged_bags_give_one_line_and_exit_2(tmp_path):
+    from testbed.errors import InputError
+
+    world = load_world("scenario1")
+    for case, (path, message) in _damaged_bags(tmp_path).items():
+        proc = subprocess.run([sys.executable, "-m", "testbed", "replay", str(path)], capture_output=True, text=True)
+        lines = proc.stderr.splitlines()
+        assert proc.returncode == 2 and len(lines) == 1, (case, proc.stderr)
+        assert lines[0].startswith(f"testbed: error: {path}: {message}"), (case, proc.stderr)
+        with pytest.raises(InputError, match=re.escape(f"{path}: {message}")):  # run --bag
+            read_any_bag(path, world=world)
 
 
 def _with_metadata(tmp_path, source, name: str, change):
