@@ -271,9 +271,13 @@ def _damaged_bags(tmp_path):
     size_at = chunk + 4 + u32(chunk)
     unreadable = "not a readable ROS 1 bag (damaged: "
     return {
-        "UnicodeDecodeError": (damaged("name", data.index(b"index_pos="), b"\x90"), unreadable + "'utf-8' codec can't decode byte 0x90"),
-        "ValueError": (damaged("op", data.index(b"op=\x03") + 3, b"\xfc"), unreadable + "252 is not a valid RecordType)"),
-        "AssertionError": (damaged("size1", size_at, struct.pack("<I", u32(size_at) + 1)), unreadable + "AssertionError)"),
+        "UnicodeDecodeError": (damaged("name", data.index(b"index_pos="), b"\x90"),
+                               unreadable + "'utf-8' codec can't decode byte 0x90"),
+        "ValueError": (damaged("op", data.index(b"op=\x03") + 3, b"\xfc"),
+                       unreadable + "252 is not a valid RecordType)"),
+        "AssertionError": (damaged("size1", size_at, struct.pack("<I", u32(size_at) + 1)),
+                           unreadable + "AssertionError)"),
+        # the chunk's data length leads to 2 bytes before the end, where its index records should be
         "struct.error": (damaged("size2", size_at, struct.pack("<I", len(data) - 2 - (size_at + 4))),
                          unreadable + "unpack_from requires a buffer of at least 4 bytes"),
         # the /testbed/trial connection given the id of /cmd_vel: Twist messages read as metadata
@@ -336,7 +340,8 @@ def test_bad_metadata_names_the_field(tmp_path):
             assert str(info.value).startswith(f"{path}: /testbed/trial: {message}"), (name, str(info.value))
     # through the CLI: one line, exit 2 (control_dt 0 crashed replay and gave run --bag a bogus 100 %)
     path = tmp_path / "dt0.bag"
-    for args in (["replay", str(path)], ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
+    for args in (["replay", str(path)],
+                 ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
         proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
         assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {path}: /testbed/trial: control_dt: "
                                                         "expected a positive number of seconds, got 0\n"), proc.stderr
@@ -353,7 +358,8 @@ def test_odometry_that_is_not_finite(tmp_path):
         return m
 
     path = _edited(good, tmp_path / "nan.bag", "/odom", nan_at_10)
-    for args in (["replay", str(path)], ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
+    for args in (["replay", str(path)],
+                 ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
         proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
         assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {path}: /odom: message 10 (counting from 0): "
                                                         "the position is not finite\n"), (args, proc.stderr)
