@@ -378,6 +378,7 @@ def _number(v: Any) -> bool:
 
 
 def _numbers(v: Any, n: int) -> bool:
+    """A JSON list of `n` such numbers."""
     return isinstance(v, list) and len(v) == n and all(_number(x) for x in v)
 
 
