@@ -9,12 +9,15 @@ from the world it is given. Every problem with a file is an InputError naming th
 from __future__ import annotations
 
 import json
+import math
+import struct
+import sys
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from testbed.files import atomic_path, output_folder
+from testbed.files import atomic_path, output_folder, remove_temporaries
 from testbed.errors import InputError
 from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry
 
@@ -40,6 +43,7 @@ BASE_FRAME = "base_link"
 LASER_FRAME = "base_laser"
 TRUE_GOAL_PERIOD = 1.0  # s: /intent/true_goal is repeated at 1 Hz besides every change
 FORMAT = 1  # version of the /testbed/trial JSON layout
+PARTIAL = ".partial"  # suffix of a bag being written (.<name>.<pid>.<token>.partial)
 
 TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
 
@@ -87,11 +91,17 @@ def write_trial_bag(trial: Trial, path: str | Path, scan: bool = True) -> Path:
     path = Path(path)
     output_folder(path.parent)
     try:
-        with atomic_path(path, suffix=".partial") as tmp:
+        with atomic_path(path, suffix=PARTIAL) as tmp:
             _write(trial, tmp, scan)
     except OSError as exc:
         raise InputError(f"{path}: cannot write the bag ({exc.strerror or exc})") from None
     return path
+
+
+def remove_partial_bags(path: str | Path) -> None:
+    """Remove the temporary files of bags being written to `path` whose writers were killed
+    (joblib terminates its worker processes on an error or Ctrl-C without their cleanup)."""
+    remove_temporaries(path, PARTIAL)
 
 
 def _write(trial: Trial, path: Path, scan: bool) -> None:
@@ -200,6 +210,10 @@ class _Bag:
             raise InputError(f"{self.path}: not a readable ROS 1 bag ({_reason(exc)})") from None
         except OSError as exc:
             raise InputError(f"{self.path}: cannot read ({exc.strerror})") from None
+        # what rosbags raises on damage it does not check itself: a field name that is not UTF-8,
+        # an unknown record type, an offset out of range, an index record of the wrong size
+        except (ValueError, AssertionError, struct.error, LookupError) as exc:
+            raise InputError(f"{self.path}: not a readable ROS 1 bag (damaged: {_reason(exc)})") from None
         self.store = typestore()
         self.topics = {c.topic: c for c in self.reader.connections}
 
@@ -220,6 +234,8 @@ class _Bag:
                 raise InputError(f"{self.path}: {topic}: expected {_ros1(expected)}, found {_ros1(c.msgtype)}")
         try:
             for c, t_ns, raw in self.reader.messages(connections=conns):
+                if c.topic != topic:  # a damaged connection id: the index leads to another topic's message
+                    raise self._error(f"a {topic} index entry leads to a {c.topic} message")
                 yield t_ns, self.store.deserialize_ros1(raw, c.msgtype)
         except self._error as exc:
             raise InputError(f"{self.path}: damaged bag ({_reason(exc)})") from None
@@ -255,6 +271,10 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
         twist.append((tw.linear.x, tw.linear.y, tw.angular.z))
     if not stamps:
         raise InputError(f"{bag.path}: {topic}: no odometry messages")
+    for part, values in (("position", xy), ("orientation", quat), ("twist", twist)):
+        bad = np.flatnonzero(~np.isfinite(np.array(values)).all(axis=1))
+        if bad.size:
+            raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the {part} is not finite")
     order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
     return tuple(np.asarray(a)[order] for a in (np.array(stamps, dtype=np.int64), np.array(received, dtype=np.int64),
                                                 np.array(xy), np.array(quat), np.array(twist)))  # type: ignore[return-value]
@@ -272,9 +292,10 @@ def _goal_changes(bag: _Bag, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _labels(at_ns: np.ndarray, times: np.ndarray, goals: np.ndarray) -> np.ndarray:
-    """The latest goal announced at or before each time; UNKNOWN_GOAL before the first."""
-    k = np.searchsorted(times, at_ns, side="right") - 1
-    return np.where(k >= 0, goals[np.maximum(k, 0)], UNKNOWN_GOAL).astype(np.int64)
+    """The latest goal announced at or before each time; UNKNOWN_GOAL before the first (and
+    everywhere when no goal was announced)."""
+    k = np.searchsorted(times, at_ns, side="right")
+    return np.r_[UNKNOWN_GOAL, goals].astype(np.int64)[k]
 
 
 def _commands(bag: _Bag) -> tuple[np.ndarray, np.ndarray]:
@@ -317,11 +338,59 @@ def _metadata(bag: _Bag) -> dict[str, Any]:
             meta = json.loads(m.data)
         except json.JSONDecodeError as exc:
             raise InputError(f"{bag.path}: {TRIAL}: invalid JSON ({exc.msg})") from None
+        except (ValueError, RecursionError) as exc:  # an integer of over 4300 digits, nesting too deep
+            raise InputError(f"{bag.path}: {TRIAL}: invalid JSON ({exc.__class__.__name__})") from None
+        if not isinstance(meta, dict):
+            raise InputError(f"{bag.path}: {TRIAL}: expected a JSON object, got {_show(meta)}")
         missing = [k for k in ("world", "world_digest", "goals", "operator", "seed", "control_dt") if k not in meta]
-        if not isinstance(meta, dict) or missing:
-            raise InputError(f"{bag.path}: {TRIAL}: missing field(s) {', '.join(missing) or 'all'}")
+        if missing:
+            raise InputError(f"{bag.path}: {TRIAL}: missing field(s) {', '.join(missing)}")
+        _check_metadata(bag.path, meta)
         return meta
     raise InputError(f"{bag.path}: {TRIAL}: no message")
+
+
+def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
+    """InputError naming the first field the readers use whose value they cannot use."""
+    fields: list[tuple[str, Callable[[Any], bool], str]] = [
+        ("world", lambda v: isinstance(v, str) and v != "", "a world name"),
+        ("world_digest", lambda v: isinstance(v, str), "a string"),
+        ("goals", lambda v: isinstance(v, dict) and bool(v) and all(_numbers(p, 2) for p in v.values()),
+         "an object of goal name -> [x, y], at least one goal"),
+        ("operator", lambda v: isinstance(v, str), "a string"),
+        ("seed", _count, "an integer >= 0"),
+        ("control_dt", lambda v: _number(v) and 1 <= v * 1e9 < math.inf, "a positive number of seconds"),
+        ("version", lambda v: isinstance(v, str), "a string"),
+        ("trial_index", _count, "an integer >= 0"),
+        ("sim_seed", _count, "an integer >= 0"),
+        ("start_pose", lambda v: v is None or _numbers(v, 3), "null or [x, y, yaw]"),
+        ("goal_sequence", lambda v: isinstance(v, list) and all(isinstance(g, str) and g in meta["goals"] for g in v),
+         "a list of goal names"),
+    ]
+    for key, ok, expected in fields:
+        if key in meta and not ok(meta[key]):
+            raise InputError(f"{path}: {TRIAL}: {key}: expected {expected}, got {_show(meta[key])}")
+
+
+def _number(v: Any) -> bool:
+    """A JSON number that is a finite float (not a boolean)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= sys.float_info.max
+
+
+def _numbers(v: Any, n: int) -> bool:
+    """A JSON list of `n` such numbers."""
+    return isinstance(v, list) and len(v) == n and all(_number(x) for x in v)
+
+
+def _count(v: Any) -> bool:
+    """A JSON integer >= 0 (not a boolean)."""
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 0
+
+
+def _show(value: Any, limit: int = 60) -> str:
+    """A JSON value for an error message, cut at `limit` characters."""
+    text = json.dumps(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def read_trial_bag(path: str | Path) -> Trial:

@@ -2,7 +2,9 @@
 
 import json
 import os
+import re
 import shutil
+import struct
 import subprocess
 import sys
 
@@ -165,24 +167,52 @@ def test_foreign_bag_with_unknown_goal(tmp_path):
         read_any_bag(path, world=load_world("scenario1"), odom_topic="/husky/odometry")
 
 
+def test_without_true_goal_nothing_is_scored(tmp_path):
+    """No /intent/true_goal topic, or the topic without messages: every step is unknown, and
+    `run --bag` scores nothing (exit 0) instead of failing."""
+    world = load_world("scenario1")
+    absent = _without(tmp_path, _foreign_bag(tmp_path / "robot.bag"), "/intent/true_goal")
+    silent = _foreign_bag(tmp_path / "silent.bag", with_truth=False)
+    for path in (absent, silent):
+        assert set(read_any_bag(path, world=world, odom_topic="/husky/odometry").true_goal) == {-1}
+        proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(path), "--odom-topic",
+                               "/husky/odometry", "--world", "scenario1", "-e", "nearest", "--json", "--quiet"],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        (trial,) = json.loads(proc.stdout)["estimators"]["nearest"]["trials"]
+        assert trial["error"] == "no ground truth in this trial"
+    own = write_trial_bag(make_trial(), tmp_path / "own" / "a.bag")
+    assert set(read_trial_bag(_without(own.parent, own, "/intent/true_goal")).true_goal) == {-1}
+
+
 # --------------------------------------------------------------------------- bad input, through the CLI
 
 
-def _without(tmp_path, source, drop: str):
-    """A copy of the bag `source` without topic `drop`."""
+def _edited(source, out, topic: str, edit=None):
+    """A copy of the bag `source` at `out` in which the k-th message m on `topic` becomes
+    `edit(k, m)`; without `edit` the topic is left out."""
     from rosbags.rosbag1 import Reader, Writer
 
-    out = tmp_path / f"no{drop.replace('/', '_')}.bag"
+    store = typestore()
+    seen = 0
     with Reader(source) as reader, Writer(out) as writer:
         conns = {}
         for c, t, raw in reader.messages():
-            if c.topic == drop:
-                continue
+            if c.topic == topic:
+                if edit is None:
+                    continue
+                raw = store.serialize_ros1(edit(seen, store.deserialize_ros1(raw, c.msgtype)), c.msgtype)
+                seen += 1
             if c.topic not in conns:
                 conns[c.topic] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest,
                                                        latching=c.ext.latching)
             writer.write(conns[c.topic], t, raw)
     return out
+
+
+def _without(tmp_path, source, drop: str):
+    """A copy of the bag `source` without topic `drop`."""
+    return _edited(source, tmp_path / f"no{drop.replace('/', '_')}.bag", drop)
 
 
 def _bad_inputs(tmp_path):
@@ -218,6 +248,121 @@ def test_bad_bags_give_one_line_and_exit_2(tmp_path):
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1 and "Traceback" not in proc.stderr, (case, proc.stderr)
         assert lines[0].startswith(f"testbed: error: {path}: ") and message in lines[0], (case, lines[0])
+
+
+def _damaged_bags(tmp_path):
+    """Bytes of a good bag changed where rosbags' reader does not check them itself, with what
+    used to escape: {case: (path, message)}."""
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag")
+    data = good.read_bytes()
+
+    def u32(at: int) -> int:
+        return struct.unpack_from("<I", data, at)[0]
+
+    def damaged(name: str, at: int, new: bytes):
+        path = tmp_path / f"{name}.bag"
+        path.write_bytes(data[:at] + new + data[at + len(new):])
+        return path
+
+    index_pos = struct.unpack_from("<Q", data, data.index(b"index_pos=") + len(b"index_pos="))[0]
+    # records are <header length> <header> <data length> <data>: the first chunk follows the bag
+    # header record, its data length follows its header
+    chunk = 13 + 4 + u32(13) + 4 + u32(13 + 4 + u32(13))
+    size_at = chunk + 4 + u32(chunk)
+    unreadable = "not a readable ROS 1 bag (damaged: "
+    return {
+        "UnicodeDecodeError": (damaged("name", data.index(b"index_pos="), b"\x90"),
+                               unreadable + "'utf-8' codec can't decode byte 0x90"),
+        "ValueError": (damaged("op", data.index(b"op=\x03") + 3, b"\xfc"),
+                       unreadable + "252 is not a valid RecordType)"),
+        "AssertionError": (damaged("size1", size_at, struct.pack("<I", u32(size_at) + 1)),
+                           unreadable + "AssertionError)"),
+        # the chunk's data length leads to 2 bytes before the end, where its index records should be
+        "struct.error": (damaged("size2", size_at, struct.pack("<I", len(data) - 2 - (size_at + 4))),
+                         unreadable + "unpack_from requires a buffer of at least 4 bytes"),
+        # the /testbed/trial connection given the id of /cmd_vel: Twist messages read as metadata
+        "AttributeError": (damaged("conn", data.index(b"conn=", index_pos) + 5, struct.pack("<I", 1)),
+                           "damaged bag (a /testbed/trial index entry leads to a /cmd_vel message)"),
+    }
+
+
+def test_damaged_bags_give_one_line_and_exit_2(tmp_path):
+    from testbed.errors import InputError
+
+    world = load_world("scenario1")
+    for case, (path, message) in _damaged_bags(tmp_path).items():
+        proc = subprocess.run([sys.executable, "-m", "testbed", "replay", str(path)], capture_output=True, text=True)
+        lines = proc.stderr.splitlines()
+        assert proc.returncode == 2 and len(lines) == 1, (case, proc.stderr)
+        assert lines[0].startswith(f"testbed: error: {path}: {message}"), (case, proc.stderr)
+        with pytest.raises(InputError, match=re.escape(f"{path}: {message}")):  # run --bag
+            read_any_bag(path, world=world)
+
+
+def _with_metadata(tmp_path, source, name: str, change):
+    """A copy of the bag `source` whose /testbed/trial JSON is `change(metadata)` (a JSON text)."""
+    String = typestore().types["std_msgs/msg/String"]
+    return _edited(source, tmp_path / f"{name}.bag", "/testbed/trial",
+                   lambda k, m: String(data=change(json.loads(m.data))))
+
+
+def test_bad_metadata_names_the_field(tmp_path):
+    from testbed.errors import InputError
+
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
+
+    def field(key, value):
+        return lambda meta: json.dumps({**meta, key: value})
+
+    cases = {
+        "data5": (lambda meta: "5", "expected a JSON object, got 5"),
+        "datanull": (lambda meta: "null", "expected a JSON object, got null"),
+        "goalslist": (field("goals", [[1, 2]]), "goals: expected an object of goal name -> [x, y]"),
+        "goalsnull": (field("goals", None), "goals: expected an object of goal name -> [x, y]"),
+        "goalsword": (field("goals", {"a": [1, "x"]}), 'goals: expected an object of goal name -> [x, y], at least '
+                                                       'one goal, got {"a": [1, "x"]}'),
+        "dtword": (field("control_dt", "abc"), 'control_dt: expected a positive number of seconds, got "abc"'),
+        "dtnan": (field("control_dt", float("nan")), "control_dt: expected a positive number of seconds, got NaN"),
+        "dtneg": (field("control_dt", -0.02), "control_dt: expected a positive number of seconds, got -0.02"),
+        "dt0": (field("control_dt", 0), "control_dt: expected a positive number of seconds, got 0"),
+        "seed": (field("seed", "7"), 'seed: expected an integer >= 0, got "7"'),
+        "index": (field("trial_index", -1), "trial_index: expected an integer >= 0, got -1"),
+        "simseed": (field("sim_seed", None), "sim_seed: expected an integer >= 0, got null"),
+        "start": (field("start_pose", [1, "a"]), 'start_pose: expected null or [x, y, yaw], got [1, "a"]'),
+        "sequence": (field("goal_sequence", ["zz"]), 'goal_sequence: expected a list of goal names, got ["zz"]'),
+    }
+    world = load_world("scenario1")
+    for name, (change, message) in cases.items():
+        path = _with_metadata(tmp_path, good, name, change)
+        for read in (read_trial_bag, lambda p: read_any_bag(p, world=world)):
+            with pytest.raises(InputError) as info:
+                read(path)
+            assert str(info.value).startswith(f"{path}: /testbed/trial: {message}"), (name, str(info.value))
+    # through the CLI: one line, exit 2 (control_dt 0 crashed replay and gave run --bag a bogus 100 %)
+    path = tmp_path / "dt0.bag"
+    for args in (["replay", str(path)],
+                 ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
+        proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
+        assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {path}: /testbed/trial: control_dt: "
+                                                        "expected a positive number of seconds, got 0\n"), proc.stderr
+
+
+def test_odometry_that_is_not_finite(tmp_path):
+    """NaN in /odom (crashed run --bag; replay reported 'deviation nan'): one line naming the
+    bag, the topic and the message."""
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
+
+    def nan_at_10(k, m):
+        if k == 10:
+            m.pose.pose.position.x = float("nan")
+        return m
+
+    path = _edited(good, tmp_path / "nan.bag", "/odom", nan_at_10)
+    for args in (["replay", str(path)],
+                 ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
+        proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
+        assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {path}: /odom: message 10 (counting from 0): "
+                                                        "the position is not finite\n"), (args, proc.stderr)
 
 
 def test_unknown_operator_profile(tmp_path):

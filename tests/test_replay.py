@@ -83,6 +83,15 @@ def test_replay_check_fails_on_a_changed_command(recorded, tmp_path):
     assert deviation > 0.01 and "NOT bit-identical" in proc.stdout
 
 
+def test_replay_without_true_goal(recorded, tmp_path):
+    """The true goal is not needed to re-drive a trial: a bag without it replays bit-identically."""
+    from test_bag import _without
+
+    proc = run_cli("replay", _without(tmp_path, recorded[0] / "scenario1-p1-s7-000.bag", "/intent/true_goal"),
+                   "--check")
+    assert proc.returncode == 0 and "(bit-identical)" in proc.stdout, proc.stderr
+
+
 def test_replay_names_an_unknown_world(recorded, tmp_path):
     trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
     trial.world = "atlantis"
@@ -126,6 +135,37 @@ def test_ctrl_c_leaves_no_partial_bag(tmp_path):
     assert not any(n.endswith(".partial") for n in left), left
     for name in left:  # whatever was completed is a whole bag
         read_trial_bag(tmp_path / name)
+
+
+def test_run_save_bags_ctrl_c_leaves_no_partial_bag(tmp_path):
+    """SIGINT to `testbed run --save-bags --jobs 2` alone (not its workers): joblib kills the
+    workers mid-write, without their cleanup; still no .partial is left, completed bags stay."""
+    proc = subprocess.Popen([*TESTBED, "run", "--world", "scenario3", "-e", "nearest", "--save-bags", str(tmp_path),
+                             "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
+    deadline = time.monotonic() + 120
+    # a completed bag and one being written
+    while not {p.suffix for p in tmp_path.iterdir()} >= {".bag", ".partial"}:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode in (130, -signal.SIGINT) and err.strip().endswith("testbed: interrupted"), err
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left and not any(n.endswith(".partial") for n in left), left
+    for name in left:
+        read_trial_bag(tmp_path / name)
+
+
+def test_run_save_bags_refuses_a_folder_in_the_way(tmp_path):
+    """A folder where a trial's bag goes is bad input found before any trial runs (it used to
+    fail that trial and leave the other workers' partial bags)."""
+    (tmp_path / "scenario1-p1-01.bag").mkdir()
+    proc = run_cli("run", "--world", "scenario1", "-e", "nearest", "--operators", "p1", "--trials-per-operator", 3,
+                   "--save-bags", tmp_path, "--jobs", 2, "--quiet")
+    assert proc.returncode == 2
+    assert proc.stderr == f"testbed: error: {tmp_path / 'scenario1-p1-01.bag'}: cannot write the bag (Is a directory)\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["scenario1-p1-01.bag"]
 
 
 def test_stock_rosbag_reads_a_recorded_bag(recorded):
