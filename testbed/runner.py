@@ -199,7 +199,8 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     context = Context(positions=dict(trial.goals), world=world, maps=maps)
     outcomes = {name: run_estimator(name, est, obs.steps, goals, context) for name, est in estimators.items()}
     return TrialResult(
-        label=spec.label, operator=spec.operator or getattr(trial, "operator", ""), seed=spec.seed,
+        label=spec.label, operator=spec.operator or getattr(trial, "operator", ""),
+        seed=spec.seed if spec.bag is None else trial.seed,  # a recorded trial's own seed
         goals=goals, t=obs.t, labels=obs.labels, digest=obs.digest(), outcomes=outcomes,
         duration=float(trial.t[-1] - trial.t[0]) if len(trial.t) else 0.0, bag=spec.bag,
     )

@@ -89,6 +89,8 @@ def test_saved_bags_score_like_the_live_run(tmp_path):
     for name in ("boir", "nearest"):
         assert a["estimators"][name]["accuracy"] == b["estimators"][name]["accuracy"]
         assert a["estimators"][name]["log_loss"] == b["estimators"][name]["log_loss"]
+        seeds = [[t["seed"] for t in run["estimators"][name]["trials"]] for run in (a, b)]
+        assert seeds[0] == seeds[1]
 
 
 def test_out_folder_has_results_csvs_and_plots(tmp_path):
