@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -115,15 +116,13 @@ def test_no_scan(tmp_path):
     assert trial.scans is None and trial.meta["lidar"] is None
 
 
-def test_ctrl_c_leaves_no_partial_bag(tmp_path):
-    """SIGINT while a bag is being written: completed bags stay, the partial one is removed."""
-    proc = subprocess.Popen([*TESTBED, "record", "--world", "scenario3", "--operator", "p1", "--trials", "50",
-                             "--seed", "1", "--out", str(tmp_path), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+def _interrupt_when(args: list[str], folder: Path, ready) -> list[str]:
+    """Start `testbed *args` and send it SIGINT as soon as `ready(names of the files in folder)`;
+    it must stop as interrupted, and the files it leaves (returned) be whole bags, none .partial."""
+    proc = subprocess.Popen([*TESTBED, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=default_sigint)
-    deadline = time.monotonic() + 60
-    # wait until a temporary bag exists (the rosbags Writer has the file open)
-    while not any(p.name.endswith(".partial") for p in tmp_path.iterdir()):
+    deadline = time.monotonic() + 120
+    while not ready({p.name for p in folder.iterdir()}):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.005)
     proc.send_signal(signal.SIGINT)
@@ -131,30 +130,27 @@ def test_ctrl_c_leaves_no_partial_bag(tmp_path):
     # 130, or killed by SIGINT when the interrupt lands in code rosbags compiles with exec()
     # (CPython 3.11 then re-raises the signal at exit, which a shell also reports as 130)
     assert proc.returncode in (130, -signal.SIGINT) and err.strip().endswith("testbed: interrupted"), err
-    left = sorted(p.name for p in tmp_path.iterdir())
+    left = sorted(p.name for p in folder.iterdir())
     assert not any(n.endswith(".partial") for n in left), left
     for name in left:  # whatever was completed is a whole bag
-        read_trial_bag(tmp_path / name)
+        read_trial_bag(folder / name)
+    return left
+
+
+def test_ctrl_c_leaves_no_partial_bag(tmp_path):
+    """SIGINT while a bag is being written (the rosbags Writer has the file open): completed
+    bags stay, the partial one is removed."""
+    _interrupt_when(["record", "--world", "scenario3", "--operator", "p1", "--trials", "50", "--seed", "1",
+                     "--out", str(tmp_path), "--quiet"], tmp_path,
+                    lambda names: any(n.endswith(".partial") for n in names))
 
 
 def test_run_save_bags_ctrl_c_leaves_no_partial_bag(tmp_path):
     """SIGINT to `testbed run --save-bags --jobs 2` alone (not its workers): joblib kills the
     workers mid-write, without their cleanup; still no .partial is left, completed bags stay."""
-    proc = subprocess.Popen([*TESTBED, "run", "--world", "scenario3", "-e", "nearest", "--save-bags", str(tmp_path),
-                             "--jobs", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=default_sigint)
-    deadline = time.monotonic() + 120
-    # a completed bag and one being written
-    while not {p.suffix for p in tmp_path.iterdir()} >= {".bag", ".partial"}:
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-        time.sleep(0.005)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode in (130, -signal.SIGINT) and err.strip().endswith("testbed: interrupted"), err
-    left = sorted(p.name for p in tmp_path.iterdir())
-    assert left and not any(n.endswith(".partial") for n in left), left
-    for name in left:
-        read_trial_bag(tmp_path / name)
+    assert _interrupt_when(["run", "--world", "scenario3", "-e", "nearest", "--save-bags", str(tmp_path), "--jobs", "2",
+                     "--quiet"], tmp_path,
+                    lambda names: {Path(n).suffix for n in names} >= {".bag", ".partial"})  # one done, one writing
 
 
 def test_run_save_bags_refuses_a_folder_in_the_way(tmp_path):
