@@ -148,9 +148,10 @@ def test_ctrl_c_leaves_no_partial_bag(tmp_path):
 def test_run_save_bags_ctrl_c_leaves_no_partial_bag(tmp_path):
     """SIGINT to `testbed run --save-bags --jobs 2` alone (not its workers): joblib kills the
     workers mid-write, without their cleanup; still no .partial is left, completed bags stay."""
-    assert _interrupt_when(["run", "--world", "scenario3", "-e", "nearest", "--save-bags", str(tmp_path), "--jobs", "2",
-                     "--quiet"], tmp_path,
-                    lambda names: {Path(n).suffix for n in names} >= {".bag", ".partial"})  # one done, one writing
+    left = _interrupt_when(["run", "--world", "scenario3", "-e", "nearest", "--save-bags", str(tmp_path),
+                            "--jobs", "2", "--quiet"], tmp_path,
+                           lambda names: {Path(n).suffix for n in names} >= {".bag", ".partial"})  # done, writing
+    assert left
 
 
 def test_run_save_bags_refuses_a_folder_in_the_way(tmp_path):
