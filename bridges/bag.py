@@ -43,6 +43,10 @@ BASE_FRAME = "base_link"
 LASER_FRAME = "base_laser"
 TRUE_GOAL_PERIOD = 1.0  # s: /intent/true_goal is repeated at 1 Hz besides every change
 FORMAT = 1  # version of the /testbed/trial JSON layout
+# Bag times start here, not at 0: stock `rosbag play` refuses a time of 0 (ros::TIME_MIN is
+# 1 ns), so a bag starting at 0 lost its first instant, /testbed/trial included. The readers
+# subtract the origin the metadata gives (bags without it start at 0).
+TIME_ORIGIN_NS = 1_000_000_000
 PARTIAL = ".partial"  # suffix of a bag being written (.<name>.<pid>.<token>.partial)
 
 TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
@@ -80,6 +84,7 @@ def trial_metadata(trial: Trial) -> dict[str, Any]:
         "control_dt": float(trial.control_dt),
         "start_pose": None if trial.start_pose is None else [float(v) for v in trial.start_pose],
         "goal_sequence": list(trial.goal_sequence),
+        "time_origin_ns": TIME_ORIGIN_NS,
         **trial.meta,
     }
 
@@ -118,6 +123,7 @@ def _write(trial: Trial, path: Path, scan: bool) -> None:
     TransformStamped, TFMessage = T["geometry_msgs/msg/TransformStamped"], T["tf2_msgs/msg/TFMessage"]
 
     def stamp(t_ns: int):
+        t_ns += TIME_ORIGIN_NS
         return Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
 
     dt_ns = ns(trial.control_dt)
@@ -134,11 +140,12 @@ def _write(trial: Trial, path: Path, scan: bool) -> None:
             return conns[topic]
 
         def put(topic: str, t_ns: int, msg) -> None:
-            bag.write(conn(topic), t_ns, store.serialize_ros1(msg, TYPES[topic]))
+            bag.write(conn(topic), t_ns + TIME_ORIGIN_NS, store.serialize_ros1(msg, TYPES[topic]))
 
         t0 = int(ticks[0]) * dt_ns if len(ticks) else 0
         meta = json.dumps(trial_metadata(trial), sort_keys=True)
-        bag.write(conn(TRIAL, latching=1), t0, store.serialize_ros1(String(data=meta), TYPES[TRIAL]))
+        bag.write(conn(TRIAL, latching=1), t0 + TIME_ORIGIN_NS,
+                  store.serialize_ros1(String(data=meta), TYPES[TRIAL]))
         for k, t_cmd in enumerate(trial.cmd_t):
             v, w = trial.cmd[k]
             put(CMD_VEL, ns(t_cmd), Twist(linear=Vector3(x=float(v), y=0.0, z=0.0),
@@ -322,10 +329,10 @@ def _scans(bag: _Bag) -> tuple[np.ndarray | None, np.ndarray | None, dict | None
     return np.array(t, dtype=np.int64), (np.stack(ranges) if ranges else np.zeros((0, 0), np.float32)), geometry
 
 
-def _events(bag: _Bag) -> tuple[tuple[float, float, float], ...]:
+def _events(bag: _Bag, origin_ns: int = 0) -> tuple[tuple[float, float, float], ...]:
     if not bag.has(INDICATION):
         return ()
-    return tuple((_stamp_ns(m.header) / 1e9, float(m.point.x), float(m.point.y))
+    return tuple(((_stamp_ns(m.header) - origin_ns) / 1e9, float(m.point.x), float(m.point.y))
                  for _, m in bag.messages(INDICATION, TYPES[INDICATION]))
 
 
@@ -366,6 +373,7 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
         ("start_pose", lambda v: v is None or _numbers(v, 3), "null or [x, y, yaw]"),
         ("goal_sequence", lambda v: isinstance(v, list) and all(isinstance(g, str) and g in meta["goals"] for g in v),
          "a list of goal names"),
+        ("time_origin_ns", _count, "an integer >= 0"),
     ]
     for key, ok, expected in fields:
         if key in meta and not ok(meta[key]):
@@ -402,15 +410,19 @@ def read_trial_bag(path: str | Path) -> Trial:
         names = list(meta["goals"])
         dt = float(meta["control_dt"])
         dt_ns = ns(dt)
+        origin = int(meta.get("time_origin_ns", 0))
         stamps, _, xy, quat, twist = _odometry(bag, ODOM)
+        stamps = stamps - origin
         if np.any(stamps % dt_ns):
             raise InputError(f"{bag.path}: {ODOM}: stamps are not on the {dt} s control tick")
         pose, velocity = states_from_odometry(xy, quat, twist)
         times, goals = _goal_changes(bag, names) if bag.has(TRUE_GOAL) else (np.zeros(0, np.int64),) * 2
         cmd_ns, cmd = _commands(bag)
         scan_ns, scans, _ = _scans(bag)
+        times, cmd_ns = times - origin, cmd_ns - origin
+        scan_ns = None if scan_ns is None else scan_ns - origin
         known = {"format", "world", "world_digest", "goals", "operator", "seed", "trial_index", "version",
-                 "control_dt", "start_pose", "goal_sequence"}
+                 "control_dt", "start_pose", "goal_sequence", "time_origin_ns"}
         return Trial(
             world=meta["world"], world_digest=meta["world_digest"],
             goals={k: (float(v[0]), float(v[1])) for k, v in meta["goals"].items()},
@@ -422,7 +434,7 @@ def read_trial_bag(path: str | Path) -> Trial:
             start_pose=None if meta.get("start_pose") is None else tuple(meta["start_pose"]),
             goal_sequence=tuple(meta.get("goal_sequence", ())),
             scan_t=None if scan_ns is None else (scan_ns // dt_ns) * dt,
-            scans=scans, events=_events(bag), orientation=quat, twist=twist,
+            scans=scans, events=_events(bag, origin), orientation=quat, twist=twist,
             meta={k: v for k, v in meta.items() if k not in known},
         )
 

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from bridges.bag import TYPES, read_any_bag, read_trial_bag, typestore, write_trial_bag
+from bridges.bag import TIME_ORIGIN_NS, TYPES, read_any_bag, read_trial_bag, typestore, write_trial_bag
 from testbed.trial import Trial, odometry_from_states, states_from_odometry
 from testbed.world import load_world
 
@@ -70,9 +70,9 @@ def test_true_goal_on_change_and_at_1hz(tmp_path):
         msgs = [(t, store.deserialize_ros1(raw, c.msgtype).data) for c, t, raw in reader.messages()
                 if c.topic == "/intent/true_goal"]
         latched = [c for c in reader.connections if c.topic == "/testbed/trial"]
-    # b from tick 0 (1 Hz: ticks 0, 50, 100), a from tick 150 (then 200, 250)
-    assert [(t // 20_000_000, g) for t, g in msgs] == [(0, "b"), (50, "b"), (100, "b"), (150, "a"), (200, "a"),
-                                                      (250, "a")]
+    # b from tick 0 (1 Hz: ticks 0, 50, 100), a from tick 150 (then 200, 250); times from 1 s
+    assert [((t - TIME_ORIGIN_NS) // 20_000_000, g) for t, g in msgs] == [
+        (0, "b"), (50, "b"), (100, "b"), (150, "a"), (200, "a"), (250, "a")]
     assert latched[0].ext.latching == 1
 
 

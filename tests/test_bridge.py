@@ -416,3 +416,18 @@ def test_speed_scales_real_time_and_ros_remappings_apply(ros_master, ros_node):
         assert "/husky_velocity_controller/cmd_vel" in subscribed and "/cmd_vel" not in subscribed
     finally:
         assert bridge.stop() == 0, bridge.output()
+
+
+def test_stock_rosbag_play_plays_a_recorded_bag_from_its_first_instant(ros_master, tmp_path):
+    """rosbag play refuses messages stamped 0 ("contains invalid time"); /testbed/trial is
+    written at the first instant only, so a bag starting at 0 never played it."""
+    from testbed_cli import run_testbed
+
+    recorded = run_testbed("record", "--world", WORLD, "--operator", "p1", "--out", str(tmp_path), "--no-scan",
+                           "--quiet")
+    assert recorded.returncode == 0, recorded.stderr
+    bag = next(tmp_path.glob("*.bag"))
+    played = subprocess.run(["rosbag", "play", "-q", "-r", "100", "--topics", "/testbed/trial", "/odom", "--",
+                             str(bag)], env=ros_master.env, capture_output=True, text=True, timeout=120)
+    assert played.returncode == 0, played.stderr
+    assert "invalid time" not in played.stdout + played.stderr and "No messages to play" not in played.stdout

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bridges.bag import read_trial_bag, write_trial_bag
+from bridges.bag import TIME_ORIGIN_NS, read_trial_bag, write_trial_bag
 from testbed_cli import default_sigint
 
 TESTBED = [sys.executable, "-m", "testbed"]
@@ -184,9 +184,10 @@ def test_stock_rosbag_reads_a_recorded_bag(recorded):
         for topic, msg, t in bag.read_messages():
             counts[topic] = counts.get(topic, 0) + 1
             if topic == "/odom" and counts[topic] == 1:
-                assert msg.pose.pose.position.x == trial.pose[0, 0] and t.to_nsec() == 0
+                assert msg.pose.pose.position.x == trial.pose[0, 0] and t.to_nsec() == TIME_ORIGIN_NS
             if topic == "/intent/true_goal":
-                goals.append((t.to_nsec() // 20_000_000, msg.data))
+                goals.append(((t.to_nsec() - TIME_ORIGIN_NS) // 20_000_000, msg.data))
+            assert t.to_nsec() >= 1  # rosbag play drops anything before ros::TIME_MIN (1 ns)
     n = len(trial.t)
     assert types == {"/cmd_vel": "geometry_msgs/Twist", "/odom": "nav_msgs/Odometry",
                      "/scan": "sensor_msgs/LaserScan", "/tf": "tf2_msgs/TFMessage",
