@@ -116,6 +116,7 @@ def test_out_folder_has_results_csvs_and_plots(tmp_path):
         (["--world", "nowhere", "--estimator", "boir"], "unknown world 'nowhere' (known worlds:"),
         (["--world", "scenario1", "--estimator", "nope"], "unknown estimator 'nope' (known estimators:"),
         (["--world", "scenario1", "--estimator", "boir", "--jobs", "0"], "--jobs: expected at least 1"),
+        (["--world", "scenario1", "--estimator", "boir", "--seed", "-1"], "'--seed': -1 is not in the range x>=0"),
         (["--world", "scenario1", "--estimator", "boir", "--out", "/proc/testbed-no"], "/proc/testbed-no: output folder cannot be written"),
         (["--world", "scenario1", "--estimator", "boir", "--operators", "zz"], "zz"),
     ],

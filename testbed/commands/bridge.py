@@ -25,7 +25,8 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
               help="--no-sim: goals YAML file (goals: {a: [x, y], ...}) instead of --world.")
 @click.option("--speed", type=float, default=None, help="Simulation speed relative to real time [default: 1.0].")
 @click.option("--rate", type=float, default=10.0, show_default=True, help="Estimator update rate, Hz.")
-@click.option("--seed", type=int, default=None, help="Simulation seed (start-pose jitter, lidar noise) [default: 0].")
+@click.option("--seed", type=click.IntRange(min=0), default=None,
+              help="Simulation seed (start-pose jitter, lidar noise) [default: 0].")
 @click.option("--odom-topic", default=None, help="--no-sim: nav_msgs/Odometry topic [default: /odom].")
 @click.option("--pose-topic", default=None, help="--no-sim: geometry_msgs/PoseWithCovarianceStamped topic instead.")
 @click.option("--goals-frame", default=None,

@@ -39,7 +39,8 @@ def free_bag_path(out: Path, world: str, seed: int) -> Path:
 @click.option("--world", "world_name", required=True, help="World name or YAML file.")
 @click.option("--out", "out_dir", default=None, type=click.Path(file_okay=False),
               help="Record the trial as a bag in this folder.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the start pose, task and lidar noise.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the start pose, task and lidar noise.")
 @click.option("--no-scan", is_flag=True, help="Do not simulate or record the lidar.")
 def drive(world_name: str, out_dir: str | None, seed: int, no_scan: bool) -> None:
     """Drive the Husky with the arrow keys in the PyBullet GUI (q or Esc stops)."""

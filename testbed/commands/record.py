@@ -16,7 +16,7 @@ def bag_name(world: str, operator: str, seed: int, index: int) -> str:
 @click.option("--world", "world_name", required=True, help="World name or YAML file.")
 @click.option("--operator", default="p1", show_default=True, help="Synthetic operator profile (p1..p4).")
 @click.option("--trials", type=int, default=1, show_default=True, help="Number of trials.")
-@click.option("--seed", type=int, default=0, show_default=True,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Base seed; trial i is seeded as `testbed run` seeds it, from (seed, operator, i).")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Output folder.")
 @click.option("--no-scan", is_flag=True, help="Do not simulate or record the lidar.")

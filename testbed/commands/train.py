@@ -15,7 +15,7 @@ import click
               help="Training trials to drive (mloii-bayes: per training world) [default: the estimator's].")
 @click.option("--operators", default="p1,p2,p3,p4", show_default=True,
               help="Comma-separated operator profiles, driving in turn.")
-@click.option("--seed", type=int, default=0, show_default=True,
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Training seed (its own namespace: never an evaluation trial's seed).")
 @click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
               help="Model file to write [default: the cache, where `run` and `score` find it].")
