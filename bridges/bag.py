@@ -262,12 +262,23 @@ def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Header stamps (ns), bag times (ns), positions, quaternions and body twists of the
-    odometry topic, in header stamp order."""
+def _require_odometry(bag: _Bag, topic: str) -> None:
     if not bag.has(topic):
         raise InputError(f"{bag.path}: no odometry: topic {topic} is not in the bag "
                          f"(topics: {', '.join(sorted(bag.topics)) or 'none'})")
+
+
+def check_odometry_topic(path: str | Path, odom_topic: str = ODOM) -> None:
+    """InputError unless `path` opens as a bag that has `odom_topic`: cheap (the bag's index
+    only), so a command checks it before any model is trained."""
+    with _Bag(path) as bag:
+        _require_odometry(bag, odom_topic)
+
+
+def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Header stamps (ns), bag times (ns), positions, quaternions and body twists of the
+    odometry topic, in header stamp order."""
+    _require_odometry(bag, topic)
     stamps, received, xy, quat, twist = [], [], [], [], []
     for t_ns, m in bag.messages(topic, TYPES[ODOM]):
         stamps.append(_stamp_ns(m.header))

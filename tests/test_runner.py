@@ -271,3 +271,16 @@ def test_bad_input_writes_no_output_folder_and_a_world_is_compared_once(tmp_path
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [
         f"testbed: error: --world: scenario1 and {ROOT / 'worlds/scenario1.yaml'} are both world 'scenario1'; "
         "give each world once"]
+
+
+def test_a_bag_without_the_odometry_topic_is_refused_before_any_training(tmp_path):
+    recorded = run_testbed("record", "--world", "scenario1", "--operator", "p1", "--out", str(tmp_path), "--no-scan",
+                           "--quiet")
+    assert recorded.returncode == 0, recorded.stderr
+    bag = next(tmp_path.glob("*.bag"))
+    env = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "empty-cache"))  # mloii would train first
+    r = run_testbed("run", "--bag", str(bag), "--world", "scenario1", "--odom-topic", "/nothere", "-e", "mloii",
+                    env=env)
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        f"testbed: error: {bag}: no odometry: topic /nothere is not in the bag "
+        "(topics: /cmd_vel, /intent/true_goal, /odom, /testbed/trial, /tf)"]

@@ -200,6 +200,11 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     else:
         specs = protocol_specs(world_name, ops, trials_per_operator, seed)
     maps_for(world)  # a world no trial can be driven in is refused before any folder is made
+    if bag_file or bags_dir:
+        from bridges.bag import check_odometry_topic
+
+        for spec in specs:  # before any estimator trains
+            check_odometry_topic(spec.bag, spec.odom_topic)
     for folder in (out_dir, save_bags):  # checked once the input is known good, before the work
         if folder:
             output_folder(folder)
