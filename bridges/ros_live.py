@@ -43,12 +43,12 @@ class LiveBridge:
 
         self.stage = FeatureStage(goals, maps)
         self.intents = intents
-        self.period_ns = int(round(1e9 / rate))
+        self.gate = RateGate(int(round(1e9 / rate)))
         self.lock = threading.Lock()
         self.events: list[Any] = []
-        self.next_ns: int | None = None
         self.previous: tuple[int, tuple[float, float, float]] | None = None
         self.updates = 0
+        self.topic = ""  # the resolved name of the pose or odometry topic, for warnings
 
     def _time_ns(self, header: Any) -> int:
         from bridges.ros_messages import stamp_ns
@@ -63,7 +63,7 @@ class LiveBridge:
 
         state = odometry_state(msg)
         if state is None:
-            rospy.logwarn_throttle(5.0, "odometry with NaN or inf ignored")
+            rospy.logwarn_throttle(5.0, "%s: odometry with NaN or inf ignored", self.topic)
             return
         self._observe(self._time_ns(msg.header), *state)
 
@@ -74,7 +74,7 @@ class LiveBridge:
 
         pose = pose_state(msg)
         if pose is None:
-            rospy.logwarn_throttle(5.0, "pose with NaN or inf ignored")
+            rospy.logwarn_throttle(5.0, "%s: pose with NaN or inf ignored", self.topic)
             return
         ns = self._time_ns(msg.header)
         velocity = (0.0, 0.0, 0.0)
@@ -99,17 +99,38 @@ class LiveBridge:
         import rospy
 
         with self.lock:
-            if self.next_ns is not None and ns < self.next_ns - self.period_ns:
+            due = self.gate.admit(ns)
+            if due == "restart":
                 rospy.logwarn("message time went backwards (%.3f s): the estimators start afresh", ns * 1e-9)
                 self.intents.reset()
-                self.next_ns = None
-            if self.next_ns is not None and ns < self.next_ns:
+            if not due:
                 return
-            self.next_ns = ns + self.period_ns
             events, self.events = tuple(self.events), []
             step = self.stage.step(ns * 1e-9, tuple(pose), tuple(velocity), events=events)
             self.intents.update(step)
             self.updates += 1
+
+
+class RateGate:
+    """Which message times get an update at a rate of message time: updates keep to a grid of
+    the period, so stamps that jitter (a message due at t stamped t - 1 ms) skip no period; a
+    tenth of a period early counts. After a gap the grid starts again from the message; time going
+    back more than a period restarts it."""
+
+    def __init__(self, period_ns: int):
+        self.period_ns = period_ns
+        self.next_ns: int | None = None
+
+    def admit(self, ns: int) -> bool | str:
+        """True to update at `ns`, False to skip it, "restart" (also an update) when time went back."""
+        restart = self.next_ns is not None and ns < self.next_ns - self.period_ns - self.period_ns // 10
+        if restart:
+            self.next_ns = None
+        if self.next_ns is not None and ns < self.next_ns - self.period_ns // 10:
+            return False
+        behind = self.next_ns is None or ns >= self.next_ns + self.period_ns  # the first update, or a gap
+        self.next_ns = ns + self.period_ns if behind else self.next_ns + self.period_ns
+        return "restart" if restart else True
 
 
 def run_live_bridge(
@@ -144,6 +165,7 @@ def run_live_bridge(
         else:
             sub = rospy.Subscriber(options.odom_topic, Odometry, bridge.on_odometry, queue_size=10)
             rospy.loginfo("listening to %s (Odometry)", sub.resolved_name)
+        bridge.topic = sub.resolved_name
         rospy.Subscriber("move_base_simple/goal", PoseStamped, bridge.on_indication, queue_size=10)
         while not stop.wait(0.1):
             pass

@@ -37,6 +37,7 @@ class Inbox:
         self.command: tuple[float, float] | None = None
         self.events: list[Any] = []
         self.ignored = 0
+        self.topic = "cmd_vel"  # its resolved name once subscribed, for warnings
 
     def on_twist(self, msg: Any) -> None:
         import rospy
@@ -47,7 +48,8 @@ class Inbox:
         if command is None:
             with self.lock:
                 self.ignored += 1
-            rospy.logwarn_throttle(1.0, "cmd_vel with NaN or inf ignored (the last valid command holds until its timeout)")
+            rospy.logwarn_throttle(1.0, "%s: command with NaN or inf ignored (the last valid one holds until its timeout)",
+                                   self.topic)
             return
         with self.lock:
             self.command = command
@@ -109,6 +111,7 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
             stage = FeatureStage(dict(world.goals), maps)
             inbox = Inbox()
             cmd_sub = rospy.Subscriber("cmd_vel", Twist, inbox.on_twist, queue_size=10)
+            inbox.topic = cmd_sub.resolved_name
             goal_sub = rospy.Subscriber("move_base_simple/goal", PoseStamped, inbox.on_indication, queue_size=10)
             rospy.loginfo("driven by %s (Twist); indications from %s", cmd_sub.resolved_name, goal_sub.resolved_name)
             scan = sim.scan()

@@ -353,7 +353,7 @@ def test_sim_nan_twist_is_ignored_and_the_last_command_holds_until_the_timeout(r
     late = [m for m in after if stamp(m) >= switched + 0.8]
     assert early and min(early) > 0.3  # the last valid command still holds
     assert late and all(abs(body_speed(m)) < 0.05 and math.isfinite(m.pose.pose.position.x) for m in late)
-    wait_until(lambda: "cmd_vel with NaN or inf ignored" in sim_bridge.output(), 5, "the warning")
+    wait_until(lambda: "/cmd_vel: command with NaN or inf ignored" in sim_bridge.output(), 5, "the warning")
     odom.sub.unregister()
     pub.unregister()
 
@@ -431,3 +431,20 @@ def test_stock_rosbag_play_plays_a_recorded_bag_from_its_first_instant(ros_maste
                              str(bag)], env=ros_master.env, capture_output=True, text=True, timeout=120)
     assert played.returncode == 0, played.stderr
     assert "invalid time" not in played.stdout + played.stderr and "No messages to play" not in played.stdout
+
+
+def test_the_live_rate_keeps_to_its_grid_when_stamps_jitter():
+    """300 odometry stamps at 50 Hz (6 s) give 60 updates at 10 Hz, exact or jittering by 1 ms
+    (an update skipped a period whenever the due message came stamped 1 ns early)."""
+    import random
+
+    from bridges.ros_live import RateGate
+
+    rng = random.Random(3)
+    for jitter in (0, 1_000_000):
+        gate = RateGate(100_000_000)
+        stamps = [k * 20_000_000 + rng.randint(-jitter, jitter) for k in range(300)]
+        assert sum(bool(gate.admit(ns)) for ns in stamps) == 60
+    gate = RateGate(100_000_000)
+    assert [gate.admit(ns) for ns in (0, 50_000_000, 100_000_000, 10_000_000, 2_000_000_000)] == [
+        True, False, True, "restart", True]  # time going back restarts; after a gap the grid starts again
