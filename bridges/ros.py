@@ -22,6 +22,7 @@ import numpy as np
 from testbed.errors import InputError
 
 NODE_NAME = "testbed_bridge"
+OWN_SHUTDOWN = "testbed bridge stopping"  # the reason the bridge gives rospy when it stops itself
 ROS_PACKAGES = (
     "ros-core python3-rospy python3-std-msgs python3-geometry-msgs python3-nav-msgs "
     "python3-sensor-msgs python3-visualization-msgs python3-tf2-msgs python3-rosbag"
@@ -111,12 +112,14 @@ def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) 
         master.setParam("/use_sim_time", True)
     stop = threading.Event()
     handlers = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    reasons: list[str] = []  # why rospy shut down, the first one first
     try:
         rospy.init_node(NODE_NAME, argv=["testbed", *ros_args], disable_signals=True)
+        rospy.core.add_preshutdown_hook(reasons.append)
         rospy.on_shutdown(stop.set)
         yield stop
     finally:
-        rospy.signal_shutdown("testbed bridge stopping")
+        rospy.signal_shutdown(OWN_SHUTDOWN)
         if sim_time:
             with contextlib.suppress(OSError, rosgraph.MasterException):
                 if previous is None:
@@ -125,6 +128,9 @@ def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) 
                     master.setParam("/use_sim_time", previous)
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
+    if reasons and reasons[0] != OWN_SHUTDOWN:  # e.g. another node registered under this one's name
+        raise InputError(f"ROS shut the bridge down: {reasons[0]} (a second bridge on the same master needs "
+                         f"its own name, e.g. __name:={NODE_NAME}2)")
 
 
 class IntentTopics:

@@ -448,3 +448,20 @@ def test_the_live_rate_keeps_to_its_grid_when_stamps_jitter():
     gate = RateGate(100_000_000)
     assert [gate.admit(ns) for ns in (0, 50_000_000, 100_000_000, 10_000_000, 2_000_000_000)] == [
         True, False, True, "restart", True]  # time going back restarts; after a gap the grid starts again
+
+
+def test_a_bridge_that_ros_shuts_down_says_why_and_a_second_one_runs_under_its_own_name(ros_master):
+    first = Bridge(ros_master, "--no-sim", "--world", WORLD)
+    try:
+        wait_until(lambda: ros_master.node_registered("/testbed_bridge"), 30, "the first bridge")
+        named = Bridge(ros_master, "--no-sim", "--world", WORLD, "__name:=testbed_bridge2")
+        wait_until(lambda: ros_master.node_registered("/testbed_bridge2"), 30, "the second bridge")
+        assert first.proc.poll() is None and named.stop() == 0
+        clash = Bridge(ros_master, "--no-sim", "--world", WORLD)  # the same name: ROS stops the first
+        assert first.proc.wait(30) == 2
+        assert ("testbed: error: ROS shut the bridge down: external shutdown request from [/master]: "
+                "[[/testbed_bridge] Reason: new node registered with same name]") in first.output()
+        assert "__name:=testbed_bridge2" in first.output()
+        clash.stop()
+    finally:
+        first.stop()
