@@ -49,6 +49,7 @@ class LiveBridge:
         self.previous: tuple[int, tuple[float, float, float]] | None = None
         self.updates = 0
         self.topic = ""  # the resolved name of the pose or odometry topic, for warnings
+        self.warned_frames: set[str] = set()
 
     def _time_ns(self, header: Any) -> int:
         from bridges.ros_messages import stamp_ns
@@ -65,6 +66,7 @@ class LiveBridge:
         if state is None:
             rospy.logwarn_throttle(5.0, "%s: odometry with NaN or inf ignored", self.topic)
             return
+        self._check_frame(msg.header.frame_id)
         self._observe(self._time_ns(msg.header), *state)
 
     def on_pose(self, msg: Any) -> None:
@@ -76,6 +78,7 @@ class LiveBridge:
         if pose is None:
             rospy.logwarn_throttle(5.0, "%s: pose with NaN or inf ignored", self.topic)
             return
+        self._check_frame(msg.header.frame_id)
         ns = self._time_ns(msg.header)
         velocity = (0.0, 0.0, 0.0)
         if self.previous is not None and ns > self.previous[0]:
@@ -85,15 +88,29 @@ class LiveBridge:
         self.previous = (ns, pose)
         self._observe(ns, pose, velocity)
 
+    def _check_frame(self, frame_id: str) -> None:
+        """Warn (once per frame) when a message is not in the goals' frame: nothing transforms it."""
+        import rospy
+
+        frame = frame_id.lstrip("/")
+        if frame and frame != self.frame and frame not in self.warned_frames:
+            self.warned_frames.add(frame)
+            rospy.logwarn("%s: header.frame_id %r is not the goals' frame %r; used as if it were "
+                          "(--goals-frame sets it)", self.topic, frame, self.frame)
+
     def on_indication(self, msg: Any) -> None:
+        import rospy
+
         from bridges.ros_messages import indication, indication_point
         from testbed.features import Indication
 
         point = indication(msg)
-        if point is not None:
-            self.indication_pub.publish(indication_point(self._time_ns(msg.header), *point, self.frame))
-            with self.lock:
-                self.events.append(Indication(*point))
+        if point is None:
+            rospy.logwarn_throttle(5.0, "move_base_simple/goal: a goal with NaN or inf ignored")
+            return
+        self.indication_pub.publish(indication_point(self._time_ns(msg.header), *point, self.frame))
+        with self.lock:
+            self.events.append(Indication(*point))
 
     def _observe(self, ns: int, pose: Sequence[float], velocity: Sequence[float]) -> None:
         import rospy

@@ -182,6 +182,12 @@ def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
         assert "path lengths from its map" in bridge.output()
         pub.publish(odometry(rospy, 50.0, x0, y0, yaw, 0.0))  # a bag restarting: time goes backwards
         wait_until(lambda: "time went backwards" in bridge.output(), 5, "the restart warning")
+        assert "is not the goals' frame" not in bridge.output()
+        in_map = odometry(rospy, 51.0, x0, y0, yaw, 0.0)
+        in_map.header.frame_id = "map"
+        pub.publish(in_map)
+        wait_until(lambda: "/robot/odom: header.frame_id 'map' is not the goals' frame 'odom'" in bridge.output(), 5,
+                   "the frame warning")
     finally:
         assert bridge.stop() == 0, bridge.output()
     assert not ros_master.node_registered("/testbed_bridge")
