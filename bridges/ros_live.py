@@ -140,14 +140,16 @@ class RateGate:
 
     def admit(self, ns: int) -> bool | str:
         """True to update at `ns`, False to skip it, "restart" (also an update) when time went back."""
-        restart = self.next_ns is not None and ns < self.next_ns - self.period_ns - self.period_ns // 10
-        if restart:
-            self.next_ns = None
-        if self.next_ns is not None and ns < self.next_ns - self.period_ns // 10:
+        early = self.period_ns // 10
+        if self.next_ns is None or ns < self.next_ns - self.period_ns - early:  # the first, or time went back
+            restart = self.next_ns is not None
+            self.next_ns = ns + self.period_ns
+            return "restart" if restart else True
+        if ns < self.next_ns - early:
             return False
-        behind = self.next_ns is None or ns >= self.next_ns + self.period_ns  # the first update, or a gap
-        self.next_ns = ns + self.period_ns if behind else self.next_ns + self.period_ns
-        return "restart" if restart else True
+        gap = ns >= self.next_ns + self.period_ns  # the grid starts again from this message
+        self.next_ns = (ns if gap else self.next_ns) + self.period_ns
+        return True
 
 
 def run_live_bridge(
