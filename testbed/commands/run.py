@@ -73,12 +73,10 @@ def run_world(world_name: str, names: list[str], specs, *, rate: float, jobs: in
     """Prepare the estimators for one world and run its trials; returns a RunResult. With
     `save_bags`, no partial bag is left there, whatever stops the run."""
     from bridges.bag import remove_partial_bags
-    from testbed.maps import maps_for
     from testbed.runner import RunResult, prepare_estimators, run_trials, saved_bag
     from testbed.world import load_world
 
     world = world or load_world(world_name)
-    maps_for(world)  # refuses a world no trial can be driven in before estimators train in it
     bags = [saved_bag(save_bags, world.name, s.label) for s in specs if s.bag is None] if save_bags else []
     for path in bags:
         if path.is_dir():
@@ -134,15 +132,13 @@ def report_failures(result) -> None:
     """One line per estimator and error: the same failure in several trials (the same
     message but for its time) is listed once, as in its first trial; the other estimators'
     results stand."""
-    first: dict[tuple[str, str], str] = {}
-    trials: dict[tuple[str, str], list[str]] = {}
+    runs: dict[tuple[str, str], list[tuple[str, str]]] = {}  # (trial, error) by (estimator, error less time)
     for name, trial, error in result.failures():
-        key = (name, re.sub(r" at t=[^:]*:", ":", error))
-        first.setdefault(key, error)
-        trials.setdefault(key, []).append(trial)
+        runs.setdefault((name, re.sub(r" at t=[^:]*:", ":", error)), []).append((trial, error))
     total = len(result.trials)
-    for key, where in trials.items():
-        name, error = key[0], first[key]
+    for (name, _), failed in runs.items():
+        where = [trial for trial, _ in failed]
+        error = failed[0][1]
         if len(where) == 1:
             which = f"trial {where[0]}"
         elif len(where) == total:
