@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 import click
@@ -40,9 +41,17 @@ cli.add_command(replay)
 cli.add_command(drive)
 
 
+# joblib's resource tracker, a process of its own, warns of the semaphores of the workers a
+# Ctrl-C stopped, which it then removes itself: noise after "testbed: interrupted".
+QUIET_CHILD_WARNINGS = "ignore::UserWarning:joblib.externals.loky.backend.resource_tracker"
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: bad input, or a file that cannot be written, prints one line and exits 2,
     never a traceback."""
+    filters = os.environ.get("PYTHONWARNINGS", "")
+    if QUIET_CHILD_WARNINGS not in filters:  # the child processes read it when they start
+        os.environ["PYTHONWARNINGS"] = ",".join(filter(None, (filters, QUIET_CHILD_WARNINGS)))
     try:
         cli.main(args=argv, prog_name="testbed", standalone_mode=False)
     except InputError as exc:

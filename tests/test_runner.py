@@ -284,3 +284,17 @@ def test_a_bag_without_the_odometry_topic_is_refused_before_any_training(tmp_pat
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [
         f"testbed: error: {bag}: no odometry: topic /nothere is not in the bag "
         "(topics: /cmd_vel, /intent/true_goal, /odom, /testbed/trial, /tf)"]
+
+
+def test_child_processes_get_the_resource_tracker_warnings_silenced():
+    """joblib's resource tracker warns of semaphores after Ctrl-C stops the workers; the CLI's
+    children start with that one warning filtered (and the user's own filters kept)."""
+    import subprocess
+    import sys
+
+    probe = ("import os, subprocess, sys; from testbed.cli import main; sys.argv = ['testbed', '--version']\n"
+             "try:\n    main()\nexcept SystemExit:\n    print(os.environ['PYTHONWARNINGS'])")
+    env = dict(os.environ, PYTHONWARNINGS="error::DeprecationWarning")
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True).stdout
+    assert out.splitlines()[-1] == ("error::DeprecationWarning,"
+                                    "ignore::UserWarning:joblib.externals.loky.backend.resource_tracker")
