@@ -59,6 +59,8 @@ class FeatureStage:
         if not goals:
             raise ValueError("FeatureStage needs at least one goal")
         self.goals = tuple(goals)
+        if maps is not None:
+            maps.check_goals(self.goals, goals)
         self.maps = maps
         xy = np.array([goals[g] for g in self.goals], dtype=float)
         self._gx = xy[:, 0].copy()

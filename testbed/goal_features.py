@@ -93,6 +93,8 @@ class GoalFeatures:
     def reset(self, goals: Sequence[str], positions: dict[str, tuple[float, float]] | None = None,
               maps: WorldMaps | None = None) -> None:
         """Start a trial over `goals`; `positions` and `maps` as the estimator's context gives them."""
+        if maps is not None:
+            maps.check_goals(goals, positions)
         self.n = len(goals)
         self.maps = maps
         self.positions = None if positions is None else [tuple(map(float, positions[g])) for g in goals]

@@ -16,8 +16,8 @@
   that follows the field downhill.
 
 The cache lives in memory and under `platformdirs.user_cache_dir("testbed")/maps` (this
-honours XDG_CACHE_HOME), keyed by the world digest, the map parameters and FORMAT_VERSION.
-Files are written atomically; an unreadable or mismatching file is rebuilt, never fatal.
+honours XDG_CACHE_HOME), keyed by the world digest, the goal order, the map parameters and
+FORMAT_VERSION. Files are written atomically; an unreadable or mismatching file is rebuilt, never fatal.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -296,6 +297,17 @@ class WorldMaps:
     def goal_names(self) -> list[str]:
         return list(self.goals)
 
+    def check_goals(self, names: Sequence[str], positions: dict[str, Sequence[float]] | None = None) -> None:
+        """InputError unless `names` are these maps' goals in their order (and `positions`, when
+        given, theirs): every per-goal array of the maps is in that order."""
+        if list(names) != self.goal_names:
+            raise InputError(f"goals {', '.join(names)} are not the goals of world {self.world!r}'s maps "
+                             f"({', '.join(self.goal_names)}, in this order)")
+        for g in names if positions is not None else ():
+            if math.dist(map(float, positions[g]), self.goals[g]) > 1e-6:
+                raise InputError(f"goal {g}: {list(positions[g])} is not where world {self.world!r}'s maps have it "
+                                 f"({list(self.goals[g])})")
+
     @property
     def fields(self) -> list[GeodesicField]:
         """One field per goal, in goal order."""
@@ -511,7 +523,9 @@ def cache_dir() -> Path:
 
 
 def cache_key(world: World, resolution: float, field_resolution: float, radius: float) -> str:
-    params = f"v{FORMAT_VERSION}|{world.digest}|{resolution!r}|{field_resolution!r}|{radius!r}|{NEIGHBOUR_REACH}"
+    # The digest does not see the goals' order (it hashes the sorted document); the fields do.
+    params = (f"v{FORMAT_VERSION}|{world.digest}|{','.join(world.goals)}|{resolution!r}|{field_resolution!r}|"
+              f"{radius!r}|{NEIGHBOUR_REACH}")
     return f"{world.name}-{hashlib.sha256(params.encode()).hexdigest()[:16]}"
 
 

@@ -46,6 +46,9 @@ def test_path_length_is_straight_line_without_maps_and_geodesic_with_maps():
     np.testing.assert_array_equal(step.path_length, step.distance)
 
     class Maps:
+        def check_goals(self, names, positions=None):
+            pass
+
         def path_lengths(self, x, y):
             return np.array([x, y, x + y]) * 10.0
 

@@ -239,6 +239,44 @@ def test_cache_key_changes_with_the_world_and_parameters():
     assert key != maps_module.cache_key(world, 0.05, 0.05, 0.5)
 
 
+def test_the_same_goals_in_another_order_get_their_own_maps(tmp_path, monkeypatch):
+    """The world digest hashes the sorted document, so it is blind to the goals' order; the
+    maps' per-goal fields are in that order, so the cache must not hand one order's maps to
+    the other (in memory or on disk)."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    world = _world()
+    reordered = _world(dict(LAYOUT, goals=dict(reversed(list(LAYOUT["goals"].items())))))
+    assert list(reordered.goals) == list(reversed(list(world.goals))) and reordered.digest == world.digest
+    for memory in (True, False):
+        maps_module.clear_memory_cache()
+        first = maps_for(world)
+        if not memory:
+            maps_module.clear_memory_cache()
+        second = maps_for(reordered)
+        assert second.goal_names == list(reordered.goals)
+        for goal in world.goals:
+            assert second.path_length(goal, 7, 5) == pytest.approx(first.path_length(goal, 7, 5))
+
+
+def test_maps_refuse_goals_they_were_not_built_for():
+    from testbed.features import FeatureStage
+    from testbed.goal_features import GoalFeatures
+
+    world = _world()
+    maps = maps_for(world, use_disk=False)
+    goals = dict(world.goals)
+    FeatureStage(goals, maps)  # the maps' own goals, in their order
+    reordered = dict(reversed(list(goals.items())))
+    with pytest.raises(InputError, match=r"goals c, b, a are not the goals of world 'layout'.s maps \(a, b, c, in this order\)"):
+        FeatureStage(reordered, maps)
+    with pytest.raises(InputError, match="goals a, b are not the goals"):
+        FeatureStage({g: goals[g] for g in ("a", "b")}, maps)
+    with pytest.raises(InputError, match=r"goal b: \[9.0, 9.0\] is not where world 'layout'.s maps have it"):
+        FeatureStage(dict(goals, b=(9.0, 9.0)), maps)
+    with pytest.raises(InputError, match="goals c, b, a are not the goals"):
+        GoalFeatures().reset(list(reordered), reordered, maps)
+
+
 @pytest.mark.parametrize("name", ["scenario1", "scenario2", "scenario3", "scenario4", "training1", "training2", "training3", "unseen4"])
 def test_packaged_worlds_start_and_goals_are_free_and_reachable(name):
     world = load_world(name)
