@@ -45,6 +45,9 @@ def update(belief: Sequence[float] | np.ndarray, log_likelihood: Sequence[float]
     """
     predicted = predict(belief, switch_prob)
     log_l = _floats(log_likelihood)
+    if len(log_l) != len(predicted):
+        raise ValueError(f"{len(log_l)} likelihoods for a belief over {len(predicted)} goals "
+                         "(a step of another trial than the one reset?)")
     top = max(log_l)
     if not math.isfinite(top):
         total = sum(predicted)

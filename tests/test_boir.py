@@ -116,3 +116,15 @@ def test_one_goal_is_certain():
     est.reset(("only",), Context())
     s = Step(0.0, ("only",), np.ones(1), np.zeros(1), np.zeros(1), np.zeros(1), np.ones(1))
     np.testing.assert_allclose(est.update(s), [1.0])
+
+
+def test_a_step_over_other_goals_than_the_reset_is_refused():
+    from testbed.intent_filter import update
+
+    est = started()
+    with pytest.raises(ValueError, match="2 likelihoods for a belief over 3 goals"):
+        update(est.belief_, [0.0, -1.0], 0.2)
+    five = Step(0.0, GOALS + ("d", "e"), np.ones(5), np.zeros(5), np.zeros(5), np.zeros(5), np.ones(5),
+                None, None, None, ())
+    with pytest.raises(ValueError, match="5 likelihoods for a belief over 3 goals"):
+        est.update(five)
