@@ -186,6 +186,8 @@ def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[
     for step, label in zip(steps, labels):
         if step.goals != goals:
             raise ValueError("every step must have the same goals")
+        if label not in goals:
+            raise ValueError(f"label {label!r} is not a goal name (goals: {', '.join(goals)})")
         row = [_format(step.t, precision), label]
         row += [_format(v, precision) for v in step.pose] if with_pose else []
         row += [_format(v, precision) for v in step.velocity[:2]] if with_velocity else []

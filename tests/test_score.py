@@ -56,6 +56,16 @@ def test_written_logs_read_back_exactly(tmp_path):
         next(log.steps()).distance[0] = 0.0  # shared by every estimator: read-only
 
 
+@pytest.mark.parametrize("labels", [[0, 0, 1, 1, 0], ["a", "a", "zz", "b", "a"]])
+def test_a_label_that_is_no_goal_name_is_refused_before_writing(tmp_path, labels):
+    """Goal indices, the other natural thing to pass, made logs the reader refuses."""
+    stage = FeatureStage({"a": (3.0, 4.0), "b": (-1.0, 2.0)})
+    steps = [stage.step(0.1 * i, (0.1 * i, 0.0, 0.2), (1.0, 0.1, 0.05)) for i in range(5)]
+    with pytest.raises(ValueError, match=r"label .* is not a goal name \(goals: a, b\)"):
+        write_feature_log(tmp_path / "log.csv", steps, labels)
+    assert not list(tmp_path.iterdir())
+
+
 def test_the_shipped_example_is_a_scenario1_drive():
     from testbed.world import load_world
 
