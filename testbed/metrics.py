@@ -1,7 +1,9 @@
 """Scores shared by every command: accuracy and log-loss per trial, mean and SD over trials.
 
 `probs` is an (N, n_goals) array of the probabilities an estimator gave at each of N update
-steps; `labels` the (N,) true goal indices.
+steps; `labels` the (N,) true goal indices. Both are checked (finite probabilities in [0, 1],
+every row summing to 1 within SUM_TOLERANCE, integer indices in range): a ValueError says what
+is wrong, rather than a score of something that is no distribution.
 """
 
 from __future__ import annotations
@@ -14,15 +16,25 @@ import numpy as np
 
 CLIP = 1e-15
 TIE_TOLERANCE = 1e-12
+SUM_TOLERANCE = 1e-6  # how far from 1 a distribution may sum (estimator outputs are checked with it too)
 
 
 def _check(probs: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Probabilities (finite, in [0, 1], each row summing to 1) and integer goal indices."""
     probs = np.asarray(probs, dtype=float)
-    labels = np.asarray(labels, dtype=int)
+    labels = np.asarray(labels)
     if probs.ndim != 2 or labels.shape != (probs.shape[0],) or probs.shape[0] == 0:
         raise ValueError(f"need probs (N, n) and labels (N,) with N > 0, got {probs.shape} and {labels.shape}")
+    if labels.dtype.kind not in "iu":
+        raise ValueError(f"labels must be integer goal indices, got {labels.dtype}")
     if labels.min() < 0 or labels.max() >= probs.shape[1]:
         raise ValueError("labels must be goal indices in [0, n_goals)")
+    if not np.isfinite(probs).all() or probs.min() < 0.0 or probs.max() > 1.0 + SUM_TOLERANCE:
+        raise ValueError("probs must be finite and in [0, 1]")
+    sums = probs.sum(axis=1)
+    if np.abs(sums - 1.0).max() > SUM_TOLERANCE:
+        step = int(np.abs(sums - 1.0).argmax())
+        raise ValueError(f"probs must sum to 1 at every step; step {step} sums to {sums[step]:.6g}")
     return probs, labels
 
 

@@ -29,11 +29,11 @@ import pluggy
 from testbed import hookspecs
 from testbed.errors import InputError
 from testbed.estimator import Context, Estimator, constructor_params
+from testbed.metrics import SUM_TOLERANCE
 
 ENTRY_POINT_GROUP = "testbed.estimators"
 BUILTIN_DISTRIBUTION = "testbed"
 ENV_PLUGINS = "TESTBED_PLUGINS"
-SUM_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)

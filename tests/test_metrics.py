@@ -1,6 +1,7 @@
 """Accuracy, log-loss and the mean / sample SD over trials."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -37,6 +38,19 @@ def test_mean_sd_uses_the_sample_sd_and_nan_for_one_trial():
     assert mean == 0.7 and math.isnan(sd)
     with pytest.raises(ValueError):
         mean_sd([])
+
+
+@pytest.mark.parametrize("probs, labels, message", [
+    (np.where(PROBS == 0.8, np.nan, PROBS), LABELS, "finite and in"),
+    (PROBS * 0.5, LABELS, "sum to 1 at every step; step 0 sums to 0.5"),
+    (np.array([[1.5, -0.5, 0.0]]), np.array([0]), "finite and in"),
+    (PROBS, LABELS + 0.7, "integer goal indices, got float64"),
+    (PROBS, np.array([True, False, True, False]), "integer goal indices, got bool"),
+])
+def test_what_is_not_a_distribution_over_goal_indices_is_refused(probs, labels, message):
+    for metric in (accuracy, log_loss):
+        with pytest.raises(ValueError, match=re.escape(message)):
+            metric(probs, labels)
 
 
 def test_bad_shapes_are_refused():
