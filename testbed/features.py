@@ -77,6 +77,8 @@ class FeatureStage:
         """Features at time `t` for robot `pose` (x, y, yaw) and world `velocity` (vx, vy, omega)."""
         x, y, yaw = pose
         vx, vy = velocity[0], velocity[1]
+        if not all(map(math.isfinite, (x, y, yaw, vx, vy))):
+            raise ValueError(f"pose {tuple(pose)} and velocity {tuple(velocity)} must be finite")
         dx = self._gx - x
         dy = self._gy - y
         distance = np.hypot(dx, dy)

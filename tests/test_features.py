@@ -100,3 +100,9 @@ def test_step_arrays_are_read_only_so_estimators_cannot_change_each_others_input
     for name in ("distance", "bearing", "angle", "approach_speed", "path_length"):
         with pytest.raises(ValueError):
             getattr(step, name)[0] = 0.0
+
+
+@pytest.mark.parametrize("pose, velocity", [((math.nan, 5.0, 0.0), (0.0, 0.0, 0.0)), ((1.0, 2.0, 0.0), (math.inf, 0.0, 0.0))])
+def test_a_pose_or_velocity_that_is_not_finite_is_refused(pose, velocity):
+    with pytest.raises(ValueError, match="must be finite"):
+        FeatureStage(GOALS).step(0.0, pose, velocity)
