@@ -92,8 +92,9 @@ def test_updates_are_distributions_and_follow_the_goal_order(trained, world):
     assert probs.shape == (10, 3) and np.all(probs >= 0) and np.allclose(probs.sum(axis=1), 1.0)
     # The same steps with the goals listed in another order: the same probabilities, permuted.
     order = ["c", "a", "b"]
-    stage2 = FeatureStage({g: world.goals[g] for g in order}, maps_for(world))
-    trained.reset(order, context)
+    reordered = dataclasses.replace(world, goals={g: world.goals[g] for g in order})
+    stage2 = FeatureStage(reordered.goals, maps_for(reordered))
+    trained.reset(order, dataclasses.replace(context, maps=maps_for(reordered)))
     permuted = np.array([trained.update(stage2.step(0.1 * k, p, (0.0, 0.5, 0.0))) for k, p in enumerate(poses)])
     assert np.allclose(permuted, probs[:, [2, 0, 1]], atol=1e-15)
     with pytest.raises(InputError, match="for goals a, b, c"):
