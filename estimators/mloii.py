@@ -175,15 +175,15 @@ class MLOII(Estimator):
                              f"not {', '.join(goals)}")
         # The model's goal order may differ from the trial's: features in the model's order,
         # probabilities back in the trial's.
-        self._to_model = np.array([goals.index(g) for g in self.classes_])
-        self._to_trial = np.array([self.classes_.index(g) for g in goals])
-        self._identity = bool(np.array_equal(self._to_model, np.arange(len(goals))))
+        self.to_model_ = np.array([goals.index(g) for g in self.classes_])
+        self.to_trial_ = np.array([self.classes_.index(g) for g in goals])
+        self.identity_ = bool(np.array_equal(self.to_model_, np.arange(len(goals))))
 
     def update(self, step: Step) -> np.ndarray:
         x = np.column_stack((step.distance, step.bearing, step.approach_speed))
-        if self._identity:
+        if self.identity_:
             return self.forest_.predict_proba_row(x.ravel())
-        return self.forest_.predict_proba_row(x[self._to_model].ravel())[self._to_trial]
+        return self.forest_.predict_proba_row(x[self.to_model_].ravel())[self.to_trial_]
 
 
 @hookimpl

@@ -72,3 +72,12 @@ class Estimator:
     def __repr__(self) -> str:
         params = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
         return f"{type(self).__name__}({params})"
+
+    def __getattr__(self, name: str) -> Any:
+        """Only reached for a missing attribute. State that `prepare` and `reset` set is named
+        with a trailing underscore (as scikit-learn names fitted state): missing, it means they
+        were not called, and the error says so."""
+        if name.endswith("_") and not name.startswith("__"):
+            raise AttributeError(f"{type(self).__name__} has no {name} yet: call reset(goals, context) before "
+                                 "update(step), and prepare(world) before reset for a learned estimator")
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")

@@ -158,6 +158,15 @@ def test_make_estimator_refuses_unknown_names_and_parameters():
     assert plugins.make_estimator("boir", w_angle=0.3).w_angle == 0.3
 
 
+@pytest.mark.parametrize("name", ["boir", "dragan", "mloii", "mloii-bayes", "nearest", "uniform"])
+def test_update_before_reset_says_to_call_reset(name):
+    step = Step(0.0, ("a", "b"), np.ones(2), np.zeros(2), np.zeros(2), np.zeros(2), np.ones(2),
+                (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), None, ())
+    with pytest.raises(AttributeError, match=r"has no \w+_ yet: call reset\(goals, context\) before update\(step\)"):
+        plugins.make_estimator(name).update(step)
+    assert not hasattr(plugins.make_estimator(name), "belief_")  # still an AttributeError
+
+
 def test_run_update_turns_raises_and_bad_outputs_into_named_failures():
     class Returns(Estimator):
         def __init__(self, value=None):
