@@ -262,3 +262,6 @@ def test_the_documented_example_is_a_valid_world():
     world = parse_world(yaml.safe_load(example), "docs/worlds.md")
     assert [type(o).__name__ for o in world.obstacles] == ["Box", "Cylinder", "UrdfObstacle"]
     assert world.task.goals == ("b", "a") and world.task.switch == 0.5
+    from testbed.maps import maps_for
+
+    maps_for(world, use_disk=False)  # a world trials can be driven in: free start and goals, all reachable
