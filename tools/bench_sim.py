@@ -6,8 +6,8 @@ the 1/240 s physics step and with the default step (PHYSICS_DT), each with the l
 wall-clock time, and over process CPU time, on one core) and how far the default-step
 trajectory strays from the 1/240 s one. It also times the scans of one drive side by side: the
 lidar's rays given in the robot base's frame (`Lidar.cast`, what the simulation does) against
-the same rays carried into the world in numpy first (the former method), and checks that both
-read the same ranges; and it times the physics ticks of the drive side by side with the ground
+the same rays carried into the world in numpy first (the former method), in the bench world
+without its walls, and checks that both read the same ranges; and it times the physics ticks of the drive side by side with the ground
 plane built as a fixed multibody (as before) and as a fixed rigid body (what the simulation
 does), checking that the robot's poses are bit-identical. Usage:
 
@@ -17,6 +17,7 @@ does), checking that the robot's poses are bit-identical. Usage:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import time
 from contextlib import contextmanager
@@ -202,7 +203,9 @@ def main() -> None:
     print(f"speed-up of 1/{round(1 / PHYSICS_DT)} s over 1/240 s with lidar: {rows[1][2] / rows[0][2]:.1f}x (wall)")
     print(f"trajectory 1/{round(1 / PHYSICS_DT)} s vs 1/240 s over {travelled:.1f} m driven: max position gap "
           f"{100 * gap.max():.1f} cm (final {100 * gap[-1]:.1f} cm), max heading gap {math.degrees(dyaw.max()):.2f} deg")
-    old, new, diff, scans = scan_costs(world, args.duration, args.repeat)
+    # Without the walls: the lidar intersects them itself, in closed form (Lidar.cast), where the
+    # former method cast them as meshes; the comparison is of the two ways to give the rays.
+    old, new, diff, scans = scan_costs(dataclasses.replace(world, walls=False), args.duration, args.repeat)
     print(f"one scan (720 rays, CPU, mean over the {scans} scans of the drive, best of {args.repeat} each): rays in "
           f"the world frame {old:.0f} us, in the sensor frame {new:.0f} us ({old / new:.2f}x); "
           f"ranges agree within {diff:.1e} m")
