@@ -85,6 +85,7 @@ class Simulation:
 
     def reset(self, pose: Sequence[float]) -> None:
         """Place the robot at rest at pose (x, y, yaw), let it settle, and restart the clock."""
+        self._check_open()
         x, y, yaw = (float(v) for v in pose)
         if not all(math.isfinite(v) for v in (x, y, yaw)):
             raise ValueError(f"reset: expected a finite pose (x, y, yaw), got {tuple(pose)!r}")
@@ -100,10 +101,12 @@ class Simulation:
 
     def command(self, v: float, omega: float) -> None:
         """Set the target twist (m/s, rad/s), stamped with the current simulation time."""
+        self._check_open()
         self.controller.command(v, omega, self.time)
 
     def step(self) -> None:
         """Advance one control tick: rate-limit the twist, drive the wheels, step the physics."""
+        self._check_open()
         v, w = self.controller.update(self.time, CONTROL_DT)
         wheels = self.controller.wheel_speeds(v, w)
         if wheels != self._wheels:
@@ -120,7 +123,8 @@ class Simulation:
     def close(self) -> None:
         """Release the physics client (idempotent): emptied by p.resetSimulation, it is kept
         for the next Simulation in this process (up to IDLE_CLIENTS), else disconnected. A
-        closed Simulation must not be used again."""
+        closed Simulation must not be used again: its methods, pose, velocity and scans then
+        raise RuntimeError."""
         self._finalizer()
 
     def __enter__(self) -> "Simulation":
@@ -139,27 +143,32 @@ class Simulation:
     @property
     def pose(self) -> tuple[float, float, float]:
         """(x, y, yaw) of base_link projected on the ground, in the world (map) frame."""
+        self._check_open()
         return self._pose
 
     @property
     def velocity(self) -> tuple[float, float, float]:
         """(vx, vy, omega): world-frame linear velocity of base_link and yaw rate."""
+        self._check_open()
         return self._velocity
 
     @property
     def body_twist(self) -> tuple[float, float]:
         """(v, omega): forward speed along the robot's x axis and yaw rate."""
+        self._check_open()
         vx, vy, w = self._velocity
         yaw = self._pose[2]
         return vx * math.cos(yaw) + vy * math.sin(yaw), w
 
     def scan_due(self) -> bool:
         """True when a new scan was taken at this tick (every `scan_every` ticks)."""
+        self._check_open()
         return self._scan_tick == self.tick
 
     @property
     def scan_tick(self) -> int:
         """The tick of the latest scan."""
+        self._check_open()
         return self._scan_tick
 
     def scan(self) -> np.ndarray:
@@ -170,6 +179,7 @@ class Simulation:
         stream (seeded by the simulation seed, one draw per lidar tick), so reading scans or
         not never changes any other result; it is added on the first call for that scan. The
         array is read-only."""
+        self._check_open()
         if self.lidar is None:
             raise RuntimeError("this Simulation has no lidar (lidar=None)")
         if self._scan is None:
@@ -178,6 +188,11 @@ class Simulation:
         return self._scan
 
     # ---------------------------------------------------------------- internals
+
+    def _check_open(self) -> None:
+        """Refuse a closed Simulation: its client may already drive another one's robot."""
+        if not self._finalizer.alive:
+            raise RuntimeError("Simulation is closed")
 
     def _physics_step(self) -> None:
         self.robot.apply_tyre_forces()

@@ -203,6 +203,25 @@ def test_close_is_idempotent_and_bad_poses_are_refused():
     sim.close()
 
 
+def test_a_closed_simulation_refuses_use_and_leaves_the_next_one_alone():
+    w = world()
+    a = Simulation(w, lidar=None)
+    client = a.client
+    a.close()
+    with Simulation(w, lidar=None) as b:
+        assert b.client == client  # the pool hands a's emptied client on
+        start = b.pose
+        uses = [lambda: a.command(0.5, 0.0), a.step, lambda: a.reset((0.0, 0.0, 0.0)), lambda: a.pose,
+                lambda: a.velocity, lambda: a.body_twist, a.scan, a.scan_due, lambda: a.scan_tick]
+        for use in uses:
+            with pytest.raises(RuntimeError, match="Simulation is closed"):
+                use()
+        for _ in range(50):
+            b.step()
+        assert b.pose == pytest.approx(start, abs=0.01)  # b only settles: nothing drove its robot
+    a.close()
+
+
 def test_urdf_geometry_constants_match_the_loaded_robot(open_sim):
     import pybullet as p
 
