@@ -11,6 +11,7 @@ within `REACH_RADIUS` of it; the trial ends when the last intended goal is reach
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -192,16 +193,16 @@ def simulate_trial(world, operator: str | Profile, seed: int, *, lidar: bool = T
                    start_pose: tuple[float, float, float] | None = None,
                    goal_sequence: tuple[str, ...] | None = None, max_time: float | None = None,
                    indications: bool = False, trial_index: int = 0) -> Trial:
-    """Drive one trial of `world` (a World or a world name) with `operator` (a profile or its
-    name), all randomness from `seed`. `start_pose` and `goal_sequence` override the world's
-    start and task; with `indications` the operator also points explicitly at each goal it
-    turns to (Trial.events). The operator reacts to an intent switch after its reaction delay
-    (plus its overshoot when the switch is a goal reached)."""
+    """Drive one trial of `world` (a World, a world name or a world file's path) with `operator`
+    (a profile or its name), all randomness from `seed`. `start_pose` and `goal_sequence`
+    override the world's start and task; with `indications` the operator also points
+    explicitly at each goal it turns to (Trial.events). The operator reacts to an intent switch
+    after its reaction delay (plus its overshoot when the switch is a goal reached)."""
     from testbed import sim as simulation
     from testbed.world import load_world
 
-    if isinstance(world, str):
-        world = load_world(world)
+    if isinstance(world, (str, os.PathLike)):
+        world = load_world(os.fspath(world))
     profile = get_profile(operator) if isinstance(operator, str) else operator
     maps, start, sequence = plan_trial(world, seed, start_pose, goal_sequence)
     _, _, rng_operator = seed_streams(seed)

@@ -107,6 +107,16 @@ def test_random_task_is_seeded():
     assert intent_sequence(world, seed_streams(7)[1]) == intent_sequence(world, seed_streams(7)[1])
 
 
+def test_the_world_may_be_a_name_a_path_or_a_path_string(scenario1):
+    from pathlib import Path
+
+    path = Path(scenario1.source)
+    by_name = simulate_trial("scenario1", "p1", 0, lidar=False, max_time=1.0)
+    for world in (path, str(path)):
+        trial = simulate_trial(world, "p1", 0, lidar=False, max_time=1.0)
+        assert trial.world == "scenario1" and np.array_equal(trial.pose, by_name.pose)
+
+
 def test_overrides_and_max_time(scenario1):
     trial = simulate_trial(scenario1, "p2", 0, lidar=False, start_pose=(30.0, 6.0, 3.0), goal_sequence=("c",),
                            max_time=4.0)
