@@ -11,6 +11,7 @@ within `REACH_RADIUS` of it; the trial ends when the last intended goal is reach
 from __future__ import annotations
 
 import math
+import numbers
 import os
 from dataclasses import dataclass
 
@@ -174,8 +175,23 @@ class Recorder:
         )
 
 
+def check_start_pose(world, maps, start: tuple[float, float, float]) -> None:
+    """InputError unless a `start_pose` override lies in the arena and in a free cell of the
+    maps' grid (inflated by the robot's radius), as `maps.check_world` asks of the world's start."""
+    from testbed.maps import ROBOT_RADIUS
+
+    xy = [start[0], start[1]]
+    (x0, y0), (x1, y1) = world.arena_min, world.arena_max
+    if not (x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1):
+        raise InputError(f"start_pose: {xy} lies outside the arena {list(world.arena_min)}..{list(world.arena_max)}")
+    if not maps.grid.is_free(*xy):
+        raise InputError(f"start_pose: {xy} lies inside an obstacle or within {ROBOT_RADIUS:g} m (the robot's radius) "
+                         "of an obstacle or wall")
+
+
 def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
-    """The maps, start pose and intent sequence of a trial of `world` with `seed`."""
+    """The maps, start pose and intent sequence of a trial of `world` with `seed`; a
+    `start_pose` override must be free (`check_start_pose`)."""
     from testbed import sim as simulation
     from testbed.maps import maps_for
 
@@ -184,6 +200,7 @@ def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
     sequence = tuple(goal_sequence) if goal_sequence is not None else intent_sequence(world, rng_task)
     if start_pose is not None:
         start = tuple(float(v) for v in start_pose)
+        check_start_pose(world, maps, start)
     else:
         start = tuple(float(v) for v in simulation.sample_start(world, rng_start, maps))
     return maps, start, sequence
@@ -197,10 +214,17 @@ def simulate_trial(world, operator: str | Profile, seed: int, *, lidar: bool = T
     (a profile or its name), all randomness from `seed`. `start_pose` and `goal_sequence`
     override the world's start and task; with `indications` the operator also points
     explicitly at each goal it turns to (Trial.events). The operator reacts to an intent switch
-    after its reaction delay (plus its overshoot when the switch is a goal reached)."""
+    after its reaction delay (plus its overshoot when the switch is a goal reached). `seed`
+    must be an int >= 0, `max_time` (s) finite and positive and `start_pose` free space, else
+    InputError."""
     from testbed import sim as simulation
     from testbed.world import load_world
 
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise InputError(f"seed: expected an integer >= 0, got {seed!r}")
+    if max_time is not None and (isinstance(max_time, bool) or not isinstance(max_time, numbers.Real)
+                                 or not (math.isfinite(max_time) and max_time > 0)):
+        raise InputError(f"max_time: expected a finite number of seconds > 0, got {max_time!r}")
     if isinstance(world, (str, os.PathLike)):
         world = load_world(os.fspath(world))
     profile = get_profile(operator) if isinstance(operator, str) else operator

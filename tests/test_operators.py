@@ -127,6 +127,24 @@ def test_overrides_and_max_time(scenario1):
         simulate_trial(scenario1, "p2", 0, lidar=False, goal_sequence=("q",), max_time=1.0)
 
 
+@pytest.mark.parametrize("overrides,message", [
+    ({"start_pose": (50.0, 50.0, 0.0)}, r"start_pose: \[50.0, 50.0\] lies outside the arena \[20.0, 2.0\]..\[38"),
+    ({"start_pose": (35.5, 6.5, 0.0)}, r"start_pose: \[35.5, 6.5\] lies inside an obstacle or within 0.45 m"),
+    ({"start_pose": (20.2, 10.0, 0.0)}, r"start_pose: \[20.2, 10.0\] lies inside .* of an obstacle or wall$"),
+    ({"max_time": -5.0}, r"max_time: expected a finite number of seconds > 0, got -5.0$"),
+    ({"max_time": 0}, "max_time: .* got 0$"),
+    ({"max_time": float("inf")}, "max_time: .* got inf$"),
+    ({"max_time": float("nan")}, "max_time: .* got nan$"),
+    ({"seed": -1}, r"seed: expected an integer >= 0, got -1$"),
+    ({"seed": 4.7}, "seed: .* got 4.7$"),
+    ({"seed": True}, "seed: .* got True$"),
+])
+def test_overrides_are_checked(scenario1, overrides, message):
+    args = {"seed": 0, "max_time": 1.0, **overrides}
+    with pytest.raises(InputError, match=message):
+        simulate_trial(scenario1, "p1", args.pop("seed"), lidar=False, **args)
+
+
 def test_commands_are_joystick_commands(trials):
     for trial in trials.values():
         ticks = np.round(trial.cmd_t / trial.control_dt).astype(int)
