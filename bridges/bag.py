@@ -70,9 +70,10 @@ def ns(t: float) -> int:
 # --------------------------------------------------------------------------- writing
 
 
-def trial_metadata(trial: Trial) -> dict[str, Any]:
-    """The latched /testbed/trial JSON: what the trial is and what a replay needs."""
-    return {
+def trial_metadata(trial: Trial, scans: bool = True) -> dict[str, Any]:
+    """The latched /testbed/trial JSON: what the trial is and what a replay needs. `scans`:
+    the bag holds the trial's scans; without them `lidar` is null."""
+    meta = {
         "format": FORMAT,
         "world": trial.world,
         "world_digest": trial.world_digest,
@@ -87,12 +88,16 @@ def trial_metadata(trial: Trial) -> dict[str, Any]:
         "time_origin_ns": TIME_ORIGIN_NS,
         **trial.meta,
     }
+    if not scans:
+        meta["lidar"] = None
+    return meta
 
 
 def write_trial_bag(trial: Trial, path: str | Path, scan: bool = True) -> Path:
     """Write `trial` as a ROS 1 bag at `path`, atomically: the bag is written under a hidden
     temporary name in the same folder and renamed when complete, so an interruption never
-    leaves a partial bag under the final name. Returns the path."""
+    leaves a partial bag under the final name. Without `scan` the bag has no /scan and its
+    metadata's `lidar` is null. Returns the path."""
     path = Path(path)
     output_folder(path.parent)
     try:
@@ -143,7 +148,8 @@ def _write(trial: Trial, path: Path, scan: bool) -> None:
             bag.write(conn(topic), t_ns + TIME_ORIGIN_NS, store.serialize_ros1(msg, TYPES[topic]))
 
         t0 = int(ticks[0]) * dt_ns if len(ticks) else 0
-        meta = json.dumps(trial_metadata(trial), sort_keys=True)
+        with_scans = scan and trial.scans is not None
+        meta = json.dumps(trial_metadata(trial, with_scans), sort_keys=True)
         bag.write(conn(TRIAL, latching=1), t0 + TIME_ORIGIN_NS,
                   store.serialize_ros1(String(data=meta), TYPES[TRIAL]))
         for k, t_cmd in enumerate(trial.cmd_t):
@@ -172,7 +178,7 @@ def _write(trial: Trial, path: Path, scan: bool) -> None:
             if goal >= 0 and (goal != last_goal or tick - last_sent >= period):
                 put(TRUE_GOAL, t_ns, String(data=names[goal]))
                 last_goal, last_sent = goal, tick
-        if scan and trial.scans is not None:
+        if with_scans:
             _write_scans(trial, put, Header, stamp, T["sensor_msgs/msg/LaserScan"])
         for k, (t_ev, ex, ey) in enumerate(trial.events):
             t_ns = ns(t_ev)

@@ -11,7 +11,8 @@ import sys
 import numpy as np
 import pytest
 
-from bridges.bag import TIME_ORIGIN_NS, TYPES, read_any_bag, read_trial_bag, typestore, write_trial_bag
+from bridges.bag import (TIME_ORIGIN_NS, TYPES, read_any_bag, read_trial_bag, read_trial_metadata, typestore,
+                         write_trial_bag)
 from testbed.trial import Trial, odometry_from_states, states_from_odometry
 from testbed.world import load_world
 
@@ -56,8 +57,13 @@ def test_round_trip_is_bit_identical(tmp_path):
 
 
 def test_without_scans(tmp_path):
-    back = read_trial_bag(write_trial_bag(make_trial(), tmp_path / "a.bag", scan=False))
+    path = write_trial_bag(make_trial(), tmp_path / "a.bag", scan=False)
+    back = read_trial_bag(path)
     assert back.scans is None and back.scan_t is None
+    # no LaserScan in the bag, so no geometry in its metadata (docs/bags.md: null without scans)
+    assert back.meta["lidar"] is None and read_trial_metadata(path)["lidar"] is None
+    assert read_any_bag(path, world=load_world("scenario1")).scans is None
+    assert read_trial_metadata(write_trial_bag(make_trial(), tmp_path / "b.bag"))["lidar"] == LIDAR
 
 
 def test_true_goal_on_change_and_at_1hz(tmp_path):
