@@ -62,20 +62,26 @@ def markdown_table(compared: list[Compared]) -> str:
     for c in compared:
         r = c.result
         lines.append(f"| **{r.world}** ({len(r.trials)} trials) | | | | | | |")
+        scored = {n: r.scored_trials(n) for n in r.estimators}
         for n in r.estimators:
             s = r.summary(n)
+            short = f" (n = {scored[n]})" if scored[n] != len(r.trials) else ""
             lines.append(
-                f"| {n} | M = {fmt(s['accuracy']['mean'], 2)}, SD = {fmt(s['accuracy']['sd'], 2)} | - | - "
+                f"| {n}{short} | M = {fmt(s['accuracy']['mean'], 2)}, SD = {fmt(s['accuracy']['sd'], 2)} | - | - "
                 f"| M = {fmt(s['log_loss']['mean'], 3)}, SD = {fmt(s['log_loss']['sd'], 3)} | - | - |"
             )
         for acc, loss in zip(c.tests[0::2], c.tests[1::2]):
+            both = r.scored_trials(acc.a, acc.b)
+            short = f" (n = {both})" if both != len(r.trials) else ""
             lines.append(
-                f"| {acc.a} vs {acc.b} | - | {acc.statistic_text()} | {acc.p_text()} "
+                f"| {acc.a} vs {acc.b}{short} | - | {acc.statistic_text()} | {acc.p_text()} "
                 f"| - | {loss.statistic_text()} | {loss.p_text()} |"
             )
     lines.append("")
-    lines.append("N.S. non-significant, * p < .05, ** p < .01, *** p < .001. Paired t-test where the "
-                 "differences pass Shapiro-Wilk (p >= .05), otherwise Wilcoxon signed-rank (Z).")
+    lines.append("N.S. non-significant, * p < .05, ** p < .01, *** p < .001; - no test (fewer than 3 trials "
+                 "scored by both). Paired t-test where the differences pass Shapiro-Wilk (p >= .05), otherwise "
+                 "Wilcoxon signed-rank (Z). t and Z are signed as A - B (positive: A higher); p two-sided, not "
+                 "corrected for multiple comparisons. n: trials scored, where an estimator failed in some.")
     return "\n".join(lines) + "\n"
 
 
@@ -91,17 +97,18 @@ def plot_comparison(compared: list[Compared], out: Path) -> list[Path]:
     names = results[0].estimators if results else []
     width = 0.8 / max(len(names), 1)
     for metric, ylabel in (("accuracy", "accuracy (%)"), ("log_loss", "log-loss (-log10 p)")):
-        fig, ax = plt.subplots(figsize=(2.2 * len(results) + 3, 4.2))
+        fig, ax = plt.subplots(figsize=(max(2.2 * len(results) + 3, 8.0), 4.2))  # the title fits
         top = 0.0
         for k, name in enumerate(names):
-            means = [r.summary(name)[metric]["mean"] for r in results]
-            sds = [r.summary(name)[metric]["sd"] for r in results]
+            # No bar where the estimator scored no trial (its mean is NaN), not a bar of 0.
+            means = np.array([r.summary(name)[metric]["mean"] for r in results], dtype=float)
+            sds = numbers([r.summary(name)[metric]["sd"] for r in results])
             xs = np.arange(len(results)) + (k - (len(names) - 1) / 2) * width
-            ax.bar(xs, numbers(means), width, yerr=numbers(sds), capsize=3, label=name)
-            top = max(top, float(np.max(numbers(means) + numbers(sds))))
+            ax.bar(xs, means, width, yerr=np.where(np.isnan(means), np.nan, sds), capsize=3, label=name)
+            top = max(top, float(np.nanmax(means + sds, initial=0.0)))
         shown = 0
         for i, c in enumerate(compared):
-            marks = [t for t in c.tests if t.metric == metric and names[0] in (t.a, t.b)]
+            marks = [t for t in c.tests if t.metric == metric and names[0] in (t.a, t.b) and t.p is not None]
             shown = max(shown, len(marks))
             text = "\n".join(f"{t.b if t.a == names[0] else t.a}: {t.stars}" for t in marks)
             ax.text(i, top * 1.03, text, ha="center", va="bottom", fontsize=7)

@@ -122,6 +122,10 @@ class RunResult:
             "estimators": {n: self.summary(n) for n in self.estimators},
         }
 
+    def scored_trials(self, *names: str) -> int:
+        """How many trials every one of `names` scored (the others failed or had no ground truth)."""
+        return sum(all(tr.score(n) is not None for n in names) for tr in self.trials)
+
     def metric_values(self, name: str, metric: str) -> np.ndarray:
         """Per-trial values of one metric, NaN where the estimator failed."""
         scale = 100.0 if metric == "accuracy" else 1.0

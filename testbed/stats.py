@@ -1,8 +1,16 @@
 """Pairwise comparison of two estimators over the same trials, as in the MLOII paper's Table 1.
 
-The paired differences are checked for normality with Shapiro-Wilk; if normal (p >= .05) a
-paired t-test is used (reported as t(df)), otherwise the Wilcoxon signed-rank test (reported
-as Z, from the normal approximation).
+The paired differences a - b are checked for normality with Shapiro-Wilk; if normal (p >= .05)
+a paired t-test is used (reported as t(df)), otherwise the Wilcoxon signed-rank test (reported
+as Z, from the normal approximation, with ties corrected and zero differences dropped).
+Differences that are all the same non-zero value skip the normality check (a constant is not
+normally distributed) and go to the Wilcoxon test; differences that are all zero need no test
+(p = 1). Fewer than 3 pairs get no test (stars "-").
+
+Both statistics are signed as a - b: positive when a's values are higher. SPSS, which the
+paper used, reports Z as -|Z|, and the paper's Table 1 gives t for the second method minus
+the first. p-values are two-sided and not corrected for multiple comparisons (nor are the
+paper's).
 """
 
 from __future__ import annotations
@@ -46,13 +54,20 @@ class PairedTest:
             return "-"
         if self.p < 0.001:
             return f"p < .001 {self.stars}"
-        digits = 3 if round(self.p, 3) not in (0.01, 0.05) else 4  # .0103 is *, .0098 is **
-        return f"p = {self.p:.{digits}f} {self.stars}".replace("0.", ".", 1)
+        near = round(self.p, 3)
+        if near not in (0.01, 0.05):
+            return f"p = {self.p:.3f} {self.stars}".replace("0.", ".", 1)
+        # Near a threshold four digits; below it they are cut, not rounded up to it, so that the
+        # figure and the stars agree: .0499 is *, .0500 is N.S., .0101 is *, .0099 is **.
+        shown = round(self.p, 4) if self.p >= near else math.floor(round(self.p * 1e4, 6)) / 1e4
+        return f"p = {shown:.4f} {self.stars}".replace("0.", ".", 1)
 
 
 def stars(p: float | None) -> str:
-    """Significance marks: N.S., * < .05, ** < .01, *** < .001."""
-    if p is None or not math.isfinite(p) or p >= 0.05:
+    """Significance marks: N.S., * < .05, ** < .01, *** < .001; "-" when no test was made."""
+    if p is None:
+        return "-"
+    if not math.isfinite(p) or p >= 0.05:
         return "N.S."
     if p < 0.001:
         return "***"
@@ -67,11 +82,17 @@ def paired_test(a: str, b: str, metric: str, values_a: np.ndarray, values_b: np.
     y = np.asarray(values_b, dtype=float)
     if x.shape != y.shape:
         raise ValueError(f"paired values differ in length: {x.shape} vs {y.shape}")
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        raise ValueError("paired values must be finite (leave out the trials an estimator failed)")
     diff = x - y
     n = diff.size
-    if n < 3 or np.allclose(diff, diff[0] if n else 0.0, rtol=0.0, atol=1e-12):
-        # Shapiro-Wilk needs 3 values, and no test says anything about identical differences.
-        return PairedTest(a, b, metric, None, "none", None, None, None if n < 3 else 1.0, "N.S.")
+    if n < 3:  # Shapiro-Wilk needs 3 values
+        return PairedTest(a, b, metric, None, "none", None, None, None, stars(None))
+    if np.allclose(diff, 0.0, rtol=0.0, atol=1e-12):
+        return PairedTest(a, b, metric, None, "none", None, None, 1.0, stars(1.0))
+    if np.allclose(diff, diff[0], rtol=0.0, atol=1e-12):
+        z, p = _wilcoxon_z(diff)
+        return PairedTest(a, b, metric, None, "wilcoxon", z, None, p, stars(p))
     normality_p = float(stats.shapiro(diff).pvalue)
     if normality_p >= ALPHA_NORMAL:
         result = stats.ttest_rel(x, y)
@@ -82,7 +103,8 @@ def paired_test(a: str, b: str, metric: str, values_a: np.ndarray, values_b: np.
 
 
 def _wilcoxon_z(diff: np.ndarray) -> tuple[float, float]:
-    """Wilcoxon signed-rank test: Z from the normal approximation (as SPSS reports it) and p."""
+    """Wilcoxon signed-rank test: Z from the normal approximation (tie-corrected, as SPSS
+    computes it, but signed: positive when the differences are) and its two-sided p."""
     result = stats.wilcoxon(diff, zero_method="wilcox", correction=False, method="approx")
     nonzero = diff[diff != 0]
     n = nonzero.size

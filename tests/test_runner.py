@@ -298,3 +298,35 @@ def test_child_processes_get_the_resource_tracker_warnings_silenced():
     out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, check=True).stdout
     assert out.splitlines()[-1] == ("error::DeprecationWarning,"
                                     "ignore::UserWarning:joblib.externals.loky.backend.resource_tracker")
+
+
+class FailsInSecondTrial(Estimator):
+    """Uniform, except that its second reset raises: it fails in one trial of the run."""
+
+    def __init__(self):
+        self.resets = 0
+
+    def reset(self, goals, context):
+        self.resets += 1
+        if self.resets == 2:
+            raise RuntimeError("second trial")
+        self.n = len(goals)
+
+    def update(self, step):
+        return np.full(self.n, 1.0 / self.n)
+
+
+def test_compare_report_shows_the_n_behind_each_figure_and_no_bar_for_nothing_scored(tmp_path):
+    from testbed.compare import compare_results, comparison_dict, markdown_table, plot_comparison
+    from testbed.plugins import make_estimator
+
+    specs = protocol_specs("scenario1", ["p1", "p2", "p3", "p4"], 1, seed=0)
+    ests = {"boir": make_estimator("boir"), "flaky": FailsInSecondTrial(), "broken": Broken()}
+    run = RunResult("scenario1", list(ests), list(run_trials(specs, ests, jobs=1, lidar=False)))
+    compared = compare_results([run])
+    table = markdown_table(compared)
+    assert "| flaky (n = 3) |" in table and "| broken (n = 0) |" in table and "| boir |" in table
+    assert "| boir vs flaky (n = 3) |" in table and "| boir vs broken (n = 0) | - | - | - | - | - | - |" in table
+    tests = {(t["a"], t["b"]): t for t in comparison_dict(compared)["scenarios"]["scenario1"]["tests"]}
+    assert tests[("boir", "broken")]["p"] is None and tests[("boir", "broken")]["stars"] == "-"
+    assert [p.name for p in plot_comparison(compared, tmp_path)] == ["compare-accuracy.png", "compare-log_loss.png"]

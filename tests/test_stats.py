@@ -3,13 +3,14 @@
 import math
 
 import numpy as np
+import pytest
 from scipy import stats as sps
 
 from testbed.stats import paired_test, stars
 
 
 def test_stars_thresholds():
-    assert [stars(p) for p in (0.2, 0.05, 0.049, 0.009, 0.0009, None)] == ["N.S.", "N.S.", "*", "**", "***", "N.S."]
+    assert [stars(p) for p in (0.2, 0.05, 0.049, 0.009, 0.0009, None)] == ["N.S.", "N.S.", "*", "**", "***", "-"]
 
 
 def test_normal_differences_use_paired_t_with_df():
@@ -46,4 +47,22 @@ def test_p_values_near_a_threshold_keep_a_fourth_digit():
         return PairedTest("a", "b", "accuracy", 0.5, "paired-t", 1.0, 19, p, stars(p)).p_text()
 
     assert text(0.0103) == "p = .0103 *" and text(0.0098) == "p = .0098 **"
+    # cut, not rounded: the figure never reaches the threshold its stars say it is under
+    assert text(0.04996) == "p = .0499 *" and text(0.00999) == "p = .0099 **" and text(0.05004) == "p = .0500 N.S."
+    assert text(0.010089) == "p = .0101 *"
     assert text(0.2345) == "p = .234 N.S." and text(0.0004) == "p < .001 ***"
+
+
+def test_the_same_non_zero_difference_in_every_trial_is_significant():
+    """A constant is not normal, and it is the clearest difference there is: Wilcoxon, not p = 1."""
+    x = np.linspace(80, 90, 20)
+    t = paired_test("a", "b", "accuracy", x + 10, x)
+    assert t.test == "wilcoxon" and t.normality_p is None and t.statistic > 0 and t.stars == "***"
+    assert paired_test("a", "b", "accuracy", x, x + 10).statistic < 0
+
+
+def test_too_few_trials_get_no_test_and_nan_is_refused():
+    t = paired_test("a", "b", "accuracy", np.array([1.0, 2.0]), np.array([0.0, 0.5]))
+    assert t.test == "none" and t.p is None and t.stars == "-" and t.p_text() == "-"
+    with pytest.raises(ValueError, match="must be finite"):
+        paired_test("a", "b", "accuracy", np.array([1.0, np.nan, 2.0]), np.zeros(3))
