@@ -191,7 +191,8 @@ def check_start_pose(world, maps, start: tuple[float, float, float]) -> None:
 
 def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
     """The maps, start pose and intent sequence of a trial of `world` with `seed`; a
-    `start_pose` override must be free (`check_start_pose`)."""
+    `start_pose` override must be free (`check_start_pose`), a drawn start is out of reach of
+    the first goal."""
     from testbed import sim as simulation
     from testbed.maps import maps_for
 
@@ -202,7 +203,16 @@ def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
         start = tuple(float(v) for v in start_pose)
         check_start_pose(world, maps, start)
     else:
-        start = tuple(float(v) for v in simulation.sample_start(world, rng_start, maps))
+        # A start within reach of the first goal would end a one-goal trial before it began
+        # (the start jitter of some worlds covers a goal): drawn again.
+        first = world.goals[sequence[0]]
+        for _ in range(simulation.START_DRAWS):
+            start = tuple(float(v) for v in simulation.sample_start(world, rng_start, maps))
+            if math.dist(start[:2], first) >= REACH_RADIUS:
+                break
+        else:
+            raise InputError(f"{world.source or world.name}: start: every drawn pose lies within {REACH_RADIUS:g} m "
+                             f"(the reach radius) of goal {sequence[0]}")
     return maps, start, sequence
 
 

@@ -234,3 +234,24 @@ def test_via_points_vary_the_route_within_the_detour_budget():
     op = SyntheticOperator(replace(get_profile("p3"), detour=0.0), maps, np.random.default_rng(0), 0.04)
     op.set_goal(2, start, 0.0)
     assert op.route[0].tolist() == list(start[:2]) and len(op.route) == len(maps.route("c", start[0], start[1]))
+
+
+def test_a_drawn_start_is_never_within_reach_of_the_first_goal():
+    """training2's start jitter covers goals: a start drawn there ended a one-goal trial at tick
+    0, and `testbed record` wrote a bag with no commands that replay refused."""
+    from testbed.driving import plan_trial
+    from testbed.maps import maps_for
+    from testbed.sim import sample_start
+
+    world = load_world("training2")
+    maps = maps_for(world)
+    redrawn = []
+    for seed in range(1500):
+        _, start, sequence = plan_trial(world, seed)
+        first = world.goals[sequence[0]]
+        assert math.dist(start[:2], first) >= REACH_RADIUS
+        if math.dist(sample_start(world, seed_streams(seed)[0], maps)[:2], first) < REACH_RADIUS:
+            redrawn.append(seed)  # its first draw was within reach
+    assert redrawn
+    trial = simulate_trial(world, "p1", redrawn[0], lidar=False)
+    assert len(trial.cmd_t) > 0 and trial.duration > 1.0
