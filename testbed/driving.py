@@ -205,10 +205,10 @@ def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
     else:
         # A start within reach of the first goal would end a one-goal trial before it began
         # (the start jitter of some worlds covers a goal): drawn again.
-        first = world.goals[sequence[0]]
+        first = world.goals.get(sequence[0]) if sequence else None  # unknown goals are refused later
         for _ in range(simulation.START_DRAWS):
             start = tuple(float(v) for v in simulation.sample_start(world, rng_start, maps))
-            if math.dist(start[:2], first) >= REACH_RADIUS:
+            if first is None or math.dist(start[:2], first) >= REACH_RADIUS:
                 break
         else:
             raise InputError(f"{world.source or world.name}: start: every drawn pose lies within {REACH_RADIUS:g} m "
