@@ -473,9 +473,10 @@ def read_any_bag(path: str | Path, *, world, odom_topic: str = ODOM) -> Trial:
             events = _events(bag)
     if own:
         trial = read_trial_bag(path)
-        if {k: tuple(v) for k, v in trial.goals.items()} != {k: tuple(v) for k, v in world.goals.items()}:
+        # In order too: every per-goal array follows the goal order.
+        if [(k, tuple(v)) for k, v in trial.goals.items()] != [(k, tuple(v)) for k, v in world.goals.items()]:
             raise InputError(f"{path}: recorded in world {trial.world!r} with goals {trial.goals}, "
-                             f"which are not the goals of world {world.name!r}")
+                             f"which are not the goals of world {world.name!r} (in this order)")
         return trial
     # header stamps give the times of odometry and scans; bag (receive) times place the
     # commands and the true goal, each relative to the first odometry message

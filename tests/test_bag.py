@@ -1,5 +1,6 @@
 """Trials as ROS 1 bags: exact round trips, atomic writes, stock rosbag, bags from elsewhere, bad input."""
 
+import dataclasses
 import json
 import os
 import re
@@ -155,6 +156,10 @@ def test_read_any_bag_checks_goals_of_testbed_bags(tmp_path):
     assert read_any_bag(path, world=load_world("scenario1")).operator == "p1"
     with pytest.raises(InputError, match="not the goals of world 'scenario2'"):
         read_any_bag(path, world=load_world("scenario2"))
+    world = load_world("scenario1")
+    reordered = dataclasses.replace(world, goals=dict(reversed(list(world.goals.items()))))
+    with pytest.raises(InputError, match=r"not the goals of world 'scenario1' \(in this order\)"):
+        read_any_bag(path, world=reordered)
 
 
 def test_foreign_bag_without_odometry(tmp_path):
