@@ -14,6 +14,7 @@ import math
 import numbers
 import os
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -175,9 +176,10 @@ class Recorder:
         )
 
 
-def check_start_pose(world, maps, start: tuple[float, float, float]) -> None:
-    """InputError unless a `start_pose` override lies in the arena and in a free cell of the
-    maps' grid (inflated by the robot's radius), as `maps.check_world` asks of the world's start."""
+def check_start_pose(world, maps, start: tuple[float, float, float], goals: Sequence[str] = ()) -> None:
+    """InputError unless a `start_pose` override lies in the arena, in a free cell of the maps'
+    grid (inflated by the robot's radius) and where each of `goals` can be reached from, as
+    `maps.check_world` asks of the world's start."""
     from testbed.maps import ROBOT_RADIUS
 
     xy = [start[0], start[1]]
@@ -187,6 +189,9 @@ def check_start_pose(world, maps, start: tuple[float, float, float]) -> None:
     if not maps.grid.is_free(*xy):
         raise InputError(f"start_pose: {xy} lies inside an obstacle or within {ROBOT_RADIUS:g} m (the robot's radius) "
                          "of an obstacle or wall")
+    for goal in goals:
+        if goal in world.goals and not maps.reachable(goal, *xy):  # unknown goals are refused later
+            raise InputError(f"start_pose: goal {goal} is not reachable from {xy}")
 
 
 def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
@@ -201,7 +206,7 @@ def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
     sequence = tuple(goal_sequence) if goal_sequence is not None else intent_sequence(world, rng_task)
     if start_pose is not None:
         start = tuple(float(v) for v in start_pose)
-        check_start_pose(world, maps, start)
+        check_start_pose(world, maps, start, sequence)
     else:
         # A start within reach of the first goal would end a one-goal trial before it began
         # (the start jitter of some worlds covers a goal): drawn again.

@@ -255,3 +255,15 @@ def test_a_drawn_start_is_never_within_reach_of_the_first_goal():
     assert redrawn
     trial = simulate_trial(world, "p1", redrawn[0], lidar=False)
     assert len(trial.cmd_t) > 0 and trial.duration > 1.0
+
+
+def test_a_start_pose_override_cut_off_from_the_goal_is_refused():
+    from testbed.world import parse_world
+
+    split = parse_world({"name": "split", "arena": {"min": [0, 0], "max": [10, 8]},
+                         "obstacles": [{"type": "box", "center": [5.0, 4.0], "size": [0.3, 8.0]}],
+                         "goals": {"a": [1.5, 6.0], "b": [2.0, 1.5]}, "start": {"pose": [3.0, 4.0, 0.0]}},
+                        "split.yaml")
+    assert simulate_trial(split, "p1", 0, lidar=False, max_time=2.0, start_pose=(2.5, 4.0, 0.0)).t.size
+    with pytest.raises(InputError, match=r"start_pose: goal \w is not reachable from \[8.0, 4.0\]"):
+        simulate_trial(split, "p1", 0, lidar=False, max_time=2.0, start_pose=(8.0, 4.0, 0.0))
