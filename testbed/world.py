@@ -251,15 +251,9 @@ def parse_world(document: Any, source: str) -> World:
 
     obstacles = tuple(_parse_obstacle(f, o, f"obstacles[{i}]", source) for i, o in enumerate(_list(f, doc.get("obstacles", []), "obstacles")))
 
-    goals_doc = f.mapping(doc["goals"], "goals")
-    if len(goals_doc) < 2:
-        raise f.fail("goals", f"expected at least 2 goals, got {len(goals_doc)}")
-    goals: dict[str, tuple[float, float]] = {}
-    for key, value in goals_doc.items():
-        if not isinstance(key, str) or not key.isidentifier():
-            raise f.fail(f"goals.{_key(key)}", "goal names must be short identifiers such as a, b, c")
-        goals[key] = f.vector(value, f"goals.{key}", 2, "x, y")  # type: ignore[assignment]
-        _inside(f, goals[key], amin, amax, f"goals.{key}")
+    goals = parse_goals(doc["goals"], f.source)
+    for key, xy in goals.items():
+        _inside(f, xy, amin, amax, f"goals.{key}")
 
     start_doc = f.mapping(doc["start"], "start")
     f.only(start_doc, "start", {"pose", "jitter"})
@@ -362,15 +356,31 @@ def _parse_task(f: _Fields, value: Any, goals: dict) -> Task:
     return Task(random=count, switch=switch)
 
 
-def load_world_file(path: str | Path) -> World:
-    """Read and validate one YAML world file."""
+def parse_goals(value: Any, source: str) -> dict[str, tuple[float, float]]:
+    """A `goals` mapping (a world's, or a goals file's): at least two goals, identifier names,
+    finite [x, y] each; InputError naming `source` and the field."""
+    f = _Fields(source)
+    goals_doc = f.mapping(value, "goals")
+    if len(goals_doc) < 2:
+        raise f.fail("goals", f"expected at least 2 goals, got {len(goals_doc)}")
+    goals: dict[str, tuple[float, float]] = {}
+    for key, xy in goals_doc.items():
+        if not isinstance(key, str) or not key.isidentifier():
+            raise f.fail(f"goals.{_key(key)}", "goal names must be short identifiers such as a, b, c")
+        goals[key] = f.vector(xy, f"goals.{key}", 2, "x, y")  # type: ignore[assignment]
+    return goals
+
+
+def read_yaml(path: str | Path, what: str) -> Any:
+    """The document of a YAML file (`what` it is, for the message); InputError naming the file
+    when it cannot be read or is not YAML (nested too deeply included)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read world file ({exc.__class__.__name__}: {exc})") from None
+        raise InputError(f"{path}: cannot read {what} ({exc.__class__.__name__}: {exc})") from None
     try:
-        document = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except RecursionError:
         raise InputError(f"{path}: document: invalid YAML (nested too deeply)") from None
     except yaml.YAMLError as exc:
@@ -378,7 +388,11 @@ def load_world_file(path: str | Path) -> World:
         where = f"line {mark.line + 1}" if mark is not None else "document"
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise InputError(f"{path}: {where}: invalid YAML ({problem})") from None
-    return parse_world(document, str(path))
+
+
+def load_world_file(path: str | Path) -> World:
+    """Read and validate one YAML world file."""
+    return parse_world(read_yaml(path, "world file"), str(path))
 
 
 WorldSource = Callable[[], World]

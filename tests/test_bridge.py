@@ -75,7 +75,8 @@ def test_names_map_to_valid_ros_topics():
     ({"goals": {"a": [0, 0]}}, "goals: expected at least 2 goals, got 1"),
     ({"goals": {"a": [0, 0], "b": [1]}}, "goals.b: expected [x, y]"),
     ({"goals": {"a": [0, 0], "b": [1, float("nan")]}}, "goals.b: expected [x, y]"),
-    ({"goals": {"a": [0, 0], "b,c": [1, 1]}}, "goals.b,c: goal names must be"),
+    ({"goals": {"a": [0, 0], "b,c": [1, 1]}}, 'goals."b,c": goal names must be'),
+    ({"goals": {"a": [10**400, 0], "b": [0, 0]}}, "goals.a: expected [x, y] numbers"),  # was an OverflowError
     ({"goals": {"a": [0, 0], "b": [1, 1]}, "frame": "map"}, "frame: unknown field"),
 ])
 def test_goals_file_errors_name_the_field(document, problem):
@@ -89,7 +90,11 @@ def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     path.write_text("goals:\n  a: [0, 0]\n  b: [1, oops]\n")
     done = run_cli("bridge", "--no-sim", "--goals", str(path))
     assert done.returncode == 2
-    assert done.stderr.strip() == f"testbed: error: {path}: goals.b: expected [x, y] finite numbers, got [1, 'oops']"
+    assert done.stderr.strip() == f'testbed: error: {path}: goals.b: expected [x, y] numbers, got [1, "oops"]'
+    path.write_text("goals: " + "[" * 5000 + "]" * 5000 + "\n")  # was a RecursionError
+    done = run_cli("bridge", "--no-sim", "--goals", str(path))
+    assert done.returncode == 2
+    assert done.stderr.strip() == f"testbed: error: {path}: document: invalid YAML (nested too deeply)"
 
 
 @pytest.mark.parametrize("args, message", [
