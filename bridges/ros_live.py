@@ -132,7 +132,8 @@ class RateGate:
     """Which message times get an update at a rate of message time: updates keep to a grid of
     the period, so stamps that jitter (a message due at t stamped t - 1 ms) skip no period; a
     tenth of a period early counts. After a gap the grid starts again from the message; time going
-    back more than a period restarts it."""
+    back more than a period (and a tenth) behind the last update restarts it, less is skipped as
+    a message out of order."""
 
     def __init__(self, period_ns: int):
         self.period_ns = period_ns
@@ -141,7 +142,8 @@ class RateGate:
     def admit(self, ns: int) -> bool | str:
         """True to update at `ns`, False to skip it, "restart" (also an update) when time went back."""
         early = self.period_ns // 10
-        if self.next_ns is None or ns < self.next_ns - self.period_ns - early:  # the first, or time went back
+        # the first, or more than a period behind the last update (at next_ns - period): time went back
+        if self.next_ns is None or ns < self.next_ns - 2 * self.period_ns - early:
             restart = self.next_ns is not None
             self.next_ns = ns + self.period_ns
             return "restart" if restart else True

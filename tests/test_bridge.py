@@ -457,8 +457,11 @@ def test_the_live_rate_keeps_to_its_grid_when_stamps_jitter():
         stamps = [k * 20_000_000 + rng.randint(-jitter, jitter) for k in range(300)]
         assert sum(bool(gate.admit(ns)) for ns in stamps) == 60
     gate = RateGate(100_000_000)
-    assert [gate.admit(ns) for ns in (0, 50_000_000, 100_000_000, 10_000_000, 2_000_000_000)] == [
-        True, False, True, "restart", True]  # time going back restarts; after a gap the grid starts again
+    ms = 1_000_000
+    # 20 ms back is a message out of order (skipped); more than a period back restarts; after a
+    # gap the grid starts again
+    assert [gate.admit(t * ms) for t in (1000, 1050, 1100, 1080, 1100, 1200, 990, 3000)] == [
+        True, False, True, False, False, True, "restart", True]
 
 
 def test_a_bridge_that_ros_shuts_down_says_why_and_a_second_one_runs_under_its_own_name(ros_master):
