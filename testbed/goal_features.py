@@ -169,7 +169,9 @@ class GoalFeatures:
     def rows(self, step: Step) -> np.ndarray:
         """The feature rows (n_goals, len(FEATURES)) of `step`, in FEATURES order."""
         t, n = step.t, self.n
-        P = step.path_length.tolist()
+        # An unreachable goal (an infinite path length, which feature logs may hold) counts as
+        # NO_GOAL metres away: the forest takes finite rows only.
+        P = [min(p, NO_GOAL) for p in step.path_length.tolist()]
         d = step.distance.tolist()
         angle = step.angle.tolist()
         approach = step.approach_speed.tolist()

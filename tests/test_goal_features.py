@@ -102,6 +102,19 @@ def test_without_a_pose_the_straight_line_values_stand_in():
     assert column(rows, "via").tolist() == [NO_GOAL, NO_GOAL]
 
 
+def test_an_unreachable_goal_gives_finite_rows():
+    """Feature logs may give a path length of inf; the forest takes finite rows only."""
+    from testbed.features import Step
+
+    features = GoalFeatures()
+    features.reset(["a", "b"])
+    z = np.zeros(2)
+    for t in (0.0, 0.1):
+        step = Step(t, ("a", "b"), np.array([3.0, 4.0]), z, z, z, np.array([math.inf, 4.0]))
+        rows = features.rows(step)
+    assert np.isfinite(rows).all() and column(rows, "path_length").tolist() == [NO_GOAL, 4.0]
+
+
 def test_maps_path_follows_the_geodesic_around_an_obstacle():
     world = load_world("scenario2")
     maps = maps_for(world)
