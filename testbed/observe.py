@@ -70,14 +70,15 @@ def observe(trial, maps, rate: float = 10.0) -> Observations:
 
 
 def stream_digest(steps: list[Step]) -> str:
-    """SHA-256 over the time and per-goal features of every step, in order."""
+    """SHA-256 over everything a step shows, every step in order: the time, the per-goal
+    features, the pose, the velocity, the scan and the events."""
     h = hashlib.sha256()
     for s in steps:
         h.update(np.float64(s.t).tobytes())
         for name in ("distance", "bearing", "angle", "approach_speed", "path_length"):
             h.update(np.ascontiguousarray(getattr(s, name), dtype=np.float64).tobytes())
-        if s.pose is not None:
-            h.update(np.ascontiguousarray(s.pose, dtype=np.float64).tobytes())
+        for part in (s.pose, s.velocity, s.scan):  # a marker byte keeps absent parts apart
+            h.update(b"\0" if part is None else b"\1" + np.ascontiguousarray(part, dtype=np.float64).tobytes())
         for e in s.events:
             h.update(np.array([e.x, e.y], dtype=np.float64).tobytes())
     return h.hexdigest()

@@ -51,6 +51,16 @@ def test_every_estimator_sees_the_identical_stream():
     assert len(spies["spy1"].seen) == len(result.t) > 50
 
 
+def test_the_stream_digest_sees_the_velocity_and_the_scan():
+    from testbed.features import FeatureStage
+
+    stage = FeatureStage({"a": (3.0, 4.0), "b": (-1.0, 2.0)})
+    still, turning = (stage.step(0.0, (1.0, 2.0, 0.3), (0.5, 0.0, w)) for w in (0.0, 0.7))
+    assert stream_digest([still]) != stream_digest([turning])
+    scanned = stage.step(0.0, (1.0, 2.0, 0.3), (0.5, 0.0, 0.0), scan=np.ones(720))
+    assert stream_digest([still]) != stream_digest([scanned]) and stream_digest([still]) == stream_digest([still])
+
+
 def test_failing_estimator_is_reported_and_others_still_score():
     from testbed.plugins import make_estimator
 
