@@ -76,7 +76,7 @@ class Intent:
         current = self.sequence[self.position]
         gx, gy = self._goals[current]
         near = math.hypot(x - gx, y - gy) < REACH_RADIUS
-        if self.position == len(self.sequence) - 1:
+        if self.last:
             return "done" if near else None
         if self._fraction is None:
             if not near:

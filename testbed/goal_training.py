@@ -33,9 +33,10 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.protocol import PROTOCOL_OPERATORS
 
 TRAINING_WORLDS = ("training1", "training2", "training3")
-DEFAULT_OPERATORS = ("p1", "p2", "p3", "p4")
+DEFAULT_OPERATORS = PROTOCOL_OPERATORS
 DEFAULT_TRIALS = 300
 DEFAULT_RATE = 10.0
 SEQUENCE_LENGTHS = (1, 2, 3)

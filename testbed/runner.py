@@ -14,9 +14,6 @@ import numpy as np
 from testbed.errors import InputError
 from testbed.metrics import TrialScore, score_trial, summarise
 
-PROTOCOL_OPERATORS = ("p1", "p2", "p3", "p4")
-PROTOCOL_TRIALS_PER_OPERATOR = 5
-
 
 @dataclass(frozen=True)
 class TrialSpec:
@@ -64,11 +61,6 @@ class TrialResult:
     duration: float
     bag: str | None = None
     _scores: dict[str, TrialScore | None] = field(default_factory=dict, repr=False, compare=False)
-
-    @property
-    def has_truth(self) -> bool:
-        """Whether any step has a known true goal (a foreign bag may label only some)."""
-        return bool((self.labels >= 0).any())
 
     def score(self, name: str) -> TrialScore | None:
         """One estimator's scores over the steps whose true goal is known, or None if it

@@ -32,9 +32,10 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.protocol import PROTOCOL_OPERATORS
 
 FEATURE_KINDS = ("distance", "bearing", "approach_speed")
-DEFAULT_OPERATORS = ("p1", "p2", "p3", "p4")
+DEFAULT_OPERATORS = PROTOCOL_OPERATORS
 DEFAULT_TRIALS = 160
 DEFAULT_RATE = 10.0
 MIN_START_PATH = 2.5

@@ -9,7 +9,7 @@ import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import yaml
 
@@ -394,8 +394,6 @@ def load_world_file(path: str | Path) -> World:
     """Read and validate one YAML world file."""
     return parse_world(read_yaml(path, "world file"), str(path))
 
-
-WorldSource = Callable[[], World]
 
 
 def packaged_world_files() -> dict[str, Path]:

@@ -11,6 +11,7 @@ from pathlib import Path
 import click
 
 from testbed.errors import InputError
+from testbed.protocol import PROTOCOL_OPERATORS, PROTOCOL_TRIALS_PER_OPERATOR
 
 
 def _operators(value: str) -> list[str]:
@@ -23,9 +24,9 @@ def _operators(value: str) -> list[str]:
 def trial_options(fn):
     """The trial options `run` and `compare` share."""
     options = [
-        click.option("--operators", default="p1,p2,p3,p4", show_default=True,
+        click.option("--operators", default=",".join(PROTOCOL_OPERATORS), show_default=True,
                      help="Comma-separated synthetic operator profiles."),
-        click.option("--trials-per-operator", type=int, default=5, show_default=True,
+        click.option("--trials-per-operator", type=int, default=PROTOCOL_TRIALS_PER_OPERATOR, show_default=True,
                      help="Trials each operator drives (the published protocol: 4 x 5)."),
         click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
                      help="Seed of the evaluation trials."),

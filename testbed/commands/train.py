@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import click
 
+from testbed.protocol import PROTOCOL_OPERATORS
+
 
 @click.command()
 @click.option("--estimator", type=click.Choice(["mloii", "mloii-bayes"]), default="mloii", show_default=True,
@@ -13,7 +15,7 @@ import click
               help="The world to train for (name or YAML file); mloii only: mloii-bayes trains in the training worlds.")
 @click.option("--trials", type=int, default=None,
               help="Training trials to drive (mloii-bayes: per training world) [default: the estimator's].")
-@click.option("--operators", default="p1,p2,p3,p4", show_default=True,
+@click.option("--operators", default=",".join(PROTOCOL_OPERATORS), show_default=True,
               help="Comma-separated operator profiles, driving in turn.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Training seed (its own namespace: never an evaluation trial's seed).")
