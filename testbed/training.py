@@ -111,14 +111,15 @@ def check_plan(trials: int, operators: Sequence[str]) -> None:
 
 def jittered_start(world, maps, goal: int, rng: np.random.Generator) -> tuple[float, float, float]:
     """A start pose drawn from the world's start and jitter (`sim.sample_start`), drawn again
-    (up to 100 times) while it is closer than MIN_START_PATH (geodesic) to `goal`."""
+    (up to 100 times, then InputError) while it is closer than MIN_START_PATH (geodesic) to `goal`."""
     from testbed.sim import sample_start
 
     for _ in range(100):
         start = tuple(float(v) for v in sample_start(world, rng, maps))
         if maps.path_lengths(start[0], start[1])[goal] >= MIN_START_PATH:
-            break
-    return start
+            return start
+    raise InputError(f"world {maps.world}: no start in its start jitter is {MIN_START_PATH} m or more "
+                     f"from goal {maps.goal_names[goal]} (100 draws)")
 
 
 def plan_training(world, maps, trials: int, operators: Sequence[str], seed: int) -> list[TrainingTrial]:

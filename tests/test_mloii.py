@@ -204,3 +204,14 @@ def test_registered_through_the_entry_point():
     from testbed.plugins import make_estimator
 
     assert isinstance(make_estimator("mloii"), mloii.MLOII)
+
+
+def test_a_start_jitter_that_never_leaves_a_goal_is_refused():
+    """The start used to come back after 100 draws however close to the goal it was."""
+    from testbed.world import parse_world
+
+    world = parse_world({"name": "cramped", "arena": {"min": [0, 0], "max": [10, 8]},
+                         "goals": {"a": [2.0, 2.0], "b": [8.0, 6.0]},
+                         "start": {"pose": [2.5, 2.5, 0.0], "jitter": [0.3, 0.3, 0.0]}}, "cramped.yaml")
+    with pytest.raises(InputError, match="no start in its start jitter is 2.5 m or more from goal a"):
+        plan_training(world, maps_for(world), 2, ["p1"], 0)
