@@ -305,9 +305,9 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
 
 def _goal_changes(bag: _Bag, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    """Times (ns) and goal indices of the /intent/true_goal messages."""
+    """Times (ns) and goal indices of the /intent/true_goal messages (none without the topic)."""
     times, goals = [], []
-    for t_ns, m in bag.messages(TRUE_GOAL, TYPES[TRUE_GOAL]):
+    for t_ns, m in bag.messages(TRUE_GOAL, TYPES[TRUE_GOAL]) if bag.has(TRUE_GOAL) else ():
         if m.data not in names:
             raise InputError(f"{bag.path}: {TRUE_GOAL}: unknown goal {m.data!r} (goals are {', '.join(names)})")
         times.append(t_ns)
@@ -433,7 +433,7 @@ def read_trial_bag(path: str | Path) -> Trial:
         if np.any(stamps % dt_ns):
             raise InputError(f"{bag.path}: {ODOM}: stamps are not on the {dt} s control tick")
         pose, velocity = states_from_odometry(xy, quat, twist)
-        times, goals = _goal_changes(bag, names) if bag.has(TRUE_GOAL) else (np.zeros(0, np.int64),) * 2
+        times, goals = _goal_changes(bag, names)
         cmd_ns, cmd = _commands(bag)
         scan_ns, scans, _ = _scans(bag)
         times, cmd_ns = times - origin, cmd_ns - origin
@@ -467,7 +467,7 @@ def read_any_bag(path: str | Path, *, world, odom_topic: str = ODOM) -> Trial:
             own = False
             stamps, received, xy, quat, twist = _odometry(bag, odom_topic)
             names = list(world.goals)
-            times, goals = _goal_changes(bag, names) if bag.has(TRUE_GOAL) else (np.zeros(0, np.int64),) * 2
+            times, goals = _goal_changes(bag, names)
             cmd_ns, cmd = _commands(bag) if bag.has(CMD_VEL) else (np.zeros(0, np.int64), np.zeros((0, 2)))
             scan_ns, scans, lidar = _scans(bag)
             events = _events(bag)

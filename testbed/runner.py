@@ -175,10 +175,10 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     from testbed.observe import observe
     from testbed.world import load_world
 
+    world = load_world(spec.world)
     if spec.bag is None:
         from testbed.driving import simulate_trial
 
-        world = load_world(spec.world)
         trial = simulate_trial(world, spec.operator, spec.seed, lidar=lidar)
         if save_bags:
             from bridges.bag import write_trial_bag
@@ -187,7 +187,6 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     else:
         from bridges.bag import read_any_bag
 
-        world = load_world(spec.world)
         trial = read_any_bag(spec.bag, world=world, odom_topic=spec.odom_topic)
     maps = maps_for(world)
     obs = observe(trial, maps, rate)
@@ -195,10 +194,10 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     context = Context(positions=dict(trial.goals), world=world, maps=maps)
     outcomes = {name: run_estimator(name, est, obs.steps, goals, context) for name, est in estimators.items()}
     return TrialResult(
-        label=spec.label, operator=spec.operator or getattr(trial, "operator", ""),
+        label=spec.label, operator=spec.operator or trial.operator,
         seed=spec.seed if spec.bag is None else trial.seed,  # a recorded trial's own seed
         goals=goals, t=obs.t, labels=obs.labels, digest=obs.digest(), outcomes=outcomes,
-        duration=float(trial.t[-1] - trial.t[0]) if len(trial.t) else 0.0, bag=spec.bag,
+        duration=trial.duration, bag=spec.bag,
     )
 
 
