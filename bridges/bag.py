@@ -13,13 +13,16 @@ import math
 import struct
 import sys
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Iterator
 
 import numpy as np
 
 from testbed.files import atomic_path, output_folder, remove_temporaries
 from testbed.errors import InputError
 from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry
+
+if TYPE_CHECKING:
+    from testbed.world import World
 
 CMD_VEL = "/cmd_vel"
 ODOM = "/odom"
@@ -456,7 +459,7 @@ def read_trial_bag(path: str | Path) -> Trial:
         )
 
 
-def read_any_bag(path: str | Path, *, world, odom_topic: str = ODOM) -> Trial:
+def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> Trial:
     """Read a bag for scoring in `world`: a testbed bag (its goals must be the world's), or a
     bag recorded elsewhere: odometry (nav_msgs/Odometry) from `odom_topic`, the true goal
     from /intent/true_goal when present (else UNKNOWN_GOAL), scans from /scan when present."""

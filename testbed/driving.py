@@ -14,7 +14,7 @@ import math
 import numbers
 import os
 from dataclasses import dataclass
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from testbed.errors import InputError
 from testbed.joystick import Joystick
 from testbed.operators import Profile, SyntheticOperator, get_profile
 from testbed.trial import Trial, odometry_from_states, states_from_odometry
+
+if TYPE_CHECKING:
+    from testbed.world import World
 
 COMMAND_EVERY = 2
 REACH_RADIUS = 0.7
@@ -221,7 +224,7 @@ def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
     return maps, start, sequence
 
 
-def simulate_trial(world, operator: str | Profile, seed: int, *, lidar: bool = True,
+def simulate_trial(world: World | str | os.PathLike, operator: str | Profile, seed: int, *, lidar: bool = True,
                    start_pose: tuple[float, float, float] | None = None,
                    goal_sequence: tuple[str, ...] | None = None, max_time: float | None = None,
                    indications: bool = False, trial_index: int = 0) -> Trial:

@@ -28,12 +28,16 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.metrics import CLIP
 from testbed.protocol import PROTOCOL_OPERATORS
+
+if TYPE_CHECKING:
+    from testbed.forest import ForestModel
 
 TRAINING_WORLDS = ("training1", "training2", "training3")
 DEFAULT_OPERATORS = PROTOCOL_OPERATORS
@@ -174,7 +178,7 @@ def filtered_log_loss(params: dict[str, float], groups: list[dict[str, np.ndarra
             w = belief * np.exp(log_l[:, t] - log_l[:, t].max(axis=1, keepdims=True))
             belief = w / w.sum(axis=1, keepdims=True)
             p = np.take_along_axis(belief, labels[:, t:t + 1], axis=1)[:, 0]
-            loss += np.where(valid[:, t], -np.log10(np.clip(p, 1e-15, 1.0)), 0.0)
+            loss += np.where(valid[:, t], -np.log10(np.clip(p, CLIP, 1.0)), 0.0)
         losses.append(loss / valid.sum(axis=1))
     return float(np.concatenate(losses).mean())
 
@@ -225,7 +229,7 @@ def fit_filter(groups: list[dict]) -> tuple[dict[str, float], float]:
 def train_goal_model(*, trials: int = DEFAULT_TRIALS, operators: Sequence[str] = DEFAULT_OPERATORS,
                      seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = 25, n_jobs: int = -1,
                      worlds: Sequence[str] = TRAINING_WORLDS,
-                     progress: Callable[[str, int, int], None] | None = None):
+                     progress: Callable[[str, int, int], None] | None = None) -> ForestModel:
     """The whole offline phase: plan, drive, fit the forest and the filter; returns a
     `ForestModel` (classes "other", "goal") whose metadata holds the filter parameters, the
     training worlds and what the fit measured."""

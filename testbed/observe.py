@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from testbed.errors import InputError
 from testbed.features import FeatureStage, Indication, Step
+
+if TYPE_CHECKING:
+    from testbed.maps import WorldMaps
+    from testbed.trial import Trial
 
 
 @dataclass(frozen=True)
@@ -41,7 +46,7 @@ def update_indices(t: np.ndarray, rate: float) -> np.ndarray:
     return np.unique(np.searchsorted(ns, grid, side="right") - 1)
 
 
-def observe(trial, maps, rate: float = 10.0) -> Observations:
+def observe(trial: Trial, maps: WorldMaps | None, rate: float = 10.0) -> Observations:
     """Run the shared feature stage over a trial at `rate` Hz."""
     stage = FeatureStage(trial.goals, maps)
     idx = update_indices(trial.t, rate)

@@ -11,7 +11,6 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
-from testbed.errors import InputError
 from testbed.metrics import TrialScore, score_trial, summarise
 
 

@@ -27,12 +27,15 @@ import hashlib
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
 from testbed.errors import InputError
 from testbed.protocol import PROTOCOL_OPERATORS
+
+if TYPE_CHECKING:
+    from testbed.forest import ForestModel
 
 FEATURE_KINDS = ("distance", "bearing", "approach_speed")
 DEFAULT_OPERATORS = PROTOCOL_OPERATORS
@@ -257,7 +260,7 @@ def fit(data: TrainingData, n_goals: int, *, n_estimators: int = 50, seed: int =
 
 def train_model(world, *, trials: int = DEFAULT_TRIALS, operators: Sequence[str] = DEFAULT_OPERATORS,
                 seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = 50, n_jobs: int = -1,
-                progress: Callable[[str, int, int], None] | None = None):
+                progress: Callable[[str, int, int], None] | None = None) -> ForestModel:
     """The whole offline phase for `world`: plan, drive, fit; returns a `ForestModel` whose
     metadata records the world, the goals, the feature layout, the data and the accuracies.
 

@@ -9,11 +9,14 @@ import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from testbed.errors import InputError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 TOP_LEVEL_FIELDS = {"name", "description", "arena", "obstacles", "goals", "start", "task"}
 # A world's name is part of file names (bags, cached maps and models): no path separators,
@@ -98,7 +101,7 @@ class World:
         return list(self.goals)
 
     @property
-    def goal_array(self) -> "Any":
+    def goal_array(self) -> "np.ndarray":
         import numpy as np
 
         return np.array([self.goals[g] for g in self.goals], dtype=float)
