@@ -23,6 +23,7 @@ from testbed.errors import InputError
 
 NODE_NAME = "testbed_bridge"
 OWN_SHUTDOWN = "testbed bridge stopping"  # the reason the bridge gives rospy when it stops itself
+SHUTDOWN_WAIT = 5.0  # s: how long a shutdown rospy began on its own may take to record its reason
 ROS_PACKAGES = (
     "ros-core python3-rospy python3-std-msgs python3-geometry-msgs python3-nav-msgs "
     "python3-sensor-msgs python3-visualization-msgs python3-tf2-msgs python3-rosbag"
@@ -119,7 +120,12 @@ def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) 
         rospy.on_shutdown(stop.set)
         yield stop
     finally:
-        rospy.signal_shutdown(OWN_SHUTDOWN)
+        rospy.signal_shutdown(OWN_SHUTDOWN)  # returns at once when rospy is already shutting down:
+        # rospy sets `stop` (a client hook) before it calls the pre-shutdown hooks that record
+        # why, so wait for those to have run (rospy.core.is_shutdown) before reading `reasons`.
+        deadline = time.monotonic() + SHUTDOWN_WAIT
+        while not rospy.core.is_shutdown() and time.monotonic() < deadline:
+            time.sleep(0.01)
         if sim_time:
             with contextlib.suppress(OSError, rosgraph.MasterException):
                 if previous is None:
