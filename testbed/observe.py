@@ -50,27 +50,23 @@ def observe(trial: Trial, maps: WorldMaps | None, rate: float = 10.0) -> Observa
     """Run the shared feature stage over a trial at `rate` Hz."""
     stage = FeatureStage(trial.goals, maps)
     idx = update_indices(trial.t, rate)
-    scan_t = getattr(trial, "scan_t", None)
-    scans = getattr(trial, "scans", None)
+    scans = trial.scans
     has_scans = scans is not None and len(scans) > 0
-    events = sorted(getattr(trial, "events", ()) or (), key=lambda e: e[0])
+    events = sorted(trial.events, key=lambda e: e[0])
     steps: list[Step] = []
-    previous_t = -np.inf
     cursor = 0
     for i in idx:
         t = float(trial.t[i])
         scan = None
         if has_scans:
-            k = int(np.searchsorted(scan_t, t, side="right")) - 1
+            k = int(np.searchsorted(trial.scan_t, t, side="right")) - 1
             scan = scans[k] if k >= 0 else None
-        fired: list[Indication] = []
+        fired: list[Indication] = []  # the events since the last step, each given once
         while cursor < len(events) and events[cursor][0] <= t:
-            if events[cursor][0] > previous_t:
-                fired.append(Indication(float(events[cursor][1]), float(events[cursor][2])))
+            fired.append(Indication(float(events[cursor][1]), float(events[cursor][2])))
             cursor += 1
         steps.append(stage.step(t, trial.pose[i], trial.velocity[i], scan=scan, events=tuple(fired)))
-        previous_t = t
-    labels = np.asarray(trial.true_goal, dtype=int)[idx] if trial.true_goal is not None else np.full(len(idx), -1)
+    labels = np.asarray(trial.true_goal, dtype=int)[idx]
     return Observations(steps, labels)
 
 
