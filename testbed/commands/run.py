@@ -14,7 +14,8 @@ from testbed.errors import InputError
 from testbed.protocol import PROTOCOL_OPERATORS, PROTOCOL_TRIALS_PER_OPERATOR
 
 
-def _operators(value: str) -> list[str]:
+def parse_operators(value: str) -> list[str]:
+    """The profile names of an --operators value (comma-separated); InputError when there are none."""
     names = [v.strip() for v in value.split(",") if v.strip()]
     if not names:
         raise InputError("--operators: expected a comma-separated list of operator profiles")
@@ -48,7 +49,7 @@ def check_trial_options(operators: str, trials_per_operator: int, rate: float, j
     """Validate the shared options; returns (operator names, jobs)."""
     from testbed.operators import get_profile
 
-    names = _operators(operators)
+    names = parse_operators(operators)
     for name in names:
         get_profile(name, "--operators")
     if trials_per_operator < 1:

@@ -28,14 +28,13 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
     import time
     from pathlib import Path
 
+    from testbed.commands.run import parse_operators
     from testbed.errors import InputError
     from testbed.files import output_file
 
     if trials is not None and trials < 1:
         raise InputError(f"--trials: expected at least 1, got {trials}")
-    names = [p.strip() for p in operators.split(",") if p.strip()]
-    if not names:
-        raise InputError("--operators: expected at least one operator profile")
+    names = parse_operators(operators)
     if out:
         output_file(out)  # before the training, not after it
     started = time.perf_counter()
