@@ -183,15 +183,13 @@ def check_start_pose(world, maps, start: tuple[float, float, float], goals: Sequ
     """InputError unless a `start_pose` override lies in the arena, in a free cell of the maps'
     grid (inflated by the robot's radius) and where each of `goals` can be reached from, as
     `maps.check_world` asks of the world's start."""
-    from testbed.maps import ROBOT_RADIUS
+    from testbed.maps import check_free
 
     xy = [start[0], start[1]]
     (x0, y0), (x1, y1) = world.arena_min, world.arena_max
     if not (x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1):
         raise InputError(f"start_pose: {xy} lies outside the arena {list(world.arena_min)}..{list(world.arena_max)}")
-    if not maps.grid.is_free(*xy):
-        raise InputError(f"start_pose: {xy} lies inside an obstacle or within {ROBOT_RADIUS:g} m (the robot's radius) "
-                         "of an obstacle or wall")
+    check_free(maps, xy, "start_pose")
     for goal in goals:
         if goal in world.goals and not maps.reachable(goal, *xy):  # unknown goals are refused later
             raise InputError(f"start_pose: goal {goal} is not reachable from {xy}")

@@ -549,17 +549,22 @@ def maps_for(world: World, *, resolution: float = DEFAULT_RESOLUTION,
     return maps
 
 
+def check_free(maps: WorldMaps, xy: Sequence[float], field: str, radius: float = ROBOT_RADIUS) -> None:
+    """InputError `field: [x, y] lies inside an obstacle ...` unless (x, y) is a free cell of the
+    maps' grid (inflated by the robot's `radius`)."""
+    if not maps.grid.is_free(*xy):
+        raise InputError(f"{field}: {list(xy)} lies inside an obstacle or within {radius:g} m (the robot's radius) "
+                         "of an obstacle or wall")
+
+
 def check_world(world: World, maps: WorldMaps, radius: float = ROBOT_RADIUS) -> None:
     """InputError naming the field unless the start and every goal lie in free space and every
     goal is reachable from the start: otherwise a trial drives until its time runs out."""
     where = world.source or world.name
-    blocked = f"lies inside an obstacle or within {radius:g} m (the robot's radius) of an obstacle or wall"
     start = list(world.start.pose[:2])
-    if not maps.grid.is_free(*start):
-        raise InputError(f"{where}: start.pose: {start} {blocked}")
+    check_free(maps, start, f"{where}: start.pose", radius)
     for goal, xy in world.goals.items():
-        if not maps.grid.is_free(*xy):
-            raise InputError(f"{where}: goals.{goal}: {list(xy)} {blocked}")
+        check_free(maps, xy, f"{where}: goals.{goal}", radius)
         if not maps.reachable(goal, *start):
             raise InputError(f"{where}: goals.{goal}: {list(xy)} is not reachable from the start {start}")
 
