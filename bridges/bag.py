@@ -11,18 +11,15 @@ from __future__ import annotations
 import json
 import math
 import struct
-import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from testbed.files import atomic_path, output_folder, remove_temporaries
 from testbed.errors import InputError
 from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry
-
-if TYPE_CHECKING:
-    from testbed.world import World
+from testbed.world import World, finite_number
 
 CMD_VEL = "/cmd_vel"
 ODOM = "/odom"
@@ -386,7 +383,7 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
          "an object of goal name -> [x, y], at least one goal"),
         ("operator", lambda v: isinstance(v, str), "a string"),
         ("seed", _count, "an integer >= 0"),
-        ("control_dt", lambda v: _number(v) and 1 <= v * 1e9 < math.inf, "a positive number of seconds"),
+        ("control_dt", lambda v: finite_number(v) and 1 <= v * 1e9 < math.inf, "a positive number of seconds"),
         ("version", lambda v: isinstance(v, str), "a string"),
         ("trial_index", _count, "an integer >= 0"),
         ("sim_seed", _count, "an integer >= 0"),
@@ -400,14 +397,9 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
             raise InputError(f"{path}: {TRIAL}: {key}: expected {expected}, got {_show(meta[key])}")
 
 
-def _number(v: Any) -> bool:
-    """A JSON number that is a finite float (not a boolean)."""
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= sys.float_info.max
-
-
 def _numbers(v: Any, n: int) -> bool:
     """A JSON list of `n` such numbers."""
-    return isinstance(v, list) and len(v) == n and all(_number(x) for x in v)
+    return isinstance(v, list) and len(v) == n and all(finite_number(x) for x in v)
 
 
 def _count(v: Any) -> bool:

@@ -130,14 +130,14 @@ class _Fields:
         return value
 
     def number(self, value: Any, where: str, *, positive: bool = False) -> float:
-        if not _finite(value):
+        if not finite_number(value):
             raise self.fail(where, f"expected a finite number, got {_show(value)}")
         if positive and value <= 0:
             raise self.fail(where, f"expected a positive number, got {_show(value)}")
         return float(value)
 
     def vector(self, value: Any, where: str, n: int, names: str) -> tuple[float, ...]:
-        ok = isinstance(value, (list, tuple)) and len(value) == n and all(_finite(v) for v in value)
+        ok = isinstance(value, (list, tuple)) and len(value) == n and all(finite_number(v) for v in value)
         if not ok:
             raise self.fail(where, f"expected [{names}] numbers, got {_show(value)}")
         return tuple(float(v) for v in value)
@@ -154,7 +154,7 @@ class _Fields:
                 raise self.fail(f"{prefix}{_key(key)}", f"unknown field (expected one of {', '.join(sorted(allowed))})")
 
 
-def _finite(value: Any) -> bool:
+def finite_number(value: Any) -> bool:
     """A real number (not a bool) that converts to a finite float (huge ints do not)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         return False
