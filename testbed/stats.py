@@ -90,11 +90,10 @@ def paired_test(a: str, b: str, metric: str, values_a: np.ndarray, values_b: np.
         return PairedTest(a, b, metric, None, "none", None, None, None, stars(None))
     if np.allclose(diff, 0.0, rtol=0.0, atol=1e-12):
         return PairedTest(a, b, metric, None, "none", None, None, 1.0, stars(1.0))
-    if np.allclose(diff, diff[0], rtol=0.0, atol=1e-12):
-        z, p = _wilcoxon_z(diff)
-        return PairedTest(a, b, metric, None, "wilcoxon", z, None, p, stars(p))
-    normality_p = float(stats.shapiro(diff).pvalue)
-    if normality_p >= ALPHA_NORMAL:
+    # A constant is not normally distributed: its test is the Wilcoxon, without the check.
+    constant = np.allclose(diff, diff[0], rtol=0.0, atol=1e-12)
+    normality_p = None if constant else float(stats.shapiro(diff).pvalue)
+    if normality_p is not None and normality_p >= ALPHA_NORMAL:
         result = stats.ttest_rel(x, y)
         return PairedTest(a, b, metric, normality_p, "paired-t", float(result.statistic), n - 1,
                           float(result.pvalue), stars(float(result.pvalue)))
