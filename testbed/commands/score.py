@@ -19,11 +19,10 @@ def score_logs(logs: list, names: list[str], world=None, maps=None,
     An estimator that cannot be built or fails on any log is reported by its error; the
     others are scored as if it were not there. Unknown names raise InputError.
     """
-    import numpy as np
-
     from testbed.estimator import Context
     from testbed.metrics import score_trial, summarise
-    from testbed.plugins import EstimatorFailure, make_estimator, run_prepare, run_reset, run_update
+    from testbed.plugins import EstimatorFailure, make_estimator, run_prepare
+    from testbed.runner import run_estimator
 
     steps = [list(log.steps()) for log in logs]
     results: dict[str, dict] = {}
@@ -31,18 +30,23 @@ def score_logs(logs: list, names: list[str], world=None, maps=None,
         try:
             estimator = make_estimator(name)
             run_prepare(name, estimator, world, **(prepare_options or {}))
-            trials = []
-            for log, log_steps in zip(logs, steps):
-                positions = dict(world.goals) if world is not None else log.positions()
-                run_reset(name, estimator, log.goals, Context(positions=positions, world=world, maps=maps))
-                probs = np.array([run_update(name, estimator, step) for step in log_steps])
-                trials.append((log.path, score_trial(probs, log.labels)))
         except EstimatorFailure as exc:
             results[name] = {"error": str(exc)}
             continue
-        summary = summarise(s for _, s in trials)
-        summary["trials"] = [{"file": f, "accuracy": 100.0 * s.accuracy, "log_loss": s.log_loss} for f, s in trials]
-        results[name] = summary
+        trials = []
+        for log, log_steps in zip(logs, steps):
+            positions = dict(world.goals) if world is not None else log.positions()
+            outcome = run_estimator(name, estimator, log_steps, list(log.goals),
+                                    Context(positions=positions, world=world, maps=maps))
+            if not outcome.ok:
+                results[name] = {"error": str(EstimatorFailure(name, outcome.error))}
+                break
+            trials.append((log.path, score_trial(outcome.probabilities, log.labels)))
+        else:
+            summary = summarise(s for _, s in trials)
+            summary["trials"] = [{"file": f, "accuracy": 100.0 * s.accuracy, "log_loss": s.log_loss}
+                                 for f, s in trials]
+            results[name] = summary
     return results
 
 
