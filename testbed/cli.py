@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 
 import click
@@ -46,14 +47,26 @@ cli.add_command(drive)
 QUIET_CHILD_WARNINGS = "ignore::UserWarning:joblib.externals.loky.backend.resource_tracker"
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that every clean-up runs as it does for Ctrl-C."""
+
+
+def _terminate(signum, frame) -> None:
+    raise Terminated()
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point: bad input, or a file that cannot be written, prints one line and exits 2,
-    never a traceback."""
+    never a traceback; Ctrl-C exits 130 and SIGTERM 143, leaving no half-written file."""
     filters = os.environ.get("PYTHONWARNINGS", "")
     if QUIET_CHILD_WARNINGS not in filters:  # the child processes read it when they start
         os.environ["PYTHONWARNINGS"] = ",".join(filter(None, (filters, QUIET_CHILD_WARNINGS)))
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         cli.main(args=argv, prog_name="testbed", standalone_mode=False)
+    except Terminated:
+        click.echo("testbed: terminated", err=True)
+        sys.exit(128 + signal.SIGTERM)
     except InputError as exc:
         click.echo(f"testbed: error: {exc}", err=True)
         sys.exit(2)

@@ -34,6 +34,11 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
         yield tmp
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        if exc.filename is None:  # a write into an open file (e.g. disk full) names no file: name the target
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+        raise
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -76,28 +81,32 @@ def output_file(path: str | Path) -> Path:
     return path
 
 
+INTERRUPTS = (signal.SIGINT, signal.SIGTERM)
+
+
 @contextmanager
-def sigint_deferred() -> Iterator[None]:
-    """Hold off Ctrl-C (SIGINT) for the block and deliver it afterwards: for steps that must
-    not stop halfway. Outside the main thread the block just runs."""
+def interrupts_deferred() -> Iterator[None]:
+    """Hold off Ctrl-C (SIGINT) and SIGTERM for the block and deliver them afterwards: for steps
+    that must not stop halfway. Outside the main thread the block just runs."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     received: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    previous = {sig: signal.signal(sig, lambda signum, frame: received.append(signum)) for sig in INTERRUPTS}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
-        if received:
-            signal.raise_signal(signal.SIGINT)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for sig in dict.fromkeys(received):
+            signal.raise_signal(sig)
 
 
 @contextmanager
 def staged_output(folder: str | Path) -> Iterator[Path]:
     """A hidden staging folder in `folder` for the block to write a set of files into. When the
-    block ends cleanly the files replace their namesakes in `folder` all together (Ctrl-C is
-    held off for those renames); when it fails or is interrupted `folder` is left as it was."""
+    block ends cleanly the files replace their namesakes in `folder` all together (Ctrl-C and
+    SIGTERM are held off for those renames); when it fails or is interrupted `folder` is left as it was."""
     out = output_folder(folder)
     stage = Path(tempfile.mkdtemp(prefix=".testbed-staging-", dir=out))
     try:
@@ -106,7 +115,7 @@ def staged_output(folder: str | Path) -> Iterator[Path]:
         for name in names:
             if (out / name).is_dir():
                 raise InputError(f"{out / name}: a folder is in the way of this output file; nothing was written")
-        with sigint_deferred():
+        with interrupts_deferred():
             for name in names:
                 os.replace(stage / name, out / name)
     finally:

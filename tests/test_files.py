@@ -5,7 +5,7 @@ import signal
 import pytest
 
 from testbed.errors import InputError
-from testbed.files import output_file, sigint_deferred, staged_output
+from testbed.files import atomic_path, interrupts_deferred, output_file, staged_output
 
 
 def _contents(folder):
@@ -45,10 +45,39 @@ def test_a_folder_in_the_way_is_refused_before_anything_is_replaced(tmp_path):
 def test_ctrl_c_is_delivered_after_the_deferred_block():
     done = []
     with pytest.raises(KeyboardInterrupt):
-        with sigint_deferred():
+        with interrupts_deferred():
             signal.raise_signal(signal.SIGINT)
             done.append("finished")
     assert done == ["finished"] and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_sigterm_is_delivered_after_the_deferred_block():
+    class Terminated(Exception):
+        pass
+
+    def terminate(signum, frame):
+        raise Terminated
+
+    done = []
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        with pytest.raises(Terminated):
+            with interrupts_deferred():
+                signal.raise_signal(signal.SIGTERM)
+                done.append("finished")
+        assert done == ["finished"] and signal.getsignal(signal.SIGTERM) is terminate
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def test_a_failed_write_names_the_file_and_leaves_nothing(tmp_path):
+    target = tmp_path / "model.npz"
+    with pytest.raises(OSError) as failed:
+        with atomic_path(target) as tmp:
+            tmp.write_bytes(b"partial")
+            raise OSError(28, "No space left on device")  # as a write into an open file raises it
+    assert failed.value.filename == str(target) and failed.value.strerror == "No space left on device"
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_output_file_is_checked_before_any_work(tmp_path):

@@ -116,20 +116,22 @@ def test_no_scan(tmp_path):
     assert trial.scans is None and trial.meta["lidar"] is None
 
 
-def _interrupt_when(args: list[str], folder: Path, ready) -> list[str]:
-    """Start `testbed *args` and send it SIGINT as soon as `ready(names of the files in folder)`;
-    it must stop as interrupted, and the files it leaves (returned) be whole bags, none .partial."""
+def _interrupt_when(args: list[str], folder: Path, ready, sig: int = signal.SIGINT) -> list[str]:
+    """Start `testbed *args` and send it `sig` (SIGINT or SIGTERM) as soon as `ready(names of
+    the files in folder)`; it must stop as interrupted (or terminated), and the files it leaves
+    (returned) be whole bags, none .partial."""
     proc = subprocess.Popen([*TESTBED, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=default_sigint)
     deadline = time.monotonic() + 120
     while not ready({p.name for p in folder.iterdir()}):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.005)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    # 130, or killed by SIGINT when the interrupt lands in code rosbags compiles with exec()
-    # (CPython 3.11 then re-raises the signal at exit, which a shell also reports as 130)
-    assert proc.returncode in (130, -signal.SIGINT) and err.strip().endswith("testbed: interrupted"), err
+    # 128 + sig, or killed by the signal when it lands in code rosbags compiles with exec()
+    # (CPython 3.11 then re-raises the signal at exit, which a shell also reports as 128 + sig)
+    said = "testbed: interrupted" if sig == signal.SIGINT else "testbed: terminated"
+    assert proc.returncode in (128 + sig, -sig) and err.strip().endswith(said), err
     left = sorted(p.name for p in folder.iterdir())
     assert not any(n.endswith(".partial") for n in left), left
     for name in left:  # whatever was completed is a whole bag
@@ -143,6 +145,13 @@ def test_ctrl_c_leaves_no_partial_bag(tmp_path):
     _interrupt_when(["record", "--world", "scenario3", "--operator", "p1", "--trials", "50", "--seed", "1",
                      "--out", str(tmp_path), "--quiet"], tmp_path,
                     lambda names: any(n.endswith(".partial") for n in names))
+
+
+def test_sigterm_leaves_no_partial_bag(tmp_path):
+    """SIGTERM, as a job scheduler or `kill` sends it, cleans up like Ctrl-C: no .partial left."""
+    _interrupt_when(["record", "--world", "scenario3", "--operator", "p1", "--trials", "50", "--seed", "1",
+                     "--out", str(tmp_path), "--quiet"], tmp_path,
+                    lambda names: any(n.endswith(".partial") for n in names), signal.SIGTERM)
 
 
 def test_run_save_bags_ctrl_c_leaves_no_partial_bag(tmp_path):
