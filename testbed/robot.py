@@ -126,8 +126,8 @@ class SkidSteerController:
 
 def husky_urdf() -> Path:
     """pybullet_data's husky.urdf with spherical wheel collision shapes and without visual
-    meshes, written once (atomically) to the user cache folder, or to the temporary folder when
-    the cache cannot be written."""
+    meshes, written (atomically) to the user cache folder, or to the temporary folder when the
+    cache cannot be written; a cached copy that is not exactly that text is written again."""
     from platformdirs import user_cache_dir
 
     root = Path(pybullet_data.getDataPath()) / "husky"
@@ -141,8 +141,11 @@ def husky_urdf() -> Path:
     name = f"husky-sphere-wheels-{hashlib.sha256(text.encode()).hexdigest()[:12]}.urdf"
     for folder in (Path(user_cache_dir("testbed")), Path(tempfile.gettempdir())):
         path = folder / name
-        if path.exists():
-            return path
+        try:
+            if path.read_text(encoding="utf-8") == text:
+                return path
+        except (OSError, UnicodeDecodeError):
+            pass  # missing, unreadable or damaged: (re)written below
         try:
             write_atomic(path, text)
             return path

@@ -312,3 +312,15 @@ def test_default_step_tracks_the_240_hz_step():
     fine, default = drive(1 / 240), drive(PHYSICS_DT)
     assert np.hypot(*(fine[:, :2] - default[:, :2]).T).max() < 0.02
     assert np.hypot(*np.diff(fine[:, :2], axis=0).T).sum() > 5.0  # it did drive
+
+
+def test_a_damaged_cached_robot_file_is_written_again(monkeypatch, tmp_path):
+    """A truncated or emptied cached URDF used to make every Simulation fail to load the robot."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    path = R.husky_urdf()
+    good = path.read_text()
+    for damage in ("", good[: len(good) // 2], "\xff garbage"):
+        path.write_text(damage)
+        assert R.husky_urdf() == path and path.read_text() == good
+    sim = Simulation(load_world("scenario1"))
+    sim.close()
