@@ -42,17 +42,23 @@ def cache_path(world, *, trials: int, seed: int, n_estimators: int,
 
     # The software version is in the key: the operators that make the training data may drive
     # differently in another release, so its models are trained anew.
-    key = f"v{FORMAT_VERSION}|{__version__}|{world.digest}|{trials}|{seed}|{n_estimators}|{','.join(operators)}|{DEFAULT_RATE!r}"
+    # The digest hashes the sorted document, so the goal order, which the model's classes
+    # follow, is in the key too.
+    key = (f"v{FORMAT_VERSION}|{__version__}|{world.digest}|{','.join(world.goals)}|{trials}|{seed}|{n_estimators}|"
+           f"{','.join(operators)}|{DEFAULT_RATE!r}")
     return cache_dir() / f"mloii-{world.name}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
 
 
 def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe: Callable[[Any], str], *,
                       retrain: bool, quiet: bool, check: Callable[[Any], object] | None = None,
-                      duration: str = "a minute or less"):
-    """The model cached at `path` when it loads and passes `check`, else `train()`'s (which
-    writes it to `path`); `retrain` skips the cache. Says on stderr why it trains, how long
-    that takes (`duration`), and what it trained."""
-    from testbed.forest import load_model
+                      duration: str = "a minute or less", cached: bool = True):
+    """The model at `path` when it loads and passes `check`, else `train()`'s, written to
+    `path`; `retrain` skips the file. Says on stderr why it trains, how long that takes
+    (`duration`), and what it trained. Where the cache (`cached`) cannot be written, the model
+    is trained for this run only, and stderr says so; a file the user named that cannot be
+    written is an InputError, before the training."""
+    from testbed.files import output_file
+    from testbed.forest import load_model, save_model
 
     reason = "retraining as asked" if retrain else "no trained model yet"
     if path.is_file() and not retrain:
@@ -63,8 +69,29 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
             return model
         except InputError as exc:
             reason = f"cached model unusable ({exc})"
+    keep = "once: then it is cached" if cached else f"into {path}"
+    try:
+        output_file(path)
+    except InputError as exc:
+        if not cached:
+            raise
+        print(f"{title}: {reason}; training it now for this run only ({duration}): cannot cache it: {exc}",
+              file=sys.stderr)
+        return _trained(train, title, describe, quiet)
     if not quiet:
-        print(f"{title}: {reason}; training it now ({duration}, once: then it is cached)", file=sys.stderr)
+        print(f"{title}: {reason}; training it now ({duration}, {keep})", file=sys.stderr)
+    model = _trained(train, title, describe, quiet)
+    try:
+        save_model(model, path)
+    except OSError as exc:
+        if not cached:
+            raise
+        print(f"{title}: the model is used for this run only: cannot cache it ({exc.filename}: "
+              f"{exc.strerror or exc})", file=sys.stderr)
+    return model
+
+
+def _trained(train: Callable[[], Any], title: str, describe: Callable[[Any], str], quiet: bool):
     model = train()
     if not quiet:
         print(f"{title}: trained {describe(model)}", file=sys.stderr)
@@ -104,16 +131,13 @@ class TrainingProgress:
             bar.close()
 
 
-def train_and_save(world, path: Path, *, trials: int, seed: int, n_estimators: int,
-                   operators: Sequence[str] = DEFAULT_OPERATORS, quiet: bool = False):
-    """Train the model of `world` and write it atomically to `path`; returns the model."""
-    from testbed.forest import save_model
+def train_world_model(world, *, trials: int, seed: int, n_estimators: int,
+                      operators: Sequence[str] = DEFAULT_OPERATORS, quiet: bool = False):
+    """Train the model of `world`, with progress bars on stderr unless `quiet`."""
     from testbed.training import train_model
 
-    model = train_model(world, trials=trials, operators=operators, seed=seed, n_estimators=n_estimators,
-                        progress=TrainingProgress(quiet, f"mloii {world.name}"))
-    save_model(model, path)
-    return model
+    return train_model(world, trials=trials, operators=operators, seed=seed, n_estimators=n_estimators,
+                       progress=TrainingProgress(quiet, f"mloii {world.name}"))
 
 
 class MLOII(Estimator):
@@ -126,26 +150,31 @@ class MLOII(Estimator):
 
     def prepare(self, world, *, model_path: str | Path | None = None, retrain: bool = False,
                 quiet: bool = False) -> None:
-        """Load the model (given file, or the world's cached one), training it when needed."""
+        """Load the model (given file, or the world's cached one), training it when needed; a
+        cached model for another goal order or layout is trained again, a given one refused."""
         from testbed.forest import check_model_for, load_model
 
         if world is None and model_path is None:
             raise InputError("mloii: needs a world (--world) or a model file (--model)")
+
+        def check(model) -> None:
+            if model.metadata.get("estimator") != "mloii":
+                raise InputError(f"{path}: metadata.estimator: expected 'mloii', got {model.metadata.get('estimator')!r}")
+            if world is not None:
+                check_model_for(model, str(path), list(world.goals), feature_names(list(world.goals)))
+
         if model_path is not None and not retrain:
             path = Path(model_path)
             model = load_model(path)
+            check(model)
         else:
             path = Path(model_path) if model_path is not None else cache_path(
                 world, trials=self.trials, seed=self.seed, n_estimators=self.n_estimators)
             model = cached_or_trained(
                 path, "mloii",
-                lambda: train_and_save(world, path, trials=self.trials, seed=self.seed,
-                                       n_estimators=self.n_estimators, quiet=quiet),
-                lambda m: describe(m, path), retrain=retrain, quiet=quiet)
-        if model.metadata.get("estimator") != "mloii":
-            raise InputError(f"{path}: metadata.estimator: expected 'mloii', got {model.metadata.get('estimator')!r}")
-        if world is not None:
-            check_model_for(model, str(path), list(world.goals), feature_names(list(world.goals)))
+                lambda: train_world_model(world, trials=self.trials, seed=self.seed,
+                                          n_estimators=self.n_estimators, quiet=quiet),
+                lambda m: describe(m, path), retrain=retrain, quiet=quiet, check=check, cached=model_path is None)
         self._use(model, path)
 
     def fit(self, X: np.ndarray, y: np.ndarray, goals: Sequence[str]) -> "MLOII":

@@ -80,17 +80,14 @@ def check_goal_model(model, where: str) -> dict[str, float]:
     return {key: float(params[key]) for key in FILTER_KEYS}
 
 
-def train_and_save(path: Path, *, trials: int, seed: int, n_estimators: int, operators: Sequence[str] | None = None,
-                   quiet: bool = False):
-    """Train the model in the training worlds and write it atomically to `path`."""
+def train_bayes_model(*, trials: int, seed: int, n_estimators: int, operators: Sequence[str] | None = None,
+                      quiet: bool = False):
+    """Train the model in the training worlds, with progress bars on stderr unless `quiet`."""
     from estimators.mloii import TrainingProgress
-    from testbed.forest import save_model
     from testbed.goal_training import DEFAULT_OPERATORS, train_goal_model
 
-    model = train_goal_model(trials=trials, seed=seed, n_estimators=n_estimators,
-                             operators=operators or DEFAULT_OPERATORS, progress=TrainingProgress(quiet, "mloii-bayes"))
-    save_model(model, path)
-    return model
+    return train_goal_model(trials=trials, seed=seed, n_estimators=n_estimators,
+                            operators=operators or DEFAULT_OPERATORS, progress=TrainingProgress(quiet, "mloii-bayes"))
 
 
 class MLOIIBayes(Estimator):
@@ -116,10 +113,10 @@ class MLOIIBayes(Estimator):
         else:
             model = cached_or_trained(
                 path, "mloii-bayes",
-                lambda: train_and_save(path, trials=self.trials, seed=self.seed, n_estimators=self.n_estimators,
-                                       quiet=quiet),
+                lambda: train_bayes_model(trials=self.trials, seed=self.seed, n_estimators=self.n_estimators, quiet=quiet),
                 lambda m: describe_goal_model(m, path), retrain=retrain, quiet=quiet,
-                check=lambda m: check_goal_model(m, str(path)), duration="about 10 minutes on 2 cores")
+                check=lambda m: check_goal_model(m, str(path)), duration="about 10 minutes on 2 cores",
+                cached=model_path is None)
         self._use(model, path)
 
     def _use(self, model, where) -> None:

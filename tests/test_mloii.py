@@ -83,6 +83,33 @@ def test_corrupt_cache_is_trained_again(trained, world, capsys):
     load_model(path)  # whole again
 
 
+def test_another_goal_order_has_its_own_cached_model(trained, world, capsys):
+    """The world digest hashes the sorted document, blind to goal order, which the model's
+    classes follow: the order is in the cache key, and a cached model for another order is
+    trained again rather than refused."""
+    reordered = dataclasses.replace(world, goals={g: world.goals[g] for g in ("c", "b", "a")})
+    path = cache_path(reordered, trials=TRIALS, seed=0, n_estimators=50)
+    assert path != trained.model_path_
+    path.write_bytes(trained.model_path_.read_bytes())  # a model for a, b, c where c, b, a's goes
+    est = MLOII(trials=TRIALS)
+    est.prepare(reordered)
+    assert "cached model unusable" in capsys.readouterr().err and est.classes_ == ["c", "b", "a"]
+    assert load_model(path).classes == ["c", "b", "a"] and load_model(trained.model_path_).classes == ["a", "b", "c"]
+
+
+def test_an_unwritable_cache_trains_for_this_run_only(world, monkeypatch, tmp_path, capsys):
+    blocked = tmp_path / "cache"
+    (blocked / "testbed").mkdir(parents=True)
+    (blocked / "testbed" / "models").write_text("a file where the models folder goes")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocked))
+    est = MLOII(trials=TRIALS)
+    est.prepare(world)
+    err = capsys.readouterr().err
+    assert "training it now for this run only" in err and "output folder cannot be written" in err
+    assert est.update is not None and est.forest_.n_trees == 50
+    assert (blocked / "testbed" / "models").is_file()
+
+
 def test_updates_are_distributions_and_follow_the_goal_order(trained, world):
     stage = FeatureStage(world.goals, maps_for(world))
     context = Context(positions=dict(world.goals), world=world, maps=maps_for(world))

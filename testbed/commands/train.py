@@ -42,7 +42,8 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
         description = _train_goal_model(world_name, trials, names, seed, out, quiet)
         click.echo(f"trained mloii-bayes in {time.perf_counter() - started:.1f} s: {description}")
         return
-    from estimators.mloii import cache_path, describe, train_and_save
+    from estimators.mloii import cache_path, describe, train_world_model
+    from testbed.forest import save_model
     from testbed.training import DEFAULT_TRIALS
     from testbed.world import load_world
 
@@ -51,7 +52,9 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
     world = load_world(world_name)
     trials = DEFAULT_TRIALS if trials is None else trials
     path = Path(out) if out else cache_path(world, trials=trials, seed=seed, n_estimators=50, operators=names)
-    model = train_and_save(world, path, trials=trials, seed=seed, n_estimators=50, operators=names, quiet=quiet)
+    output_file(path)
+    model = train_world_model(world, trials=trials, seed=seed, n_estimators=50, operators=names, quiet=quiet)
+    save_model(model, path)
     t = model.metadata["training"]
     click.echo(f"trained mloii for {world.name}: {t['trials']} trials ({t['simulated_seconds']:.0f} s simulated), "
                f"{t['rows_balanced']} balanced steps ({t['rows_train']} train / {t['rows_test']} test) "
@@ -65,8 +68,10 @@ def _train_goal_model(world_name: str | None, trials: int | None, operators: lis
     model's one-line description."""
     from pathlib import Path
 
-    from estimators.mloii_bayes import MLOIIBayes, cache_path, train_and_save
+    from estimators.mloii_bayes import MLOIIBayes, cache_path, train_bayes_model
     from testbed.errors import InputError
+    from testbed.files import output_file
+    from testbed.forest import save_model
     from testbed.goal_training import describe_goal_model
 
     if world_name is not None:
@@ -75,6 +80,8 @@ def _train_goal_model(world_name: str | None, trials: int | None, operators: lis
     trials = defaults.trials if trials is None else trials
     path = Path(out) if out else cache_path(trials=trials, seed=seed, n_estimators=defaults.n_estimators,
                                             operators=operators)
-    model = train_and_save(path, trials=trials, seed=seed, n_estimators=defaults.n_estimators,
-                           operators=operators, quiet=quiet)
+    output_file(path)
+    model = train_bayes_model(trials=trials, seed=seed, n_estimators=defaults.n_estimators, operators=operators,
+                              quiet=quiet)
+    save_model(model, path)
     return describe_goal_model(model, path)
