@@ -69,32 +69,30 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
             return model
         except InputError as exc:
             reason = f"cached model unusable ({exc})"
-    keep = "once: then it is cached" if cached else f"into {path}"
     try:
         output_file(path)
+        unwritable = None
     except InputError as exc:
         if not cached:
             raise
-        print(f"{title}: {reason}; training it now for this run only ({duration}): cannot cache it: {exc}",
+        unwritable = exc
+    if unwritable is not None:
+        print(f"{title}: {reason}; training it now for this run only ({duration}): cannot cache it: {unwritable}",
               file=sys.stderr)
-        return _trained(train, title, describe, quiet)
-    if not quiet:
+    elif not quiet:
+        keep = "once: then it is cached" if cached else f"into {path}"
         print(f"{title}: {reason}; training it now ({duration}, {keep})", file=sys.stderr)
-    model = _trained(train, title, describe, quiet)
-    try:
-        save_model(model, path)
-    except OSError as exc:
-        if not cached:
-            raise
-        print(f"{title}: the model is used for this run only: cannot cache it ({exc.filename}: "
-              f"{exc.strerror or exc})", file=sys.stderr)
-    return model
-
-
-def _trained(train: Callable[[], Any], title: str, describe: Callable[[Any], str], quiet: bool):
     model = train()
     if not quiet:
         print(f"{title}: trained {describe(model)}", file=sys.stderr)
+    if unwritable is None:
+        try:
+            save_model(model, path)
+        except OSError as exc:
+            if not cached:
+                raise
+            print(f"{title}: the model is used for this run only: cannot cache it ({exc.filename}: "
+                  f"{exc.strerror or exc})", file=sys.stderr)
     return model
 
 

@@ -35,8 +35,6 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
     if trials is not None and trials < 1:
         raise InputError(f"--trials: expected at least 1, got {trials}")
     names = parse_operators(operators)
-    if out:
-        output_file(out)  # before the training, not after it
     started = time.perf_counter()
     if estimator == "mloii-bayes":
         description = _train_goal_model(world_name, trials, names, seed, out, quiet)
@@ -52,7 +50,7 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
     world = load_world(world_name)
     trials = DEFAULT_TRIALS if trials is None else trials
     path = Path(out) if out else cache_path(world, trials=trials, seed=seed, n_estimators=50, operators=names)
-    output_file(path)
+    output_file(path)  # before the training, not after it
     model = train_world_model(world, trials=trials, seed=seed, n_estimators=50, operators=names, quiet=quiet)
     save_model(model, path)
     t = model.metadata["training"]
