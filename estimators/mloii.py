@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -56,19 +57,28 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
     `path`; `retrain` skips the file. Says on stderr why it trains, how long that takes
     (`duration`), and what it trained. Where the cache (`cached`) cannot be written, the model
     is trained for this run only, and stderr says so; a file the user named that cannot be
-    written is an InputError, before the training."""
-    from testbed.files import output_file
+    written is an InputError, before the training. Processes that want the same cached model
+    at once take turns: the later ones load what the first trained."""
+    from testbed.files import exclusive, output_file
     from testbed.forest import load_model, save_model
 
-    reason = "retraining as asked" if retrain else "no trained model yet"
-    if path.is_file() and not retrain:
+    def stored() -> tuple[Any, str]:
+        """The usable model at `path`, or None and why it is not."""
+        if retrain:
+            return None, "retraining as asked"
+        if not path.is_file():
+            return None, "no trained model yet"
         try:
             model = load_model(path)
             if check is not None:
                 check(model)
-            return model
+            return model, ""
         except InputError as exc:
-            reason = f"cached model unusable ({exc})"
+            return None, f"cached model unusable ({exc})"
+
+    model, reason = stored()
+    if model is not None:
+        return model
     try:
         output_file(path)
         unwritable = None
@@ -76,23 +86,34 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
         if not cached:
             raise
         unwritable = exc
-    if unwritable is not None:
-        print(f"{title}: {reason}; training it now for this run only ({duration}): cannot cache it: {unwritable}",
-              file=sys.stderr)
-    elif not quiet:
-        keep = "once: then it is cached" if cached else f"into {path}"
-        print(f"{title}: {reason}; training it now ({duration}, {keep})", file=sys.stderr)
-    model = train()
-    if not quiet:
-        print(f"{title}: trained {describe(model)}", file=sys.stderr)
-    if unwritable is None:
-        try:
-            save_model(model, path)
-        except OSError as exc:
-            if not cached:
-                raise
-            print(f"{title}: the model is used for this run only: cannot cache it ({exc.filename}: "
-                  f"{exc.strerror or exc})", file=sys.stderr)
+
+    def waiting() -> None:
+        if not quiet:
+            print(f"{title}: another testbed process is training this model; waiting for it", file=sys.stderr)
+
+    shared = cached and unwritable is None
+    with exclusive(path.with_name(path.name + ".lock"), waiting) if shared else nullcontext():
+        if shared:
+            model, reason = stored()  # trained by the process waited for
+            if model is not None:
+                return model
+        if unwritable is not None:
+            print(f"{title}: {reason}; training it now for this run only ({duration}): cannot cache it: {unwritable}",
+                  file=sys.stderr)
+        elif not quiet:
+            keep = "once: then it is cached" if cached else f"into {path}"
+            print(f"{title}: {reason}; training it now ({duration}, {keep})", file=sys.stderr)
+        model = train()
+        if not quiet:
+            print(f"{title}: trained {describe(model)}", file=sys.stderr)
+        if unwritable is None:
+            try:
+                save_model(model, path)
+            except OSError as exc:
+                if not cached:
+                    raise
+                print(f"{title}: the model is used for this run only: cannot cache it ({exc.filename}: "
+                      f"{exc.strerror or exc})", file=sys.stderr)
     return model
 
 

@@ -1,4 +1,5 @@
-"""Writing files so that nothing is ever left half-written, and checking output folders and files."""
+"""Writing files so that nothing is ever left half-written, checking output folders and files,
+and one writer at a time for a shared file."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import tempfile
 import threading
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 from testbed.errors import InputError
 
@@ -120,3 +121,25 @@ def staged_output(folder: str | Path) -> Iterator[Path]:
                 os.replace(stage / name, out / name)
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+@contextmanager
+def exclusive(path: str | Path, on_wait: Callable[[], None] | None = None) -> Iterator[None]:
+    """Hold an exclusive lock on the file `path` (created if needed) for the block, so that
+    processes making the same file take turns; `on_wait` is called once if another holds it.
+    The lock goes with the process, however it ends, so none is ever left stale. Without POSIX
+    locks (or where the file cannot be opened) the block just runs."""
+    try:
+        import fcntl
+        handle = open(path, "a")
+    except (ImportError, OSError):
+        yield
+        return
+    with handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if on_wait is not None:
+                on_wait()
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        yield

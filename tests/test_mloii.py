@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import multiprocessing
+import time
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +97,35 @@ def test_another_goal_order_has_its_own_cached_model(trained, world, capsys):
     est.prepare(reordered)
     assert "cached model unusable" in capsys.readouterr().err and est.classes_ == ["c", "b", "a"]
     assert load_model(path).classes == ["c", "b", "a"] and load_model(trained.model_path_).classes == ["a", "b", "c"]
+
+
+def _train_into_cache(path: str, log: str) -> None:
+    """A process that wants the model at `path`; each training it does is a line in `log`."""
+    from sklearn.ensemble import RandomForestClassifier
+
+    from testbed.forest import export_forest
+
+    def train():
+        with open(log, "a") as f:
+            f.write("trained\n")
+        time.sleep(1.0)  # long enough for the other process to come asking meanwhile
+        forest = RandomForestClassifier(n_estimators=2, random_state=0).fit([[0.0], [1.0]], [0, 1])
+        return export_forest(forest, ["no", "yes"], ["x"])
+
+    model = mloii.cached_or_trained(Path(path), "unit", train, lambda m: "a forest", retrain=False, quiet=True)
+    assert model.classes == ["no", "yes"]
+
+
+def test_processes_wanting_the_same_model_train_it_once(tmp_path):
+    path, log = tmp_path / "models" / "m.npz", tmp_path / "trainings.log"
+    fork = multiprocessing.get_context("fork")
+    workers = [fork.Process(target=_train_into_cache, args=(str(path), str(log))) for _ in range(2)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(60)
+    assert [w.exitcode for w in workers] == [0, 0]
+    assert log.read_text() == "trained\n" and load_model(path).classes == ["no", "yes"]
 
 
 def test_an_unwritable_cache_trains_for_this_run_only(world, monkeypatch, tmp_path, capsys):
