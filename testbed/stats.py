@@ -7,21 +7,27 @@ Differences that are all the same non-zero value skip the normality check (a con
 normally distributed) and go to the Wilcoxon test; differences that are all zero need no test
 (p = 1). Fewer than 3 pairs get no test (stars "-").
 
-Both statistics are signed as a - b: positive when a's values are higher. SPSS, which the
-paper used, reports Z as -|Z|, and the paper's Table 1 gives t for the second method minus
-the first. p-values are two-sided and not corrected for multiple comparisons (nor are the
-paper's).
+Differences are compared at TIE_DECIMALS decimals, so that equal ones tie whatever the rounding
+of the values they come from.
+
+Both statistics are signed as a - b: positive when a's values are higher. The paper's Table 1
+gives every Z as -|Z| (as SPSS prints it) and t for the second method minus the first.
+p-values are two-sided and not corrected for multiple comparisons (nor are the paper's).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from decimal import ROUND_FLOOR, Decimal
 
 import numpy as np
 from scipy import stats
 
 ALPHA_NORMAL = 0.05
+FOUR_DIGITS = Decimal("0.0001")
+# Paired differences are compared at this many decimals: closer ones tie, smaller ones are 0.
+TIE_DECIMALS = 10
 
 
 @dataclass(frozen=True)
@@ -42,7 +48,7 @@ class PairedTest:
         return asdict(self)
 
     def statistic_text(self) -> str:
-        """The statistic as the paper prints it: t(19) = -13.83 or Z = -2.20."""
+        """The statistic in the paper's form, to three decimals: t(19) = -13.830 or Z = -2.200."""
         if self.statistic is None:
             return "-"
         if self.test == "paired-t":
@@ -57,9 +63,10 @@ class PairedTest:
         near = round(self.p, 3)
         if near not in (0.01, 0.05):
             return f"p = {self.p:.3f} {self.stars}".replace("0.", ".", 1)
-        # Near a threshold four digits; below it they are cut, not rounded up to it, so that the
-        # figure and the stars agree: .0499 is *, .0500 is N.S., .0101 is *, .0099 is **.
-        shown = round(self.p, 4) if self.p >= near else math.floor(round(self.p * 1e4, 6)) / 1e4
+        # Near a threshold four digits; below it they are cut (from the shortest decimal that
+        # reads back as p, so .0499 stays .0499), never rounded up to it, so that the figure and
+        # the stars agree: .0499 is *, .0500 is N.S., .0101 is *, .0099 is **.
+        shown = round(self.p, 4) if self.p >= near else Decimal(repr(self.p)).quantize(FOUR_DIGITS, ROUND_FLOOR)
         return f"p = {shown:.4f} {self.stars}".replace("0.", ".", 1)
 
 
@@ -88,16 +95,19 @@ def paired_test(a: str, b: str, metric: str, values_a: np.ndarray, values_b: np.
     n = diff.size
     if n < 3:  # Shapiro-Wilk needs 3 values
         return PairedTest(a, b, metric, None, "none", None, None, None, stars(None))
-    if np.allclose(diff, 0.0, rtol=0.0, atol=1e-12):
+    # Mathematically equal differences can differ in the last bit (100 - 100 * 2/3 is not
+    # 100 * 2/3 - 100 * 1/3): rounded, they are equal, and a rounding error is no difference.
+    snapped = np.round(diff, TIE_DECIMALS)
+    if not snapped.any():
         return PairedTest(a, b, metric, None, "none", None, None, 1.0, stars(1.0))
     # A constant is not normally distributed: its test is the Wilcoxon, without the check.
-    constant = np.allclose(diff, diff[0], rtol=0.0, atol=1e-12)
+    constant = bool((snapped == snapped[0]).all())
     normality_p = None if constant else float(stats.shapiro(diff).pvalue)
     if normality_p is not None and normality_p >= ALPHA_NORMAL:
         result = stats.ttest_rel(x, y)
         return PairedTest(a, b, metric, normality_p, "paired-t", float(result.statistic), n - 1,
                           float(result.pvalue), stars(float(result.pvalue)))
-    z, p = _wilcoxon_z(diff)
+    z, p = _wilcoxon_z(snapped)
     return PairedTest(a, b, metric, normality_p, "wilcoxon", z, None, p, stars(p))
 
 

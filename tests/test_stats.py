@@ -50,6 +50,8 @@ def test_p_values_near_a_threshold_keep_a_fourth_digit():
     # cut, not rounded: the figure never reaches the threshold its stars say it is under
     assert text(0.04996) == "p = .0499 *" and text(0.00999) == "p = .0099 **" and text(0.05004) == "p = .0500 N.S."
     assert text(0.010089) == "p = .0101 *"
+    # within a rounding error below a threshold: still under it
+    assert text(0.04999999999) == "p = .0499 *" and text(0.00999999999) == "p = .0099 **"
     assert text(0.2345) == "p = .234 N.S." and text(0.0004) == "p < .001 ***"
 
 
@@ -59,6 +61,16 @@ def test_the_same_non_zero_difference_in_every_trial_is_significant():
     t = paired_test("a", "b", "accuracy", x + 10, x)
     assert t.test == "wilcoxon" and t.normality_p is None and t.statistic > 0 and t.stars == "***"
     assert paired_test("a", "b", "accuracy", x, x + 10).statistic < 0
+
+
+def test_differences_equal_but_for_rounding_tie():
+    """100 - 100 * 2/3 and 100 * 2/3 - 100 * 1/3 are the same difference: ranked as a tie, the
+    test is the one for four equal differences."""
+    third, two_thirds = 100 * 1 / 3, 100 * 2 / 3
+    assert 100 - two_thirds != two_thirds - third
+    rounded = paired_test("a", "b", "accuracy", [100.0, two_thirds] * 2, [two_thirds, third] * 2)
+    exact = paired_test("a", "b", "accuracy", [100 - two_thirds] * 4, [0.0] * 4)
+    assert rounded == exact and rounded.test == "wilcoxon" and rounded.normality_p is None
 
 
 def test_too_few_trials_get_no_test_and_nan_is_refused():
