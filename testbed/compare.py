@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import itertools
 from dataclasses import dataclass
 from pathlib import Path
@@ -9,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.files import staged_output, write_atomic
-from testbed.report import fmt, numbers, save_png, to_json
+from testbed.report import bar_heights, fmt, save_png, to_json
 from testbed.runner import RunResult
 from testbed.stats import PairedTest, paired_test
 
@@ -51,6 +53,23 @@ def comparison_dict(compared: list[Compared]) -> dict:
             "tests": [t.as_dict() for t in c.tests],
         }
     return {"scenarios": scenarios}
+
+
+def trials_csv(compared: list[Compared]) -> str:
+    """compare-trials.csv: one row per scenario, trial and estimator with the per-trial values
+    behind every mean, SD and test (empty, with the error, where the estimator failed)."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["scenario", "trial", "operator", "seed", "estimator", "accuracy", "log_loss", "error"])
+    for c in compared:
+        r = c.result
+        for name in r.estimators:
+            for row in r.per_trial(name):
+                scored = "error" not in row
+                w.writerow([r.world, row["trial"], row["operator"], row["seed"], name,
+                            repr(row["accuracy"]) if scored else "", repr(row["log_loss"]) if scored else "",
+                            row.get("error", "")])
+    return buf.getvalue()
 
 
 def markdown_table(compared: list[Compared]) -> str:
@@ -100,11 +119,10 @@ def plot_comparison(compared: list[Compared], out: Path) -> list[Path]:
         fig, ax = plt.subplots(figsize=(max(2.2 * len(results) + 3, 8.0), 4.2))  # the title fits
         top = 0.0
         for k, name in enumerate(names):
-            # No bar where the estimator scored no trial (its mean is NaN), not a bar of 0.
-            means = np.array([r.summary(name)[metric]["mean"] for r in results], dtype=float)
-            sds = numbers([r.summary(name)[metric]["sd"] for r in results])
+            means, sds = bar_heights([r.summary(name)[metric]["mean"] for r in results],
+                                     [r.summary(name)[metric]["sd"] for r in results])
             xs = np.arange(len(results)) + (k - (len(names) - 1) / 2) * width
-            ax.bar(xs, means, width, yerr=np.where(np.isnan(means), np.nan, sds), capsize=3, label=name)
+            ax.bar(xs, means, width, yerr=sds, capsize=3, label=name)
             top = max(top, float(np.nanmax(means + sds, initial=0.0)))
         shown = 0
         for i, c in enumerate(compared):
@@ -126,10 +144,12 @@ def plot_comparison(compared: list[Compared], out: Path) -> list[Path]:
 
 
 def write_comparison(compared: list[Compared], folder: str | Path) -> list[Path]:
-    """compare.md, compare.json and the two figures, replacing earlier ones all together
+    """compare.md, compare.json, compare-trials.csv and the two figures, replacing earlier ones all together
     (`files.staged_output`); returns what was written."""
     with staged_output(folder) as stage:
         write_atomic(stage / "compare.md", markdown_table(compared))
         write_atomic(stage / "compare.json", to_json(comparison_dict(compared)))
-        written = [stage / "compare.md", stage / "compare.json", *plot_comparison(compared, stage)]
+        write_atomic(stage / "compare-trials.csv", trials_csv(compared))
+        written = [stage / "compare.md", stage / "compare.json", stage / "compare-trials.csv",
+                   *plot_comparison(compared, stage)]
     return [Path(folder) / p.name for p in written]

@@ -18,9 +18,13 @@ def fmt(value: float | None, digits: int) -> str:
     return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
-def numbers(values) -> np.ndarray:
-    """Floats for plotting: None (an undefined SD) and NaN become 0."""
-    return np.nan_to_num(np.array([math.nan if v is None else v for v in values], dtype=float))
+def bar_heights(means, sds) -> tuple[np.ndarray, np.ndarray]:
+    """Bar heights and error bars to plot: no bar (NaN) where the mean is NaN, i.e. nothing was
+    scored, rather than a bar of 0 that would read as a perfect log-loss; an undefined SD (None
+    or NaN: a single trial) is drawn as 0."""
+    heights = np.array([math.nan if v is None else v for v in means], dtype=float)
+    errors = np.nan_to_num(np.array([math.nan if v is None else v for v in sds], dtype=float))
+    return heights, np.where(np.isnan(heights), np.nan, errors)
 
 
 def run_table(result: RunResult) -> str:
@@ -88,7 +92,8 @@ def _finite(obj):
 
 def _bars(ax, names, means, sds, ylabel, title):
     xs = np.arange(len(names))
-    ax.bar(xs, numbers(means), yerr=numbers(sds), capsize=4, color="#4c72b0", alpha=0.85)
+    heights, errors = bar_heights(means, sds)
+    ax.bar(xs, heights, yerr=errors, capsize=4, color="#4c72b0", alpha=0.85)
     ax.set_xticks(xs, names, rotation=20)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -160,6 +161,7 @@ def test_compare_json_has_table_layout(tmp_path):
     assert json.loads((tmp_path / "compare.json").read_text()) == json.loads(r.stdout)
     for name in ("compare-accuracy.png", "compare-log_loss.png"):
         assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
+    assert len((tmp_path / "compare-trials.csv").read_text().splitlines()) == 1 + 3 * 3
     s = json.loads(r.stdout)["scenarios"]["scenario1"]
     assert s["trials"] == 3 and set(s["estimators"]) == {"boir", "nearest", "uniform"}
     assert len(s["tests"]) == 3 * 2
@@ -340,3 +342,59 @@ def test_compare_report_shows_the_n_behind_each_figure_and_no_bar_for_nothing_sc
     tests = {(t["a"], t["b"]): t for t in comparison_dict(compared)["scenarios"]["scenario1"]["tests"]}
     assert tests[("boir", "broken")]["p"] is None and tests[("boir", "broken")]["stars"] == "-"
     assert [p.name for p in plot_comparison(compared, tmp_path)] == ["compare-accuracy.png", "compare-log_loss.png"]
+
+
+def test_compare_trials_csv_holds_the_values_behind_every_figure():
+    """Every mean, SD and test of compare.json can be recomputed from compare-trials.csv."""
+    import csv
+    import io
+
+    from testbed.compare import compare_results, comparison_dict, trials_csv
+    from testbed.plugins import make_estimator
+    from testbed.stats import paired_test
+
+    specs = protocol_specs("scenario1", ["p1", "p2", "p3", "p4"], 1, seed=0)
+    ests = {"boir": make_estimator("boir"), "flaky": FailsInSecondTrial()}
+    run = RunResult("scenario1", list(ests), list(run_trials(specs, ests, jobs=1, lidar=False)))
+    compared = compare_results([run])
+    rows = list(csv.DictReader(io.StringIO(trials_csv(compared))))
+    assert [(r["estimator"], r["trial"]) for r in rows] == [(n, t.label) for n in ests for t in run.trials]
+    assert [r["error"] != "" for r in rows if r["estimator"] == "flaky"] == [False, True, False, False]
+    values = {(n, m): np.array([float(r[m]) if r[m] else np.nan for r in rows if r["estimator"] == n])
+              for n in ests for m in ("accuracy", "log_loss")}
+    saved = comparison_dict(compared)["scenarios"]["scenario1"]
+    for m in ("accuracy", "log_loss"):
+        boir, flaky = values["boir", m], values["flaky", m]
+        assert np.array_equal(boir, run.metric_values("boir", m))
+        assert np.mean(boir) == pytest.approx(saved["estimators"]["boir"][m]["mean"], rel=1e-12)
+        both = np.isfinite(flaky)
+        recomputed = paired_test("boir", "flaky", m, boir[both], flaky[both]).as_dict()
+        assert recomputed == next(t for t in saved["tests"] if t["metric"] == m)
+
+
+def _bar_heights_drawn(monkeypatch, module, plot, *args) -> list[list[float]]:
+    """The bar heights of each figure `plot` draws (through `module.save_png`), per axes' bars."""
+    import matplotlib.patches
+
+    figures = []
+    monkeypatch.setattr(module, "save_png", lambda fig, path: figures.append(fig))
+    plot(*args)
+    return [[p.get_height() for p in fig.axes[0].patches if isinstance(p, matplotlib.patches.Rectangle)]
+            for fig in figures]
+
+
+def test_figures_draw_no_bar_for_an_estimator_that_scored_nothing(tmp_path, monkeypatch):
+    """Not a bar of 0, which for log-loss would read as a perfect score."""
+    import testbed.compare
+    import testbed.report
+    from testbed.plugins import make_estimator
+
+    specs = protocol_specs("scenario1", ["p1", "p2"], 1, seed=0)
+    ests = {"uniform": make_estimator("uniform"), "broken": Broken()}
+    run = RunResult("scenario1", list(ests), list(run_trials(specs, ests, jobs=1, lidar=False)))
+    accuracy, log_loss = _bar_heights_drawn(monkeypatch, testbed.report, testbed.report.plot_run, run, tmp_path)[:2]
+    assert accuracy[0] == pytest.approx(100 / 3) and log_loss[0] == pytest.approx(math.log10(3))
+    assert math.isnan(accuracy[1]) and math.isnan(log_loss[1])
+    compared = testbed.compare.compare_results([run])
+    for heights in _bar_heights_drawn(monkeypatch, testbed.compare, testbed.compare.plot_comparison, compared, tmp_path):
+        assert heights[0] > 0 and math.isnan(heights[1])

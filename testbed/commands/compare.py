@@ -19,7 +19,7 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
               help="Estimator (repeatable, or 'all'; default: mloii and boir).")
 @trial_options
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
-              help="Write compare.md, compare.json and the two figures here.")
+              help="Write compare.md, compare.json, compare-trials.csv and the two figures here.")
 def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
             retrain, as_json, quiet, out_dir):
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
