@@ -1,11 +1,12 @@
 """Feature logs: CSV files of per-goal features, one row per update step (docs/feature-logs.md).
 
-Columns: `t` (s), `label` (the true goal's name), for each goal G `G.distance`, `G.bearing`,
+Columns: `t` (s, increasing), `label` (the true goal's name; empty where it is unknown: the
+row is fed to the estimators but not scored), for each goal G `G.distance`, `G.bearing`,
 `G.angle`, `G.approach_speed`, `G.path_length`; optional `x`, `y`, `yaw` (together), `vx`, `vy`
 (together), `omega` (with vx, vy) and `indication_x`, `indication_y` (together; both empty on
 rows without an explicit indication). Goal names and their order come from the header.
 Reading is strict: any problem is an InputError naming file, row (a line of the file, the header
-is row 1) and column.
+is row 1) and column. A log needs at least one labelled row.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 from testbed.files import atomic_path
 from testbed.errors import InputError
 from testbed.features import Indication, Step
+from testbed.trial import UNKNOWN_GOAL
 
 FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
 POSE = ("x", "y", "yaw")
@@ -96,11 +98,12 @@ def _header(path: str, header: list[str]) -> tuple[tuple[str, ...], dict[str, in
 
 
 def _number(path: str, row: int, column: str, text: str, allow_inf: bool = False) -> float:
+    """The cell as a finite float (or +inf with `allow_inf`: an unreachable goal's path length)."""
     try:
         value = float(text)
     except ValueError:
         raise InputError(f"{path}: row {row}: column {column!r}: not a number ({text!r})") from None
-    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+    if math.isnan(value) or (math.isinf(value) and not (allow_inf and value > 0)):
         raise InputError(f"{path}: row {row}: column {column!r}: not a finite number ({text!r})")
     return value
 
@@ -132,10 +135,13 @@ def read_feature_log(path: str | Path) -> FeatureLog:
             raise InputError(f"{name}: row {r}: {len(cells)} cells, the header has {len(index)}")
         cell = [c.strip() for c in cells]
         t[i] = _number(name, r, "t", cell[index["t"]])
+        if i and t[i] <= t[i - 1]:
+            raise InputError(f"{name}: row {r}: column 't': {cell[index['t']]} is not after the previous row's "
+                             f"{t[i - 1]!r} (rows must be in time order)")
         label = cell[index["label"]]
-        if label not in goal_index:
+        if label and label not in goal_index:
             raise InputError(f"{name}: row {r}: column 'label': {label!r} is no goal (goals: {', '.join(goals)})")
-        labels[i] = goal_index[label]
+        labels[i] = goal_index[label] if label else UNKNOWN_GOAL
         for f in FEATURES:
             for k, g in enumerate(goals):
                 column = f"{g}.{f}"
@@ -146,6 +152,8 @@ def read_feature_log(path: str | Path) -> FeatureLog:
             velocity[i, :2] = [_number(name, r, c, cell[index[c]]) for c in VELOCITY]
             velocity[i, 2] = _number(name, r, OMEGA, cell[index[OMEGA]]) if OMEGA in index else math.nan
         events.append(_indication(name, r, cell, index))
+    if (labels == UNKNOWN_GOAL).all():
+        raise InputError(f"{name}: column 'label': every row is empty, so nothing can be scored")
     for array in features.values():
         array.setflags(write=False)  # every estimator sees the same rows
     return FeatureLog(name, goals, t, labels, features, pose, velocity, tuple(events))
@@ -165,9 +173,10 @@ def _format(value: float, precision: int | None) -> str:
     return repr(float(value)) if precision is None else f"{value:.{precision}g}"
 
 
-def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[str],
+def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[str | None],
                       precision: int | None = None) -> None:
-    """Write steps and their true goal names as a feature log, atomically.
+    """Write steps and their true goal names (None or "" where unknown) as a feature log,
+    atomically.
 
     Pose / velocity (/ omega) columns are written when every step has them, indication columns
     when any step has an event (one per row: the last). `precision` significant digits (default: exact).
@@ -186,9 +195,10 @@ def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[
     for step, label in zip(steps, labels):
         if step.goals != goals:
             raise ValueError("every step must have the same goals")
-        if label not in goals:
+        unknown = label is None or label == ""
+        if not unknown and label not in goals:
             raise ValueError(f"label {label!r} is not a goal name (goals: {', '.join(goals)})")
-        row = [_format(step.t, precision), label]
+        row = [_format(step.t, precision), "" if unknown else label]
         row += [_format(v, precision) for v in step.pose] if with_pose else []
         row += [_format(v, precision) for v in step.velocity[:2]] if with_velocity else []
         row += [_format(step.velocity[2], precision)] if with_omega else []

@@ -34,7 +34,7 @@ def _check(probs: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarra
     sums = probs.sum(axis=1)
     if np.abs(sums - 1.0).max() > SUM_TOLERANCE:
         step = int(np.abs(sums - 1.0).argmax())
-        raise ValueError(f"probs must sum to 1 at every step; step {step} sums to {sums[step]:.6g}")
+        raise ValueError(f"probs must sum to 1 at every step; step {step} sums to {sums[step]:.12g}")
     return probs, labels
 
 
@@ -82,6 +82,14 @@ class TrialScore:
 def score_trial(probs: np.ndarray, labels: np.ndarray) -> TrialScore:
     """Accuracy and log-loss of one trial."""
     return TrialScore(accuracy(probs, labels), log_loss(probs, labels), int(len(labels)))
+
+
+def score_labelled(probs: np.ndarray, labels: np.ndarray) -> TrialScore | None:
+    """`score_trial` over the steps whose true goal is known (label >= 0; -1 is unknown), or
+    None when no step's is."""
+    labels = np.asarray(labels)
+    known = labels >= 0
+    return score_trial(np.asarray(probs)[known], labels[known]) if known.any() else None
 
 
 def json_number(value: float) -> float | None:

@@ -11,7 +11,7 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
-from testbed.metrics import TrialScore, score_trial, summarise
+from testbed.metrics import TrialScore, score_labelled, summarise
 
 
 @dataclass(frozen=True)
@@ -66,9 +66,7 @@ class TrialResult:
         failed here or no step is labelled."""
         if name not in self._scores:
             outcome = self.outcomes[name]
-            known = self.labels >= 0
-            self._scores[name] = (score_trial(outcome.probabilities[known], self.labels[known])
-                                  if outcome.ok and known.any() else None)
+            self._scores[name] = score_labelled(outcome.probabilities, self.labels) if outcome.ok else None
         return self._scores[name]
 
 

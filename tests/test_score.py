@@ -104,12 +104,37 @@ def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
     (lambda rows: rows[0].__setitem__(9, "a.heading"), "row 1: column 'a.heading': unknown column"),
     (lambda rows: [r.pop(3) for r in rows], "row 1: column 'y': missing column"),
     (lambda rows: rows.__delitem__(slice(1, None)), "no data rows"),
+    (lambda rows: rows[4].__setitem__(12, "-inf"), "row 5: column 'a.path_length': not a finite number ('-inf')"),
+    (lambda rows: rows[5].__setitem__(0, rows[4][0]), "row 6: column 't': "),
+    (lambda rows: rows.__setitem__(slice(4, 6), rows[5:3:-1]), "row 6: column 't': "),
+    (lambda rows: [r.__setitem__(1, "") for r in rows[1:]], "column 'label': every row is empty"),
 ])
 def test_bad_logs_name_file_row_and_column(tmp_path, edit, message):
     path = rewrite(EXAMPLE, tmp_path / "bad.csv", edit)
     with pytest.raises(InputError) as caught:
         read_feature_log(path)
     assert str(caught.value).startswith(f"{path}: {message}")
+
+
+def test_rows_without_a_label_are_fed_to_the_estimators_but_not_scored(tmp_path):
+    """As the runner does with the steps of a bag before its first /intent/true_goal."""
+    from testbed.commands.score import score_logs
+    from testbed.estimator import Context
+    from testbed.metrics import score_trial
+    from testbed.plugins import make_estimator
+    from testbed.runner import run_estimator
+
+    path = rewrite(EXAMPLE, tmp_path / "late.csv", lambda rows: [r.__setitem__(1, "") for r in rows[1:11]])
+    log, example = read_feature_log(path), read_feature_log(EXAMPLE)
+    assert (log.labels[:10] == -1).all() and np.array_equal(log.labels[10:], example.labels[10:])
+    probs = run_estimator("boir", make_estimator("boir"), list(example.steps()), list(example.goals),
+                          Context(positions=example.positions())).probabilities
+    expected = score_trial(probs[10:], example.labels[10:])
+    scored = score_logs([log], ["boir"])["boir"]["trials"][0]
+    assert scored["accuracy"] == 100.0 * expected.accuracy and scored["log_loss"] == expected.log_loss
+    # written back with None (or "") for the unknown labels, it reads the same
+    write_feature_log(tmp_path / "again.csv", list(log.steps()), [None] * 10 + [log.goals[k] for k in log.labels[10:]])
+    assert np.array_equal(read_feature_log(tmp_path / "again.csv").labels, log.labels)
 
 
 def test_score_json_has_the_documented_shape(capsys):

@@ -20,7 +20,7 @@ def score_logs(logs: list, names: list[str], world=None, maps=None,
     others are scored as if it were not there. Unknown names raise InputError.
     """
     from testbed.estimator import Context
-    from testbed.metrics import score_trial, summarise
+    from testbed.metrics import score_labelled, summarise
     from testbed.plugins import EstimatorFailure, make_estimator, run_prepare
     from testbed.runner import run_estimator
 
@@ -41,7 +41,7 @@ def score_logs(logs: list, names: list[str], world=None, maps=None,
             if not outcome.ok:
                 results[name] = {"error": str(EstimatorFailure(name, outcome.error))}
                 break
-            trials.append((log.path, score_trial(outcome.probabilities, log.labels)))
+            trials.append((log.path, score_labelled(outcome.probabilities, log.labels)))
         else:
             summary = summarise(s for _, s in trials)
             summary["trials"] = [{"file": f, "accuracy": 100.0 * s.accuracy, "log_loss": s.log_loss}
