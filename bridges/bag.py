@@ -300,7 +300,12 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
         if bad.size:
             raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the {part} is not finite")
     order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
-    return tuple(np.asarray(a)[order] for a in (np.array(stamps, dtype=np.int64), np.array(received, dtype=np.int64),
+    ordered = np.array(stamps, dtype=np.int64)[order]
+    repeats = int(np.count_nonzero(np.diff(ordered) == 0))
+    if repeats:
+        raise InputError(f"{bag.path}: {topic}: {repeats} of {len(ordered)} messages repeat an earlier header.stamp "
+                         "(stamps not set?); the odometry's times come from its header stamps")
+    return tuple(np.asarray(a)[order] for a in (ordered, np.array(received, dtype=np.int64),
                                                 np.array(xy), np.array(quat), np.array(twist)))  # type: ignore[return-value]
 
 

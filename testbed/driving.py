@@ -291,6 +291,8 @@ class ReplayResult:
     commands: int
     position_error: float
     yaw_error: float
+    speed_error: float  # of the body twist's linear part, m/s
+    yaw_rate_error: float  # rad/s
     identical: bool
 
 
@@ -327,7 +329,9 @@ def replay_trial(world, trial: Trial) -> ReplayResult:
     return ReplayResult(
         ticks=len(ticks), commands=len(commands),
         position_error=float(np.max(np.hypot(*(raw[:, :2] - trial.pose[:, :2]).T), initial=0.0)),
-        yaw_error=float(np.max(d_yaw, initial=0.0)), identical=identical,
+        yaw_error=float(np.max(d_yaw, initial=0.0)),
+        speed_error=float(np.max(np.hypot(*(twist[:, :2] - rec_twist[:, :2]).T), initial=0.0)),
+        yaw_rate_error=float(np.max(np.abs(twist[:, 2] - rec_twist[:, 2]), initial=0.0)), identical=identical,
     )
 
 

@@ -103,9 +103,10 @@ def test_overwrites_atomically(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["a.bag"]
 
 
-def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=True):
+def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=True, stamped=True):
     """A bag as stock `rosbag record` on a robot would write it: odometry at 20 Hz with
-    wall-clock stamps, no testbed metadata."""
+    wall-clock stamps (all 0 unless `stamped`: a driver that leaves them unset), no testbed
+    metadata."""
     from rosbags.rosbag1 import Writer
 
     store = typestore()
@@ -116,10 +117,11 @@ def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=Tru
         truth = w.add_connection("/intent/true_goal", TYPES["/intent/true_goal"], typestore=store)
         for i in range(40):
             t = base + i * 50_000_000
+            stamp = t if stamped else 0
             yaw = 0.05 * i
             msg = T["nav_msgs/msg/Odometry"](
                 header=T["std_msgs/msg/Header"](seq=i, stamp=T["builtin_interfaces/msg/Time"](
-                    sec=t // 10**9, nanosec=t % 10**9), frame_id="odom"),
+                    sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id="odom"),
                 child_frame_id="base_link",
                 pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=T["geometry_msgs/msg/Pose"](
                     position=T["geometry_msgs/msg/Point"](x=20.0 + 0.01 * i, y=3.0, z=0.0),
@@ -160,6 +162,16 @@ def test_read_any_bag_checks_goals_of_testbed_bags(tmp_path):
     reordered = dataclasses.replace(world, goals=dict(reversed(list(world.goals.items()))))
     with pytest.raises(InputError, match=r"not the goals of world 'scenario1' \(in this order\)"):
         read_any_bag(path, world=reordered)
+
+
+def test_foreign_bag_whose_odometry_stamps_are_not_set(tmp_path):
+    """All 40 stamps 0 were read as one step at the last pose and scored 100 %."""
+    path = _foreign_bag(tmp_path / "robot.bag", stamped=False)
+    proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(path), "--world", "scenario1",
+                           "--odom-topic", "/husky/odometry", "-e", "nearest", "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr == (
+        f"testbed: error: {path}: /husky/odometry: 39 of 40 messages repeat an earlier header.stamp (stamps not "
+        "set?); the odometry's times come from its header stamps\n"), proc.stderr
 
 
 def test_foreign_bag_without_odometry(tmp_path):

@@ -71,7 +71,36 @@ def test_replay_check_is_bit_identical(recorded):
     bag = recorded[0] / "scenario1-p1-s7-000.bag"
     proc = run_cli("replay", bag, "--check")
     assert proc.returncode == 0, proc.stderr
-    assert "max position deviation 0 m, max yaw deviation 0 rad (bit-identical)" in proc.stdout
+    assert ("max position deviation 0 m, max yaw deviation 0 rad, max speed deviation 0 m/s, "
+            "max yaw-rate deviation 0 rad/s (bit-identical)") in proc.stdout
+
+
+def test_replay_reports_a_changed_odometry_twist(recorded, tmp_path):
+    """A twist changed in the bag is no position or yaw deviation: the verdict says where it is."""
+    from test_bag import _edited
+
+    def faster(k, m):
+        if k == 200:
+            m.twist.twist.linear.x += 1.5
+        return m
+
+    bag = _edited(recorded[0] / "scenario1-p1-s7-000.bag", tmp_path / "twist.bag", "/odom", faster)
+    proc = run_cli("replay", bag, "--check")
+    assert proc.returncode == 1
+    assert ("max position deviation 0 m, max yaw deviation 0 rad, max speed deviation 1.5 m/s, "
+            "max yaw-rate deviation 0 rad/s (NOT bit-identical)") in proc.stdout
+
+
+def test_replay_without_a_start_pose_names_the_bag(recorded, tmp_path):
+    import json
+
+    from test_bag import _with_metadata
+
+    bag = _with_metadata(tmp_path, recorded[0] / "scenario1-p1-s7-000.bag", "nostart",
+                         lambda meta: json.dumps({k: v for k, v in meta.items() if k != "start_pose"}))
+    proc = run_cli("replay", bag)
+    assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {bag}: /testbed/trial: no start_pose "
+                                                    "recorded: cannot re-drive it\n"), proc.stderr
 
 
 def test_replay_check_fails_on_a_changed_command(recorded, tmp_path):
@@ -99,6 +128,11 @@ def test_replay_names_an_unknown_world(recorded, tmp_path):
     proc = run_cli("replay", write_trial_bag(trial, tmp_path / "x.bag"))
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "recorded in world 'atlantis', which is not known here" in proc.stderr
+    # and so does scoring a folder of such bags, which takes the world from the first one
+    proc = run_cli("run", "--bags", tmp_path, "-e", "nearest", "--quiet")
+    assert proc.returncode == 2 and proc.stderr.startswith(f"testbed: error: {tmp_path / 'x.bag'}: recorded in "
+                                                           "world 'atlantis', which is not known here"), proc.stderr
+    assert "give its file with --world" in proc.stderr
 
 
 def test_replay_detects_a_changed_world(recorded, tmp_path):

@@ -9,20 +9,25 @@ import click
 from testbed.errors import InputError
 
 
+def recorded_world(name: str, bag):
+    """The world a bag's metadata names, or an InputError naming the bag that says to give the
+    world's file with --world."""
+    from testbed.world import load_world, world_files
+
+    try:
+        return load_world(name)
+    except InputError:
+        known = ", ".join(sorted(world_files()))
+        raise InputError(f"{bag}: recorded in world {name!r}, which is not known here "
+                         f"(known worlds: {known}; give its file with --world)") from None
+
+
 def world_of(trial, bag: str, world_name: str | None = None):
     """The world a trial was recorded in, by the name in its metadata (or `world_name`),
     checked against the recorded digest."""
-    from testbed.world import load_world, world_files
+    from testbed.world import load_world
 
-    name = world_name or trial.world
-    try:
-        world = load_world(name)
-    except InputError:
-        if world_name:
-            raise
-        known = ", ".join(sorted(world_files()))
-        raise InputError(f"{bag}: recorded in world {trial.world!r}, which is not known here "
-                         f"(known worlds: {known}; give its file with --world)") from None
+    world = load_world(world_name) if world_name else recorded_world(trial.world, bag)
     if world.digest != trial.world_digest:
         raise InputError(f"{bag}: world {world.name!r} differs from the one recorded "
                          f"(digest {world.digest} here, {trial.world_digest} in the bag)")
@@ -39,10 +44,14 @@ def replay(bag: str, world_name: str | None, check: bool) -> None:
     from testbed.driving import replay_trial
 
     trial = read_trial_bag(bag)
+    if trial.start_pose is None:
+        raise InputError(f"{bag}: /testbed/trial: no start_pose recorded: cannot re-drive it")
     result = replay_trial(world_of(trial, bag, world_name), trial)
     verdict = "bit-identical" if result.identical else "NOT bit-identical"
     click.echo(f"{bag}: replayed {result.ticks} ticks with {result.commands} commands: "
                f"max position deviation {result.position_error:.3g} m, "
-               f"max yaw deviation {result.yaw_error:.3g} rad ({verdict})")
+               f"max yaw deviation {result.yaw_error:.3g} rad, "
+               f"max speed deviation {result.speed_error:.3g} m/s, "
+               f"max yaw-rate deviation {result.yaw_rate_error:.3g} rad/s ({verdict})")
     if check and not result.identical:
         sys.exit(1)

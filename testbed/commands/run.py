@@ -191,9 +191,10 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
             raise InputError(f"{bags_dir}: no .bag files in this folder")
         if world is None:
             from bridges.bag import read_trial_metadata
+            from testbed.commands.replay import recorded_world
 
-            world_name = read_trial_metadata(paths[0])["world"]
-            world = load_world(world_name)
+            world = recorded_world(read_trial_metadata(paths[0])["world"], paths[0])
+            world_name = world.name
         specs = bag_specs(world_name, paths, odom_topic)
     else:
         specs = protocol_specs(world_name, ops, trials_per_operator, seed)
