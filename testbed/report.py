@@ -47,7 +47,8 @@ def run_table(result: RunResult) -> str:
 
 
 def trial_csv(result: RunResult, index: int) -> str:
-    """t, true goal, then each estimator's probability of each goal (empty where it failed)."""
+    """t, true goal, then each estimator's probability of each goal (exact, `repr`; empty where
+    it failed)."""
     tr = result.trials[index]
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -56,7 +57,7 @@ def trial_csv(result: RunResult, index: int) -> str:
         row = [f"{t:.3f}", tr.goals[tr.labels[i]] if tr.labels[i] >= 0 else ""]
         for n in result.estimators:
             p = tr.outcomes[n].probabilities
-            row += [f"{v:.6g}" for v in p[i]] if p is not None else [""] * len(tr.goals)
+            row += [repr(float(v)) for v in p[i]] if p is not None else [""] * len(tr.goals)
         w.writerow(row)
     return buf.getvalue()
 

@@ -117,6 +117,16 @@ def test_out_folder_has_results_csvs_and_plots(tmp_path):
     assert len(csvs) == 2
     header = csvs[0].read_text().splitlines()[0].split(",")
     assert header[:2] == ["t", "true_goal"] and "boir.a" in header and "uniform.c" in header
+    # the probabilities are written exactly: scored again, they give results.json's figures
+    from testbed.metrics import score_labelled
+
+    for k, path in enumerate(csvs):
+        rows = [line.split(",") for line in path.read_text().splitlines()[1:]]
+        labels = np.array(["abc".index(r[1]) if r[1] else -1 for r in rows])
+        probs = np.array([[float(v) for v in r[2:5]] for r in rows])
+        score = score_labelled(probs, labels)
+        trial = data["estimators"]["boir"]["trials"][k]
+        assert 100.0 * score.accuracy == trial["accuracy"] and score.log_loss == trial["log_loss"]
     for name in ("accuracy.png", "log_loss.png", "trial-p1-00.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
 
