@@ -137,6 +137,13 @@ def test_rows_without_a_label_are_fed_to_the_estimators_but_not_scored(tmp_path)
     assert np.array_equal(read_feature_log(tmp_path / "again.csv").labels, log.labels)
 
 
+def test_a_log_given_twice_is_refused(capsys, tmp_path):
+    """It would count as two trials (n = 2, SD 0)."""
+    code, _, err = cli(capsys, "score", "--features", str(EXAMPLE), str(EXAMPLE.parent / ".." / "examples" / EXAMPLE.name),
+                       "-e", "boir")
+    assert code == 2 and err.startswith("testbed: error: ") and "given more than once" in err
+
+
 def test_score_json_has_the_documented_shape(capsys):
     code, out, _ = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "boir", "-e", "uniform", "--json")
     assert code == 0

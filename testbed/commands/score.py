@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from typing import Any
 
@@ -83,9 +84,16 @@ def _sd(value: float | None, fmt: str) -> str:
 def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tuple[str, ...],
           world: str | None, model_path: str | None, retrain: bool, as_json: bool) -> None:
     """Score estimators on feature logs: accuracy and log-loss per file, mean and SD."""
+    from testbed.errors import InputError
     from testbed.featurelog import read_feature_log
 
-    logs = [read_feature_log(path) for path in (*features, *more_features)]
+    paths = (*features, *more_features)
+    seen: set[str] = set()
+    for path in paths:  # the same log twice would count as two trials
+        if os.path.realpath(path) in seen:
+            raise InputError(f"{path}: given more than once (each feature log is one trial)")
+        seen.add(os.path.realpath(path))
+    logs = [read_feature_log(path) for path in paths]
     if retrain and model_path is not None:
         from testbed.files import output_file
 
