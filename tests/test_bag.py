@@ -192,7 +192,7 @@ def test_foreign_bag_with_unknown_goal(tmp_path):
 
 def test_without_true_goal_nothing_is_scored(tmp_path):
     """No /intent/true_goal topic, or the topic without messages: every step is unknown, and
-    `run --bag` scores nothing (exit 0) instead of failing."""
+    `run --bag` scores nothing (exit 0, and says so) instead of failing."""
     world = load_world("scenario1")
     absent = _without(tmp_path, _foreign_bag(tmp_path / "robot.bag"), "/intent/true_goal")
     silent = _foreign_bag(tmp_path / "silent.bag", with_truth=False)
@@ -202,6 +202,7 @@ def test_without_true_goal_nothing_is_scored(tmp_path):
                                "/husky/odometry", "--world", "scenario1", "-e", "nearest", "--json", "--quiet"],
                               capture_output=True, text=True)
         assert proc.returncode == 0, proc.stderr
+        assert "no step of any trial has a true goal" in proc.stderr and "so nothing was scored" in proc.stderr
         (trial,) = json.loads(proc.stdout)["estimators"]["nearest"]["trials"]
         assert trial["error"] == "no ground truth in this trial"
     own = write_trial_bag(make_trial(), tmp_path / "own" / "a.bag")

@@ -210,6 +210,9 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
                        model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world)
     report_failures(result)
+    if not any((tr.labels >= 0).any() for tr in result.trials):
+        click.echo("testbed: no step of any trial has a true goal (a bag without /intent/true_goal?), so "
+                   "nothing was scored", err=True)
     if out_dir:
         written = write_run(result, out_dir)
         if not quiet and not as_json:
