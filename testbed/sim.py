@@ -341,17 +341,24 @@ def settled_twist(sim: Simulation, v: float, omega: float, seconds: float = 5.0,
 def sample_start(world: World, rng: np.random.Generator, maps=None) -> tuple[float, float, float]:
     """A collision-free start pose: world.start.pose plus uniform(-jitter, +jitter) per component.
 
-    A draw is kept when `maps.grid.is_free(x, y)` (the grid is inflated by the robot radius)
-    or, without maps, when the centre keeps START_CLEARANCE from every obstacle and inside the
-    arena. After START_DRAWS rejected draws this raises InputError naming the start field."""
+    A draw is kept when `maps.grid.is_free(x, y)` (the grid is inflated by the robot radius) and
+    every goal is reachable from it (a draw in a closed-off pocket would leave the operator stuck
+    until the time limit), or, without maps, when the centre keeps START_CLEARANCE from every
+    obstacle and inside the arena. After START_DRAWS rejected draws this raises InputError naming
+    the start field."""
     pose = np.asarray(world.start.pose, dtype=float)
     jitter = np.asarray(world.start.jitter, dtype=float)
-    free = maps.grid.is_free if maps is not None else _clearance_test(world)
+    if maps is not None:
+        def free(x: float, y: float) -> bool:
+            return maps.grid.is_free(x, y) and all(maps.reachable(g, x, y) for g in maps.goal_names)
+    else:
+        free = _clearance_test(world)
     for _ in range(START_DRAWS):
         x, y, yaw = pose + rng.uniform(-jitter, jitter)
         if free(float(x), float(y)):
             return float(x), float(y), math.remainder(float(yaw), 2 * math.pi)
-    raise InputError(f"{world.source or world.name}: start: no collision-free pose in {START_DRAWS} draws "
+    where = "collision-free pose from which every goal is reachable" if maps is not None else "collision-free pose"
+    raise InputError(f"{world.source or world.name}: start: no {where} in {START_DRAWS} draws "
                      f"from start.pose {list(world.start.pose)} +- start.jitter {list(world.start.jitter)}")
 
 

@@ -257,6 +257,25 @@ def test_a_drawn_start_is_never_within_reach_of_the_first_goal():
     assert len(trial.cmd_t) > 0 and trial.duration > 1.0
 
 
+def test_drawn_starts_never_land_in_a_pocket_no_goal_can_be_reached_from():
+    """A sealed box inside the start jitter: 31 % of the draws landed in it, and those
+    operators drove into its walls until the time limit."""
+    from testbed.maps import maps_for
+    from testbed.sim import sample_start
+    from testbed.world import parse_world
+
+    walls = [((3.0, 5.5), (3.0, 0.2)), ((3.0, 2.5), (3.0, 0.2)), ((1.5, 4.0), (0.2, 3.0)), ((4.5, 4.0), (0.2, 3.0))]
+    pocket = parse_world({"name": "pocket", "arena": {"min": [0, 0], "max": [12, 8]},
+                          "obstacles": [{"type": "box", "center": list(c), "size": list(d)} for c, d in walls],
+                          "goals": {"a": [10.0, 6.0], "b": [10.0, 2.0]},
+                          "start": {"pose": [6.0, 4.0, 0.0], "jitter": [4.0, 0.5, 3.14]}}, "pocket.yaml")
+    maps = maps_for(pocket)
+    rng = np.random.default_rng(0)
+    starts = [sample_start(pocket, rng, maps) for _ in range(300)]
+    assert all(maps.reachable(g, x, y) for x, y, _ in starts for g in "ab")
+    assert min(x for x, _, _ in starts) > 4.5  # none in the box (x 1.5-4.5), which the jitter spans
+
+
 def test_a_start_pose_override_cut_off_from_the_goal_is_refused():
     from testbed.world import parse_world
 
