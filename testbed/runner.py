@@ -59,6 +59,7 @@ class TrialResult:
     outcomes: dict[str, EstimatorOutcome]
     duration: float
     bag: str | None = None
+    end: str | None = None  # how the drive ended: "reached", "max_time" (None: a bag recorded elsewhere)
     _scores: dict[str, TrialScore | None] = field(default_factory=dict, repr=False, compare=False)
 
     def score(self, name: str) -> TrialScore | None:
@@ -194,7 +195,7 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
         label=spec.label, operator=spec.operator or trial.operator,
         seed=spec.seed if spec.bag is None else trial.seed,  # a recorded trial's own seed
         goals=goals, t=obs.t, labels=obs.labels, digest=obs.digest(), outcomes=outcomes,
-        duration=trial.duration, bag=spec.bag,
+        duration=trial.duration, bag=spec.bag, end=trial.meta.get("end"),
     )
 
 

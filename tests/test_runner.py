@@ -382,6 +382,24 @@ def test_compare_trials_csv_holds_the_values_behind_every_figure():
         assert recomputed == next(t for t in saved["tests"] if t["metric"] == m)
 
 
+def test_trials_that_end_at_the_time_limit_are_reported(capsys):
+    """An operator stuck at a gap too narrow for the robot drove until the time limit, and the
+    trial was scored like any other without a word."""
+    from testbed.commands.run import report_trial_notes
+    from testbed.plugins import make_estimator
+
+    specs = protocol_specs("scenario1", ["p1", "p2"], 1, seed=0)
+    run = RunResult("scenario1", ["nearest"], list(run_trials(specs, {"nearest": make_estimator("nearest")}, jobs=1,
+                                                               lidar=False)))
+    assert [tr.end for tr in run.trials] == ["reached", "reached"]
+    report_trial_notes(run)
+    assert capsys.readouterr().err == ""
+    run.trials[1].end = "max_time"
+    report_trial_notes(run)
+    assert capsys.readouterr().err.startswith("testbed: scenario1: 1 of 2 trials ended at the time limit before the "
+                                              "operator reached its goal (p2-00): stuck?")
+
+
 def _bar_heights_drawn(monkeypatch, module, plot, *args) -> list[list[float]]:
     """The bar heights of each figure `plot` draws (through `module.save_png`), per axes' bars."""
     import matplotlib.patches

@@ -6,7 +6,7 @@ import sys
 
 import click
 
-from testbed.commands.run import check_trial_options, report_failures, run_world, trial_options
+from testbed.commands.run import check_trial_options, report_failures, report_trial_notes, run_world, trial_options
 from testbed.errors import InputError
 
 DEFAULT_WORLDS = ("scenario1", "scenario2", "scenario3", "scenario4")
@@ -48,6 +48,7 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
         result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
                            model_path=model_path, retrain=retrain, quiet=quiet, world=world)
         report_failures(result)
+        report_trial_notes(result)
         results.append(result)
     compared = compare_results(results)
     if out_dir:

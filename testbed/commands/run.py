@@ -130,6 +130,20 @@ class _backend:
         return False
 
 
+def report_trial_notes(result) -> None:
+    """Warnings about the trials themselves: drives that ended at the time limit (an operator
+    stuck, e.g. at a gap too narrow for the robot) and runs where no step has a true goal."""
+    stuck = [tr.label for tr in result.trials if tr.end == "max_time"]
+    if stuck:
+        shown = ", ".join(stuck[:5]) + (", ..." if len(stuck) > 5 else "")
+        click.echo(f"testbed: {result.world}: {len(stuck)} of {len(result.trials)} trials ended at the time limit "
+                   f"before the operator reached its goal ({shown}): stuck? (see `testbed show --world` for "
+                   "gaps too narrow for the robot)", err=True)
+    if not any((tr.labels >= 0).any() for tr in result.trials):
+        click.echo("testbed: no step of any trial has a true goal (a bag without /intent/true_goal?), so "
+                   "nothing was scored", err=True)
+
+
 def report_failures(result) -> None:
     """One line per estimator and error: the same failure in several trials (the same
     message but for its time) is listed once, as in its first trial; the other estimators'
@@ -210,9 +224,7 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
                        model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world)
     report_failures(result)
-    if not any((tr.labels >= 0).any() for tr in result.trials):
-        click.echo("testbed: no step of any trial has a true goal (a bag without /intent/true_goal?), so "
-                   "nothing was scored", err=True)
+    report_trial_notes(result)
     if out_dir:
         written = write_run(result, out_dir)
         if not quiet and not as_json:
