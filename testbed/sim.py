@@ -14,7 +14,7 @@ import weakref
 from typing import Sequence
 
 import numpy as np
-from testbed.bullet import p, pybullet_data
+from testbed.bullet import p, pybullet_data, quiet_fd
 
 from testbed.errors import InputError
 from testbed.lidar import Lidar, LidarConfig
@@ -311,8 +311,11 @@ def load_urdf_obstacle(client: int, o: UrdfObstacle, where: str) -> int:
     """Load a URDF obstacle, fixed at its pose, in the obstacle collision group."""
     orientation = p.getQuaternionFromEuler((0.0, 0.0, o.pose[2]))
     try:
-        body = p.loadURDF(o.path, (o.pose[0], o.pose[1], 0.0), orientation, useFixedBase=True,
-                          globalScaling=o.scale, physicsClientId=client)
+        # PyBullet prints its URDF warnings (no inertial data, file not found) from C: they would
+        # land in --json output and before our one-line error.
+        with quiet_fd(1), quiet_fd(2):
+            body = p.loadURDF(o.path, (o.pose[0], o.pose[1], 0.0), orientation, useFixedBase=True,
+                              globalScaling=o.scale, physicsClientId=client)
     except p.error:
         raise InputError(f"{where}: cannot load URDF {o.path!r}") from None
     for link in range(-1, p.getNumJoints(body, physicsClientId=client)):

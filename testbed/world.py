@@ -269,7 +269,10 @@ def parse_world(document: Any, source: str) -> World:
         raise f.fail("start.jitter", f"expected non-negative ranges, got {list(jitter)}")
 
     task = _parse_task(f, doc.get("task", {"random": 1}), goals)
-    text = yaml.safe_dump(document, sort_keys=True)
+    # The URDF files' contents are part of the world: the same YAML with another block.urdf
+    # is another world (cached maps and models are keyed by the digest).
+    text = yaml.safe_dump(document, sort_keys=True) + "".join(
+        f"\nurdf {o.path} {_file_sha256(o.path)}" for o in obstacles if isinstance(o, UrdfObstacle))
     return World(
         name=name,
         description=description.strip(),
@@ -283,6 +286,17 @@ def parse_world(document: Any, source: str) -> World:
         source=source,
         digest=hashlib.sha256(text.encode()).hexdigest()[:16],
     )
+
+
+def _file_sha256(path: str) -> str:
+    """The SHA-256 of a URDF file as given or in pybullet_data (where PyBullet looks too);
+    "missing" when neither exists (loading it will then say so)."""
+    import pybullet_data
+
+    for candidate in (Path(path), Path(pybullet_data.getDataPath()) / path):
+        if candidate.is_file():
+            return hashlib.sha256(candidate.read_bytes()).hexdigest()
+    return "missing"
 
 
 def _list(f: _Fields, value: Any, where: str) -> list:

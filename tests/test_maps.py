@@ -73,6 +73,31 @@ def test_urdf_obstacles_use_their_collision_footprint():
     assert grid.is_free(7.0 + 0.5 + ROBOT_RADIUS + 0.05, 5.0)
 
 
+BLOCK_URDF = """<robot name="block"><link name="base"><collision><geometry><box size="{sx} 1 1"/></geometry>
+</collision></link></robot>"""  # no <inertial>: PyBullet warns about it on stdout
+
+
+def test_a_local_urdf_is_part_of_its_world_and_loads_without_pybullets_chatter(tmp_path, capfd):
+    """Two folders with the same world file and a block.urdf of another size shared a digest,
+    so the second reused the first one's cached maps; PyBullet's warning landed in --json."""
+    doc = dict(LAYOUT, obstacles=[{"type": "urdf", "path": "block.urdf", "pose": [7, 5, 0.0]}],
+               goals={"a": [1, 1], "b": [13, 9]})
+    worlds = []
+    for k, sx in enumerate((1, 6)):
+        folder = tmp_path / f"u{k}"
+        folder.mkdir()
+        (folder / "block.urdf").write_text(BLOCK_URDF.format(sx=sx))
+        (folder / "w.yaml").write_text(yaml.safe_dump(doc))
+        worlds.append(load_world(folder / "w.yaml"))
+    assert worlds[0].digest != worlds[1].digest
+    (tmp_path / "u0" / "block.urdf").write_text(BLOCK_URDF.format(sx=2))  # edited in place
+    assert load_world(tmp_path / "u0" / "w.yaml").digest not in (worlds[0].digest, worlds[1].digest)
+    capfd.readouterr()
+    wide = rasterise(worlds[1], 0.05)
+    assert not wide.is_free(7.0 + 2.5, 5.0) and rasterise(worlds[0], 0.05).is_free(7.0 + 2.5, 5.0)
+    assert capfd.readouterr() == ("", "")
+
+
 def _test_points(world, n: int, seed: int) -> np.ndarray:
     """Random points at least 0.3 m clear of the inflated obstacles and walls."""
     clear = rasterise(world, 0.05, ROBOT_RADIUS + 0.3)
