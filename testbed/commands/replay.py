@@ -9,28 +9,24 @@ import click
 from testbed.errors import InputError
 
 
-def recorded_world(name: str, bag):
-    """The world a bag's metadata names, or an InputError naming the bag that says to give the
-    world's file with --world."""
+def recorded_world(name: str, digest: str, bag, world_name: str | None = None):
+    """The world a bag was recorded in: `world_name` if given, else the one its metadata names;
+    InputError naming the bag when that is not known here or its digest is not the recorded one."""
     from testbed.world import load_world, world_files
 
-    try:
-        return load_world(name)
-    except InputError:
-        known = ", ".join(sorted(world_files()))
-        raise InputError(f"{bag}: recorded in world {name!r}, which is not known here "
-                         f"(known worlds: {known}; give its file with --world)") from None
-
-
-def world_of(trial, bag: str, world_name: str | None = None):
-    """The world a trial was recorded in, by the name in its metadata (or `world_name`),
-    checked against the recorded digest."""
-    from testbed.world import load_world
-
-    world = load_world(world_name) if world_name else recorded_world(trial.world, bag)
-    if world.digest != trial.world_digest:
+    if world_name:
+        world = load_world(world_name)
+    else:
+        try:
+            world = load_world(name)
+        except InputError:
+            known = ", ".join(sorted(world_files()))
+            raise InputError(f"{bag}: recorded in world {name!r}, which is not known here "
+                             f"(known worlds: {known}; give its file with --world)") from None
+    if world.digest != digest:
+        hint = "" if world_name else "; give its file with --world"
         raise InputError(f"{bag}: world {world.name!r} differs from the one recorded "
-                         f"(digest {world.digest} here, {trial.world_digest} in the bag)")
+                         f"(digest {world.digest} here, {digest} in the bag{hint})")
     return world
 
 
@@ -46,7 +42,7 @@ def replay(bag: str, world_name: str | None, check: bool) -> None:
     trial = read_trial_bag(bag)
     if trial.start_pose is None:
         raise InputError(f"{bag}: /testbed/trial: no start_pose recorded: cannot re-drive it")
-    result = replay_trial(world_of(trial, bag, world_name), trial)
+    result = replay_trial(recorded_world(trial.world, trial.world_digest, bag, world_name), trial)
     verdict = "bit-identical" if result.identical else "NOT bit-identical"
     click.echo(f"{bag}: replayed {result.ticks} ticks with {result.commands} commands: "
                f"max position deviation {result.position_error:.3g} m, "

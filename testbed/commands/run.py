@@ -207,7 +207,8 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
             from bridges.bag import read_trial_metadata
             from testbed.commands.replay import recorded_world
 
-            world = recorded_world(read_trial_metadata(paths[0])["world"], paths[0])
+            meta = read_trial_metadata(paths[0])
+            world = recorded_world(meta["world"], meta["world_digest"], paths[0])
             world_name = world.name
         specs = bag_specs(world_name, paths, odom_topic)
     else:
