@@ -388,6 +388,26 @@ def parse_goals(value: Any, source: str) -> dict[str, tuple[float, float]]:
     return goals
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last one
+    silently: a second `a:` under `goals` would replace the first goal)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                duplicate = key in seen
+            except TypeError:  # an unhashable key: the base class says so
+                break
+            if duplicate:
+                raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def read_yaml(path: str | Path, what: str) -> Any:
     """The document of a YAML file (`what` it is, for the message); InputError naming the file
     when it cannot be read or is not YAML (nested too deeply included)."""
@@ -397,7 +417,7 @@ def read_yaml(path: str | Path, what: str) -> Any:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot read {what} ({exc.__class__.__name__}: {exc})") from None
     try:
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_UniqueKeyLoader)
     except RecursionError:
         raise InputError(f"{path}: document: invalid YAML (nested too deeply)") from None
     except yaml.YAMLError as exc:
@@ -433,7 +453,8 @@ def load_world(name_or_path: str | Path) -> World:
     text = str(name_or_path)
     if not text or "\x00" in text:  # "" would be the current folder
         raise InputError(f"--world: expected a world name or file path, got {text!r}")
-    if text.endswith((".yaml", ".yml")) or Path(text).exists():
+    # a file, not any path: `record --world scenario1 --out scenario1` makes a folder of that name
+    if text.endswith((".yaml", ".yml")) or Path(text).is_file():
         return load_world_file(text)
     known = world_files()
     if text not in known:

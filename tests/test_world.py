@@ -265,3 +265,20 @@ def test_the_documented_example_is_a_valid_world():
     from testbed.maps import maps_for
 
     maps_for(world, use_disk=False)  # a world trials can be driven in: free start and goals, all reachable
+
+
+def test_a_folder_named_like_a_packaged_world_does_not_hide_it(tmp_path, monkeypatch):
+    """`testbed record --world scenario1 --out scenario1`, then --world scenario1 read the folder."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "scenario1").mkdir()
+    assert load_world("scenario1").source.endswith("scenario1.yaml")
+
+
+def test_a_key_given_twice_is_refused_with_its_line(tmp_path):
+    """PyYAML keeps the last of two `a:` goals silently."""
+    path = tmp_path / "twice.yaml"
+    path.write_text(yaml.safe_dump(VALID).replace("goals:\n", "goals:\n  a: [1.0, 1.0]\n", 1))
+    with pytest.raises(InputError) as err:
+        load_world(path)
+    line = path.read_text().splitlines().index("  a: [1.0, 1.0]") + 2  # the second a, 1-based
+    assert str(err.value) == f"{path}: line {line}: invalid YAML (duplicate key 'a')"
