@@ -308,8 +308,11 @@ def _list(f: _Fields, value: Any, where: str) -> list:
 
 
 def _inside(f: _Fields, xy: tuple[float, ...], amin: tuple, amax: tuple, where: str) -> None:
-    if not (amin[0] <= xy[0] <= amax[0] and amin[1] <= xy[1] <= amax[1]):
-        raise f.fail(where, f"{list(xy[:2])} lies outside the arena {list(amin)}..{list(amax)}")
+    """The point lies in the arena: min <= x, y < max (the maps' cells cover [min, max), so a
+    point on an upper edge would lie in no cell)."""
+    if not (amin[0] <= xy[0] < amax[0] and amin[1] <= xy[1] < amax[1]):
+        edge = " (on its upper edge, which lies outside it)" if xy[0] == amax[0] or xy[1] == amax[1] else ""
+        raise f.fail(where, f"{list(xy[:2])} lies outside the arena {list(amin)}..{list(amax)}{edge}")
 
 
 def _parse_obstacle(f: _Fields, value: Any, where: str, source: str) -> Obstacle:

@@ -282,3 +282,13 @@ def test_a_key_given_twice_is_refused_with_its_line(tmp_path):
         load_world(path)
     line = path.read_text().splitlines().index("  a: [1.0, 1.0]") + 2  # the second a, 1-based
     assert str(err.value) == f"{path}: line {line}: invalid YAML (duplicate key 'a')"
+
+
+def test_a_goal_on_the_arenas_upper_edge_is_refused_as_outside_it():
+    """It passed the loader and was refused later as "inside an obstacle or within 0.45 m of a
+    wall" in an arena without walls."""
+    doc = dict(VALID, arena={"min": [0.0, 0.0], "max": [10.0, 8.0], "walls": False},
+               goals={"a": [10.0, 8.0], "b": [0.0, 0.0]})
+    with pytest.raises(InputError, match=r"goals.a: \[10.0, 8.0\] lies outside the arena \[0.0, 0.0\]..\[10.0, 8.0\] "
+                                         r"\(on its upper edge, which lies outside it\)"):
+        parse_world(doc, "edge.yaml")
