@@ -195,6 +195,20 @@ def check_start_pose(world, maps, start: tuple[float, float, float], goals: Sequ
             raise InputError(f"start_pose: goal {goal} is not reachable from {xy}")
 
 
+def check_drivable(world) -> None:
+    """InputError naming start.pose when the world's start is fixed (no x, y jitter) within
+    REACH_RADIUS of a goal its task can begin with: every such trial would end before it began,
+    and `plan_trial` would refuse it only once earlier trials were written."""
+    if any(world.start.jitter[:2]):
+        return  # a drawn start is redrawn out of reach (plan_trial)
+    start = list(world.start.pose[:2])
+    for goal in world.task.goals[:1] or tuple(world.goals):
+        if goal in world.goals and math.dist(start, world.goals[goal]) < REACH_RADIUS:
+            raise InputError(f"{world.source or world.name}: start.pose: {start} lies within the reach radius "
+                             f"({REACH_RADIUS:g} m) of goal {goal}, which a trial can begin with: it would end "
+                             "before it began")
+
+
 def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
     """The maps, start pose and intent sequence of a trial of `world` with `seed`; a
     `start_pose` override must be free (`check_start_pose`), a drawn start is out of reach of

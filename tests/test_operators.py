@@ -286,3 +286,30 @@ def test_a_start_pose_override_cut_off_from_the_goal_is_refused():
     assert simulate_trial(split, "p1", 0, lidar=False, max_time=2.0, start_pose=(2.5, 4.0, 0.0)).t.size
     with pytest.raises(InputError, match=r"start_pose: goal \w is not reachable from \[8.0, 4.0\]"):
         simulate_trial(split, "p1", 0, lidar=False, max_time=2.0, start_pose=(8.0, 4.0, 0.0))
+
+
+def test_a_fixed_start_within_reach_of_a_first_goal_is_refused_before_any_trial(tmp_path):
+    """`record --trials 6` wrote 4 bags, then stopped at the trial that began with that goal."""
+    import subprocess
+    import sys
+
+    import yaml
+
+    doc = {"name": "near", "arena": {"min": [0, 0], "max": [10, 8]},
+           "goals": {"a": [1.5, 4.0], "b": [8.0, 4.0], "c": [8.0, 7.0]}, "start": {"pose": [1.0, 4.0, 0.0]}}
+    path = tmp_path / "near.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    message = (f"testbed: error: {path}: start.pose: [1.0, 4.0] lies within the reach radius (0.7 m) of goal a, "
+               "which a trial can begin with: it would end before it began\n")
+    out = tmp_path / "out"
+    for args in (["record", "--world", str(path), "--trials", "6", "--no-scan", "--out", str(out), "--quiet"],
+                 ["run", "--world", str(path), "-e", "nearest", "--out", str(out), "--quiet"],
+                 ["compare", "--world", str(path), "-e", "nearest", "-e", "uniform", "--out", str(out), "--quiet"]):
+        proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
+        assert proc.returncode == 2 and proc.stderr == message, (args, proc.stderr)
+        assert not out.exists()
+    doc["task"] = {"goals": ["b", "a"]}  # a comes second: trials start by driving away from it
+    path.write_text(yaml.safe_dump(doc))
+    proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", str(path), "--trials", "1",
+                           "--no-scan", "--out", str(out), "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr

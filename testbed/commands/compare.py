@@ -25,6 +25,7 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
     from testbed.compare import compare_results, comparison_dict, markdown_table, write_comparison
     from testbed.files import output_folder
+    from testbed.driving import check_drivable
     from testbed.maps import maps_for
     from testbed.report import to_json
     from testbed.runner import protocol_specs, resolve_estimators
@@ -40,6 +41,7 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
                              "give each world once")
         seen[world.name] = ref
         maps_for(world)  # refuses a world no trial can be driven in before the first world runs
+        check_drivable(world)
     if out_dir:
         output_folder(out_dir)
     results = []

@@ -23,6 +23,7 @@ def bag_name(world: str, operator: str, seed: int, index: int) -> str:
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str, no_scan: bool, quiet: bool) -> None:
     """Drive TRIALS trials with a synthetic operator and write one bag per trial."""
+    from testbed.driving import check_drivable
     from testbed.files import output_folder
     from testbed.maps import maps_for
     from testbed.operators import get_profile
@@ -34,6 +35,7 @@ def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str,
         raise InputError(f"--trials: expected at least 1, got {trials}")
     world = load_world(world_name)
     maps_for(world)  # a world no trial can be driven in is refused before the folder is made
+    check_drivable(world)
     out = output_folder(out_dir)
 
     from tqdm import tqdm

@@ -183,6 +183,7 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     Example: testbed run --world scenario2 --estimator mloii
     """
     from testbed.files import output_folder
+    from testbed.driving import check_drivable
     from testbed.maps import maps_for
     from testbed.report import run_table, to_json, write_run
     from testbed.runner import bag_specs, protocol_specs, resolve_estimators
@@ -214,6 +215,8 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     else:
         specs = protocol_specs(world_name, ops, trials_per_operator, seed)
     maps_for(world)  # a world no trial can be driven in is refused before any folder is made
+    if not (bag_file or bags_dir):
+        check_drivable(world)
     if bag_file or bags_dir:
         from bridges.bag import check_odometry_topic
 
