@@ -131,7 +131,7 @@ class _Fields:
 
     def number(self, value: Any, where: str, *, positive: bool = False) -> float:
         if not finite_number(value):
-            raise self.fail(where, f"expected a finite number, got {_show(value)}")
+            raise self.fail(where, f"expected a finite number, got {_show(value)}{_text_number_hint([value])}")
         if positive and value <= 0:
             raise self.fail(where, f"expected a positive number, got {_show(value)}")
         return float(value)
@@ -139,7 +139,8 @@ class _Fields:
     def vector(self, value: Any, where: str, n: int, names: str) -> tuple[float, ...]:
         ok = isinstance(value, (list, tuple)) and len(value) == n and all(finite_number(v) for v in value)
         if not ok:
-            raise self.fail(where, f"expected [{names}] numbers, got {_show(value)}")
+            hint = _text_number_hint(value) if isinstance(value, (list, tuple)) else ""
+            raise self.fail(where, f"expected [{names}] numbers, got {_show(value)}{hint}")
         return tuple(float(v) for v in value)
 
     def text(self, value: Any, where: str) -> str:
@@ -162,6 +163,19 @@ def finite_number(value: Any) -> bool:
         return math.isfinite(float(value))
     except OverflowError:
         return False
+
+
+def _text_number_hint(values: Any) -> str:
+    """A hint when YAML read a number as text: it takes 6e0 or 1e1 (no decimal point) for a
+    string, though Python and JSON read them as numbers."""
+    for v in values:
+        if isinstance(v, str):
+            try:
+                float(v)
+            except ValueError:
+                continue
+            return f" (YAML reads {v} as text: write it with a decimal point, e.g. 6.0e0, or as a plain number)"
+    return ""
 
 
 def _key(key: Any) -> str:

@@ -292,3 +292,12 @@ def test_a_goal_on_the_arenas_upper_edge_is_refused_as_outside_it():
     with pytest.raises(InputError, match=r"goals.a: \[10.0, 8.0\] lies outside the arena \[0.0, 0.0\]..\[10.0, 8.0\] "
                                          r"\(on its upper edge, which lies outside it\)"):
         parse_world(doc, "edge.yaml")
+
+
+def test_a_number_yaml_reads_as_text_gets_a_hint(tmp_path):
+    path = tmp_path / "e.yaml"
+    path.write_text(yaml.safe_dump(VALID).replace("- 8\n  - 6\n", "- 8\n  - 6e0\n", 1))
+    with pytest.raises(InputError) as err:
+        load_world(path)
+    assert str(err.value) == (f'{path}: goals.a: expected [x, y] numbers, got [8, "6e0"] (YAML reads 6e0 as '
+                              "text: write it with a decimal point, e.g. 6.0e0, or as a plain number)")
