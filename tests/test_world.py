@@ -93,10 +93,11 @@ BAD = [
     (("task", "goals"), ["a", "z"], 'task.goals[1]: unknown goal "z"'),
     (("task", "goals"), [["a"]], 'task.goals[0]: unknown goal ["a"]'),
     (("name",), "", 'name: expected a non-empty string, got ""'),
-    (("name",), "../../escaped", "name: expected up to 64 letters, digits, '-', '_' or '.', not starting with '.', "
-                                 'got "../../escaped"'),
-    (("name",), "/tmp/abs", 'not starting with \'.\', got "/tmp/abs"'),
+    (("name",), "../../escaped", "name: expected up to 64 letters, digits, '-', '_' or '.', not starting with '.' "
+                                 'or \'-\', got "../../escaped"'),
+    (("name",), "/tmp/abs", 'not starting with \'.\' or \'-\', got "/tmp/abs"'),
     (("name",), ".hidden", 'got ".hidden"'),
+    (("name",), "-rf", 'got "-rf"'),
     (("name",), "a\x00b", 'got "a\\u0000b"'),
     (("name",), "x" * 65, "name: expected up to 64 letters"),
     (("colour",), "red", "colour: unknown field"),
