@@ -475,7 +475,8 @@ def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> T
         trial = read_trial_bag(path)
         # In order too: every per-goal array follows the goal order.
         if [(k, tuple(v)) for k, v in trial.goals.items()] != [(k, tuple(v)) for k, v in world.goals.items()]:
-            raise InputError(f"{path}: recorded in world {trial.world!r} with goals {trial.goals}, "
+            recorded = json.dumps({k: list(v) for k, v in trial.goals.items()})
+            raise InputError(f"{path}: recorded in world {trial.world!r} with goals {recorded}, "
                              f"which are not the goals of world {world.name!r} (in this order)")
         return trial
     # header stamps give the times of odometry and scans; bag (receive) times place the

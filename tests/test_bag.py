@@ -448,3 +448,14 @@ def test_unwritable_output_folder(tmp_path):
                            "--no-scan", "--quiet"], capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and str(out) in proc.stderr
+
+
+def test_a_bag_of_another_world_names_its_goals_json_style(tmp_path):
+    from testbed.errors import InputError
+
+    path = write_trial_bag(make_trial(), tmp_path / "s1.bag", scan=False)
+    with pytest.raises(InputError) as err:
+        read_any_bag(path, world=load_world("scenario2"))
+    assert str(err.value) == (f"{path}: recorded in world 'scenario1' with goals "
+                              '{"a": [24.44, 12.73], "b": [29.08, 12.85], "c": [33.76, 12.6]}, '
+                              "which are not the goals of world 'scenario2' (in this order)")
