@@ -25,6 +25,10 @@ from testbed.features import Indication, Step
 from testbed.trial import UNKNOWN_GOAL
 
 FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
+# The values each feature can take (metres, radians); a value outside is a unit or sign mistake.
+RANGES = {"distance": (0.0, math.inf), "bearing": (-math.pi, math.pi), "angle": (0.0, math.pi),
+          "path_length": (0.0, math.inf)}
+RANGE_TEXT = {"distance": ">= 0 m", "bearing": "in [-pi, pi] rad", "angle": "in [0, pi] rad", "path_length": ">= 0 m"}
 POSE = ("x", "y", "yaw")
 VELOCITY = ("vx", "vy")
 OMEGA = "omega"
@@ -145,7 +149,10 @@ def read_feature_log(path: str | Path) -> FeatureLog:
         for f in FEATURES:
             for k, g in enumerate(goals):
                 column = f"{g}.{f}"
-                features[f][i, k] = _number(name, r, column, cell[index[column]], allow_inf=f == "path_length")
+                value = features[f][i, k] = _number(name, r, column, cell[index[column]], allow_inf=f == "path_length")
+                lo, hi = RANGES.get(f, (-math.inf, math.inf))
+                if not lo - 1e-9 <= value <= hi + 1e-9:
+                    raise InputError(f"{name}: row {r}: column {column!r}: {cell[index[column]]} is not {RANGE_TEXT[f]}")
         if pose is not None:
             pose[i] = [_number(name, r, c, cell[index[c]]) for c in POSE]
         if velocity is not None:

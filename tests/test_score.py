@@ -108,6 +108,9 @@ def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
     (lambda rows: rows[5].__setitem__(0, rows[4][0]), "row 6: column 't': "),
     (lambda rows: rows.__setitem__(slice(4, 6), rows[5:3:-1]), "row 6: column 't': "),
     (lambda rows: [r.__setitem__(1, "") for r in rows[1:]], "column 'label': every row is empty"),
+    (lambda rows: rows[4].__setitem__(9, "7.5"), "row 5: column 'a.bearing': 7.5 is not in [-pi, pi] rad"),
+    (lambda rows: rows[4].__setitem__(10, "-0.1"), "row 5: column 'a.angle': -0.1 is not in [0, pi] rad"),
+    (lambda rows: rows[4].__setitem__(8, "-2"), "row 5: column 'a.distance': -2 is not >= 0 m"),
 ])
 def test_bad_logs_name_file_row_and_column(tmp_path, edit, message):
     path = rewrite(EXAMPLE, tmp_path / "bad.csv", edit)
