@@ -247,8 +247,15 @@ class FakeGrid:
 
 
 class FakeMaps:
+    """A grid with the given free test, from whose free cells its one goal is reachable."""
+
+    goal_names = ("g",)
+
     def __init__(self, free):
         self.grid = FakeGrid(free)
+
+    def reachable(self, goal, x, y):
+        return self.grid.is_free(x, y)
 
 
 def test_sample_start_draws_within_the_jitter_and_is_seeded():
