@@ -166,15 +166,14 @@ def finite_number(value: Any) -> bool:
         return False
 
 
+EXPONENT_WITHOUT_POINT = re.compile(r"[-+]?[0-9]+[eE][-+]?[0-9]+")
+
+
 def _text_number_hint(values: Any) -> str:
-    """A hint when YAML read a number as text: it takes 6e0 or 1e1 (no decimal point) for a
-    string, though Python and JSON read them as numbers."""
+    """A hint when YAML read a number as text: it takes 6e0 or 1e1 (an exponent without a
+    decimal point) for a string, though Python and JSON read them as numbers."""
     for v in values:
-        if isinstance(v, str):
-            try:
-                float(v)
-            except ValueError:
-                continue
+        if isinstance(v, str) and EXPONENT_WITHOUT_POINT.fullmatch(v):
             return f" (YAML reads {v} as text: write it with a decimal point, e.g. 6.0e0, or as a plain number)"
     return ""
 
@@ -285,9 +284,11 @@ def parse_world(document: Any, source: str) -> World:
 
     task = _parse_task(f, doc.get("task", {"random": 1}), goals)
     # The URDF files' contents are part of the world: the same YAML with another block.urdf
-    # is another world (cached maps and models are keyed by the digest).
+    # is another world (cached maps and models are keyed by the digest). Their paths as written
+    # are in the document; where the file was found (which depends on how the world's path was
+    # typed, or where it is installed) is not.
     text = yaml.safe_dump(document, sort_keys=True) + "".join(
-        f"\nurdf {o.path} {_file_sha256(o.path)}" for o in obstacles if isinstance(o, UrdfObstacle))
+        f"\nurdf {_file_sha256(o.path)}" for o in obstacles if isinstance(o, UrdfObstacle))
     return World(
         name=name,
         description=description.strip(),
@@ -326,7 +327,9 @@ def _inside(f: _Fields, xy: tuple[float, ...], amin: tuple, amax: tuple, where: 
     """The point lies in the arena: min <= x, y < max (the maps' cells cover [min, max), so a
     point on an upper edge would lie in no cell)."""
     if not (amin[0] <= xy[0] < amax[0] and amin[1] <= xy[1] < amax[1]):
-        edge = " (on its upper edge, which lies outside it)" if xy[0] == amax[0] or xy[1] == amax[1] else ""
+        on_edge = ((xy[0] == amax[0] and amin[1] <= xy[1] <= amax[1])
+                   or (xy[1] == amax[1] and amin[0] <= xy[0] <= amax[0]))
+        edge = " (on its upper edge, which lies outside it)" if on_edge else ""
         raise f.fail(where, f"{list(xy[:2])} lies outside the arena {list(amin)}..{list(amax)}{edge}")
 
 
@@ -471,8 +474,9 @@ def load_world(name_or_path: str | Path) -> World:
     text = str(name_or_path)
     if not text or "\x00" in text:  # "" would be the current folder
         raise InputError(f"--world: expected a world name or file path, got {text!r}")
-    # a file, not any path: `record --world scenario1 --out scenario1` makes a folder of that name
-    if text.endswith((".yaml", ".yml")) or Path(text).is_file():
+    # not a folder: `record --world scenario1 --out scenario1` makes one of that name (a pipe,
+    # --world <(...), is read as a file)
+    if text.endswith((".yaml", ".yml")) or (Path(text).exists() and not Path(text).is_dir()):
         return load_world_file(text)
     known = world_files()
     if text not in known:

@@ -77,7 +77,7 @@ BLOCK_URDF = """<robot name="block"><link name="base"><collision><geometry><box 
 </collision></link></robot>"""  # no <inertial>: PyBullet warns about it on stdout
 
 
-def test_a_local_urdf_is_part_of_its_world_and_loads_without_pybullets_chatter(tmp_path, capfd):
+def test_a_local_urdf_is_part_of_its_world_and_loads_without_pybullets_chatter(tmp_path, capfd, monkeypatch):
     """Two folders with the same world file and a block.urdf of another size shared a digest,
     so the second reused the first one's cached maps; PyBullet's warning landed in --json."""
     doc = dict(LAYOUT, obstacles=[{"type": "urdf", "path": "block.urdf", "pose": [7, 5, 0.0]}],
@@ -90,6 +90,15 @@ def test_a_local_urdf_is_part_of_its_world_and_loads_without_pybullets_chatter(t
         (folder / "w.yaml").write_text(yaml.safe_dump(doc))
         worlds.append(load_world(folder / "w.yaml"))
     assert worlds[0].digest != worlds[1].digest
+    # however the world's path is given, and wherever the folder is: the same world
+    copy = tmp_path / "elsewhere" / "u1"
+    copy.parent.mkdir()
+    (tmp_path / "u1").rename(copy)
+    assert load_world(copy / "w.yaml").digest == worlds[1].digest
+    monkeypatch.chdir(copy)
+    assert load_world("w.yaml").digest == load_world("../u1/w.yaml").digest == worlds[1].digest
+    (tmp_path / "elsewhere" / "u1").rename(tmp_path / "u1")
+    monkeypatch.chdir(tmp_path)
     (tmp_path / "u0" / "block.urdf").write_text(BLOCK_URDF.format(sx=2))  # edited in place
     assert load_world(tmp_path / "u0" / "w.yaml").digest not in (worlds[0].digest, worlds[1].digest)
     capfd.readouterr()

@@ -293,6 +293,9 @@ def test_a_goal_on_the_arenas_upper_edge_is_refused_as_outside_it():
     with pytest.raises(InputError, match=r"goals.a: \[10.0, 8.0\] lies outside the arena \[0.0, 0.0\]..\[10.0, 8.0\] "
                                          r"\(on its upper edge, which lies outside it\)"):
         parse_world(doc, "edge.yaml")
+    far = dict(doc, goals={"a": [10.0, 20.0], "b": [0.0, 0.0]})  # on the edge's line, but beyond the arena
+    with pytest.raises(InputError, match=r"goals.a: \[10.0, 20.0\] lies outside the arena \[0.0, 0.0\]..\[10.0, 8.0\]$"):
+        parse_world(far, "far.yaml")
 
 
 def test_a_number_yaml_reads_as_text_gets_a_hint(tmp_path):
@@ -302,3 +305,24 @@ def test_a_number_yaml_reads_as_text_gets_a_hint(tmp_path):
         load_world(path)
     assert str(err.value) == (f'{path}: goals.a: expected [x, y] numbers, got [8, "6e0"] (YAML reads 6e0 as '
                               "text: write it with a decimal point, e.g. 6.0e0, or as a plain number)")
+
+
+def test_a_world_read_from_a_pipe_still_loads():
+    """`--world <(cat w.yaml)` names /dev/fd/N, which exists but is no regular file."""
+    import os
+
+    text = packaged_world_files()["scenario1"].read_bytes()
+    read, write = os.pipe()
+    os.write(write, text)
+    os.close(write)
+    try:
+        assert load_world(f"/dev/fd/{read}").name == "scenario1"
+    finally:
+        os.close(read)
+
+
+def test_the_text_number_hint_is_only_for_an_exponent_without_a_point():
+    from testbed.world import _text_number_hint
+
+    assert "YAML reads 6e0 as text" in _text_number_hint([8, "6e0"])
+    assert _text_number_hint([8, "8"]) == _text_number_hint([2.0, "nan"]) == _text_number_hint(["inf"]) == ""
