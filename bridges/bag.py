@@ -12,7 +12,7 @@ import json
 import math
 import struct
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -300,13 +300,18 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
         if bad.size:
             raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the {part} is not finite")
     order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
-    ordered = np.array(stamps, dtype=np.int64)[order]
-    repeats = int(np.count_nonzero(np.diff(ordered) == 0))
-    if repeats:
-        raise InputError(f"{bag.path}: {topic}: {repeats} of {len(ordered)} messages repeat an earlier header.stamp "
-                         "(stamps not set?); the odometry's times come from its header stamps")
-    return tuple(np.asarray(a)[order] for a in (ordered, np.array(received, dtype=np.int64),
-                                                np.array(xy), np.array(quat), np.array(twist)))  # type: ignore[return-value]
+    arrays = [np.asarray(a)[order] for a in (np.array(stamps, dtype=np.int64), np.array(received, dtype=np.int64),
+                                             np.array(xy), np.array(quat), np.array(twist))]
+    # A message published twice is dropped; one stamp with two poses (e.g. stamps left at 0) has no time.
+    values = np.hstack(arrays[2:])
+    repeated = np.diff(arrays[0]) == 0
+    twice = repeated & (values[1:] == values[:-1]).all(axis=1)
+    if (repeated & ~twice).any():
+        raise InputError(f"{bag.path}: {topic}: {int(np.count_nonzero(repeated & ~twice))} of {len(values)} messages "
+                         "repeat an earlier header.stamp with another pose or twist (stamps not set?); the "
+                         "odometry's times come from its header stamps")
+    keep = np.r_[True, ~twice]
+    return tuple(a[keep] for a in arrays)  # type: ignore[return-value]
 
 
 def _goal_changes(bag: _Bag, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -493,6 +498,44 @@ def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> T
         meta={"source": str(path), "odom_topic": odom_topic, "lidar": lidar},
     )
 
+
+
+def recorded_world(name: str, digest: str, bag: str | Path, world_name: str | None = None) -> World:
+    """The world a bag was recorded in: `world_name` if given, else the one its metadata names;
+    InputError naming the bag when that is not known here or its digest is not the recorded one."""
+    from testbed.world import load_world, world_files
+
+    if world_name:
+        world = load_world(world_name)
+    else:
+        try:
+            world = load_world(name)
+        except InputError:
+            known = ", ".join(sorted(world_files()))
+            raise InputError(f"{bag}: recorded in world {name!r}, which is not known here "
+                             f"(known worlds: {known}; give its file with --world)") from None
+    if world.digest != digest:
+        hint = "" if world_name else "; give its file with --world"
+        raise InputError(f"{bag}: world {world.name!r} differs from the one recorded "
+                         f"(digest {world.digest} here, {digest} in the bag{hint})")
+    return world
+
+
+def bags_world(paths: Sequence[str | Path]) -> World:
+    """The one world testbed bags were recorded in, each checked by name and digest
+    (`recorded_world`); InputError naming the first bag of another world."""
+    world = None
+    for path in paths:
+        meta = read_trial_metadata(path)
+        this = recorded_world(meta["world"], meta["world_digest"], path)
+        if world is None:
+            world = this
+        elif this.name != world.name:
+            raise InputError(f"{path}: recorded in world {this.name!r}, the bags before it in {world.name!r} "
+                             "(give each world's bags their own folder, or --world)")
+    if world is None:
+        raise InputError("no bags given")
+    return world
 
 
 def read_trial_metadata(path: str | Path) -> dict[str, Any]:

@@ -103,10 +103,10 @@ def test_overwrites_atomically(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["a.bag"]
 
 
-def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=True, stamped=True):
+def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=True, stamped=True, repeat=None):
     """A bag as stock `rosbag record` on a robot would write it: odometry at 20 Hz with
-    wall-clock stamps (all 0 unless `stamped`: a driver that leaves them unset), no testbed
-    metadata."""
+    wall-clock stamps (all 0 unless `stamped`: a driver that leaves them unset; message `repeat`
+    written twice), no testbed metadata."""
     from rosbags.rosbag1 import Writer
 
     store = typestore()
@@ -132,6 +132,8 @@ def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=Tru
                     angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.1)), covariance=np.zeros(36)),
             )
             w.write(odom, t + 3_000_000, store.serialize_ros1(msg, TYPES["/odom"]))
+            if i == repeat:  # published twice
+                w.write(odom, t + 4_000_000, store.serialize_ros1(msg, TYPES["/odom"]))
             if with_truth and i in (5, 20):
                 w.write(truth, t + 3_000_000, store.serialize_ros1(T["std_msgs/msg/String"](
                     data=goals[0] if i == 5 else goals[1]), TYPES["/intent/true_goal"]))
@@ -170,8 +172,17 @@ def test_foreign_bag_whose_odometry_stamps_are_not_set(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(path), "--world", "scenario1",
                            "--odom-topic", "/husky/odometry", "-e", "nearest", "--quiet"], capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stderr == (
-        f"testbed: error: {path}: /husky/odometry: 39 of 40 messages repeat an earlier header.stamp (stamps not "
-        "set?); the odometry's times come from its header stamps\n"), proc.stderr
+        f"testbed: error: {path}: /husky/odometry: 39 of 40 messages repeat an earlier header.stamp with another "
+        "pose or twist (stamps not set?); the odometry's times come from its header stamps\n"), proc.stderr
+
+
+def test_an_odometry_message_recorded_twice_is_read_once(tmp_path):
+    """The same stamp with the same pose and twist is a message published twice, not a conflict."""
+    world = load_world("scenario1")
+    once = read_any_bag(_foreign_bag(tmp_path / "robot.bag"), world=world, odom_topic="/husky/odometry")
+    twice = _foreign_bag(tmp_path / "twice.bag", repeat=7)
+    read = read_any_bag(twice, world=world, odom_topic="/husky/odometry")
+    assert np.array_equal(read.t, once.t) and np.array_equal(read.pose, once.pose)
 
 
 def test_foreign_bag_without_odometry(tmp_path):

@@ -140,7 +140,10 @@ def test_replay_detects_a_changed_world(recorded, tmp_path):
     trial.world_digest = "0" * 16
     proc = run_cli("replay", write_trial_bag(trial, tmp_path / "x.bag"))
     assert proc.returncode == 2 and "differs from the one recorded" in proc.stderr
-    # scoring a folder of such bags takes the world from them: the same check
+    # scoring a folder of such bags takes the world from them: the same check, of every bag
+    import shutil
+
+    shutil.copy(recorded[0] / "scenario1-p1-s7-000.bag", tmp_path / "a.bag")  # sorts first, and is good
     proc = run_cli("run", "--bags", tmp_path, "-e", "nearest", "--quiet")
     assert proc.returncode == 2 and proc.stderr.startswith(f"testbed: error: {tmp_path / 'x.bag'}: world "
                                                            "'scenario1' differs from the one recorded"), proc.stderr

@@ -396,8 +396,25 @@ def test_trials_that_end_at_the_time_limit_are_reported(capsys):
     assert capsys.readouterr().err == ""
     run.trials[1].end = "max_time"
     report_trial_notes(run)
-    assert capsys.readouterr().err.startswith("testbed: scenario1: 1 of 2 trials ended at the time limit before the "
-                                              "operator reached its goal (p2-00): stuck?")
+    assert capsys.readouterr().err == ("testbed: scenario1: 1 of 2 trials ended at the time limit before the "
+                                       "operator reached its goal (p2-00): stuck, e.g. at a gap too narrow for "
+                                       "the robot?\n")
+
+
+def test_a_doorway_too_narrow_for_the_robot_ends_trials_at_the_time_limit_and_run_says_so(tmp_path):
+    """0.95 m: the maps (0.45 m of inflation each side) let the path through, the Husky does not."""
+    import yaml
+
+    door = {"name": "door", "arena": {"min": [0, 0], "max": [10, 8]},
+            "obstacles": [{"type": "box", "center": [5, 1.7625], "size": [0.2, 3.525]},
+                          {"type": "box", "center": [5, 6.2375], "size": [0.2, 3.525]}],
+            "goals": {"a": [8, 6], "b": [8, 2]}, "start": {"pose": [2, 2, 0]}}
+    path = tmp_path / "door.yaml"
+    path.write_text(yaml.safe_dump(door))
+    r = run_testbed("run", "--world", str(path), "-e", "nearest", "--operators", "p1", "--trials-per-operator", "1",
+                    "--jobs", "1", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "testbed: door: 1 of 1 trials ended at the time limit before the operator reached its goal (p1-00)" in r.stderr
 
 
 def _bar_heights_drawn(monkeypatch, module, plot, *args) -> list[list[float]]:

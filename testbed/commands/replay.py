@@ -9,34 +9,13 @@ import click
 from testbed.errors import InputError
 
 
-def recorded_world(name: str, digest: str, bag, world_name: str | None = None):
-    """The world a bag was recorded in: `world_name` if given, else the one its metadata names;
-    InputError naming the bag when that is not known here or its digest is not the recorded one."""
-    from testbed.world import load_world, world_files
-
-    if world_name:
-        world = load_world(world_name)
-    else:
-        try:
-            world = load_world(name)
-        except InputError:
-            known = ", ".join(sorted(world_files()))
-            raise InputError(f"{bag}: recorded in world {name!r}, which is not known here "
-                             f"(known worlds: {known}; give its file with --world)") from None
-    if world.digest != digest:
-        hint = "" if world_name else "; give its file with --world"
-        raise InputError(f"{bag}: world {world.name!r} differs from the one recorded "
-                         f"(digest {world.digest} here, {digest} in the bag{hint})")
-    return world
-
-
 @click.command()
 @click.argument("bag", type=click.Path(dir_okay=False))
 @click.option("--world", "world_name", default=None, help="World name or file (default: the one the bag names).")
 @click.option("--check", is_flag=True, help="Exit 1 unless the replay is bit-identical to the recording.")
 def replay(bag: str, world_name: str | None, check: bool) -> None:
     """Re-drive the robot with BAG's /cmd_vel and report the largest deviation from its /odom."""
-    from bridges.bag import read_trial_bag
+    from bridges.bag import read_trial_bag, recorded_world
     from testbed.driving import replay_trial
 
     trial = read_trial_bag(bag)

@@ -137,8 +137,8 @@ def report_trial_notes(result) -> None:
     if stuck:
         shown = ", ".join(stuck[:5]) + (", ..." if len(stuck) > 5 else "")
         click.echo(f"testbed: {result.world}: {len(stuck)} of {len(result.trials)} trials ended at the time limit "
-                   f"before the operator reached its goal ({shown}): stuck? (see `testbed show --world` for "
-                   "gaps too narrow for the robot)", err=True)
+                   f"before the operator reached its goal ({shown}): stuck, e.g. at a gap too narrow for the "
+                   "robot?", err=True)
     if not any((tr.labels >= 0).any() for tr in result.trials):
         click.echo("testbed: no step of any trial has a true goal (a bag without /intent/true_goal?), so "
                    "nothing was scored", err=True)
@@ -205,11 +205,9 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
         if not paths:
             raise InputError(f"{bags_dir}: no .bag files in this folder")
         if world is None:
-            from bridges.bag import read_trial_metadata
-            from testbed.commands.replay import recorded_world
+            from bridges.bag import bags_world
 
-            meta = read_trial_metadata(paths[0])
-            world = recorded_world(meta["world"], meta["world_digest"], paths[0])
+            world = bags_world(paths)
             world_name = world.name
         specs = bag_specs(world_name, paths, odom_topic)
     else:
