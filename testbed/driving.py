@@ -187,7 +187,7 @@ def check_start_pose(world, maps, start: tuple[float, float, float], goals: Sequ
 
     xy = [start[0], start[1]]
     (x0, y0), (x1, y1) = world.arena_min, world.arena_max
-    if not (x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1):
+    if not (x0 <= xy[0] < x1 and y0 <= xy[1] < y1):  # as the world's own start: upper edges outside
         raise InputError(f"start_pose: {xy} lies outside the arena {list(world.arena_min)}..{list(world.arena_max)}")
     check_free(maps, xy, "start_pose")
     for goal in goals:
@@ -196,17 +196,19 @@ def check_start_pose(world, maps, start: tuple[float, float, float], goals: Sequ
 
 
 def check_drivable(world) -> None:
-    """InputError naming start.pose when the world's start is fixed (no x, y jitter) within
-    REACH_RADIUS of a goal its task can begin with: every such trial would end before it began,
-    and `plan_trial` would refuse it only once earlier trials were written."""
-    if any(world.start.jitter[:2]):
-        return  # a drawn start is redrawn out of reach (plan_trial)
-    start = list(world.start.pose[:2])
+    """InputError naming start.pose when every start the world can draw (its pose, +- its x, y
+    jitter) lies within REACH_RADIUS of a goal its task can begin with: such a trial would end
+    before it began, and `plan_trial`, which redraws starts within reach, would refuse it only
+    once earlier trials were written."""
+    (x, y), (dx, dy) = world.start.pose[:2], world.start.jitter[:2]
+    corners = [(x + sx * dx, y + sy * dy) for sx in (-1, 1) for sy in (-1, 1)]
     for goal in world.task.goals[:1] or tuple(world.goals):
-        if goal in world.goals and math.dist(start, world.goals[goal]) < REACH_RADIUS:
-            raise InputError(f"{world.source or world.name}: start.pose: {start} lies within the reach radius "
-                             f"({REACH_RADIUS:g} m) of goal {goal}, which a trial can begin with: it would end "
-                             "before it began")
+        # the reach disc is convex: the jitter box lies in it when its corners do
+        if goal in world.goals and all(math.dist(c, world.goals[goal]) < REACH_RADIUS for c in corners):
+            jitter = f" (+- {[dx, dy]})" if dx or dy else ""
+            raise InputError(f"{world.source or world.name}: start.pose: {[x, y]}{jitter} lies within the reach "
+                             f"radius ({REACH_RADIUS:g} m) of goal {goal}, which a trial can begin with: it would "
+                             "end before it began")
 
 
 def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):

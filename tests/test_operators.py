@@ -308,6 +308,13 @@ def test_a_fixed_start_within_reach_of_a_first_goal_is_refused_before_any_trial(
         proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
         assert proc.returncode == 2 and proc.stderr == message, (args, proc.stderr)
         assert not out.exists()
+    doc["start"]["jitter"] = [0.05, 0.0, 0.0]  # every draw still within reach
+    path.write_text(yaml.safe_dump(doc))
+    proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", str(path), "--trials", "6",
+                           "--no-scan", "--out", str(out), "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 2 and "start.pose: [1.0, 4.0] (+- [0.05, 0.0]) lies within the reach radius" in proc.stderr
+    assert not out.exists()
+    doc["start"]["jitter"] = [0.0, 0.0, 0.0]
     doc["task"] = {"goals": ["b", "a"]}  # a comes second: trials start by driving away from it
     path.write_text(yaml.safe_dump(doc))
     proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", str(path), "--trials", "1",
