@@ -25,10 +25,11 @@ from testbed.features import Indication, Step
 from testbed.trial import UNKNOWN_GOAL
 
 FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
-# The values each feature can take (metres, radians); a value outside is a unit or sign mistake.
-RANGES = {"distance": (0.0, math.inf), "bearing": (-math.pi, math.pi), "angle": (0.0, math.pi),
-          "path_length": (0.0, math.inf)}
-RANGE_TEXT = {"distance": ">= 0 m", "bearing": "in [-pi, pi] rad", "angle": "in [0, pi] rad", "path_length": ">= 0 m"}
+# The values each feature can take (metres, radians) and how the error says it; a value outside
+# is a unit or sign mistake. SLACK lets a log written with few digits (pi as 3.142) through.
+RANGES = {"distance": (0.0, math.inf, ">= 0 m"), "bearing": (-math.pi, math.pi, "in [-pi, pi] rad"),
+          "angle": (0.0, math.pi, "in [0, pi] rad"), "path_length": (0.0, math.inf, ">= 0 m")}
+SLACK = 1e-3
 POSE = ("x", "y", "yaw")
 VELOCITY = ("vx", "vy")
 OMEGA = "omega"
@@ -134,6 +135,7 @@ def read_feature_log(path: str | Path) -> FeatureLog:
     pose = np.empty((n, 3)) if "x" in index else None
     velocity = np.empty((n, 3)) if "vx" in index else None
     events: list[tuple[Indication, ...]] = []
+    previous_t = ""
     for i, (r, cells) in enumerate(body):
         if len(cells) != len(index):
             raise InputError(f"{name}: row {r}: {len(cells)} cells, the header has {len(index)}")
@@ -141,7 +143,8 @@ def read_feature_log(path: str | Path) -> FeatureLog:
         t[i] = _number(name, r, "t", cell[index["t"]])
         if i and t[i] <= t[i - 1]:
             raise InputError(f"{name}: row {r}: column 't': {cell[index['t']]} is not after the previous row's "
-                             f"{t[i - 1]!r} (rows must be in time order)")
+                             f"{previous_t} (rows must be in time order)")
+        previous_t = cell[index["t"]]
         label = cell[index["label"]]
         if label and label not in goal_index:
             raise InputError(f"{name}: row {r}: column 'label': {label!r} is no goal (goals: {', '.join(goals)})")
@@ -150,9 +153,8 @@ def read_feature_log(path: str | Path) -> FeatureLog:
             for k, g in enumerate(goals):
                 column = f"{g}.{f}"
                 value = features[f][i, k] = _number(name, r, column, cell[index[column]], allow_inf=f == "path_length")
-                lo, hi = RANGES.get(f, (-math.inf, math.inf))
-                if not lo - 1e-9 <= value <= hi + 1e-9:
-                    raise InputError(f"{name}: row {r}: column {column!r}: {cell[index[column]]} is not {RANGE_TEXT[f]}")
+                if f in RANGES and not RANGES[f][0] - SLACK <= value <= RANGES[f][1] + SLACK:
+                    raise InputError(f"{name}: row {r}: column {column!r}: {cell[index[column]]} is not {RANGES[f][2]}")
         if pose is not None:
             pose[i] = [_number(name, r, c, cell[index[c]]) for c in POSE]
         if velocity is not None:
@@ -190,6 +192,10 @@ def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[
     """
     if not steps or len(steps) != len(labels):
         raise ValueError("need one label per step and at least one step")
+    if any(b.t <= a.t for a, b in zip(steps, steps[1:])):
+        raise ValueError("steps must be in time order (the reader refuses a log that is not)")
+    if all(label is None or label == "" for label in labels):
+        raise ValueError("every label is unknown (the reader refuses a log with nothing to score)")
     goals = steps[0].goals
     with_pose = all(s.pose is not None for s in steps)
     with_velocity = all(s.velocity is not None for s in steps)

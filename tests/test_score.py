@@ -105,7 +105,8 @@ def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
     (lambda rows: [r.pop(3) for r in rows], "row 1: column 'y': missing column"),
     (lambda rows: rows.__delitem__(slice(1, None)), "no data rows"),
     (lambda rows: rows[4].__setitem__(12, "-inf"), "row 5: column 'a.path_length': not a finite number ('-inf')"),
-    (lambda rows: rows[5].__setitem__(0, rows[4][0]), "row 6: column 't': "),
+    (lambda rows: rows[5].__setitem__(0, "0.3"), "row 6: column 't': 0.3 is not after the previous row's 0.3 "
+                                                 "(rows must be in time order)"),
     (lambda rows: rows.__setitem__(slice(4, 6), rows[5:3:-1]), "row 6: column 't': "),
     (lambda rows: [r.__setitem__(1, "") for r in rows[1:]], "column 'label': every row is empty"),
     (lambda rows: rows[4].__setitem__(9, "7.5"), "row 5: column 'a.bearing': 7.5 is not in [-pi, pi] rad"),
@@ -117,6 +118,26 @@ def test_bad_logs_name_file_row_and_column(tmp_path, edit, message):
     with pytest.raises(InputError) as caught:
         read_feature_log(path)
     assert str(caught.value).startswith(f"{path}: {message}")
+
+
+def test_logs_written_with_few_digits_read_back_at_the_ends_of_their_ranges(tmp_path):
+    """-pi written with 4 digits is -3.142, past -pi: the reader's range check lets rounding by."""
+    stage = FeatureStage({"a": (-3.0, 0.0), "b": (3.0, 0.0)})
+    steps = [stage.step(0.1 * i, (0.0, 1e-7 * (i - 2), 0.0), (0.0, 0.0, 0.0)) for i in range(5)]
+    assert min(s.bearing[0] for s in steps) < -3.1415
+    for precision in (2, 3, 4, 5, 7):
+        write_feature_log(tmp_path / "few.csv", steps, ["a"] * 5, precision=precision)
+        assert read_feature_log(tmp_path / "few.csv").labels.tolist() == [0] * 5
+
+
+def test_the_writer_refuses_what_the_reader_would(tmp_path):
+    stage = FeatureStage({"a": (3.0, 4.0), "b": (-1.0, 2.0)})
+    steps = [stage.step(0.1 * i, (0.1 * i, 0.0, 0.2), (1.0, 0.1, 0.05)) for i in range(3)]
+    with pytest.raises(ValueError, match="time order"):
+        write_feature_log(tmp_path / "log.csv", steps[::-1], ["a"] * 3)
+    with pytest.raises(ValueError, match="every label is unknown"):
+        write_feature_log(tmp_path / "log.csv", steps, [None, "", None])
+    assert not list(tmp_path.iterdir())
 
 
 def test_rows_without_a_label_are_fed_to_the_estimators_but_not_scored(tmp_path):
