@@ -7,8 +7,9 @@ Differences that are all the same non-zero value skip the normality check (a con
 normally distributed) and go to the Wilcoxon test; differences that are all zero need no test
 (p = 1). Fewer than 3 pairs get no test (stars "-").
 
-Differences are compared at TIE_DECIMALS decimals, so that equal ones tie whatever the rounding
-of the values they come from.
+Differences are rounded to TIE_DECIMALS decimals first, so that differences equal but for the
+float rounding of the values they come from tie (and two that straddle a rounding boundary at
+the tenth decimal still do not: that is the price of a simple rule).
 
 Both statistics are signed as a - b: positive when a's values are higher. The paper's Table 1
 gives every Z as -|Z| (as SPSS prints it) and t for the second method minus the first.
@@ -66,7 +67,7 @@ class PairedTest:
         # Near a threshold four digits; below it they are cut (from the shortest decimal that
         # reads back as p, so .0499 stays .0499), never rounded up to it, so that the figure and
         # the stars agree: .0499 is *, .0500 is N.S., .0101 is *, .0099 is **.
-        shown = round(self.p, 4) if self.p >= near else Decimal(repr(self.p)).quantize(FOUR_DIGITS, ROUND_FLOOR)
+        shown = round(self.p, 4) if self.p >= near else Decimal(repr(float(self.p))).quantize(FOUR_DIGITS, ROUND_FLOOR)
         return f"p = {shown:.4f} {self.stars}".replace("0.", ".", 1)
 
 

@@ -52,6 +52,7 @@ def test_p_values_near_a_threshold_keep_a_fourth_digit():
     assert text(0.010089) == "p = .0101 *"
     # within a rounding error below a threshold: still under it
     assert text(0.04999999999) == "p = .0499 *" and text(0.00999999999) == "p = .0099 **"
+    assert text(np.float64(0.0499)) == "p = .0499 *"  # a numpy float as well
     assert text(0.2345) == "p = .234 N.S." and text(0.0004) == "p < .001 ***"
 
 
