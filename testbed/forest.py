@@ -300,16 +300,10 @@ def _descend(X, roots, left, right, feature, threshold, value, out):
 
 @functools.cache
 def _compiled_descend():
-    """`_descend` compiled by numba (imported here: only forest evaluation needs it) at its first
-    call for each kind of arrays given (writable, or read-only as joblib's workers get them).
-    The machine code is cached on disk where numba finds a writable place, else kept in memory
-    for the process."""
-    from numba import njit
+    """`_descend` compiled by numba (imported here: only forest evaluation needs it)."""
+    from testbed.jit import compiled
 
-    try:
-        return njit(cache=True, nogil=True)(_descend)
-    except RuntimeError:  # numba: "cannot cache function ...: no locator available"
-        return njit(nogil=True)(_descend)
+    return compiled(_descend)
 
 
 class CompiledForest:
