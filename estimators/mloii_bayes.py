@@ -121,10 +121,12 @@ class MLOIIBayes(Estimator):
 
     def _use(self, model, where) -> None:
         from testbed.forest import CompiledForest
+        from testbed.goal_features import compile_rows
 
         self.filter_ = check_goal_model(model, str(where))
         self.model_path_ = where
         self.forest_ = CompiledForest(model)
+        compile_rows()  # now, not in a first update
         self._goal_column = model.classes.index("goal")
 
     def reset(self, goals: Sequence[str], context: Context) -> None:

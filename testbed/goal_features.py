@@ -35,19 +35,20 @@ and radians:
 Without a pose (a feature log without pose columns) the goal positions, the heading and the
 speed are unknown: `path_*` fall back to the straight-line values, `speed` reads 0, and
 `via`, `beyond` read NO_GOAL; without maps or a pose `steer` reads 0.
+
+The row is computed by one numba-compiled function over the trial's history arrays: in Python
+floats it cost about half of an update (see docs/benchmarks.md).
 """
 
 from __future__ import annotations
 
-import bisect
 import math
-from itertools import repeat
-from operator import add, mul, sub
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from testbed.driving import REACH_RADIUS
+from testbed.jit import compiled
 
 if TYPE_CHECKING:
     from testbed.features import Step
@@ -61,58 +62,201 @@ FEATURES = (
     "reached", "others_closest", "others_distance", "via", "via_path_length", "beyond",
     "rel_angle", "rel_approach_speed", "steer",
 )
+N_FEATURES = len(FEATURES)
 NO_GOAL = 1e3
 WINDOWS = (0.5, 1.0, 3.0)
 
 
-def relative_to_others(x: list[float]) -> list[float]:
+NO_DIRECTION = np.empty((0, 2))  # the path gradients without maps or a pose
+NO_PATHS = np.empty((0, 0))  # the goal-to-goal path lengths while the goal positions are unknown
+
+
+@compiled
+def relative_to_others(x: np.ndarray) -> np.ndarray:
     """Each value minus the largest of the other values (0 for a single value)."""
-    if len(x) == 1:
-        return [0.0]
-    ordered = sorted(x)
-    top, second = ordered[-1], ordered[-2]
-    return [v - (second if v >= top else top) for v in x]
+    n = x.shape[0]
+    out = np.zeros(n)
+    if n == 1:
+        return out
+    top, second = (x[0], x[1]) if x[0] >= x[1] else (x[1], x[0])
+    for i in range(2, n):
+        if x[i] > top:
+            top, second = x[i], top
+        elif x[i] > second:
+            second = x[i]
+    for i in range(n):
+        out[i] = x[i] - (second if x[i] >= top else top)
+    return out
 
 
-def smallest_of_others(x: list[float]) -> list[float]:
+@compiled
+def smallest_of_others(x: np.ndarray) -> np.ndarray:
     """The smallest of the other values, for each value (NO_GOAL for a single value)."""
-    if len(x) == 1:
-        return [NO_GOAL]
-    ordered = sorted(x)
-    low, second = ordered[0], ordered[1]
-    return [second if v <= low else low for v in x]
+    n = x.shape[0]
+    out = np.full(n, NO_GOAL)
+    if n == 1:
+        return out
+    low, second = (x[0], x[1]) if x[0] <= x[1] else (x[1], x[0])
+    for i in range(2, n):
+        if x[i] < low:
+            low, second = x[i], low
+        elif x[i] < second:
+            second = x[i]
+    for i in range(n):
+        out[i] = second if x[i] <= low else low
+    return out
+
+
+@compiled
+def _steps_until(times: np.ndarray, k: int, t: float) -> int:
+    """How many of the first k recorded times are at or before t (they increase)."""
+    low, high = 0, k
+    while low < high:
+        mid = (low + high) // 2
+        if t < times[mid]:
+            high = mid
+        else:
+            low = mid + 1
+    return low
+
+
+@compiled
+def _row_kernel(k, t, path_length, d, angle, approach, speed, gradient, yaw, moving, vx, vy, between,
+                times, lengths, angles, cos_sums, yaws, closest, first_scale):
+    """Record step k (time t) in the history arrays and return its rows (n_goals, len(FEATURES)).
+
+    `gradient` (n_goals, 2) holds the path gradients, or no row without maps or a pose; `yaw` is
+    NaN without a pose; `between[h, g]` the goal-to-goal path lengths, or no row when unknown.
+    """
+    n = d.shape[0]
+    out = np.empty((n, N_FEATURES))
+    # The steps 0.5, 1 and 3 s back (the first while the trial is younger): recording this step
+    # below does not move them.
+    i05 = max(0, _steps_until(times, k, t - WINDOWS[0] + 1e-9) - 1)
+    i1 = max(0, _steps_until(times, k, t - WINDOWS[1] + 1e-9) - 1)
+    i3 = max(0, _steps_until(times, k, t - WINDOWS[2] + 1e-9) - 1)
+    P = lengths[k]
+    for g in range(n):
+        # An unreachable goal (an infinite path length, which feature logs may hold) counts as
+        # NO_GOAL metres away: the forest takes finite rows only.
+        P[g] = NO_GOAL if NO_GOAL < path_length[g] else path_length[g]
+    path_cos, path_speed, path_angle, steer = out[:, 4], out[:, 5], out[:, 21], out[:, 31]  # written in place
+    if gradient.shape[0] == 0:
+        for g in range(n):
+            path_cos[g], path_angle[g], path_speed[g], steer[g] = math.cos(angle[g]), angle[g], approach[g], 0.0
+    else:
+        c, s = math.cos(yaw), math.sin(yaw)
+        yaw_back = yaws[i05] if k else math.nan  # the heading 0.5 s ago
+        cb, sb = (c, s) if math.isnan(yaw_back) else (math.cos(yaw_back), math.sin(yaw_back))
+        for g in range(n):
+            gx, gy = gradient[g, 0], gradient[g, 1]
+            norm = max(math.hypot(gx, gy), 1e-9)  # 0 at a goal: the direction is then 0
+            ux, uy = gx / norm, gy / norm  # minus the unit direction the path leaves in
+            cos = -(ux * c + uy * s)
+            here = abs(math.atan2(ux * s - uy * c, cos))
+            path_cos[g], path_angle[g] = cos, here
+            path_speed[g] = -(ux * vx + uy * vy) if moving else approach[g]
+            steer[g] = here - abs(math.atan2(ux * sb - uy * cb, -(ux * cb + uy * sb)))
+    if not k:
+        for g in range(n):
+            first_scale[g] = 1.0 / max(P[g], 1.0)
+        cos_sums[0] = path_cos
+    else:
+        cos_sums[k] = cos_sums[k - 1] + path_cos
+    angles[k] = path_angle
+    times[k] = t
+    yaws[k] = yaw
+    one_second = _steps_until(times, k + 1, t - 1.0 + 1e-9)
+    count = k + 1 - one_second
+    nearest = P.min()
+    for g in range(n):
+        closest[g] = min(closest[g], d[g])
+        p = P[g]
+        covered = lengths[0, g] - p
+        # Columns in FEATURES order; the comments name them.
+        out[g, 0], out[g, 1], out[g, 2], out[g, 3] = p, d[g], angle[g], approach[g]  # path_length .. approach_speed
+        out[g, 6], out[g, 7] = (lengths[i1, g] - p) / WINDOWS[1], (lengths[i3, g] - p) / WINDOWS[2]  # progress_1s, progress_3s
+        out[g, 8], out[g, 9] = covered, covered * first_scale[g]  # progress, progress_fraction
+        out[g, 11] = p - nearest  # rel_path_length
+        out[g, 14], out[g, 15], out[g, 16] = speed, closest[g], d[g] - closest[g]  # speed, closest, retreat
+        out[g, 17] = (lengths[i05, g] - p) / WINDOWS[0]  # progress_0.5s
+        if one_second:  # path_cos_1s
+            out[g, 18] = (cos_sums[k, g] - cos_sums[one_second - 1, g]) / count
+        else:
+            out[g, 18] = cos_sums[k, g] / count
+        out[g, 19] = path_angle[g] - angles[i05, g]  # turn
+        out[g, 23] = 1.0 if closest[g] < REACH_RADIUS else 0.0  # reached
+    out[:, 10] = relative_to_others(out[:, 6])  # rel_progress_1s
+    out[:, 12] = relative_to_others(path_cos)  # rel_path_cos
+    out[:, 13] = relative_to_others(out[:, 8])  # rel_progress
+    out[:, 20] = relative_to_others(out[:, 7])  # rel_progress_3s
+    out[:, 22] = relative_to_others(path_speed)  # rel_path_speed
+    out[:, 24], out[:, 25] = smallest_of_others(closest), smallest_of_others(d)  # others_closest, others_distance
+    out[:, 29] = angle - smallest_of_others(angle) if n > 1 else np.zeros(1)  # rel_angle
+    out[:, 30] = relative_to_others(approach)  # rel_approach_speed
+    # via, via_path_length, beyond
+    if between.shape[0] == 0:
+        out[:, 26:29] = NO_GOAL
+    else:  # min-plus over the goals
+        for g in range(n):
+            p = P[g]
+            best, at = P[0] + between[0, g], 0  # to g by way of each h: the first shortest
+            for h in range(1, n):
+                through = P[h] + between[h, g]
+                if through < best:
+                    best, at = through, h
+            out[g, 26], out[g, 27] = best - p, P[at]
+            beyond = (p + between[g, 0]) - P[0]  # (p + G[g][h]) - P[h]
+            for h in range(1, n):
+                beyond = min(beyond, (p + between[g, h]) - P[h])
+            out[g, 28] = beyond
+    return out
+
+
+def compile_rows() -> None:
+    """Compile the row kernel now (or load it from numba's cache), so that no update waits for
+    it: in a fresh environment that takes several seconds."""
+    from testbed.features import FeatureStage
+
+    goals = {"a": (1.0, 0.0), "b": (0.0, 1.0)}
+    features = GoalFeatures()
+    features.reset(list(goals), goals)
+    features.rows(FeatureStage(goals).step(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
 
 
 class GoalFeatures:
-    """Turns the steps of one trial into per-goal feature rows; `reset` before each trial.
-
-    The goals are few (a handful of values per feature), so the row is computed with Python
-    floats: numpy's per-call overhead would cost more than the arithmetic.
-    """
+    """Turns the steps of one trial into per-goal feature rows; `reset` before each trial."""
 
     def reset(self, goals: Sequence[str], positions: dict[str, tuple[float, float]] | None = None,
               maps: WorldMaps | None = None) -> None:
         """Start a trial over `goals`; `positions` and `maps` as the estimator's context gives them."""
         if maps is not None:
             maps.check_goals(goals, positions)
-        self.n = len(goals)
+        self.n = n = len(goals)
         self.maps = maps
         self.positions = None if positions is None else [tuple(map(float, positions[g])) for g in goals]
-        self.between: list[list[float]] | None = None
-        self.into: list[list[float]] = []
-        self.times: list[float] = []
-        # Per recorded step: path lengths, path angles and the running sum of path_cos.
-        self.lengths: list[list[float]] = []
-        self.angles: list[list[float]] = []
-        self.cos_sums: list[list[float]] = []
-        self.closest = [math.inf] * self.n
-        self.first_scale: list[float] = []
+        self.between: np.ndarray | None = None
+        # Per recorded step: time, heading (NaN without a pose), path lengths, path angles and
+        # the running sum of path_cos; grown as the trial goes on.
+        self.k = 0
+        self.times = np.empty(64)
+        self.yaws = np.empty(64)
+        self.lengths, self.angles, self.cos_sums = np.empty((64, n)), np.empty((64, n)), np.empty((64, n))
+        self.closest = np.full(n, math.inf)
+        self.first_scale = np.empty(n)
         self.last_pose: tuple[float, float, float] | None = None
-        self.yaws: list[float | None] = []
 
-    def _goal_paths(self, step: Step) -> list[list[float]] | None:
-        """G[h][g], the path length from goal h to goal g (NO_GOAL for h == g), once the goal
-        positions are known."""
+    def _grow(self) -> None:
+        """Double the history arrays' room."""
+        for name in ("times", "yaws", "lengths", "angles", "cos_sums"):
+            old = getattr(self, name)
+            new = np.empty((2 * len(old),) + old.shape[1:])
+            new[:len(old)] = old
+            setattr(self, name, new)
+
+    def _goal_paths(self, step: Step) -> np.ndarray:
+        """G[h, g], the path length from goal h to goal g (NO_GOAL added for h == g), once the
+        goal positions are known; no row before."""
         if self.between is None:
             xy = self.positions
             if xy is None and step.pose is not None:
@@ -120,115 +264,41 @@ class GoalFeatures:
                 xy = [(x + r * math.cos(yaw + b), y + r * math.sin(yaw + b))
                       for r, b in zip(step.distance.tolist(), step.bearing.tolist())]
             if xy is None:
-                return None
+                return NO_PATHS
             if self.maps is not None:
-                between = [self.maps.path_lengths(gx, gy).tolist() for gx, gy in xy]
+                between = np.array([self.maps.path_lengths(gx, gy) for gx, gy in xy])
             else:
-                between = [[math.hypot(hx - gx, hy - gy) for gx, gy in xy] for hx, hy in xy]
-            for h in range(self.n):
-                between[h][h] += NO_GOAL
+                between = np.array([[math.hypot(hx - gx, hy - gy) for gx, gy in xy] for hx, hy in xy])
+            between[np.diag_indices(self.n)] += NO_GOAL
             self.between = between
-            self.into = [list(column) for column in zip(*between)]  # into[g][h] = G[h][g]
         return self.between
-
-    def _direction(self, step: Step, angle: list[float], approach: list[float],
-                   yaw_back: float | None) -> tuple[list[float], list[float], list[float], list[float]]:
-        """path_cos, path_angle, path_speed and steer of every goal (`yaw_back`: the heading
-        0.5 s ago, None on the first step)."""
-        if self.maps is None or step.pose is None:
-            return [math.cos(a) for a in angle], angle, approach, [0.0] * self.n
-        x, y, yaw = step.pose
-        gradient = self.maps.path_gradients(x, y)
-        c, s = math.cos(yaw), math.sin(yaw)
-        cb, sb = (c, s) if yaw_back is None else (math.cos(yaw_back), math.sin(yaw_back))
-        moving = step.velocity is not None
-        vx, vy = (step.velocity[0], step.velocity[1]) if moving else (0.0, 0.0)
-        path_cos, path_angle, path_speed, steer = [], [], [], []
-        for g, (gx, gy) in enumerate(gradient):
-            norm = max(math.hypot(gx, gy), 1e-9)  # 0 at a goal: the direction is then 0
-            ux, uy = gx / norm, gy / norm  # minus the unit direction the path leaves in
-            cos = -(ux * c + uy * s)
-            here = abs(math.atan2(ux * s - uy * c, cos))
-            path_cos.append(cos)
-            path_angle.append(here)
-            path_speed.append(-(ux * vx + uy * vy) if moving else approach[g])
-            steer.append(here - abs(math.atan2(ux * sb - uy * cb, -(ux * cb + uy * sb))))
-        return path_cos, path_angle, path_speed, steer
 
     def _speed(self, step: Step) -> float:
         if step.velocity is not None:
             return math.hypot(step.velocity[0], step.velocity[1])
-        if step.pose is None or self.last_pose is None or not self.times or step.t <= self.times[-1]:
+        if step.pose is None or self.last_pose is None or not self.k or step.t <= self.times[self.k - 1]:
             return 0.0
-        return math.hypot(step.pose[0] - self.last_pose[0], step.pose[1] - self.last_pose[1]) / (step.t - self.times[-1])
-
-    def _back(self, t: float, window: float) -> int:
-        """Index of the latest recorded step at or before t - window (the first if none)."""
-        return max(0, bisect.bisect_right(self.times, t - window + 1e-9) - 1)
+        last_t = float(self.times[self.k - 1])
+        return math.hypot(step.pose[0] - self.last_pose[0], step.pose[1] - self.last_pose[1]) / (step.t - last_t)
 
     def rows(self, step: Step) -> np.ndarray:
         """The feature rows (n_goals, len(FEATURES)) of `step`, in FEATURES order."""
-        t, n = step.t, self.n
-        # An unreachable goal (an infinite path length, which feature logs may hold) counts as
-        # NO_GOAL metres away: the forest takes finite rows only.
-        P = [min(p, NO_GOAL) for p in step.path_length.tolist()]
-        d = step.distance.tolist()
-        angle = step.angle.tolist()
-        approach = step.approach_speed.tolist()
-        speed = self._speed(step)
-        k = len(self.times)
-        # The steps 0.5, 1 and 3 s back (the first while the trial is younger): recording this
-        # step below does not move them.
-        i05, i1, i3 = (self._back(t, w) for w in WINDOWS)
-        yaw_back = self.yaws[i05] if k else None
-        path_cos, path_angle, path_speed, steer = self._direction(step, angle, approach, yaw_back)
-        if not k:
-            self.first_scale = [1.0 / max(p, 1.0) for p in P]
-        self.cos_sums.append([a + b for a, b in zip(self.cos_sums[-1], path_cos)] if k else list(path_cos))
-        self.lengths.append(P)
-        self.angles.append(path_angle)
-        self.times.append(t)
-        self.yaws.append(None if step.pose is None else step.pose[2])
-        self.last_pose = step.pose
-        closest = self.closest = [min(a, b) for a, b in zip(self.closest, d)]
-        first = self.lengths[0]
-        b05, b1, b3 = self.lengths[i05], self.lengths[i1], self.lengths[i3]
-        p05 = [(a - b) / WINDOWS[0] for a, b in zip(b05, P)]
-        p1 = [(a - b) / WINDOWS[1] for a, b in zip(b1, P)]
-        p3 = [(a - b) / WINDOWS[2] for a, b in zip(b3, P)]
-        covered = [a - b for a, b in zip(first, P)]
-        one_second = bisect.bisect_right(self.times, t - 1.0 + 1e-9)
-        count = k + 1 - one_second
-        latest = self.cos_sums[k]
-        if one_second:
-            before = self.cos_sums[one_second - 1]
-            cos_1s = [(a - b) / count for a, b in zip(latest, before)]
-        else:
-            cos_1s = [a / count for a in latest]
-        angle_back = self.angles[i05]  # 0.5 s ago
-        nearest = min(P)
-        rel_p1, rel_cos, rel_covered = relative_to_others(p1), relative_to_others(path_cos), relative_to_others(covered)
-        rel_p3, rel_speed = relative_to_others(p3), relative_to_others(path_speed)
-        rel_angle = [a - b for a, b in zip(angle, smallest_of_others(angle))] if n > 1 else [0.0]
-        rel_approach = relative_to_others(approach)
-        others_closest, others_distance = smallest_of_others(closest), smallest_of_others(d)
-        G = self._goal_paths(step)
-        if G is None:
-            via = via_length = beyond = [NO_GOAL] * n
-        else:  # min-plus over the goals with C-level maps: the hot spot of the row
-            via, via_length, beyond = [], [], []
-            for g, p in enumerate(P):
-                through = list(map(add, P, self.into[g]))  # to g by way of each h
-                shortest = min(through)
-                via.append(shortest - p)
-                via_length.append(P[through.index(shortest)])
-                beyond.append(min(map(sub, map(add, repeat(p), G[g]), P)))  # (p + G[g][h]) - P[h]
-        # The row of each goal, column by column in FEATURES order, turned into rows by zip.
-        rows = list(zip(
-            P, d, angle, approach, path_cos, path_speed, p1, p3, covered, map(mul, covered, self.first_scale),
-            rel_p1, [p - nearest for p in P], rel_cos, rel_covered, repeat(speed, n), closest, map(sub, d, closest),
-            p05, cos_1s, map(sub, path_angle, angle_back), rel_p3, path_angle, rel_speed,
-            [float(c < REACH_RADIUS) for c in closest], others_closest, others_distance, via, via_length, beyond,
-            rel_angle, rel_approach, steer,
-        ))
-        return np.array(rows, dtype=float)
+        if len(step.path_length) != self.n:  # the compiled row does not check its indices
+            raise ValueError(f"a step over {len(step.path_length)} goals for features reset over {self.n} "
+                             "(a step of another trial than the one reset?)")
+        if self.k == len(self.times):
+            self._grow()
+        pose, velocity = step.pose, step.velocity
+        gradient, yaw = NO_DIRECTION, math.nan
+        if pose is not None:
+            yaw = float(pose[2])
+            if self.maps is not None:
+                gradient = np.array(self.maps.path_gradients(pose[0], pose[1]))
+        vx, vy = (float(velocity[0]), float(velocity[1])) if velocity is not None else (0.0, 0.0)
+        out = _row_kernel(self.k, float(step.t), step.path_length, step.distance, step.angle, step.approach_speed,
+                          self._speed(step), gradient, yaw, velocity is not None, vx, vy, self._goal_paths(step),
+                          self.times, self.lengths, self.angles, self.cos_sums, self.yaws, self.closest,
+                          self.first_scale)
+        self.k += 1
+        self.last_pose = pose
+        return out

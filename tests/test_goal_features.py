@@ -31,11 +31,15 @@ def drive_straight(goals: dict, steps: int, speed: float = 0.5, rate: float = 10
 
 
 def test_helpers_compare_with_the_other_goals():
-    assert relative_to_others([1.0, 3.0, 2.0]) == [-2.0, 1.0, -1.0]
-    assert relative_to_others([2.0, 2.0, 1.0]) == [0.0, 0.0, -1.0]
-    assert relative_to_others([5.0]) == [0.0]
-    assert smallest_of_others([4.0, 1.0, 2.0]) == [1.0, 2.0, 1.0]
-    assert smallest_of_others([4.0]) == [NO_GOAL]
+    def values(fn, x):
+        return fn(np.array(x)).tolist()
+
+    assert values(relative_to_others, [1.0, 3.0, 2.0]) == [-2.0, 1.0, -1.0]
+    assert values(relative_to_others, [2.0, 2.0, 1.0]) == [0.0, 0.0, -1.0]
+    assert values(relative_to_others, [5.0]) == [0.0]
+    assert values(smallest_of_others, [4.0, 1.0, 2.0]) == [1.0, 2.0, 1.0]
+    assert values(smallest_of_others, [1.0, 1.0, 2.0]) == [1.0, 1.0, 1.0]
+    assert values(smallest_of_others, [4.0]) == [NO_GOAL]
 
 
 def test_straight_line_values_by_hand():
@@ -77,6 +81,31 @@ def test_reached_closest_and_retreat():
     assert column(last, "others_distance").tolist() == pytest.approx([6.0, 1.0])
     # Just before x = 0.3 the robot was more than REACH_RADIUS from "near".
     assert column(rows[5], "reached")[0] == 0.0 and column(rows[7], "reached")[0] == 1.0
+
+
+def test_a_long_trial_keeps_its_history():
+    """300 steps (30 s), more than the history's first allocation: the windows still look back
+    0.5, 1 and 3 s and the progress runs from the first step."""
+    goals = {"ahead": (100.0, 0.0), "side": (0.0, 10.0)}
+    rows = drive_straight(goals, 300)
+    last = rows[-1]
+    t = 29.9
+    side = [math.hypot(0.5 * (t - w), 10.0) for w in (0.0, 0.5, 1.0, 3.0)]
+    assert column(last, "progress") == pytest.approx([0.5 * t, 10.0 - side[0]])
+    for name, w, back in (("progress_0.5s", 0.5, side[1]), ("progress_1s", 1.0, side[2]), ("progress_3s", 3.0, side[3])):
+        assert column(last, name) == pytest.approx([0.5, (back - side[0]) / w]), name
+    cos_side = [0.5 * (t - k / 10) / math.hypot(0.5 * (t - k / 10), 10.0) for k in range(10)]
+    assert column(last, "path_cos_1s") == pytest.approx([1.0, -sum(cos_side) / 10])
+    assert column(last, "closest") == pytest.approx([100.0 - 0.5 * t, 10.0])
+
+
+def test_a_step_over_other_goals_is_refused():
+    """The compiled row does not check its indices: a step of another trial must not get in."""
+    stage = FeatureStage({"a": (1.0, 0.0), "b": (0.0, 1.0), "c": (2.0, 2.0)})
+    features = GoalFeatures()
+    features.reset(["a", "b"], {"a": (1.0, 0.0), "b": (0.0, 1.0)})
+    with pytest.raises(ValueError, match="a step over 3 goals for features reset over 2"):
+        features.rows(stage.step(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
 
 
 @pytest.mark.parametrize("n", [1, 2, 4, 6])
