@@ -2,15 +2,28 @@
 
 from __future__ import annotations
 
+import signal
 from typing import Any, Callable, Iterable, Iterator
 
 
+def leave_interrupts_to_the_parent() -> None:
+    """Worker start-up: ignore Ctrl-C, which the terminal sends to the workers too. The parent
+    stops them and says "testbed: interrupted"; a worker would print a KeyboardInterrupt
+    traceback of its own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def ordered_map(fn: Callable[..., Any], calls: Iterable[tuple], n_jobs: int = 1,
-                backend: str | None = None) -> Iterator[Any]:
+                backend: str | None = "loky") -> Iterator[Any]:
     """`fn(*args)` for each `args` in `calls`, in order: in this process when n_jobs is 1, else
-    through joblib (-1: all cores; `backend` None is joblib's active one, e.g. a Dask cluster)."""
+    through joblib (-1: all cores) in local worker processes (`loky`), or with `backend` None
+    through joblib's active backend (e.g. a Dask cluster's)."""
     if n_jobs == 1:
         return (fn(*args) for args in calls)
-    from joblib import Parallel, delayed
+    from joblib import Parallel, delayed, parallel_config
 
-    return Parallel(n_jobs=n_jobs, backend=backend, return_as="generator")(delayed(fn)(*args) for args in calls)
+    tasks = (delayed(fn)(*args) for args in calls)
+    if backend != "loky":
+        return Parallel(n_jobs=n_jobs, backend=backend, return_as="generator")(tasks)
+    with parallel_config(backend="loky", initializer=leave_interrupts_to_the_parent):
+        return Parallel(n_jobs=n_jobs, return_as="generator")(tasks)

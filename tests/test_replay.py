@@ -157,22 +157,26 @@ def test_no_scan(tmp_path):
     assert trial.scans is None and trial.meta["lidar"] is None
 
 
-def _interrupt_when(args: list[str], folder: Path, ready, sig: int = signal.SIGINT) -> list[str]:
+def _interrupt_when(args: list[str], folder: Path, ready, sig: int = signal.SIGINT, group: bool = False) -> list[str]:
     """Start `testbed *args` and send it `sig` (SIGINT or SIGTERM) as soon as `ready(names of
-    the files in folder)`; it must stop as interrupted (or terminated), and the files it leaves
-    (returned) be whole bags, none .partial."""
+    the files in folder)`, to its whole process group as a terminal does if `group`; it must
+    stop as interrupted (or terminated), and the files it leaves (returned) be whole bags, none
+    .partial."""
     proc = subprocess.Popen([*TESTBED, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=default_sigint)
+                            preexec_fn=default_sigint, start_new_session=group)
     deadline = time.monotonic() + 120
     while not ready({p.name for p in folder.iterdir()}):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.005)
-    proc.send_signal(sig)
+    if group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     # 128 + sig, or killed by the signal when it lands in code rosbags compiles with exec()
     # (CPython 3.11 then re-raises the signal at exit, which a shell also reports as 128 + sig)
     said = "testbed: interrupted" if sig == signal.SIGINT else "testbed: terminated"
-    assert proc.returncode in (128 + sig, -sig) and err.strip().endswith(said), err
+    assert proc.returncode in (128 + sig, -sig) and err.strip() == said, err  # one line, no traceback
     left = sorted(p.name for p in folder.iterdir())
     assert not any(n.endswith(".partial") for n in left), left
     for name in left:  # whatever was completed is a whole bag
@@ -202,6 +206,14 @@ def test_run_save_bags_ctrl_c_leaves_no_partial_bag(tmp_path):
                             "--jobs", "2", "--quiet"], tmp_path,
                            lambda names: {Path(n).suffix for n in names} >= {".bag", ".partial"})  # done, writing
     assert left
+
+
+def test_ctrl_c_at_a_terminal_prints_one_line(tmp_path):
+    """Ctrl-C at a terminal reaches `testbed run --jobs 2` and its workers alike: the one line
+    "testbed: interrupted", no worker's traceback."""
+    _interrupt_when(["run", "--world", "scenario3", "-e", "nearest", "--save-bags", str(tmp_path),
+                     "--jobs", "2", "--quiet"], tmp_path, lambda names: any(n.endswith(".bag") for n in names),
+                    group=True)
 
 
 def test_run_save_bags_refuses_a_folder_in_the_way(tmp_path):

@@ -87,6 +87,17 @@ def test_parallel_results_equal_serial(tmp_path):
             assert np.array_equal(a.outcomes[name].probabilities, b.outcomes[name].probabilities)
 
 
+def test_local_workers_leave_ctrl_c_to_the_parent():
+    """A terminal sends Ctrl-C to the workers too; they ignore it (the parent stops them), so no
+    worker prints a KeyboardInterrupt traceback of its own. The parent keeps its handler."""
+    import signal
+
+    from testbed.parallel import ordered_map
+
+    assert set(ordered_map(signal.getsignal, [(signal.SIGINT,)] * 4, n_jobs=2)) == {signal.SIG_IGN}
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 def test_saved_bags_score_like_the_live_run(tmp_path):
     live = run_testbed("run", "--world", "scenario1", "--estimator", "boir", "--estimator", "nearest",
                        "--operators", "p1,p4", "--trials-per-operator", "1", "--seed", "5", "--jobs", "1",
