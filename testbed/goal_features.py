@@ -108,19 +108,6 @@ def smallest_of_others(x: np.ndarray) -> np.ndarray:
 
 
 @compiled
-def _steps_until(times: np.ndarray, k: int, t: float) -> int:
-    """How many of the first k recorded times are at or before t (they increase)."""
-    low, high = 0, k
-    while low < high:
-        mid = (low + high) // 2
-        if t < times[mid]:
-            high = mid
-        else:
-            low = mid + 1
-    return low
-
-
-@compiled
 def _row_kernel(k, t, path_length, d, angle, approach, speed, gradient, yaw, moving, vx, vy, between,
                 times, lengths, angles, cos_sums, yaws, closest, first_scale):
     """Record step k (time t) in the history arrays and return its rows (n_goals, len(FEATURES)).
@@ -132,9 +119,10 @@ def _row_kernel(k, t, path_length, d, angle, approach, speed, gradient, yaw, mov
     out = np.empty((n, N_FEATURES))
     # The steps 0.5, 1 and 3 s back (the first while the trial is younger): recording this step
     # below does not move them.
-    i05 = max(0, _steps_until(times, k, t - WINDOWS[0] + 1e-9) - 1)
-    i1 = max(0, _steps_until(times, k, t - WINDOWS[1] + 1e-9) - 1)
-    i3 = max(0, _steps_until(times, k, t - WINDOWS[2] + 1e-9) - 1)
+    recorded = times[:k]
+    i05 = max(0, np.searchsorted(recorded, t - WINDOWS[0] + 1e-9, side="right") - 1)
+    i1 = max(0, np.searchsorted(recorded, t - WINDOWS[1] + 1e-9, side="right") - 1)
+    i3 = max(0, np.searchsorted(recorded, t - WINDOWS[2] + 1e-9, side="right") - 1)
     P = lengths[k]
     for g in range(n):
         # An unreachable goal (an infinite path length, which feature logs may hold) counts as
@@ -166,7 +154,7 @@ def _row_kernel(k, t, path_length, d, angle, approach, speed, gradient, yaw, mov
     angles[k] = path_angle
     times[k] = t
     yaws[k] = yaw
-    one_second = _steps_until(times, k + 1, t - 1.0 + 1e-9)
+    one_second = np.searchsorted(times[:k + 1], t - 1.0 + 1e-9, side="right")
     count = k + 1 - one_second
     nearest = P.min()
     for g in range(n):
