@@ -2,7 +2,11 @@
 
 The paired differences a - b are checked for normality with Shapiro-Wilk; if normal (p >= .05)
 a paired t-test is used (reported as t(df)), otherwise the Wilcoxon signed-rank test (reported
-as Z, from the normal approximation, with ties corrected and zero differences dropped).
+as Z, from the normal approximation, with ties corrected and zero differences dropped). Its
+p-value is that approximation's, as SPSS and the paper's Table 1 give it, from EXACT_BELOW
+non-zero differences on; below that it is exact (every sign pattern of the ranks, ties
+included), since there the approximation can put a star on a p of .0625 (five differences, all
+of one sign).
 Differences that are all the same non-zero value skip the normality check (a constant is not
 normally distributed) and go to the Wilcoxon test; differences that are all zero need no test
 (p = 1). Fewer than 3 pairs get no test (stars "-").
@@ -29,6 +33,9 @@ ALPHA_NORMAL = 0.05
 FOUR_DIGITS = Decimal("0.0001")
 # Paired differences are compared at this many decimals: closer ones tie, smaller ones are 0.
 TIE_DECIMALS = 10
+# Fewer non-zero differences than this get the Wilcoxon test's exact p-value (at most 2**9 sign
+# patterns to count); from 5 to 8 the normal approximation can be under .05 where it is not.
+EXACT_BELOW = 10
 
 
 @dataclass(frozen=True)
@@ -114,8 +121,8 @@ def paired_test(a: str, b: str, metric: str, values_a: np.ndarray, values_b: np.
 
 def _wilcoxon_z(diff: np.ndarray) -> tuple[float, float]:
     """Wilcoxon signed-rank test: Z from the normal approximation (tie-corrected, as SPSS
-    computes it, but signed: positive when the differences are) and its two-sided p."""
-    result = stats.wilcoxon(diff, zero_method="wilcox", correction=False, method="approx")
+    computes it, but signed: positive when the differences are) and its two-sided p, exact
+    below EXACT_BELOW non-zero differences."""
     nonzero = diff[diff != 0]
     n = nonzero.size
     ranks = stats.rankdata(np.abs(nonzero))
@@ -124,4 +131,16 @@ def _wilcoxon_z(diff: np.ndarray) -> tuple[float, float]:
     _, counts = np.unique(ranks, return_counts=True)
     var = n * (n + 1) * (2 * n + 1) / 24.0 - float((counts**3 - counts).sum()) / 48.0
     z = (w_plus - mean) / math.sqrt(var) if var > 0 else 0.0
-    return z, float(result.pvalue)
+    if n < EXACT_BELOW:
+        return z, _exact_signed_rank_p(ranks, w_plus)
+    approx = stats.wilcoxon(diff, zero_method="wilcox", correction=False, method="approx")
+    return z, float(approx.pvalue)
+
+
+def _exact_signed_rank_p(ranks: np.ndarray, w_plus: float) -> float:
+    """The share of the 2**n sign patterns of `ranks` whose W+ lies at least as far from its
+    mean as `w_plus` does: the two-sided p under the null (each sign equally likely)."""
+    doubled = np.rint(2 * ranks).astype(np.int64)  # mid-ranks are halves: count in integers
+    signs = (np.arange(2 ** doubled.size)[:, None] >> np.arange(doubled.size)) & 1
+    spread = np.abs(2 * (signs @ doubled) - doubled.sum())
+    return float(np.mean(spread >= abs(round(4 * w_plus) - doubled.sum())))

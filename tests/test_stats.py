@@ -1,12 +1,13 @@
 """Pairwise tests of the compare table: normality check, then paired t or Wilcoxon."""
 
 import math
+from itertools import product
 
 import numpy as np
 import pytest
 from scipy import stats as sps
 
-from testbed.stats import paired_test, stars
+from testbed.stats import _wilcoxon_z, paired_test, stars
 
 
 def test_stars_thresholds():
@@ -79,3 +80,33 @@ def test_too_few_trials_get_no_test_and_nan_is_refused():
     assert t.test == "none" and t.p is None and t.stars == "-" and t.p_text() == "-"
     with pytest.raises(ValueError, match="must be finite"):
         paired_test("a", "b", "accuracy", np.array([1.0, np.nan, 2.0]), np.zeros(3))
+
+
+def test_few_differences_get_the_exact_wilcoxon_p():
+    """Five trials, all better by the same amount: of the 32 sign patterns two are as extreme,
+    p = .0625. The normal approximation says .025 and a star."""
+    x = np.linspace(80, 90, 5)
+    t = paired_test("a", "b", "accuracy", x + 10, x)
+    assert t.test == "wilcoxon" and t.p == 0.0625 and t.stars == "N.S."
+    assert t.statistic == pytest.approx(7.5 / math.sqrt(11.25))  # Z is still the approximation's
+
+
+@pytest.mark.parametrize("diff", [
+    [3.0, -1.0, 4.0, 1.5, 5.0, 9.0, 2.6, -5.3, 5.8],  # no ties: scipy's exact test
+    [2.0, 2.0, -1.0, 3.0, 3.0, 3.0, 7.0, -0.5],  # ties: every sign pattern, counted here
+])
+def test_exact_wilcoxon_p_counts_every_sign_pattern(diff):
+    d = np.array(diff)
+    _, p = _wilcoxon_z(d)
+    ranks = sps.rankdata(np.abs(d))
+    observed = abs(ranks[d > 0].sum() - ranks.sum() / 2)
+    patterns = [abs(ranks[np.array(s, bool)].sum() - ranks.sum() / 2) for s in product([0, 1], repeat=d.size)]
+    assert p == pytest.approx(np.mean([w >= observed - 1e-9 for w in patterns]))
+    if len(set(np.abs(d))) == d.size:
+        assert p == pytest.approx(sps.wilcoxon(d, method="exact").pvalue)
+
+
+def test_ten_differences_keep_the_normal_approximation():
+    d = np.array([3.0, -1.0, 4.0, 1.5, 5.0, 9.0, 2.6, -5.3, 5.8, 9.7])
+    z, p = _wilcoxon_z(d)
+    assert p == pytest.approx(2 * sps.norm.sf(abs(z)))
