@@ -20,7 +20,7 @@ from testbed.errors import InputError
 from testbed.lidar import Lidar, LidarConfig
 from testbed.robot import (CHASSIS_GROUP, GROUND_GROUP, OBSTACLE_GROUP, RAY_GROUP, WALL_GROUP, WHEEL_GROUP, Husky,
                            SkidSteerController)
-from testbed.world import Box, Cylinder, UrdfObstacle, World
+from testbed.world import Box, Cylinder, UrdfObstacle, World, urdf_file
 
 __all__ = ["CONTROL_DT", "PHYSICS_DT", "LidarConfig", "Simulation", "sample_start"]
 
@@ -309,6 +309,8 @@ def build_world(client: int, world: World) -> list[int]:
 
 def load_urdf_obstacle(client: int, o: UrdfObstacle, where: str) -> int:
     """Load a URDF obstacle, fixed at its pose, in the obstacle collision group."""
+    if urdf_file(o.path) is None:  # PyBullet aborts the process on a folder
+        raise InputError(f"{where}: cannot load URDF {o.path!r}: not a file")
     orientation = p.getQuaternionFromEuler((0.0, 0.0, o.pose[2]))
     try:
         # PyBullet prints its URDF warnings (no inertial data, file not found) from C: they would

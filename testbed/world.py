@@ -304,15 +304,22 @@ def parse_world(document: Any, source: str) -> World:
     )
 
 
-def _file_sha256(path: str) -> str:
-    """The SHA-256 of a URDF file as given or in pybullet_data (where PyBullet looks too);
-    "missing" when neither exists (loading it will then say so)."""
+def urdf_file(path: str) -> Path | None:
+    """The URDF file PyBullet will load for `path`: as given, or in pybullet_data (where it looks
+    too); None when neither is a file (a folder or a missing file, which PyBullet cannot load)."""
     import pybullet_data
 
     for candidate in (Path(path), Path(pybullet_data.getDataPath()) / path):
         if candidate.is_file():
-            return hashlib.sha256(candidate.read_bytes()).hexdigest()
-    return "missing"
+            return candidate
+    return None
+
+
+def _file_sha256(path: str) -> str:
+    """The SHA-256 of a URDF file (see `urdf_file`); "missing" when there is none (loading it
+    will then say so)."""
+    found = urdf_file(path)
+    return hashlib.sha256(found.read_bytes()).hexdigest() if found else "missing"
 
 
 def _list(f: _Fields, value: Any, where: str) -> list:

@@ -173,14 +173,6 @@ def test_urdf_obstacles_are_placed_scaled_and_seen():
         assert sim.scan()[beam_of(0.0)] == pytest.approx(3.0 - sensor_x(sim), abs=0.01)
 
 
-def test_a_missing_urdf_names_the_field():
-    from testbed.errors import InputError
-
-    bad = {"type": "urdf", "path": "no/such/model.urdf", "pose": [4.0, 0.0, 0.0]}
-    with pytest.raises(InputError, match=r"obstacles\[0\]\.path: cannot load URDF"):
-        Simulation(world([bad]))
-
-
 @pytest.mark.parametrize("pose", [(0.0, 0.0, 0.0), (3.0, -5.5, 2.3), (-6.0, 6.5, -0.7)])
 def test_arena_walls_read_like_the_same_walls_as_obstacles(pose):
     """The lidar intersects the arena walls in closed form; the same walls built as ordinary
@@ -198,3 +190,13 @@ def test_arena_walls_read_like_the_same_walls_as_obstacles(pose):
         ra, rb = a.scan(), b.scan()
     assert np.isfinite(ra).all() and np.array_equal(np.isfinite(ra), np.isfinite(rb))
     assert np.max(np.abs(ra - rb)) < 1e-6
+
+
+@pytest.mark.parametrize("path", ["no/such/model.urdf", "/tmp"])
+def test_a_missing_urdf_or_a_folder_names_the_field(path):
+    """PyBullet aborts the whole process, without a word, when asked to load a folder."""
+    from testbed.errors import InputError
+
+    bad = {"type": "urdf", "path": path, "pose": [4.0, 0.0, 0.0]}
+    with pytest.raises(InputError, match=r"obstacles\[0\]\.path: cannot load URDF .*: not a file"):
+        Simulation(world([bad]))
