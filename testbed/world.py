@@ -166,15 +166,17 @@ def finite_number(value: Any) -> bool:
         return False
 
 
-EXPONENT_WITHOUT_POINT = re.compile(r"[-+]?[0-9]+[eE][-+]?[0-9]+")
+# YAML 1.1 reads a number with an exponent as a float only with a decimal point and a signed
+# exponent (6.0e+0); 6e0, 6.0e0 and 6e+0 stay text, though Python and JSON read them as numbers.
+EXPONENT_AS_TEXT = re.compile(r"[-+]?([0-9]+\.?[0-9]*|\.[0-9]+)[eE][-+]?[0-9]+")
 
 
 def _text_number_hint(values: Any) -> str:
-    """A hint when YAML read a number as text: it takes 6e0 or 1e1 (an exponent without a
-    decimal point) for a string, though Python and JSON read them as numbers."""
+    """A hint when YAML read a number with an exponent as text (see EXPONENT_AS_TEXT)."""
     for v in values:
-        if isinstance(v, str) and EXPONENT_WITHOUT_POINT.fullmatch(v):
-            return f" (YAML reads {v} as text: write it with a decimal point, e.g. 6.0e0, or as a plain number)"
+        if isinstance(v, str) and EXPONENT_AS_TEXT.fullmatch(v):
+            return (f" (YAML reads {v} as text: give it a decimal point and a signed exponent, e.g. 6.0e+0,"
+                    " or write it as a plain number)")
     return ""
 
 

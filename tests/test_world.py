@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import copy
+import re
 import subprocess
 import sys
 import tempfile
@@ -304,7 +305,7 @@ def test_a_number_yaml_reads_as_text_gets_a_hint(tmp_path):
     with pytest.raises(InputError) as err:
         load_world(path)
     assert str(err.value) == (f'{path}: goals.a: expected [x, y] numbers, got [8, "6e0"] (YAML reads 6e0 as '
-                              "text: write it with a decimal point, e.g. 6.0e0, or as a plain number)")
+                              "text: give it a decimal point and a signed exponent, e.g. 6.0e+0, or write it as a plain number)")
 
 
 def test_a_world_read_from_a_pipe_still_loads():
@@ -321,8 +322,14 @@ def test_a_world_read_from_a_pipe_still_loads():
         os.close(read)
 
 
-def test_the_text_number_hint_is_only_for_an_exponent_without_a_point():
+@pytest.mark.parametrize("text", ["6e0", "6.0e0", "6e+0", "-1.5E300", ".5e3"])
+def test_the_text_number_hint_is_for_what_yaml_reads_as_text(text):
     from testbed.world import _text_number_hint
 
-    assert "YAML reads 6e0 as text" in _text_number_hint([8, "6e0"])
+    assert isinstance(yaml.safe_load(text), str)
+    hint = _text_number_hint([8, text])
+    assert f"YAML reads {text} as text" in hint
+    suggested = re.search(r"e\.g\. (\S+),", hint).group(1)
+    assert yaml.safe_load(suggested) == 6.0  # the hint's own example is a number to YAML
     assert _text_number_hint([8, "8"]) == _text_number_hint([2.0, "nan"]) == _text_number_hint(["inf"]) == ""
+
