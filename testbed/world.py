@@ -396,6 +396,8 @@ def _parse_task(f: _Fields, value: Any, goals: dict) -> Task:
         for i, g in enumerate(names):
             if not isinstance(g, str) or g not in goals:
                 raise f.fail(f"task.goals[{i}]", f"unknown goal {_show(g)} (goals are {', '.join(goals)})")
+            if i and g == names[i - 1]:
+                raise f.fail(f"task.goals[{i}]", f"{g} again right after {g}, which is reached already")
         return Task(goals=tuple(names), switch=switch)
     count = t.get("random", 1)
     if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= len(goals):
@@ -415,6 +417,9 @@ def parse_goals(value: Any, source: str) -> dict[str, tuple[float, float]]:
         if not isinstance(key, str) or not key.isidentifier():
             raise f.fail(f"goals.{_key(key)}", "goal names must be short identifiers such as a, b, c")
         goals[key] = f.vector(xy, f"goals.{key}", 2, "x, y")  # type: ignore[assignment]
+        same = [other for other, there in goals.items() if other != key and there == goals[key]]
+        if same:  # no motion could tell the two apart
+            raise f.fail(f"goals.{key}", f"{list(goals[key])} is goal {same[0]}'s position too")
     return goals
 
 

@@ -107,6 +107,8 @@ BAD = [
     (("obstacles",), [{"type": "cylinder", "center": [1, 1]}], "obstacles[0].radius: expected a finite number, got null"),
     (("obstacles",), [{"type": "box", "center": [1, 10**400], "size": [1, 1]}], "obstacles[0].center: expected [x, y] numbers"),
     (("goals",), {"a": [1, 1]}, "goals: expected at least 2 goals, got 1"),
+    (("goals",), {"a": [8, 6], "b": [8.0, 6.0]}, "goals.b: [8.0, 6.0] is goal a's position too"),
+    (("task", "goals"), ["a", "b", "b"], "task.goals[2]: b again right after b, which is reached already"),
 ]
 
 
