@@ -47,6 +47,7 @@ FORMAT = 1  # version of the /testbed/trial JSON layout
 # 1 ns), so a bag starting at 0 lost its first instant, /testbed/trial included. The readers
 # subtract the origin the metadata gives (bags without it start at 0).
 TIME_ORIGIN_NS = 1_000_000_000
+INT64_MAX = 2**63 - 1  # bag times are int64 ns in the readers
 PARTIAL = ".partial"  # suffix of a bag being written (.<name>.<pid>.<token>.partial)
 
 TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
@@ -400,7 +401,7 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
         ("start_pose", lambda v: v is None or _numbers(v, 3), "null or [x, y, yaw]"),
         ("goal_sequence", lambda v: isinstance(v, list) and all(isinstance(g, str) and g in meta["goals"] for g in v),
          "a list of goal names"),
-        ("time_origin_ns", _count, "an integer >= 0"),
+        ("time_origin_ns", lambda v: _count(v) and v <= INT64_MAX, "an integer from 0 to 2**63 - 1 (ns)"),
     ]
     for key, ok, expected in fields:
         if key in meta and not ok(meta[key]):
@@ -434,6 +435,9 @@ def read_trial_bag(path: str | Path) -> Trial:
         dt_ns = ns(dt)
         origin = int(meta.get("time_origin_ns", 0))
         stamps, _, xy, quat, twist = _odometry(bag, ODOM)
+        if origin > stamps[0]:  # tick 0 is at the origin: no odometry comes before it
+            raise InputError(f"{bag.path}: {TRIAL}: time_origin_ns: {origin} lies after the first {ODOM} "
+                             f"header.stamp ({stamps[0]} ns)")
         stamps = stamps - origin
         if np.any(stamps % dt_ns):
             raise InputError(f"{bag.path}: {ODOM}: stamps are not on the {dt} s control tick")

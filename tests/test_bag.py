@@ -400,6 +400,33 @@ def test_odometry_that_is_not_finite(tmp_path):
                                                         "the position is not finite\n"), (args, proc.stderr)
 
 
+
+def _refused_by_replay_and_run(path, message: str) -> None:
+    """`testbed replay` and `testbed run --bag` both refuse `path` with the one line `path: message`."""
+    for args in (["replay", str(path)],
+                 ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
+        proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
+        assert proc.returncode == 2 and proc.stderr == f"testbed: error: {path}: {message}\n", (args, proc.stderr)
+
+
+def test_time_origin_beyond_int64_or_after_the_odometry(tmp_path):
+    """A huge time_origin_ns overflowed the stamps (10**30) or left no tick (10**18: replay's
+    IndexError, and run --bag scored it)."""
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
+
+    def origin(value):
+        return lambda meta: json.dumps({**meta, "time_origin_ns": value})
+
+    _refused_by_replay_and_run(_with_metadata(tmp_path, good, "huge", origin(10**30)),
+                               f"/testbed/trial: time_origin_ns: expected an integer from 0 to 2**63 - 1 (ns), "
+                               f"got {10**30}")
+    _refused_by_replay_and_run(_with_metadata(tmp_path, good, "late", origin(10**18)),
+                               f"/testbed/trial: time_origin_ns: {10**18} lies after the first /odom header.stamp "
+                               f"({TIME_ORIGIN_NS} ns)")
+    # at or before the first stamp is a time origin (before it: the trial starts later than 0)
+    early = read_trial_bag(_with_metadata(tmp_path, good, "early", origin(TIME_ORIGIN_NS - 20_000_000)))
+    assert early.t[0] == 0.02
+
 def test_unknown_operator_profile(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--operator", "p9",
                            "--out", str(tmp_path)], capture_output=True, text=True)
