@@ -30,6 +30,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import sys
 import zipfile
 import zlib
 from dataclasses import dataclass
@@ -175,6 +176,9 @@ def load_model(path: str | Path) -> ForestModel:
         raise InputError(f"{where}: metadata: not valid JSON ({_one_line(exc)})") from None
     except RecursionError:
         raise InputError(f"{where}: metadata: not valid JSON (nested too deeply)") from None
+    except ValueError:  # Python reads integers of at most sys.get_int_max_str_digits() digits
+        raise InputError(f"{where}: metadata: not readable JSON (an integer of more than "
+                         f"{sys.get_int_max_str_digits()} digits)") from None
     model = ForestModel(metadata=metadata, **arrays)
     validate_model(model, where)
     return model

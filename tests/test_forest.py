@@ -226,6 +226,11 @@ def tamper_deep_metadata(a):
     a["metadata"] = np.frombuffer(b"[" * 100_000 + b"]" * 100_000, dtype=np.uint8)
 
 
+def tamper_huge_integer(a):
+    """An integer longer than Python converts from text (4300 digits): a ValueError in json."""
+    a["metadata"] = np.frombuffer(b'{"a": ' + b"9" * 5000 + b"}", dtype=np.uint8)
+
+
 def tamper_missing_array(a):
     del a["threshold"]
 
@@ -250,6 +255,7 @@ def tamper_n_trees(a):
     (tamper_version, "format_version"),
     (tamper_metadata_json, "not valid JSON"),
     (tamper_deep_metadata, "metadata: not valid JSON (nested too deeply)"),
+    (tamper_huge_integer, "metadata: not readable JSON (an integer of more than "),
     (tamper_missing_array, "missing arrays threshold"),
     (tamper_n_trees, "n_trees"),
 ])
