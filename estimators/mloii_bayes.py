@@ -54,6 +54,7 @@ def cache_path(*, trials: int, seed: int, n_estimators: int, operators: Sequence
 def check_goal_model(model, where: str) -> dict[str, float]:
     """The model must be an mloii-bayes model with this feature layout and a valid filter;
     returns the filter parameters."""
+    from testbed.forest import metadata_number
     from testbed.goal_features import FEATURES
 
     meta = model.metadata
@@ -66,18 +67,16 @@ def check_goal_model(model, where: str) -> dict[str, float]:
     params = meta.get("filter")
     if not isinstance(params, dict):
         raise InputError(f"{where}: metadata.filter: expected an object with {', '.join(FILTER_KEYS)}")
-    for key in FILTER_KEYS:
-        value = params.get(key)
-        if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) or value < 0:
-            raise InputError(f"{where}: metadata.filter.{key}: expected a finite number >= 0, got {value!r}")
+    values = {key: metadata_number(where, f"metadata.filter.{key}", params.get(key), minimum=0.0)
+              for key in FILTER_KEYS}
     # switch_prob 0 lets a belief underflow to 0 for good, and the update then divides by zero
-    if not 0.0 < params["switch_prob"] <= MAX_SWITCH_PROB:
+    if not 0.0 < values["switch_prob"] <= MAX_SWITCH_PROB:
         raise InputError(f"{where}: metadata.filter.switch_prob: expected a number in (0, {MAX_SWITCH_PROB}], "
                          f"got {params['switch_prob']!r}")
-    if not MIN_SCORE_CLIP <= params["score_clip"] < 0.5:
+    if not MIN_SCORE_CLIP <= values["score_clip"] < 0.5:
         raise InputError(f"{where}: metadata.filter.score_clip: expected a number in [{MIN_SCORE_CLIP:g}, 0.5), "
                          f"got {params['score_clip']!r}")
-    return {key: float(params[key]) for key in FILTER_KEYS}
+    return values
 
 
 def train_bayes_model(*, trials: int, seed: int, n_estimators: int, operators: Sequence[str] | None = None,

@@ -41,6 +41,7 @@ import numpy as np
 
 from testbed.files import atomic_path
 from testbed.errors import InputError
+from testbed.world import finite_number
 
 FORMAT = "testbed-forest"
 FORMAT_VERSION = 1
@@ -188,6 +189,27 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or exc.__class__.__name__
 
 
+def _show(value: Any, limit: int = 60) -> str:
+    """A metadata value as JSON for an error message, cut at `limit` characters (an integer
+    can have thousands of digits)."""
+    text = json.dumps(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _is_count(value: Any, expected: int) -> bool:
+    """`value` is the integer `expected`, not a bool (JSON's true is 1 to Python) or a float."""
+    return isinstance(value, int) and not isinstance(value, bool) and value == expected
+
+
+def metadata_number(where: str, field: str, value: Any, *, minimum: float | None = None) -> float:
+    """A numeric metadata field as a float: a finite number (not a bool, nor an integer too
+    large for a float), at least `minimum`; else an InputError naming `where` and `field`."""
+    if not finite_number(value) or (minimum is not None and value < minimum):
+        bound = "" if minimum is None else f" >= {minimum:g}"
+        raise InputError(f"{where}: {field}: expected a finite number{bound}, got {_show(value)}")
+    return float(value)
+
+
 def validate_model(model: ForestModel, where: str) -> None:
     """Check a forest's arrays and metadata; raise InputError naming `where` and the problem."""
 
@@ -198,17 +220,19 @@ def validate_model(model: ForestModel, where: str) -> None:
     if not isinstance(meta, dict):
         raise fail("metadata", "expected a JSON object")
     if meta.get("format") != FORMAT:
-        raise fail("metadata.format", f"expected {FORMAT!r}, got {meta.get('format')!r}")
-    if meta.get("format_version") != FORMAT_VERSION:
-        raise fail("metadata.format_version", f"this testbed reads version {FORMAT_VERSION}, got {meta.get('format_version')!r}")
+        raise fail("metadata.format", f"expected {FORMAT!r}, got {_show(meta.get('format'))}")
+    if not _is_count(meta.get("format_version"), FORMAT_VERSION):
+        raise fail("metadata.format_version", f"this testbed reads version {FORMAT_VERSION}, "
+                   f"got {_show(meta.get('format_version'))}")
     classes, features = meta.get("classes"), meta.get("features")
     for field, names in (("classes", classes), ("features", features)):
         if not isinstance(names, list) or not names or not all(isinstance(n, str) and n for n in names):
             raise fail(f"metadata.{field}", "expected a non-empty list of names")
         if len(set(names)) != len(names):
             raise fail(f"metadata.{field}", "names repeat")
-    if meta.get("n_features") != len(features):
-        raise fail("metadata.n_features", f"expected {len(features)} (the named features), got {meta.get('n_features')!r}")
+    if not _is_count(meta.get("n_features"), len(features)):
+        raise fail("metadata.n_features", f"expected {len(features)} (the named features), "
+                   f"got {_show(meta.get('n_features'))}")
 
     int_arrays = ("tree_offsets", "children_left", "children_right", "feature")
     for name in int_arrays + ("threshold", "value"):
@@ -222,8 +246,9 @@ def validate_model(model: ForestModel, where: str) -> None:
     n_nodes = int(offsets[-1])
     if offsets[0] != 0 or np.any(np.diff(offsets) <= 0):
         raise fail("tree_offsets", "must start at 0 and increase strictly")
-    if meta.get("n_trees") != len(offsets) - 1:
-        raise fail("metadata.n_trees", f"expected {len(offsets) - 1} (the trees in the file), got {meta.get('n_trees')!r}")
+    if not _is_count(meta.get("n_trees"), len(offsets) - 1):
+        raise fail("metadata.n_trees", f"expected {len(offsets) - 1} (the trees in the file), "
+                   f"got {_show(meta.get('n_trees'))}")
     for name in ("children_left", "children_right", "feature", "threshold"):
         if getattr(model, name).shape != (n_nodes,):
             raise fail(name, f"expected shape ({n_nodes},) from tree_offsets, got {getattr(model, name).shape}")

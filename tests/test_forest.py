@@ -231,6 +231,18 @@ def tamper_huge_integer(a):
     a["metadata"] = np.frombuffer(b'{"a": ' + b"9" * 5000 + b"}", dtype=np.uint8)
 
 
+def tamper_version_true(a):
+    meta = json.loads(a["metadata"].tobytes())
+    meta["format_version"] = True  # == 1 to Python
+    a["metadata"] = metadata_bytes(meta)
+
+
+def tamper_huge_n_trees(a):
+    meta = json.loads(a["metadata"].tobytes())
+    meta["n_trees"] = 10**400
+    a["metadata"] = metadata_bytes(meta)
+
+
 def tamper_missing_array(a):
     del a["threshold"]
 
@@ -258,6 +270,8 @@ def tamper_n_trees(a):
     (tamper_huge_integer, "metadata: not readable JSON (an integer of more than "),
     (tamper_missing_array, "missing arrays threshold"),
     (tamper_n_trees, "n_trees"),
+    (tamper_version_true, "metadata.format_version: this testbed reads version 1, got true"),
+    (tamper_huge_n_trees, "metadata.n_trees: expected 50 (the trees in the file), got 1" + "0" * 56 + "..."),
 ])
 def test_tampered_files_are_refused_with_one_line(model_file, tmp_path, tamper, expected):
     arrays = raw_arrays(model_file)

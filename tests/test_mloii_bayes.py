@@ -133,6 +133,8 @@ def tampered(trained, tmp_path, **changes) -> str:
     ({"filter.score_clip": 0}, "metadata.filter.score_clip: expected a number in [1e-15, 0.5), got 0"),
     ({"filter.score_clip": 1e-20}, "metadata.filter.score_clip: expected a number in [1e-15, 0.5), got 1e-20"),
     ({"filter.alpha": "x"}, "metadata.filter.alpha: expected a finite number"),
+    ({"filter.alpha": True}, "metadata.filter.alpha: expected a finite number >= 0, got true"),
+    ({"filter.path_weight": 10**400}, "metadata.filter.path_weight: expected a finite number >= 0, got 1000"),
 ])
 def test_bad_model_files_are_refused_in_one_line(trained, tmp_path, change, message):
     path = tampered(trained, tmp_path, **change)
