@@ -334,11 +334,18 @@ def _labels(at_ns: np.ndarray, times: np.ndarray, goals: np.ndarray) -> np.ndarr
 
 
 def _commands(bag: _Bag) -> tuple[np.ndarray, np.ndarray]:
+    """Bag times (ns) and (linear.x, angular.z) of the /cmd_vel messages, each finite."""
     t, cmd = [], []
     for t_ns, m in bag.messages(CMD_VEL, TYPES[CMD_VEL]):
         t.append(t_ns)
         cmd.append((m.linear.x, m.angular.z))
-    return np.array(t, dtype=np.int64), np.array(cmd, dtype=float).reshape(-1, 2)
+    cmd = np.array(cmd, dtype=float).reshape(-1, 2)
+    bad = np.argwhere(~np.isfinite(cmd))
+    if bad.size:
+        k, part = bad[0]
+        raise InputError(f"{bag.path}: {CMD_VEL}: message {k} (counting from 0): "
+                         f"{('linear.x', 'angular.z')[part]} is not finite ({cmd[k, part]})")
+    return np.array(t, dtype=np.int64), cmd
 
 
 def _scans(bag: _Bag) -> tuple[np.ndarray | None, np.ndarray | None, dict | None]:

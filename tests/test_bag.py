@@ -427,6 +427,23 @@ def test_time_origin_beyond_int64_or_after_the_odometry(tmp_path):
     early = read_trial_bag(_with_metadata(tmp_path, good, "early", origin(TIME_ORIGIN_NS - 20_000_000)))
     assert early.t[0] == 0.02
 
+
+def test_commands_that_are_not_finite(tmp_path):
+    """NaN or inf in /cmd_vel (replay crashed with a ValueError from the simulation): one line
+    naming the bag, the topic, the message and the field, as for /odom."""
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
+
+    def at_7(field, value):
+        def edit(k, m):
+            if k == 7:
+                setattr(m.linear if field == "linear.x" else m.angular, field[-1], value)
+            return m
+        return edit
+
+    for field, value in (("linear.x", float("nan")), ("angular.z", float("inf"))):
+        path = _edited(good, tmp_path / f"{field}.bag", "/cmd_vel", at_7(field, value))
+        _refused_by_replay_and_run(path, f"/cmd_vel: message 7 (counting from 0): {field} is not finite ({value})")
+
 def test_unknown_operator_profile(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--operator", "p9",
                            "--out", str(tmp_path)], capture_output=True, text=True)
