@@ -7,6 +7,7 @@ import sys
 
 import click
 
+from testbed.commands.paths import PathOption
 from testbed.errors import InputError
 
 
@@ -21,7 +22,7 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
 @click.option("--world", "world_name", default=None, help="World name or YAML path.")
 @click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator to run (repeatable; default: boir).")
 @click.option("--no-sim", is_flag=True, help="No simulation: estimate from odometry or a pose published by others.")
-@click.option("--goals", "goals_file", type=click.Path(dir_okay=False), default=None,
+@click.option("--goals", "goals_file", type=PathOption(dir_okay=False), default=None,
               help="--no-sim: goals YAML file (goals: {a: [x, y], ...}) instead of --world.")
 @click.option("--speed", type=float, default=None, help="Simulation speed relative to real time [default: 1.0].")
 @click.option("--rate", type=float, default=10.0, show_default=True, help="Estimator update rate, Hz.")

@@ -6,6 +6,7 @@ import sys
 
 import click
 
+from testbed.commands.paths import PathOption
 from testbed.commands.run import check_trial_options, report_failures, report_trial_notes, run_world, trial_options
 from testbed.errors import InputError
 
@@ -18,7 +19,7 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
 @click.option("--estimator", "-e", "estimators", multiple=True,
               help="Estimator (repeatable, or 'all'; default: mloii and boir).")
 @trial_options
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+@click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
               help="Write compare.md, compare.json, compare-trials.csv and the two figures here.")
 def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
             retrain, as_json, quiet, out_dir):

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import click
 
+from testbed.commands.paths import PathOption
 from testbed.errors import InputError
 
 QUIT_KEYS = (ord("q"), 27)
@@ -37,7 +38,7 @@ def free_bag_path(out: Path, world: str, seed: int) -> Path:
 
 @click.command()
 @click.option("--world", "world_name", required=True, help="World name or YAML file.")
-@click.option("--out", "out_dir", default=None, type=click.Path(file_okay=False),
+@click.option("--out", "out_dir", default=None, type=PathOption(file_okay=False),
               help="Record the trial as a bag in this folder.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of the start pose, task and lidar noise.")

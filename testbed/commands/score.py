@@ -10,6 +10,8 @@ from typing import Any
 
 import click
 
+from testbed.commands.paths import PathOption
+
 GOAL_TOLERANCE = 0.05  # m: a log's goal positions (from its poses) vs the world's
 
 
@@ -77,7 +79,7 @@ def _sd(value: float | None, fmt: str) -> str:
 @click.option("--estimator", "-e", "names", multiple=True, required=True,
               help="An estimator to score (repeat for more; see `testbed estimators`).")
 @click.option("--world", default=None, help="The logs' world: goal positions, maps and learned models.")
-@click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
+@click.option("--model", "model_path", type=PathOption(dir_okay=False), default=None,
               help="Use this model file for learned estimators (e.g. from `testbed train --out`).")
 @click.option("--retrain", is_flag=True, help="Retrain learned estimators' models (into --model if given).")
 @click.option("--json", "as_json", is_flag=True, help="Print the scores as JSON.")
