@@ -151,6 +151,13 @@ def test_out_folder_has_results_csvs_and_plots(tmp_path):
         (["--world", "scenario1", "--estimator", "boir", "--seed", "-1"], "'--seed': -1 is not in the range x>=0"),
         (["--world", "scenario1", "--estimator", "boir", "--out", "/proc/testbed-no"], "/proc/testbed-no: output folder cannot be written"),
         (["--world", "scenario1", "--estimator", "boir", "--operators", "zz"], "zz"),
+        (["--world", "scenario1", "--estimator", "boir", "--operators", "p1,,p2"], "--operators: an empty name in 'p1,,p2'"),
+        (["--world", "scenario1", "--estimator", "boir", "--rate", "1e-300"], "--rate: expected a rate from 0.01 to 50 Hz"),
+        (["--world", "scenario1", "--estimator", "boir", "--trials-per-operator", "99999999999999999999"],
+         "--trials-per-operator: expected 1 to 100,000, got 99999999999999999999"),
+        (["--world", "scenario1", "--estimator", "boir", "--out", ""], "'--out': expected a path, got ''"),
+        (["--world", "scenario1", "--estimator", "boir", "--save-bags", ""], "'--save-bags': expected a path, got ''"),
+        (["--estimator", "boir", "--bags", "no/such/folder"], "no/such/folder: no such folder"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, needle):
@@ -170,6 +177,26 @@ def test_bag_without_odometry_is_refused(tmp_path):
     write_trial_bag(trial, path, scan=False)
     r = run_testbed("run", "--world", "scenario1", "--bag", str(path), "--odom-topic", "/nope", "--estimator", "boir", "--quiet")
     assert r.returncode == 2 and "/nope" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("option", [["--trials-per-operator", "3"], ["--seed", "2"], ["--operators", "p1"],
+                                    ["--save-bags", "kept"]])
+def test_options_for_simulated_trials_are_refused_with_recorded_ones(tmp_path, option):
+    """They would be ignored: the bag is the trial."""
+    from bridges.bag import write_trial_bag
+    from testbed.driving import simulate_trial
+    from testbed.world import load_world
+
+    path = tmp_path / "t.bag"
+    write_trial_bag(simulate_trial(load_world("scenario1"), "p1", 1, lidar=False, max_time=3.0), path, scan=False)
+    (tmp_path / "folder.bag").mkdir()
+    for given in (["--bag", str(path), "--world", "scenario1"], ["--bags", str(tmp_path)]):
+        r = run_testbed("run", *given, "-e", "boir", *option, "--quiet", cwd=tmp_path)
+        source = given[0]
+        assert r.returncode == 2 and r.stderr == f"testbed: error: {option[0]}: for simulated trials only; {source} gives recorded ones\n"
+    r = run_testbed("run", "--bags", str(tmp_path), "-e", "boir", "--quiet")
+    assert r.returncode == 2 and r.stderr == f"testbed: error: {tmp_path / 'folder.bag'}: not a file\n"
+    assert not (tmp_path / "kept").exists()
 
 
 def test_compare_json_has_table_layout(tmp_path):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from testbed.errors import InputError
+from testbed.commands.paths import PathOption
 
 
 def bag_name(world: str, operator: str, seed: int, index: int) -> str:
@@ -18,11 +18,12 @@ def bag_name(world: str, operator: str, seed: int, index: int) -> str:
 @click.option("--trials", type=int, default=1, show_default=True, help="Number of trials.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Base seed; trial i is seeded as `testbed run` seeds it, from (seed, operator, i).")
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--out", "out_dir", required=True, type=PathOption(file_okay=False), help="Output folder.")
 @click.option("--no-scan", is_flag=True, help="Do not simulate or record the lidar.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str, no_scan: bool, quiet: bool) -> None:
     """Drive TRIALS trials with a synthetic operator and write one bag per trial."""
+    from testbed.commands.run import check_count
     from testbed.driving import check_drivable
     from testbed.files import output_folder
     from testbed.maps import maps_for
@@ -31,8 +32,7 @@ def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str,
 
     # everything that can be wrong with the options is reported before anything is simulated
     profile = get_profile(operator)
-    if trials < 1:
-        raise InputError(f"--trials: expected at least 1, got {trials}")
+    check_count("--trials", trials)
     world = load_world(world_name)
     maps_for(world)  # a world no trial can be driven in is refused before the folder is made
     check_drivable(world)

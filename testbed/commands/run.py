@@ -10,16 +10,32 @@ from pathlib import Path
 
 import click
 
+from testbed.commands.paths import PathOption
 from testbed.errors import InputError
 from testbed.protocol import PROTOCOL_OPERATORS, PROTOCOL_TRIALS_PER_OPERATOR
 
 
+# Bounds a typo in a count or rate would cross: far beyond any real run, and still a plan that
+# fits in memory (a rate of 1e-300 Hz has no update period, 1e20 trials never get planned).
+MAX_TRIALS = 100_000
+MIN_RATE = 0.01
+
+
 def parse_operators(value: str) -> list[str]:
-    """The profile names of an --operators value (comma-separated); InputError when there are none."""
-    names = [v.strip() for v in value.split(",") if v.strip()]
-    if not names:
+    """The profile names of an --operators value (comma-separated); InputError when there are
+    none or one is empty."""
+    names = [v.strip() for v in value.split(",")]
+    if not any(names):
         raise InputError("--operators: expected a comma-separated list of operator profiles")
+    if not all(names):
+        raise InputError(f"--operators: an empty name in {value!r}")
     return names
+
+
+def check_count(option: str, value: int) -> None:
+    """A number of trials: 1 to MAX_TRIALS; InputError naming the option if not."""
+    if not 1 <= value <= MAX_TRIALS:
+        raise InputError(f"{option}: expected 1 to {MAX_TRIALS:,}, got {value}")
 
 
 def trial_options(fn):
@@ -36,7 +52,7 @@ def trial_options(fn):
         click.option("--backend", type=click.Choice(["loky", "dask"]), default="loky", show_default=True,
                      help="joblib backend; dask runs trials on a Dask cluster."),
         click.option("--scheduler", default=None, help="Dask scheduler address (with --backend dask)."),
-        click.option("--model", "model_path", type=click.Path(dir_okay=False), default=None,
+        click.option("--model", "model_path", type=PathOption(dir_okay=False), default=None,
                      help="Use this model file for learned estimators."),
         click.option("--retrain", is_flag=True, help="Retrain learned estimators' models."),
         click.option("--json", "as_json", is_flag=True, help="Print the results as JSON."),
@@ -52,10 +68,9 @@ def check_trial_options(operators: str, trials_per_operator: int, rate: float, j
     names = parse_operators(operators)
     for name in names:
         get_profile(name, "--operators")
-    if trials_per_operator < 1:
-        raise InputError(f"--trials-per-operator: expected at least 1, got {trials_per_operator}")
-    if not 0 < rate <= 50:
-        raise InputError(f"--rate: expected a rate in (0, 50] Hz, got {rate:g}")
+    check_count("--trials-per-operator", trials_per_operator)
+    if not MIN_RATE <= rate <= 50:
+        raise InputError(f"--rate: expected a rate from {MIN_RATE:g} to 50 Hz, got {rate:g}")
     if jobs is None:
         jobs = os.cpu_count() or 1
     if jobs < 1:
@@ -164,17 +179,41 @@ def report_failures(result) -> None:
         click.echo(f"testbed: estimator {name!r} {error} ({which})", err=True)
 
 
+def recorded_bags(folder: str) -> list[Path]:
+    """The .bag files of a --bags folder, sorted; InputError when there is no such folder, none
+    is in it, or a folder there is named like one."""
+    if not Path(folder).is_dir():
+        raise InputError(f"{folder}: no such folder")
+    paths = sorted(Path(folder).glob("*.bag"))
+    if not paths:
+        raise InputError(f"{folder}: no .bag files in this folder")
+    for path in paths:
+        if not path.is_file():
+            raise InputError(f"{path}: not a file")
+    return paths
+
+
+def _refuse_simulation_options(source: str) -> None:
+    """The options that only shape simulated trials, given with recorded ones: they would be
+    ignored, so they are refused."""
+    ctx = click.get_current_context()
+    for param in ("operators", "trials_per_operator", "seed", "save_bags"):
+        if ctx.get_parameter_source(param) not in (None, click.core.ParameterSource.DEFAULT):
+            option = "--" + param.replace("_", "-")
+            raise InputError(f"{option}: for simulated trials only; {source} gives recorded ones")
+
+
 @click.command()
 @click.option("--world", "world_name", default=None, help="World name or path to a YAML world file.")
 @click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator name (repeatable), or 'all'.")
 @trial_options
-@click.option("--bags", "bags_dir", type=click.Path(file_okay=False), default=None,
+@click.option("--bags", "bags_dir", type=PathOption(file_okay=False), default=None,
               help="Score the trials recorded earlier in this folder instead of simulating.")
-@click.option("--save-bags", type=click.Path(file_okay=False), default=None, help="Keep the simulated trials as bags here.")
-@click.option("--bag", "bag_file", type=click.Path(dir_okay=False), default=None,
+@click.option("--save-bags", type=PathOption(file_okay=False), default=None, help="Keep the simulated trials as bags here.")
+@click.option("--bag", "bag_file", type=PathOption(dir_okay=False), default=None,
               help="Score one bag recorded elsewhere (goals from --world).")
 @click.option("--odom-topic", default="/odom", show_default=True, help="Odometry topic of --bag.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
+@click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
               help="Write results.json, per-trial CSVs and plots here.")
 def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
         retrain, as_json, quiet, bags_dir, save_bags, bag_file, odom_topic, out_dir):
@@ -193,6 +232,8 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     names = resolve_estimators(estimators)
     if bags_dir and bag_file:
         raise InputError("--bags and --bag: give one or the other")
+    if bags_dir or bag_file:
+        _refuse_simulation_options("--bags" if bags_dir else "--bag")
     if world_name is None and not bags_dir:
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
     world = load_world(world_name) if world_name else None
@@ -201,9 +242,7 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
             raise InputError("--bag: give --world too; the goals come from the world")
         specs = bag_specs(world_name, [bag_file], odom_topic)
     elif bags_dir:
-        paths = sorted(Path(bags_dir).glob("*.bag"))
-        if not paths:
-            raise InputError(f"{bags_dir}: no .bag files in this folder")
+        paths = recorded_bags(bags_dir)
         if world is None:
             from bridges.bag import bags_world
 

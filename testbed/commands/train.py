@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import click
 
+from testbed.commands.paths import PathOption
 from testbed.protocol import PROTOCOL_OPERATORS
 
 
@@ -19,7 +20,7 @@ from testbed.protocol import PROTOCOL_OPERATORS
               help="Comma-separated operator profiles, driving in turn.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Training seed (its own namespace: never an evaluation trial's seed).")
-@click.option("--out", "out", type=click.Path(dir_okay=False), default=None,
+@click.option("--out", "out", type=PathOption(dir_okay=False), default=None,
               help="Model file to write [default: the cache, where `run` and `score` find it].")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def train(estimator: str, world_name: str | None, trials: int | None, operators: str, seed: int, out: str | None,
@@ -28,12 +29,12 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
     import time
     from pathlib import Path
 
-    from testbed.commands.run import parse_operators
+    from testbed.commands.run import check_count, parse_operators
     from testbed.errors import InputError
     from testbed.files import output_file
 
-    if trials is not None and trials < 1:
-        raise InputError(f"--trials: expected at least 1, got {trials}")
+    if trials is not None:
+        check_count("--trials", trials)
     names = parse_operators(operators)
     started = time.perf_counter()
     if estimator == "mloii-bayes":
