@@ -9,7 +9,6 @@ from the world it is given. Every problem with a file is an InputError naming th
 from __future__ import annotations
 
 import json
-import math
 import struct
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
@@ -47,6 +46,9 @@ FORMAT = 1  # version of the /testbed/trial JSON layout
 # 1 ns), so a bag starting at 0 lost its first instant, /testbed/trial included. The readers
 # subtract the origin the metadata gives (bags without it start at 0).
 TIME_ORIGIN_NS = 1_000_000_000
+# A control tick the readers accept (the simulator's is 0.02 s, and replay needs exactly that):
+# 10 kHz to 1 Hz. 1 ns passed once, and replay then simulated 2e10 ticks for a 20 s trial.
+MIN_CONTROL_DT, MAX_CONTROL_DT = 1e-4, 1.0
 INT64_MAX = 2**63 - 1  # bag times are int64 ns in the readers
 PARTIAL = ".partial"  # suffix of a bag being written (.<name>.<pid>.<token>.partial)
 
@@ -401,7 +403,8 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
          "an object of goal name -> [x, y], at least one goal"),
         ("operator", lambda v: isinstance(v, str), "a string"),
         ("seed", _count, "an integer >= 0"),
-        ("control_dt", lambda v: finite_number(v) and 1 <= v * 1e9 < math.inf, "a positive number of seconds"),
+        ("control_dt", lambda v: finite_number(v) and MIN_CONTROL_DT <= v <= MAX_CONTROL_DT,
+         f"a positive number of seconds from {MIN_CONTROL_DT:g} to {MAX_CONTROL_DT:g}"),
         ("version", lambda v: isinstance(v, str), "a string"),
         ("trial_index", _count, "an integer >= 0"),
         ("sim_seed", _count, "an integer >= 0"),

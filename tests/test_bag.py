@@ -356,10 +356,13 @@ def test_bad_metadata_names_the_field(tmp_path):
         "goalsnull": (field("goals", None), "goals: expected an object of goal name -> [x, y]"),
         "goalsword": (field("goals", {"a": [1, "x"]}), 'goals: expected an object of goal name -> [x, y], at least '
                                                        'one goal, got {"a": [1, "x"]}'),
-        "dtword": (field("control_dt", "abc"), 'control_dt: expected a positive number of seconds, got "abc"'),
-        "dtnan": (field("control_dt", float("nan")), "control_dt: expected a positive number of seconds, got NaN"),
-        "dtneg": (field("control_dt", -0.02), "control_dt: expected a positive number of seconds, got -0.02"),
-        "dt0": (field("control_dt", 0), "control_dt: expected a positive number of seconds, got 0"),
+        "dtword": (field("control_dt", "abc"), 'control_dt: expected a positive number of seconds from 0.0001 to 1, got "abc"'),
+        "dtnan": (field("control_dt", float("nan")), "control_dt: expected a positive number of seconds from 0.0001 to 1, got NaN"),
+        "dtneg": (field("control_dt", -0.02), "control_dt: expected a positive number of seconds from 0.0001 to 1, got -0.02"),
+        "dt0": (field("control_dt", 0), "control_dt: expected a positive number of seconds from 0.0001 to 1, got 0"),
+        "dt1ns": (field("control_dt", 1e-9), "control_dt: expected a positive number of seconds from 0.0001 to 1, "
+                                             "got 1e-09"),
+        "dt2s": (field("control_dt", 2), "control_dt: expected a positive number of seconds from 0.0001 to 1, got 2"),
         "seed": (field("seed", "7"), 'seed: expected an integer >= 0, got "7"'),
         "index": (field("trial_index", -1), "trial_index: expected an integer >= 0, got -1"),
         "simseed": (field("sim_seed", None), "sim_seed: expected an integer >= 0, got null"),
@@ -379,7 +382,7 @@ def test_bad_metadata_names_the_field(tmp_path):
                  ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
         proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
         assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {path}: /testbed/trial: control_dt: "
-                                                        "expected a positive number of seconds, got 0\n"), proc.stderr
+                                                        "expected a positive number of seconds from 0.0001 to 1, got 0\n"), proc.stderr
 
 
 def test_odometry_that_is_not_finite(tmp_path):
@@ -405,7 +408,7 @@ def _refused_by_replay_and_run(path, message: str) -> None:
     """`testbed replay` and `testbed run --bag` both refuse `path` with the one line `path: message`."""
     for args in (["replay", str(path)],
                  ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
-        proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
+        proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2 and proc.stderr == f"testbed: error: {path}: {message}\n", (args, proc.stderr)
 
 
@@ -426,6 +429,27 @@ def test_time_origin_beyond_int64_or_after_the_odometry(tmp_path):
     # at or before the first stamp is a time origin (before it: the trial starts later than 0)
     early = read_trial_bag(_with_metadata(tmp_path, good, "early", origin(TIME_ORIGIN_NS - 20_000_000)))
     assert early.t[0] == 0.02
+
+
+def test_control_dt_replay_cannot_reproduce(tmp_path):
+    """control_dt 1 ns passed as a positive number of seconds, and replay then simulated
+    6e9 ticks (it hung); replay re-drives the simulator's own tick only, 0.02 s."""
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
+
+    def dt(value):
+        return lambda meta: json.dumps({**meta, "control_dt": value})
+
+    _refused_by_replay_and_run(_with_metadata(tmp_path, good, "dt1ns", dt(1e-9)),
+                               "/testbed/trial: control_dt: expected a positive number of seconds from 0.0001 to 1, "
+                               "got 1e-09")
+    # the stamps are on a 10 ms tick too, so the bag reads (and scores), but the simulator steps 20 ms
+    path = _with_metadata(tmp_path, good, "dt10ms", dt(0.01))
+    assert read_trial_bag(path).control_dt == 0.01
+    proc = subprocess.run([sys.executable, "-m", "testbed", "replay", str(path)], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {path}: /testbed/trial: control_dt: 0.01 s is not "
+                                                    "the simulator's control tick (0.02 s): cannot re-drive it\n"), \
+        proc.stderr
 
 
 def test_commands_that_are_not_finite(tmp_path):

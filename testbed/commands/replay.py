@@ -15,12 +15,16 @@ from testbed.errors import InputError
 @click.option("--check", is_flag=True, help="Exit 1 unless the replay is bit-identical to the recording.")
 def replay(bag: str, world_name: str | None, check: bool) -> None:
     """Re-drive the robot with BAG's /cmd_vel and report the largest deviation from its /odom."""
-    from bridges.bag import read_trial_bag, recorded_world
+    from bridges.bag import TRIAL, ns, read_trial_bag, recorded_world
     from testbed.driving import replay_trial
+    from testbed.sim import CONTROL_DT
 
     trial = read_trial_bag(bag)
     if trial.start_pose is None:
-        raise InputError(f"{bag}: /testbed/trial: no start_pose recorded: cannot re-drive it")
+        raise InputError(f"{bag}: {TRIAL}: no start_pose recorded: cannot re-drive it")
+    if ns(trial.control_dt) != ns(CONTROL_DT):  # the simulation steps CONTROL_DT, whatever the bag says
+        raise InputError(f"{bag}: {TRIAL}: control_dt: {trial.control_dt:g} s is not the simulator's control tick "
+                         f"({CONTROL_DT:g} s): cannot re-drive it")
     result = replay_trial(recorded_world(trial.world, trial.world_digest, bag, world_name), trial)
     verdict = "bit-identical" if result.identical else "NOT bit-identical"
     click.echo(f"{bag}: replayed {result.ticks} ticks with {result.commands} commands: "
