@@ -116,7 +116,7 @@ def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: R
     try:
         module = ep.load()
         manager.register(module, name=f"{source.distribution}:{ep.name}")
-    except Exception as exc:  # noqa: BLE001 - any import-time failure is the plugin's
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - any import-time failure is the plugin's
         registry.errors.append(PluginError(ep.name, source, f"failed to load: {describe_error(exc)}"))
         return
     estimators: dict[str, Registered] = {}
@@ -153,7 +153,7 @@ def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: R
                 continue
             try:
                 impl.function(**{arg: callbacks[caller.name] for arg in impl.argnames})
-            except Exception as exc:  # noqa: BLE001 - a hook's failure is the plugin's
+            except (Exception, SystemExit) as exc:  # noqa: BLE001 - a hook's failure is the plugin's
                 registry.errors.append(PluginError(ep.name, source, f"{caller.name} raised {describe_error(exc)}"))
                 return
     registry.estimators.update(estimators)

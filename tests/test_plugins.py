@@ -136,6 +136,24 @@ def test_a_misspelt_hook_is_reported_not_ignored(tmp_path, monkeypatch):
                                        "(hooks: register_estimators, register_worlds)")
 
 
+@pytest.mark.parametrize("where", ["import", "hook"])
+def test_a_plugin_that_exits_is_listed_with_its_error(tmp_path, monkeypatch, where):
+    """sys.exit() in a plugin is its failure, not the command's exit."""
+    exits = "raise SystemExit(3)\n"
+    fake_distribution(tmp_path, "quitter", {"tb_quitter": f"""
+        from testbed.hookspecs import hookimpl
+        {exits if where == "import" else ""}
+        @hookimpl
+        def register_estimators(register):
+            {exits if where == "hook" else "pass"}
+    """})
+    monkeypatch.syspath_prepend(str(tmp_path))
+    infos = plugins.estimator_infos()
+    sys.modules.pop("tb_quitter", None)
+    assert infos["tb_quitter"].status.startswith("error: ") and "SystemExit: 3" in infos["tb_quitter"].status
+    assert infos["boir"].status == "ok"
+
+
 def test_testbed_plugins_restricts_the_distributions(plugin_dir, monkeypatch):
     def distributions():
         return {i.distribution for i in plugins.estimator_infos().values()}
