@@ -119,6 +119,10 @@ def staged_output(folder: str | Path) -> Iterator[Path]:
         with interrupts_deferred():
             for name in names:
                 os.replace(stage / name, out / name)
+    except OSError as exc:  # e.g. disk full: name the output file, not its hidden stand-in
+        if exc.filename is None or not Path(exc.filename).is_relative_to(stage):
+            raise
+        raise OSError(exc.errno, exc.strerror or str(exc), str(out / Path(exc.filename).relative_to(stage))) from exc
     finally:
         shutil.rmtree(stage, ignore_errors=True)
 

@@ -1,5 +1,6 @@
 """Output files: written all together or not at all, Ctrl-C held off where it would split them."""
 
+import errno
 import signal
 
 import pytest
@@ -40,6 +41,18 @@ def test_a_folder_in_the_way_is_refused_before_anything_is_replaced(tmp_path):
             (stage / "a.txt").write_text("new a")
             (stage / "b.txt").write_text("new b")
     assert (tmp_path / "a.txt").read_text() == "old a" and sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "b.txt"]
+
+
+def test_a_failed_write_names_the_output_file_not_the_staging_one(tmp_path):
+    """A full disk fails on the staged file (hidden, gone afterwards): the error names the file
+    the user asked for."""
+    (tmp_path / "a.txt").write_text("old a")
+    with pytest.raises(OSError) as err:
+        with staged_output(tmp_path) as stage:
+            (stage / "plots").mkdir()
+            raise OSError(errno.ENOSPC, "No space left on device", str(stage / "plots" / "accuracy.png"))
+    assert err.value.filename == str(tmp_path / "plots" / "accuracy.png") and err.value.errno == errno.ENOSPC
+    assert _contents(tmp_path) == {"a.txt": "old a"}
 
 
 def test_ctrl_c_is_delivered_after_the_deferred_block():
