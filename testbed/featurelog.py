@@ -97,8 +97,9 @@ def _header(path: str, header: list[str]) -> tuple[tuple[str, ...], dict[str, in
     for name in required:
         if name not in index:
             raise InputError(f"{where}: column {name!r}: missing column")
-    if not goals:
-        raise InputError(f"{where}: no goal columns (GOAL.distance, ...)")
+    if len(goals) < 2:  # as in a world: with one goal there is no intent to recognise
+        got = f"only {goals[0]}'s" if goals else "none"
+        raise InputError(f"{where}: expected the columns of at least 2 goals (GOAL.distance, ...), got {got}")
     return tuple(goals), index
 
 
@@ -197,6 +198,8 @@ def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[
     if all(label is None or label == "" for label in labels):
         raise ValueError("every label is unknown (the reader refuses a log with nothing to score)")
     goals = steps[0].goals
+    if len(goals) < 2:
+        raise ValueError("need at least 2 goals (the reader refuses a log with fewer)")
     with_pose = all(s.pose is not None for s in steps)
     with_velocity = all(s.velocity is not None for s in steps)
     with_omega = with_velocity and all(math.isfinite(s.velocity[2]) for s in steps)

@@ -112,6 +112,9 @@ def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
     (lambda rows: rows[4].__setitem__(9, "7.5"), "row 5: column 'a.bearing': 7.5 is not in [-pi, pi] rad"),
     (lambda rows: rows[4].__setitem__(10, "-0.1"), "row 5: column 'a.angle': -0.1 is not in [0, pi] rad"),
     (lambda rows: rows[4].__setitem__(8, "-2"), "row 5: column 'a.distance': -2 is not >= 0 m"),
+    (lambda rows: rows.__setitem__(slice(None), [[c for c, h in zip(r, rows[0]) if not h.startswith(("b.", "c."))]
+                                                 for r in rows]),
+     "row 1: expected the columns of at least 2 goals (GOAL.distance, ...), got only a's"),
 ])
 def test_bad_logs_name_file_row_and_column(tmp_path, edit, message):
     path = rewrite(EXAMPLE, tmp_path / "bad.csv", edit)
@@ -137,6 +140,10 @@ def test_the_writer_refuses_what_the_reader_would(tmp_path):
         write_feature_log(tmp_path / "log.csv", steps[::-1], ["a"] * 3)
     with pytest.raises(ValueError, match="every label is unknown"):
         write_feature_log(tmp_path / "log.csv", steps, [None, "", None])
+    alone = FeatureStage({"a": (3.0, 4.0)})
+    with pytest.raises(ValueError, match="at least 2 goals"):
+        write_feature_log(tmp_path / "log.csv", [alone.step(0.1 * i, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) for i in range(3)],
+                          ["a"] * 3)
     assert not list(tmp_path.iterdir())
 
 
@@ -229,3 +236,4 @@ def test_the_example_log_is_what_the_generator_writes(tmp_path):
         if name != "path_length":  # the one feature that depends on the maps module's grid
             np.testing.assert_array_equal(regenerated.features[name], values)
     np.testing.assert_allclose(regenerated.features["path_length"], shipped.features["path_length"], rtol=0.02)
+
