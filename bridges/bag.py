@@ -49,6 +49,10 @@ TIME_ORIGIN_NS = 1_000_000_000
 # A control tick the readers accept (the simulator's is 0.02 s, and replay needs exactly that):
 # 10 kHz to 1 Hz. 1 ns passed once, and replay then simulated 2e10 ticks for a 20 s trial.
 MIN_CONTROL_DT, MAX_CONTROL_DT = 1e-4, 1.0
+# The longest odometry a bag may span (header stamps, first to last): `run --bag` builds its update
+# grid over the whole span (at up to 50 Hz: 4.3 million steps for 24 h), and one stamp 63 years on
+# asked for 149 GiB. A gap within the span costs nothing more (its grid steps repeat one message).
+MAX_ODOMETRY_SPAN_NS = 24 * 3600 * 1_000_000_000
 INT64_MAX = 2**63 - 1  # bag times are int64 ns in the readers
 PARTIAL = ".partial"  # suffix of a bag being written (.<name>.<pid>.<token>.partial)
 
@@ -305,6 +309,11 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
     order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
     arrays = [np.asarray(a)[order] for a in (np.array(stamps, dtype=np.int64), np.array(received, dtype=np.int64),
                                              np.array(xy), np.array(quat), np.array(twist))]
+    span = int(arrays[0][-1] - arrays[0][0])
+    if span > MAX_ODOMETRY_SPAN_NS:
+        raise InputError(f"{bag.path}: {topic}: message {order[-1]} (counting from 0): header.stamp {span / 1e9:.6g} s "
+                         f"after message {order[0]}'s; the odometry may span at most "
+                         f"{MAX_ODOMETRY_SPAN_NS // 10**9} s (24 h)")
     # A message published twice is dropped; one stamp with two poses (e.g. stamps left at 0) has no time.
     values = np.hstack(arrays[2:])
     repeated = np.diff(arrays[0]) == 0

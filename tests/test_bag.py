@@ -176,6 +176,30 @@ def test_foreign_bag_whose_odometry_stamps_are_not_set(tmp_path):
         "pose or twist (stamps not set?); the odometry's times come from its header stamps\n"), proc.stderr
 
 
+
+def test_foreign_bag_whose_odometry_spans_over_a_day(tmp_path):
+    """One stamp 63 years on made run --bag allocate its update grid over the span (149 GiB):
+    the odometry may span 24 h (here 25 h, a grid small enough that the test cannot exhaust the
+    memory without the check); a gap within that costs nothing more."""
+    def later(seconds):
+        def edit(k, m):
+            if k == 39:
+                m.header.stamp.sec += seconds
+            return m
+        return edit
+
+    robot = _foreign_bag(tmp_path / "robot.bag")
+    path = _edited(robot, tmp_path / "day.bag", "/husky/odometry", later(25 * 3600))
+    proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(path), "--world", "scenario1",
+                           "--odom-topic", "/husky/odometry", "-e", "nearest", "--quiet"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stderr == (
+        f"testbed: error: {path}: /husky/odometry: message 39 (counting from 0): header.stamp 90001.9 s after "
+        "message 0's; the odometry may span at most 86400 s (24 h)\n"), proc.stderr
+    gap = read_any_bag(_edited(robot, tmp_path / "gap.bag", "/husky/odometry", later(24 * 3600 - 2)),
+                       world=load_world("scenario1"), odom_topic="/husky/odometry")
+    assert gap.duration == 24 * 3600 - 0.05
+
 def test_an_odometry_message_recorded_twice_is_read_once(tmp_path):
     """The same stamp with the same pose and twist is a message published twice, not a conflict."""
     world = load_world("scenario1")
