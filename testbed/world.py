@@ -283,6 +283,10 @@ def parse_world(document: Any, source: str) -> World:
     jitter = f.vector(start_doc.get("jitter", [0, 0, 0]), "start.jitter", 3, "dx, dy, dyaw")
     if any(j < 0 for j in jitter):
         raise f.fail("start.jitter", f"expected non-negative ranges, got {list(jitter)}")
+    size = (amax[0] - amin[0], amax[1] - amin[1])
+    if jitter[0] > size[0] or jitter[1] > size[1]:  # wider draws would all land outside the arena
+        raise f.fail("start.jitter", f"expected dx, dy up to the arena's {size[0]:g} m x {size[1]:g} m, "
+                                     f"got {list(jitter[:2])}")
 
     task = _parse_task(f, doc.get("task", {"random": 1}), goals)
     # The URDF files' contents are part of the world: the same YAML with another block.urdf

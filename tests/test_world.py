@@ -90,6 +90,7 @@ BAD = [
     (("arena", "walls"), "yes please", 'arena.walls: expected true or false, got "yes please"'),
     (("start", "pose"), [1, 1], "start.pose: expected [x, y, yaw] numbers, got [1, 1]"),
     (("start", "jitter"), [1, -1, 0], "start.jitter: expected non-negative ranges"),
+    (("start", "jitter"), [1.0e300, 1, 0], "start.jitter: expected dx, dy up to the arena's 10 m x 8 m, got [1e+300, 1.0]"),
     (("task", "switch"), 1.5, "task.switch: expected 'reach' or a fraction in (0, 1), got 1.5"),
     (("task", "goals"), ["a", "z"], 'task.goals[1]: unknown goal "z"'),
     (("task", "goals"), [["a"]], 'task.goals[0]: unknown goal ["a"]'),
