@@ -481,3 +481,16 @@ def test_figures_draw_no_bar_for_an_estimator_that_scored_nothing(tmp_path, monk
     compared = testbed.compare.compare_results([run])
     for heights in _bar_heights_drawn(monkeypatch, testbed.compare, testbed.compare.plot_comparison, compared, tmp_path):
         assert heights[0] > 0 and math.isnan(heights[1])
+
+
+@pytest.mark.parametrize("args, option", [
+    (["score", "--features", "", "-e", "boir"], "--features"),
+    (["record", "--world", "scenario1", "--out", ""], "--out"),
+    (["train", "--world", "scenario1", "--out", ""], "--out"),
+    (["show", "--world", "scenario1", "--out", ""], "--out"),
+    (["compare", "--out", ""], "--out"),
+])
+def test_an_empty_path_is_refused_not_taken_for_the_current_folder(tmp_path, args, option):
+    r = run_testbed(*args, cwd=tmp_path)
+    assert r.returncode == 2 and r.stderr.startswith(f"testbed: error: Invalid value for '{option}': expected a path, got ''")
+    assert len(r.stderr.splitlines()) == 1 and not list(tmp_path.iterdir())

@@ -73,9 +73,9 @@ def _sd(value: float | None, fmt: str) -> str:
 
 
 @click.command()
-@click.option("--features", "features", multiple=True, required=True, metavar="FILE.csv",
+@click.option("--features", "features", type=PathOption(), multiple=True, required=True, metavar="FILE.csv",
               help="A feature log to score (repeat, or list more files after it).")
-@click.argument("more_features", nargs=-1, metavar="[FILE.csv ...]")
+@click.argument("more_features", type=PathOption(), nargs=-1, metavar="[FILE.csv ...]")
 @click.option("--estimator", "-e", "names", multiple=True, required=True,
               help="An estimator to score (repeat for more; see `testbed estimators`).")
 @click.option("--world", default=None, help="The logs' world: goal positions, maps and learned models.")
