@@ -103,6 +103,24 @@ def test_replay_without_a_start_pose_names_the_bag(recorded, tmp_path):
                                                     "recorded: cannot re-drive it\n"), proc.stderr
 
 
+
+def test_replay_refuses_a_start_pose_outside_the_arena_or_in_an_obstacle(recorded, tmp_path):
+    """Such a start was re-driven and reported NOT bit-identical (exit 1); simulate_trial
+    refuses it, and so does replay, with the same check."""
+    import json
+
+    from test_bag import _with_metadata
+
+    cases = {"outside": ([0, 0, 0], "start_pose: [0, 0] lies outside the arena [20.0, 2.0]..[38.0, 17.0]"),
+             "obstacle": ([35.5, 6.5, 0], "start_pose: [35.5, 6.5] lies inside an obstacle or within 0.45 m (the "
+                                          "robot's radius) of an obstacle or wall")}
+    for name, (start, message) in cases.items():
+        bag = _with_metadata(tmp_path, recorded[0] / "scenario1-p1-s7-000.bag", name,
+                             lambda meta: json.dumps({**meta, "start_pose": start}))
+        proc = run_cli("replay", bag, "--check")
+        assert proc.returncode == 2 and proc.stderr == f"testbed: error: {bag}: /testbed/trial: {message}\n", \
+            proc.stderr
+
 def test_replay_check_fails_on_a_changed_command(recorded, tmp_path):
     trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
     trial.cmd[100, 1] += 0.3

@@ -16,7 +16,8 @@ from testbed.errors import InputError
 def replay(bag: str, world_name: str | None, check: bool) -> None:
     """Re-drive the robot with BAG's /cmd_vel and report the largest deviation from its /odom."""
     from bridges.bag import TRIAL, ns, read_trial_bag, recorded_world
-    from testbed.driving import replay_trial
+    from testbed.driving import check_start_pose, replay_trial
+    from testbed.maps import maps_for
     from testbed.sim import CONTROL_DT
 
     trial = read_trial_bag(bag)
@@ -25,7 +26,12 @@ def replay(bag: str, world_name: str | None, check: bool) -> None:
     if ns(trial.control_dt) != ns(CONTROL_DT):  # the simulation steps CONTROL_DT, whatever the bag says
         raise InputError(f"{bag}: {TRIAL}: control_dt: {trial.control_dt:g} s is not the simulator's control tick "
                          f"({CONTROL_DT:g} s): cannot re-drive it")
-    result = replay_trial(recorded_world(trial.world, trial.world_digest, bag, world_name), trial)
+    world = recorded_world(trial.world, trial.world_digest, bag, world_name)
+    try:  # as simulate_trial refuses such a start: the robot cannot be reset there
+        check_start_pose(world, maps_for(world), trial.start_pose)
+    except InputError as exc:
+        raise InputError(f"{bag}: {TRIAL}: {exc}") from None
+    result = replay_trial(world, trial)
     verdict = "bit-identical" if result.identical else "NOT bit-identical"
     click.echo(f"{bag}: replayed {result.ticks} ticks with {result.commands} commands: "
                f"max position deviation {result.position_error:.3g} m, "
