@@ -219,7 +219,7 @@ class MLOII(Estimator):
             raise RuntimeError("mloii: prepare() was not called (no model loaded)")
         goals = list(goals)
         if sorted(goals) != sorted(self.classes_):
-            raise InputError(f"{self.model_path_}: the model is for goals {', '.join(self.classes_)}, "
+            raise InputError(f"{self.model_path_}: metadata.classes: the model is for goals {', '.join(self.classes_)}, "
                              f"not {', '.join(goals)}")
         # The model's goal order may differ from the trial's: features in the model's order,
         # probabilities back in the trial's.

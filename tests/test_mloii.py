@@ -25,6 +25,7 @@ from testbed.maps import maps_for
 from testbed.runner import trial_seed
 from testbed.training import balance, feature_names, plan_training, training_seed, uniform_start
 from testbed.world import load_world
+from testbed_cli import run_testbed
 
 TRIALS = 6
 EXAMPLE_LOG = Path(__file__).resolve().parents[1] / "docs" / "examples" / "scenario1-example.csv"
@@ -177,6 +178,18 @@ def test_another_estimators_model_is_refused(trained, tmp_path):
     assert str(err.value) == message
     result = CliRunner().invoke(cli, ["score", "--features", str(EXAMPLE_LOG), "--estimator", "mloii", "--model", str(path)])
     assert isinstance(result.exception, InputError) and str(result.exception) == f"estimator 'mloii': {message}"
+
+
+def test_a_model_for_other_goals_is_refused_in_one_line_with_or_without_a_world(trained, tmp_path):
+    """Without --world the goals are known only when the trial starts (reset): still bad input."""
+    model = load_model(trained.model_path_)
+    path = save_model(dataclasses.replace(model, metadata={**model.metadata, "classes": ["x", "y", "z"]}),
+                      tmp_path / "xyz.npz")
+    message = f"estimator 'mloii': {path}: metadata.classes: the model is for goals x, y, z, not a, b, c"
+    for world in ([], ["--world", "scenario1"]):
+        result = run_testbed("score", "--features", str(EXAMPLE_LOG), "-e", "mloii", "-e", "boir",
+                             "--model", str(path), *world)
+        assert result.returncode == 2 and result.stderr == f"testbed: error: {message}\n", result.stderr
 
 
 def test_training_seeds_never_meet_evaluation_seeds():

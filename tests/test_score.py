@@ -237,3 +237,31 @@ def test_the_example_log_is_what_the_generator_writes(tmp_path):
             np.testing.assert_array_equal(regenerated.features[name], values)
     np.testing.assert_allclose(regenerated.features["path_length"], shipped.features["path_length"], rtol=0.02)
 
+
+def test_an_input_error_in_reset_is_bad_input_and_other_failures_stay_the_estimators():
+    """A model for other goals is refused in reset when there is no world to check it against
+    in prepare: an InputError, as from prepare; anything else (an estimator's bug) stays that
+    estimator's failure, and so does an InputError while updating."""
+    from testbed.estimator import Context, Estimator
+    from testbed.runner import run_estimator
+
+    class Refuses(Estimator):
+        def __init__(self, error: Exception, when: str = "reset"):
+            self.error, self.when = error, when
+
+        def reset(self, goals, context):
+            if self.when == "reset":
+                raise self.error
+
+        def update(self, step):
+            raise self.error
+
+    example = read_feature_log(EXAMPLE)
+    steps, goals = list(example.steps()), list(example.goals)
+    with pytest.raises(InputError) as err:
+        run_estimator("m", Refuses(InputError("m.npz: metadata.classes: for goals x, y")), steps, goals, Context())
+    assert str(err.value) == "estimator 'm': m.npz: metadata.classes: for goals x, y"
+    outcome = run_estimator("m", Refuses(ValueError("a bug")), steps, goals, Context())
+    assert outcome.error == "failed in reset: ValueError: a bug"
+    outcome = run_estimator("m", Refuses(InputError("odd"), when="update"), steps, goals, Context())
+    assert outcome.error.startswith("failed in update at t=0: InputError: odd")
