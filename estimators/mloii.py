@@ -14,8 +14,10 @@ See docs/mloii.md.
 from __future__ import annotations
 
 import hashlib
+import math
 import sys
 from contextlib import nullcontext
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -26,6 +28,10 @@ from testbed.estimator import Context, Estimator
 from testbed.features import Step
 from testbed.hookspecs import hookimpl
 from testbed.training import DEFAULT_OPERATORS, DEFAULT_RATE, DEFAULT_TRIALS, feature_names
+
+# m: how far a goal may be from where the model was trained for it (a feature log's goal
+# positions, found from its poses, are as close as that to the world's; see testbed score)
+GOAL_TOLERANCE = 0.05
 
 
 def cache_dir() -> Path:
@@ -117,6 +123,52 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
     return model
 
 
+@dataclass(frozen=True)
+class TrainedGoals:
+    """Where a model file's goals were when it was trained (`metadata.world`): `positions` by
+    goal, None when the file records none; `world` names the model's world for messages."""
+
+    where: str
+    positions: dict[str, tuple[float, float]] | None
+    world: str
+
+    @classmethod
+    def of(cls, model, where: str) -> "TrainedGoals":
+        """Read from the model's metadata; InputError naming `where` when malformed."""
+        from testbed.forest import metadata_number
+
+        record = model.metadata.get("world")
+        record = record if isinstance(record, dict) else {}
+        name = record.get("name")
+        world = f"the model's world {name}" if isinstance(name, str) and name else "the model"
+        goals = record.get("goals")
+        if goals is None:
+            return cls(where, None, world)
+        if not isinstance(goals, dict):
+            raise InputError(f"{where}: metadata.world.goals: expected each goal's position, {{name: [x, y]}}")
+        positions = {}
+        for goal, xy in goals.items():
+            if not isinstance(xy, list) or len(xy) != 2:
+                raise InputError(f"{where}: metadata.world.goals.{goal}: expected [x, y]")
+            positions[goal] = tuple(metadata_number(where, f"metadata.world.goals.{goal}", v) for v in xy)
+        return cls(where, positions, world)
+
+    def check(self, goals: dict[str, tuple[float, float]], place: str) -> None:
+        """InputError unless every goal of `goals` (from `place`) is within GOAL_TOLERANCE of
+        where the model was trained for it, whatever world that was."""
+        if self.positions is None:
+            raise InputError(f"{self.where}: metadata.world.goals: missing, so the model's goal positions "
+                             f"cannot be checked against {place}")
+        missing = [goal for goal in goals if goal not in self.positions]
+        if missing:
+            raise InputError(f"{self.where}: metadata.world.goals: no position for goal {', '.join(missing)}")
+        for goal, (x, y) in goals.items():
+            mx, my = self.positions[goal]
+            if math.hypot(x - mx, y - my) > GOAL_TOLERANCE:
+                raise InputError(f"{self.where}: metadata.world.goals: goal {goal} is at ({mx:.4g}, {my:.4g}) in "
+                                 f"{self.world}, ({x:.4g}, {y:.4g}) in {place}")
+
+
 def describe(model, path: Path) -> str:
     """One line: where the model is and its two test accuracies."""
     t = model.metadata.get("training", {})
@@ -181,6 +233,7 @@ class MLOII(Estimator):
                 raise InputError(f"{path}: metadata.estimator: expected 'mloii', got {model.metadata.get('estimator')!r}")
             if world is not None:
                 check_model_for(model, str(path), list(world.goals), feature_names(list(world.goals)))
+                TrainedGoals.of(model, str(path)).check(dict(world.goals), f"world {world.name}")
 
         if model_path is not None and not retrain:
             path = Path(model_path)
@@ -194,7 +247,7 @@ class MLOII(Estimator):
                 lambda: train_world_model(world, trials=self.trials, seed=self.seed,
                                           n_estimators=self.n_estimators, quiet=quiet),
                 lambda m: describe(m, path), retrain=retrain, quiet=quiet, check=check, cached=model_path is None)
-        self._use(model, path)
+        self._use(model, path, TrainedGoals.of(model, str(path)))
 
     def fit(self, X: np.ndarray, y: np.ndarray, goals: Sequence[str]) -> "MLOII":
         """Fit the forest on feature rows `X` (layout `feature_names(goals)`) labelled with goal
@@ -207,10 +260,12 @@ class MLOII(Estimator):
                   "<fitted in memory>")
         return self
 
-    def _use(self, model, where) -> None:
+    def _use(self, model, where, trained: TrainedGoals | None = None) -> None:
+        """Evaluate `model` from now on; `trained` (a model file's) is checked in every reset."""
         from testbed.forest import CompiledForest
 
         self.model_path_ = where
+        self.trained_goals_ = trained
         self.classes_ = model.classes
         self.forest_ = CompiledForest(model)
 
@@ -221,6 +276,10 @@ class MLOII(Estimator):
         if sorted(goals) != sorted(self.classes_):
             raise InputError(f"{self.model_path_}: metadata.classes: the model is for goals {', '.join(self.classes_)}, "
                              f"not {', '.join(goals)}")
+        if self.trained_goals_ is not None and context.positions is not None:
+            # without a world (a feature log), its goals as its poses place them
+            place = f"world {context.world.name}" if context.world is not None else "this trial"
+            self.trained_goals_.check(context.positions, place)
         # The model's goal order may differ from the trial's: features in the model's order,
         # probabilities back in the trial's.
         self.to_model_ = np.array([goals.index(g) for g in self.classes_])

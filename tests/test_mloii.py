@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import multiprocessing
+import re
 import time
 from pathlib import Path
 
@@ -190,6 +191,53 @@ def test_a_model_for_other_goals_is_refused_in_one_line_with_or_without_a_world(
         result = run_testbed("score", "--features", str(EXAMPLE_LOG), "-e", "mloii", "-e", "boir",
                              "--model", str(path), *world)
         assert result.returncode == 2 and result.stderr == f"testbed: error: {message}\n", result.stderr
+
+
+def with_world_record(trained, path: Path, **record) -> Path:
+    """The trained model with its metadata.world changed (None: removed)."""
+    model = load_model(trained.model_path_)
+    world = {**model.metadata["world"], **record}
+    world = {k: v for k, v in world.items() if v is not None}
+    return save_model(dataclasses.replace(model, metadata={**model.metadata, "world": world}), path)
+
+
+def test_a_model_is_refused_where_its_goals_were_elsewhere(trained, world, tmp_path):
+    """The goal names are not enough: a model trained with goal a 1 m away is refused (naming
+    both places), with a world in prepare and without one, from a log's poses, in reset."""
+    goals = {g: list(xy) for g, xy in world.goals.items()}
+    moved = with_world_record(trained, tmp_path / "moved.npz", name="other",
+                              goals={**goals, "a": [goals["a"][0] + 1.0, goals["a"][1]]})
+    message = (f"{moved}: metadata.world.goals: goal a is at (25.44, 12.73) in the model's world other, "
+               "(24.44, 12.73) in world scenario1")
+    with pytest.raises(InputError) as err:
+        MLOII().prepare(world, model_path=moved)
+    assert str(err.value) == message
+    result = run_testbed("run", "--world", "scenario1", "-e", "mloii", "--model", str(moved), "--quiet")
+    assert result.returncode == 2 and result.stderr == f"testbed: error: estimator 'mloii': {message}\n"
+    result = run_testbed("score", "--features", str(EXAMPLE_LOG), "-e", "mloii", "--model", str(moved))
+    assert result.returncode == 2 and len(result.stderr.splitlines()) == 1, result.stderr
+    assert "goal a is at (25.44, 12.73) in the model's world other, (24.44, 12.73) in this trial" in result.stderr
+    # Another world with the same goals in the same places (other obstacles, say) is fine
+    # (docs/mloii.md), and so is a goal within GOAL_TOLERANCE of its place.
+    near = with_world_record(trained, tmp_path / "near.npz", name="other", digest="0" * 16,
+                             goals={**goals, "a": [goals["a"][0] + 0.03, goals["a"][1]]})
+    MLOII().prepare(world, model_path=near)
+
+
+@pytest.mark.parametrize("record, message", [
+    ({"goals": None}, "metadata.world.goals: missing, so the model's goal positions cannot be checked against "
+                      "world scenario1"),
+    ({"goals": [[0, 0]] * 3}, "metadata.world.goals: expected each goal's position, {name: [x, y]}"),
+    ({"goals": {"a": [0, 0], "b": [0, 0]}}, "metadata.world.goals: no position for goal c"),
+    ({"goals": {"a": [0, 0], "b": [0, 0], "c": [0]}}, "metadata.world.goals.c: expected [x, y]"),
+    ({"goals": {"a": [0, 0], "b": [0, 0], "c": [0, 10**400]}},
+     "metadata.world.goals.c: expected a finite number, got 1000"),
+    ({"goals": {"a": [0, 0], "b": [0, 0], "c": [0, True]}}, "metadata.world.goals.c: expected a finite number, got true"),
+])
+def test_a_model_without_usable_goal_positions_is_refused(trained, world, tmp_path, record, message):
+    path = with_world_record(trained, tmp_path / "m.npz", **record)
+    with pytest.raises(InputError, match=re.escape(f"{path}: {message}")):
+        MLOII().prepare(world, model_path=path)
 
 
 def test_training_seeds_never_meet_evaluation_seeds():
