@@ -9,6 +9,7 @@ from the world it is given. Every problem with a file is an InputError naming th
 from __future__ import annotations
 
 import json
+import math
 import struct
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
@@ -17,7 +18,7 @@ import numpy as np
 
 from testbed.files import atomic_path, output_folder, remove_temporaries
 from testbed.errors import InputError
-from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry
+from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry, unit_quaternions
 from testbed.world import World, finite_number
 
 CMD_VEL = "/cmd_vel"
@@ -306,6 +307,11 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
         bad = np.flatnonzero(~np.isfinite(np.array(values)).all(axis=1))
         if bad.size:
             raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the {part} is not finite")
+    bad = np.flatnonzero(~unit_quaternions(np.array(quat)))
+    if bad.size:
+        norm = math.hypot(*quat[bad[0]])
+        raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the orientation is not a unit "
+                         f"quaternion (norm {norm:.6g})")
     order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
     arrays = [np.asarray(a)[order] for a in (np.array(stamps, dtype=np.int64), np.array(received, dtype=np.int64),
                                              np.array(xy), np.array(quat), np.array(twist))]

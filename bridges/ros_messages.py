@@ -20,6 +20,7 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from bridges.ros_names import goals_label
+from testbed.trial import unit_quaternions
 
 ODOM_FRAME = "odom"
 BASE_FRAME = "base_link"
@@ -34,6 +35,11 @@ def ros_time(ns: int) -> rospy.Time:
 def yaw_quaternion(yaw: float) -> Quaternion:
     """The quaternion of a rotation by ``yaw`` about +z."""
     return Quaternion(0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
+
+
+def _unit(q: Quaternion) -> bool:
+    """Finite and of norm 1 (see testbed.trial.unit_quaternions)."""
+    return bool(unit_quaternions(np.array([q.x, q.y, q.z, q.w]))[0])
 
 
 def quaternion_yaw(q: Quaternion) -> float:
@@ -152,14 +158,15 @@ def stamp_ns(header) -> int:
 
 
 def odometry_state(msg: Odometry) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
-    """Pose (x, y, yaw) and world-frame velocity (vx, vy, omega) from Odometry, None if not finite.
+    """Pose (x, y, yaw) and world-frame velocity (vx, vy, omega) from Odometry, None if not finite
+    or the orientation is no unit quaternion.
 
     The Odometry twist is in the child frame (base_link); it is rotated by the yaw into the
     pose's frame.
     """
     p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
-    values = (p.x, p.y, q.x, q.y, q.z, q.w, tw.linear.x, tw.linear.y, tw.angular.z)
-    if not all(math.isfinite(v) for v in values):
+    values = (p.x, p.y, tw.linear.x, tw.linear.y, tw.angular.z)
+    if not (all(math.isfinite(v) for v in values) and _unit(q)):
         return None
     yaw = quaternion_yaw(q)
     c, s = math.cos(yaw), math.sin(yaw)
@@ -168,9 +175,10 @@ def odometry_state(msg: Odometry) -> tuple[tuple[float, float, float], tuple[flo
 
 
 def pose_state(msg: PoseWithCovarianceStamped) -> tuple[float, float, float] | None:
-    """Pose (x, y, yaw) from a PoseWithCovarianceStamped, None if not finite."""
+    """Pose (x, y, yaw) from a PoseWithCovarianceStamped, None if not finite or the orientation
+    is no unit quaternion."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    if not all(math.isfinite(v) for v in (p.x, p.y, q.x, q.y, q.z, q.w)):
+    if not (math.isfinite(p.x) and math.isfinite(p.y) and _unit(q)):
         return None
     return p.x, p.y, quaternion_yaw(q)
 

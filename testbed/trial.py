@@ -14,6 +14,17 @@ from typing import Any
 import numpy as np
 
 UNKNOWN_GOAL = -1
+# How far an orientation's norm may be from 1 (RViz's tolerance): (0, 0, 0, 0), an orientation
+# never set, has no yaw, and a far larger one is garbage.
+QUATERNION_NORM_TOLERANCE = 0.01
+
+
+def unit_quaternions(quat: np.ndarray) -> np.ndarray:
+    """For each row (x, y, z, w) of `quat`: whether it is finite and of norm 1 within
+    QUATERNION_NORM_TOLERANCE."""
+    q = np.asarray(quat, dtype=float).reshape(-1, 4)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return np.abs(np.sqrt((q * q).sum(axis=1)) - 1.0) <= QUATERNION_NORM_TOLERANCE
 
 
 @dataclass(eq=False)

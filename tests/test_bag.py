@@ -14,6 +14,7 @@ import pytest
 
 from bridges.bag import (TIME_ORIGIN_NS, TYPES, read_any_bag, read_trial_bag, read_trial_metadata, typestore,
                          write_trial_bag)
+from testbed.errors import InputError
 from testbed.trial import Trial, odometry_from_states, states_from_odometry
 from testbed.world import load_world
 
@@ -407,6 +408,34 @@ def test_bad_metadata_names_the_field(tmp_path):
         proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
         assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {path}: /testbed/trial: control_dt: "
                                                         "expected a positive number of seconds from 0.0001 to 1, got 0\n"), proc.stderr
+
+
+@pytest.mark.parametrize("orientation, norm", [((0.0, 0.0, 0.0, 0.0), "0"), ((0.0, 0.0, 1e300, 1e300), "1.41421e+300")])
+def test_odometry_whose_orientation_is_no_unit_quaternion(tmp_path, orientation, norm):
+    """An orientation never set (all zeros) has no yaw; a huge one overflowed into warnings and
+    a made-up yaw."""
+
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
+
+    def set_at_4(k, m):
+        if k == 4:
+            o = m.pose.pose.orientation
+            o.x, o.y, o.z, o.w = orientation
+        return m
+
+    path = _edited(good, tmp_path / "q.bag", "/odom", set_at_4)
+    message = f"{path}: /odom: message 4 (counting from 0): the orientation is not a unit quaternion (norm {norm})"
+    with pytest.raises(InputError) as info:
+        read_any_bag(path, world=load_world("scenario1"))
+    assert str(info.value) == message
+
+
+def test_unit_quaternions_within_rviz_tolerance():
+    from testbed.trial import unit_quaternions
+
+    unit = np.array([0.0, 0.0, 0.6, 0.8])
+    q = [unit, unit * 1.009, unit * 0.991, unit * 1.011, unit * 0.989, (0, 0, 0, 0), (0, 0, np.nan, 1), (0, 0, np.inf, 1)]
+    assert unit_quaternions(np.array(q, dtype=float)).tolist() == [True, True, True, False, False, False, False, False]
 
 
 def test_odometry_that_is_not_finite(tmp_path):

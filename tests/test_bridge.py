@@ -185,6 +185,11 @@ def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
         assert len(last.data) == 3 and abs(sum(last.data) - 1) < 1e-9
         assert best.last().data == "c"
         assert "path lengths from its map" in bridge.output()
+        unset = odometry(rospy, 103.5, x0, y0, yaw, 0.8)  # an orientation never filled in: no yaw
+        unset.pose.pose.orientation.z = unset.pose.pose.orientation.w = 0.0
+        pub.publish(unset)
+        wait_until(lambda: "/robot/odom: odometry with NaN, inf or a non-unit orientation ignored" in bridge.output(),
+                   5, "the orientation warning")
         pub.publish(odometry(rospy, 50.0, x0, y0, yaw, 0.0))  # a bag restarting: time goes backwards
         wait_until(lambda: "time went backwards" in bridge.output(), 5, "the restart warning")
         assert "is not the goals' frame" not in bridge.output()
