@@ -231,8 +231,9 @@ class MLOII(Estimator):
         def check(model) -> None:
             if model.metadata.get("estimator") != "mloii":
                 raise InputError(f"{path}: metadata.estimator: expected 'mloii', got {model.metadata.get('estimator')!r}")
+            goals = list(world.goals) if world is not None else model.classes  # a log's are checked in reset
+            check_model_for(model, str(path), goals, feature_names(goals))
             if world is not None:
-                check_model_for(model, str(path), list(world.goals), feature_names(list(world.goals)))
                 TrainedGoals.of(model, str(path)).check(dict(world.goals), f"world {world.name}")
 
         if model_path is not None and not retrain:

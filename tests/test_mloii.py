@@ -184,13 +184,21 @@ def test_another_estimators_model_is_refused(trained, tmp_path):
 def test_a_model_for_other_goals_is_refused_in_one_line_with_or_without_a_world(trained, tmp_path):
     """Without --world the goals are known only when the trial starts (reset): still bad input."""
     model = load_model(trained.model_path_)
-    path = save_model(dataclasses.replace(model, metadata={**model.metadata, "classes": ["x", "y", "z"]}),
-                      tmp_path / "xyz.npz")
+    xyz = {"classes": ["x", "y", "z"], "features": feature_names(["x", "y", "z"])}
+    path = save_model(dataclasses.replace(model, metadata={**model.metadata, **xyz}), tmp_path / "xyz.npz")
     message = f"estimator 'mloii': {path}: metadata.classes: the model is for goals x, y, z, not a, b, c"
     for world in ([], ["--world", "scenario1"]):
         result = run_testbed("score", "--features", str(EXAMPLE_LOG), "-e", "mloii", "-e", "boir",
                              "--model", str(path), *world)
         assert result.returncode == 2 and result.stderr == f"testbed: error: {message}\n", result.stderr
+
+
+def test_a_model_with_another_feature_layout_is_refused_without_a_world_too(trained, tmp_path):
+    model = load_model(trained.model_path_)
+    renamed = [f"f{i}" for i in range(model.n_features)]
+    path = save_model(dataclasses.replace(model, metadata={**model.metadata, "features": renamed}), tmp_path / "f.npz")
+    with pytest.raises(InputError, match=re.escape(f"{path}: metadata.features: the model's feature layout f0, f1")):
+        MLOII().prepare(None, model_path=path)
 
 
 def with_world_record(trained, path: Path, **record) -> Path:
