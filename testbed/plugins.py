@@ -10,7 +10,8 @@ distribution ("testbed"), registered exactly as a third party's are.
 
 While a trial runs, `run_reset` / `run_update` call an estimator and turn anything it raises,
 or any invalid output, into an `EstimatorFailure` naming it, so a runner can drop that one
-estimator and carry on with the rest.
+estimator and carry on with the rest; an InputError from `prepare` or `reset` (bad input, such
+as a model file) stays an InputError, naming the estimator.
 """
 
 from __future__ import annotations
@@ -321,9 +322,13 @@ def run_prepare(name: str, estimator: Estimator, world: Any, **options: Any) -> 
 
 
 def run_reset(name: str, estimator: Estimator, goals: Sequence[str], context: Context) -> None:
-    """`estimator.reset(goals, context)`; anything it raises -> EstimatorFailure."""
+    """`estimator.reset(goals, context)`; bad input (a model file for other goals, found only
+    once the goals are known) -> InputError naming the estimator, as from `run_prepare`; any
+    other failure -> EstimatorFailure."""
     try:
         estimator.reset(tuple(goals), context)
+    except InputError as exc:
+        raise InputError(f"estimator {name!r}: {exc}") from None
     except (Exception, SystemExit) as exc:  # noqa: BLE001 - a plugin's exit is its own failure
         raise EstimatorFailure(name, f"failed in reset: {describe_error(exc)}") from exc
 

@@ -150,10 +150,8 @@ def saved_bag(folder: str | Path, world: str, label: str) -> Path:
 
 def run_estimator(name: str, estimator, steps, goals, context) -> EstimatorOutcome:
     """Run one estimator over one trial; what it raises or returns invalid becomes its error
-    (`testbed.plugins.run_reset` / `run_update`, as every runner reports it). An InputError
-    from `reset` is bad input (a model file for other goals), raised naming the estimator, as
-    `run_prepare` raises one from `prepare`."""
-    from testbed.errors import InputError
+    (`testbed.plugins.run_reset` / `run_update`, as every runner reports it), but for bad input
+    found in `reset` (an InputError, e.g. a model file for other goals)."""
     from testbed.plugins import EstimatorFailure, run_reset, run_update
 
     if isinstance(estimator, Unavailable):
@@ -161,11 +159,6 @@ def run_estimator(name: str, estimator, steps, goals, context) -> EstimatorOutco
     out = np.empty((len(steps), len(goals)))
     try:
         run_reset(name, estimator, goals, context)
-    except EstimatorFailure as failure:
-        if isinstance(failure.__cause__, InputError):
-            raise InputError(f"estimator {name!r}: {failure.__cause__}") from None
-        return EstimatorOutcome(None, failure.problem)
-    try:
         for i, step in enumerate(steps):
             out[i] = run_update(name, estimator, step)
     except EstimatorFailure as failure:

@@ -229,6 +229,18 @@ def test_run_reset_and_prepare_name_the_estimator():
         plugins.run_prepare("b", Bad(), None)
 
 
+def test_bad_input_found_in_reset_stays_bad_input():
+    """A model file for other goals may show only once the goals are known: bad input, as from
+    prepare, not the estimator's failure."""
+    class ModelForOtherGoals(Estimator):
+        def reset(self, goals, context):
+            raise InputError("m.npz: the model is for goals x, y")
+
+    with pytest.raises(InputError) as err:
+        plugins.run_reset("m", ModelForOtherGoals(), ("a", "b"), Context())
+    assert str(err.value) == "estimator 'm': m.npz: the model is for goals x, y"
+
+
 def hook_names() -> list[str]:
     tree = ast.parse(Path(hookspecs.__file__).read_text())
     return [node.name for node in tree.body if isinstance(node, ast.FunctionDef)
