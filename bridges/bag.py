@@ -19,7 +19,7 @@ import numpy as np
 from testbed.files import atomic_path, output_folder, remove_temporaries
 from testbed.errors import InputError
 from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry, unit_quaternions
-from testbed.world import World, finite_number
+from testbed.world import World, finite_number, show_value
 
 CMD_VEL = "/cmd_vel"
 ODOM = "/odom"
@@ -400,7 +400,7 @@ def _metadata(bag: _Bag) -> dict[str, Any]:
         except (ValueError, RecursionError) as exc:  # an integer of over 4300 digits, nesting too deep
             raise InputError(f"{bag.path}: {TRIAL}: invalid JSON ({exc.__class__.__name__})") from None
         if not isinstance(meta, dict):
-            raise InputError(f"{bag.path}: {TRIAL}: expected a JSON object, got {_show(meta)}")
+            raise InputError(f"{bag.path}: {TRIAL}: expected a JSON object, got {show_value(meta)}")
         missing = [k for k in ("world", "world_digest", "goals", "operator", "seed", "control_dt") if k not in meta]
         if missing:
             raise InputError(f"{bag.path}: {TRIAL}: missing field(s) {', '.join(missing)}")
@@ -430,7 +430,7 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
     ]
     for key, ok, expected in fields:
         if key in meta and not ok(meta[key]):
-            raise InputError(f"{path}: {TRIAL}: {key}: expected {expected}, got {_show(meta[key])}")
+            raise InputError(f"{path}: {TRIAL}: {key}: expected {expected}, got {show_value(meta[key])}")
 
 
 def _numbers(v: Any, n: int) -> bool:
@@ -441,12 +441,6 @@ def _numbers(v: Any, n: int) -> bool:
 def _count(v: Any) -> bool:
     """A JSON integer >= 0 (not a boolean)."""
     return isinstance(v, int) and not isinstance(v, bool) and v >= 0
-
-
-def _show(value: Any, limit: int = 60) -> str:
-    """A JSON value for an error message, cut at `limit` characters."""
-    text = json.dumps(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def read_trial_bag(path: str | Path) -> Trial:

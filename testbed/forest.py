@@ -41,7 +41,7 @@ import numpy as np
 
 from testbed.files import atomic_path
 from testbed.errors import InputError
-from testbed.world import finite_number
+from testbed.world import finite_number, show_value
 
 FORMAT = "testbed-forest"
 FORMAT_VERSION = 1
@@ -189,13 +189,6 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split()) or exc.__class__.__name__
 
 
-def _show(value: Any, limit: int = 60) -> str:
-    """A metadata value as JSON for an error message, cut at `limit` characters (an integer
-    can have thousands of digits)."""
-    text = json.dumps(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
 def _is_count(value: Any, expected: int) -> bool:
     """`value` is the integer `expected`, not a bool (JSON's true is 1 to Python) or a float."""
     return isinstance(value, int) and not isinstance(value, bool) and value == expected
@@ -206,7 +199,7 @@ def metadata_number(where: str, field: str, value: Any, *, minimum: float | None
     large for a float), at least `minimum`; else an InputError naming `where` and `field`."""
     if not finite_number(value) or (minimum is not None and value < minimum):
         bound = "" if minimum is None else f" >= {minimum:g}"
-        raise InputError(f"{where}: {field}: expected a finite number{bound}, got {_show(value)}")
+        raise InputError(f"{where}: {field}: expected a finite number{bound}, got {show_value(value)}")
     return float(value)
 
 
@@ -220,10 +213,10 @@ def validate_model(model: ForestModel, where: str) -> None:
     if not isinstance(meta, dict):
         raise fail("metadata", "expected a JSON object")
     if meta.get("format") != FORMAT:
-        raise fail("metadata.format", f"expected {FORMAT!r}, got {_show(meta.get('format'))}")
+        raise fail("metadata.format", f"expected {FORMAT!r}, got {show_value(meta.get('format'))}")
     if not _is_count(meta.get("format_version"), FORMAT_VERSION):
         raise fail("metadata.format_version", f"this testbed reads version {FORMAT_VERSION}, "
-                   f"got {_show(meta.get('format_version'))}")
+                   f"got {show_value(meta.get('format_version'))}")
     classes, features = meta.get("classes"), meta.get("features")
     for field, names in (("classes", classes), ("features", features)):
         if not isinstance(names, list) or not names or not all(isinstance(n, str) and n for n in names):
@@ -232,7 +225,7 @@ def validate_model(model: ForestModel, where: str) -> None:
             raise fail(f"metadata.{field}", "names repeat")
     if not _is_count(meta.get("n_features"), len(features)):
         raise fail("metadata.n_features", f"expected {len(features)} (the named features), "
-                   f"got {_show(meta.get('n_features'))}")
+                   f"got {show_value(meta.get('n_features'))}")
 
     int_arrays = ("tree_offsets", "children_left", "children_right", "feature")
     for name in int_arrays + ("threshold", "value"):
@@ -248,7 +241,7 @@ def validate_model(model: ForestModel, where: str) -> None:
         raise fail("tree_offsets", "must start at 0 and increase strictly")
     if not _is_count(meta.get("n_trees"), len(offsets) - 1):
         raise fail("metadata.n_trees", f"expected {len(offsets) - 1} (the trees in the file), "
-                   f"got {_show(meta.get('n_trees'))}")
+                   f"got {show_value(meta.get('n_trees'))}")
     for name in ("children_left", "children_right", "feature", "threshold"):
         if getattr(model, name).shape != (n_nodes,):
             raise fail(name, f"expected shape ({n_nodes},) from tree_offsets, got {getattr(model, name).shape}")

@@ -127,26 +127,26 @@ class _Fields:
 
     def mapping(self, value: Any, where: str) -> dict:
         if not isinstance(value, dict):
-            raise self.fail(where, f"expected a mapping, got {_show(value)}")
+            raise self.fail(where, f"expected a mapping, got {show_value(value)}")
         return value
 
     def number(self, value: Any, where: str, *, positive: bool = False) -> float:
         if not finite_number(value):
-            raise self.fail(where, f"expected a finite number, got {_show(value)}{_text_number_hint([value])}")
+            raise self.fail(where, f"expected a finite number, got {show_value(value)}{_text_number_hint([value])}")
         if positive and value <= 0:
-            raise self.fail(where, f"expected a positive number, got {_show(value)}")
+            raise self.fail(where, f"expected a positive number, got {show_value(value)}")
         return float(value)
 
     def vector(self, value: Any, where: str, n: int, names: str) -> tuple[float, ...]:
         ok = isinstance(value, (list, tuple)) and len(value) == n and all(finite_number(v) for v in value)
         if not ok:
             hint = _text_number_hint(value) if isinstance(value, (list, tuple)) else ""
-            raise self.fail(where, f"expected [{names}] numbers, got {_show(value)}{hint}")
+            raise self.fail(where, f"expected [{names}] numbers, got {show_value(value)}{hint}")
         return tuple(float(v) for v in value)
 
     def text(self, value: Any, where: str) -> str:
         if not isinstance(value, str) or not value.strip():
-            raise self.fail(where, f"expected a non-empty string, got {_show(value)}")
+            raise self.fail(where, f"expected a non-empty string, got {show_value(value)}")
         return value
 
     def only(self, value: dict, where: str, allowed: set[str]) -> None:
@@ -182,11 +182,11 @@ def _text_number_hint(values: Any) -> str:
 
 def _key(key: Any) -> str:
     """A mapping key as part of a field path: plain words as they are, anything else quoted."""
-    return key if isinstance(key, str) and re.fullmatch(r"[A-Za-z0-9_-]{1,40}", key) else _show(key, 40)
+    return key if isinstance(key, str) and re.fullmatch(r"[A-Za-z0-9_-]{1,40}", key) else show_value(key, 40)
 
 
-def _show(value: Any, limit: int = 60) -> str:
-    """A short one-line rendering of a YAML value for error messages: strings in double
+def show_value(value: Any, limit: int = 60) -> str:
+    """A short one-line rendering of a YAML or JSON value for error messages: strings in double
     quotes, null/true/false, lists as [..], mappings as {..}; cut at `limit` characters."""
     parts: list[str] = []
     budget = [limit + 1]
@@ -246,10 +246,10 @@ def parse_world(document: Any, source: str) -> World:
     name = f.text(doc["name"], "name")
     if not NAME_PATTERN.fullmatch(name):
         raise f.fail("name", "expected up to 64 letters, digits, '-', '_' or '.', not starting with '.' or '-', "
-                             f"got {_show(name)}")
+                             f"got {show_value(name)}")
     description = doc.get("description", "")
     if not isinstance(description, str):
-        raise f.fail("description", f"expected a string, got {_show(description)}")
+        raise f.fail("description", f"expected a string, got {show_value(description)}")
 
     arena = f.mapping(doc["arena"], "arena")
     f.only(arena, "arena", {"min", "max", "walls"})
@@ -266,7 +266,7 @@ def parse_world(document: Any, source: str) -> World:
                               "an arena may have")
     walls = arena.get("walls", True)
     if not isinstance(walls, bool):
-        raise f.fail("arena.walls", f"expected true or false, got {_show(walls)}")
+        raise f.fail("arena.walls", f"expected true or false, got {show_value(walls)}")
 
     obstacles = tuple(_parse_obstacle(f, o, f"obstacles[{i}]", source) for i, o in enumerate(_list(f, doc.get("obstacles", []), "obstacles")))
 
@@ -332,7 +332,7 @@ def _list(f: _Fields, value: Any, where: str) -> list:
     if value is None:
         return []
     if not isinstance(value, list):
-        raise f.fail(where, f"expected a list, got {_show(value)}")
+        raise f.fail(where, f"expected a list, got {show_value(value)}")
     return value
 
 
@@ -371,7 +371,7 @@ def _parse_obstacle(f: _Fields, value: Any, where: str, source: str) -> Obstacle
         f.only(o, where, {"type", "path", "pose", "scale"})
         path = f.text(o.get("path"), f"{where}.path")
         if "\x00" in path:
-            raise f.fail(f"{where}.path", f"expected a file path, got {_show(path)}")
+            raise f.fail(f"{where}.path", f"expected a file path, got {show_value(path)}")
         if source and not Path(path).is_absolute() and (Path(source).parent / path).exists():
             path = str(Path(source).parent / path)
         return UrdfObstacle(
@@ -379,7 +379,7 @@ def _parse_obstacle(f: _Fields, value: Any, where: str, source: str) -> Obstacle
             pose=f.vector(o.get("pose"), f"{where}.pose", 3, "x, y, yaw"),  # type: ignore[arg-type]
             scale=f.number(o.get("scale", 1.0), f"{where}.scale", positive=True),
         )
-    raise f.fail(f"{where}.type", f"expected box, cylinder or urdf, got {_show(kind)}")
+    raise f.fail(f"{where}.type", f"expected box, cylinder or urdf, got {show_value(kind)}")
 
 
 def _parse_task(f: _Fields, value: Any, goals: dict) -> Task:
@@ -389,23 +389,23 @@ def _parse_task(f: _Fields, value: Any, goals: dict) -> Task:
     if switch != "reach":
         s = f.number(switch, "task.switch") if not isinstance(switch, str) else None
         if s is None or not 0.0 < s < 1.0:
-            raise f.fail("task.switch", f"expected 'reach' or a fraction in (0, 1), got {_show(switch)}")
+            raise f.fail("task.switch", f"expected 'reach' or a fraction in (0, 1), got {show_value(switch)}")
         switch = s
     if "goals" in t and "random" in t:
         raise f.fail("task", "give either goals or random, not both")
     if "goals" in t:
         names = t["goals"]
         if not isinstance(names, list) or not names:
-            raise f.fail("task.goals", f"expected a non-empty list of goal names, got {_show(names)}")
+            raise f.fail("task.goals", f"expected a non-empty list of goal names, got {show_value(names)}")
         for i, g in enumerate(names):
             if not isinstance(g, str) or g not in goals:
-                raise f.fail(f"task.goals[{i}]", f"unknown goal {_show(g)} (goals are {', '.join(goals)})")
+                raise f.fail(f"task.goals[{i}]", f"unknown goal {show_value(g)} (goals are {', '.join(goals)})")
             if i and g == names[i - 1]:
                 raise f.fail(f"task.goals[{i}]", f"{g} again right after {g}, which is reached already")
         return Task(goals=tuple(names), switch=switch)
     count = t.get("random", 1)
     if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= len(goals):
-        raise f.fail("task.random", f"expected a whole number from 1 to {len(goals)}, got {_show(count)}")
+        raise f.fail("task.random", f"expected a whole number from 1 to {len(goals)}, got {show_value(count)}")
     return Task(random=count, switch=switch)
 
 

@@ -382,7 +382,7 @@ def test_bad_metadata_names_the_field(tmp_path):
         "goalsword": (field("goals", {"a": [1, "x"]}), 'goals: expected an object of goal name -> [x, y], at least '
                                                        'one goal, got {"a": [1, "x"]}'),
         "dtword": (field("control_dt", "abc"), 'control_dt: expected a positive number of seconds from 0.0001 to 1, got "abc"'),
-        "dtnan": (field("control_dt", float("nan")), "control_dt: expected a positive number of seconds from 0.0001 to 1, got NaN"),
+        "dtnan": (field("control_dt", float("nan")), "control_dt: expected a positive number of seconds from 0.0001 to 1, got nan"),
         "dtneg": (field("control_dt", -0.02), "control_dt: expected a positive number of seconds from 0.0001 to 1, got -0.02"),
         "dt0": (field("control_dt", 0), "control_dt: expected a positive number of seconds from 0.0001 to 1, got 0"),
         "dt1ns": (field("control_dt", 1e-9), "control_dt: expected a positive number of seconds from 0.0001 to 1, "

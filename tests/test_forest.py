@@ -271,7 +271,7 @@ def tamper_n_trees(a):
     (tamper_missing_array, "missing arrays threshold"),
     (tamper_n_trees, "n_trees"),
     (tamper_version_true, "metadata.format_version: this testbed reads version 1, got true"),
-    (tamper_huge_n_trees, "metadata.n_trees: expected 50 (the trees in the file), got 1" + "0" * 56 + "..."),
+    (tamper_huge_n_trees, "metadata.n_trees: expected 50 (the trees in the file), got 100000...(401 digits)"),
 ])
 def test_tampered_files_are_refused_with_one_line(model_file, tmp_path, tamper, expected):
     arrays = raw_arrays(model_file)
