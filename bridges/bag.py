@@ -465,6 +465,10 @@ def read_trial_bag(path: str | Path) -> Trial:
         cmd_ns, cmd = _commands(bag)
         scan_ns, scans, _ = _scans(bag)
         times, cmd_ns = times - origin, cmd_ns - origin
+        early = np.flatnonzero(cmd_ns < 0)
+        if early.size:  # tick 0 is the first command anyone could have given
+            raise InputError(f"{bag.path}: {CMD_VEL}: message {early[0]} (counting from 0) was recorded "
+                             f"{-cmd_ns[early[0]] / 1e9:g} s before time_origin_ns")
         scan_ns = None if scan_ns is None else scan_ns - origin
         known = {"format", "world", "world_digest", "goals", "operator", "seed", "trial_index", "version",
                  "control_dt", "start_pose", "goal_sequence", "time_origin_ns"}

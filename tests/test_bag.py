@@ -248,9 +248,9 @@ def test_without_true_goal_nothing_is_scored(tmp_path):
 # --------------------------------------------------------------------------- bad input, through the CLI
 
 
-def _edited(source, out, topic: str, edit=None):
+def _edited(source, out, topic: str, edit=None, retime=None):
     """A copy of the bag `source` at `out` in which the k-th message m on `topic` becomes
-    `edit(k, m)`; without `edit` the topic is left out."""
+    `edit(k, m)`, recorded at `retime(k, t)` (ns) if given; without either the topic is left out."""
     from rosbags.rosbag1 import Reader, Writer
 
     store = typestore()
@@ -259,9 +259,11 @@ def _edited(source, out, topic: str, edit=None):
         conns = {}
         for c, t, raw in reader.messages():
             if c.topic == topic:
-                if edit is None:
+                if edit is None and retime is None:
                     continue
-                raw = store.serialize_ros1(edit(seen, store.deserialize_ros1(raw, c.msgtype)), c.msgtype)
+                if edit is not None:
+                    raw = store.serialize_ros1(edit(seen, store.deserialize_ros1(raw, c.msgtype)), c.msgtype)
+                t = t if retime is None else retime(seen, t)
                 seen += 1
             if c.topic not in conns:
                 conns[c.topic] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest,
@@ -438,6 +440,15 @@ def test_unit_quaternions_within_rviz_tolerance():
     assert unit_quaternions(np.array(q, dtype=float)).tolist() == [True, True, True, False, False, False, False, False]
 
 
+def test_a_command_before_the_time_origin_is_refused(tmp_path):
+    """Replay starts at the origin and never applied it: 'NOT bit-identical' for a bad bag."""
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
+    path = _edited(good, tmp_path / "early.bag", "/cmd_vel", retime=lambda k, t: t - 500_000_000 if k == 0 else t)
+    with pytest.raises(InputError) as info:
+        read_trial_bag(path)
+    assert str(info.value) == f"{path}: /cmd_vel: message 0 (counting from 0) was recorded 0.5 s before time_origin_ns"
+
+
 def test_odometry_that_is_not_finite(tmp_path):
     """NaN in /odom (crashed run --bag; replay reported 'deviation nan'): one line naming the
     bag, the topic and the message."""
@@ -474,8 +485,8 @@ def test_time_origin_beyond_int64_or_after_the_odometry(tmp_path):
         return lambda meta: json.dumps({**meta, "time_origin_ns": value})
 
     _refused_by_replay_and_run(_with_metadata(tmp_path, good, "huge", origin(10**30)),
-                               f"/testbed/trial: time_origin_ns: expected an integer from 0 to 2**63 - 1 (ns), "
-                               f"got {10**30}")
+                               "/testbed/trial: time_origin_ns: expected an integer from 0 to 2**63 - 1 (ns), "
+                               "got 100000...(31 digits)")
     _refused_by_replay_and_run(_with_metadata(tmp_path, good, "late", origin(10**18)),
                                f"/testbed/trial: time_origin_ns: {10**18} lies after the first /odom header.stamp "
                                f"({TIME_ORIGIN_NS} ns)")
