@@ -20,7 +20,7 @@ from testbed.commands.score import score
 from testbed.commands.show import show
 from testbed.commands.train import train
 from testbed.commands.worlds import worlds
-from testbed.errors import InputError
+from testbed.errors import InputError, Terminated
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -45,10 +45,6 @@ cli.add_command(drive)
 # joblib's resource tracker, a process of its own, warns of the semaphores of the workers a
 # Ctrl-C stopped, which it then removes itself: noise after "testbed: interrupted".
 QUIET_CHILD_WARNINGS = "ignore::UserWarning:joblib.externals.loky.backend.resource_tracker"
-
-
-class Terminated(BaseException):
-    """SIGTERM, raised in the main thread so that every clean-up runs as it does for Ctrl-C."""
 
 
 def _terminate(signum, frame) -> None:

@@ -1,5 +1,17 @@
-"""The one exception type for bad input: the CLI prints its message on one line and exits 2."""
+"""Bad input, and the user's stops: the exception types every layer shares.
+
+The CLI prints an InputError's message on one line and exits 2. `STOPS` are the user's
+(Ctrl-C, and SIGTERM as the CLI raises it): code that turns whatever a plugin raises into that
+plugin's failure lets these through.
+"""
 
 
 class InputError(Exception):
     """Bad input (a file, a field, an option): the message names where and what is wrong."""
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that every clean-up runs as it does for Ctrl-C."""
+
+
+STOPS = (KeyboardInterrupt, Terminated)

@@ -49,7 +49,14 @@ class Estimator:
 
     def get_params(self) -> dict[str, Any]:
         """The constructor parameters and their current values (as scikit-learn does)."""
-        return {name: getattr(self, name) for name in constructor_params(type(self))}
+        params = {}
+        for name in constructor_params(type(self)):
+            try:
+                params[name] = getattr(self, name)
+            except AttributeError:
+                raise AttributeError(f"{type(self).__name__}.__init__ parameter {name!r} is not kept on "
+                                     f"self.{name}, where get_params() reads it") from None
+        return params
 
     def prepare(
         self,

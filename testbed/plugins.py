@@ -11,7 +11,9 @@ distribution ("testbed"), registered exactly as a third party's are.
 While a trial runs, `run_reset` / `run_update` call an estimator and turn anything it raises,
 or any invalid output, into an `EstimatorFailure` naming it, so a runner can drop that one
 estimator and carry on with the rest; an InputError from `prepare` or `reset` (bad input, such
-as a model file) stays an InputError, naming the estimator.
+as a model file) stays an InputError, naming the estimator. "Anything" is any BaseException
+but the user's stops (`testbed.errors.STOPS`: Ctrl-C, SIGTERM), SystemExit included. What
+plugin code prints goes to stderr (`prints_to_stderr`): stdout is the command's.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from __future__ import annotations
 import inspect
 import os
 import re
+import sys
+from contextlib import redirect_stdout
 from dataclasses import asdict, dataclass, field
 from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
@@ -28,13 +32,14 @@ import numpy as np
 import pluggy
 
 from testbed import hookspecs
-from testbed.errors import InputError
+from testbed.errors import STOPS, InputError
 from testbed.estimator import Context, Estimator, constructor_params
 from testbed.metrics import SUM_TOLERANCE
 
 ENTRY_POINT_GROUP = "testbed.estimators"
 BUILTIN_DISTRIBUTION = "testbed"
 ENV_PLUGINS = "TESTBED_PLUGINS"
+ALL = "all"  # --estimator all: every estimator whose status is ok
 
 
 @dataclass(frozen=True)
@@ -91,6 +96,22 @@ def describe_error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}".splitlines()[0]
 
 
+def prints_to_stderr() -> redirect_stdout:
+    """A block in which what plugin code prints goes to stderr: stdout holds the command's
+    output (--json)."""
+    return redirect_stdout(sys.stderr)
+
+
+def check_name(kind: str, name: Any) -> None:
+    """ValueError unless `name` can name a world or an estimator (it is part of file names)."""
+    from testbed.world import NAME_PATTERN, NAME_RULE, show_value
+
+    if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
+        raise ValueError(f"{kind} name {show_value(name)}: expected {NAME_RULE}")
+    if kind == "estimator" and name == ALL:
+        raise ValueError(f"estimator name {name!r} is reserved (--estimator {ALL} selects every estimator)")
+
+
 def _selected(points: Sequence[EntryPoint]) -> list[EntryPoint]:
     """Built-ins first, then the third-party entry points TESTBED_PLUGINS allows."""
     allowed = os.environ.get(ENV_PLUGINS)
@@ -115,15 +136,19 @@ def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: R
     """Import one entry point and run its hooks; all or nothing for what it registers."""
     source = _source(ep)
     try:
-        module = ep.load()
+        with prints_to_stderr():
+            module = ep.load()
         manager.register(module, name=f"{source.distribution}:{ep.name}")
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - any import-time failure is the plugin's
+    except STOPS:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - any import-time failure (SystemExit too) is the plugin's
         registry.errors.append(PluginError(ep.name, source, f"failed to load: {describe_error(exc)}"))
         return
     estimators: dict[str, Registered] = {}
     worlds: dict[str, Path] = {}
 
     def register_estimator(name: str, factory: Callable[..., Estimator]) -> None:
+        check_name("estimator", name)
         if name in registry.estimators or name in estimators:
             taken = registry.estimators.get(name) or estimators[name]
             raise ValueError(f"estimator name {name!r} already registered by {taken.source.distribution}")
@@ -134,7 +159,13 @@ def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: R
     def register_world(name: str, path: str | Path) -> None:
         from testbed.world import packaged_world_files
 
+        check_name("world", name)
+        if not isinstance(path, (str, Path)):
+            raise TypeError(f"world {name!r}: path is a {type(path).__name__}, not a str or Path")
         path = Path(path)
+        if not path.is_absolute():  # relative to what? the current folder changes from run to run
+            raise ValueError(f"world {name!r}: path {str(path)!r} is relative; "
+                             "give an absolute one, e.g. Path(__file__).with_name(...)")
         if name in registry.worlds or name in worlds or name in packaged_world_files():
             raise ValueError(f"world name {name!r} already taken")
         if not path.is_file():
@@ -153,8 +184,11 @@ def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: R
             if impl.plugin is not module:
                 continue
             try:
-                impl.function(**{arg: callbacks[caller.name] for arg in impl.argnames})
-            except (Exception, SystemExit) as exc:  # noqa: BLE001 - a hook's failure is the plugin's
+                with prints_to_stderr():
+                    impl.function(**{arg: callbacks[caller.name] for arg in impl.argnames})
+            except STOPS:
+                raise
+            except BaseException as exc:  # noqa: BLE001 - a hook's failure (SystemExit too) is the plugin's
                 registry.errors.append(PluginError(ep.name, source, f"{caller.name} raised {describe_error(exc)}"))
                 return
     registry.estimators.update(estimators)
@@ -266,7 +300,8 @@ def make_estimator(name: str, **params: Any) -> Estimator:
     """A new estimator by registered name.
 
     Raises InputError for an unknown name or parameter, EstimatorFailure when the name belongs
-    to a plugin that failed to load or the constructor raises.
+    to a plugin that failed to load, the constructor raises (SystemExit too) or `get_params()`
+    cannot read the parameters back.
     """
     reg = registry()
     if name not in reg.estimators:
@@ -281,16 +316,27 @@ def make_estimator(name: str, **params: Any) -> Estimator:
         if unknown:
             raise InputError(f"--estimator {name}: unknown parameter {unknown[0]!r} (parameters: {', '.join(known)})")
     try:
-        estimator = factory(**params)
-    except Exception as exc:  # noqa: BLE001 - reported against this estimator only
+        with prints_to_stderr():
+            estimator = factory(**params)
+    except STOPS:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - reported against this estimator only
         raise EstimatorFailure(name, f"cannot be constructed: {describe_error(exc)}") from exc
     if not isinstance(estimator, Estimator):
         raise EstimatorFailure(name, f"factory returned {type(estimator).__name__}, not an Estimator")
+    try:
+        estimator.get_params()
+    except STOPS:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - e.g. a parameter not kept on its attribute
+        raise EstimatorFailure(name, f"cannot report its parameters (get_params): {describe_error(exc)}") from exc
     return estimator
 
 
 def checked_probabilities(probs: Any, n_goals: int) -> np.ndarray:
     """`probs` as a float64 array if it is a valid distribution over `n_goals`; else ValueError."""
+    if getattr(getattr(probs, "dtype", None), "kind", "") == "c":  # float() would drop the imaginary part
+        raise ValueError("complex values, expected real probabilities")
     try:
         p = np.asarray(probs, dtype=float)
     except (TypeError, ValueError):
@@ -314,10 +360,13 @@ def run_prepare(name: str, estimator: Estimator, world: Any, **options: Any) -> 
     """`estimator.prepare(world, **options)`; bad input (e.g. a model file) -> InputError naming
     the estimator, any other failure -> EstimatorFailure."""
     try:
-        estimator.prepare(world, **options)
+        with prints_to_stderr():
+            estimator.prepare(world, **options)
     except InputError as exc:
         raise InputError(f"estimator {name!r}: {exc}") from None
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a plugin's exit is its own failure
+    except STOPS:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - a plugin's exit is its own failure
         raise EstimatorFailure(name, f"failed in prepare: {describe_error(exc)}") from exc
 
 
@@ -326,10 +375,13 @@ def run_reset(name: str, estimator: Estimator, goals: Sequence[str], context: Co
     once the goals are known) -> InputError naming the estimator, as from `run_prepare`; any
     other failure -> EstimatorFailure."""
     try:
-        estimator.reset(tuple(goals), context)
+        with prints_to_stderr():
+            estimator.reset(tuple(goals), context)
     except InputError as exc:
         raise InputError(f"estimator {name!r}: {exc}") from None
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a plugin's exit is its own failure
+    except STOPS:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - a plugin's exit is its own failure
         raise EstimatorFailure(name, f"failed in reset: {describe_error(exc)}") from exc
 
 
@@ -337,7 +389,9 @@ def run_update(name: str, estimator: Estimator, step: Any) -> np.ndarray:
     """`estimator.update(step)`, checked; a raise or an invalid output -> EstimatorFailure."""
     try:
         probs = estimator.update(step)
-    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a plugin's exit is its own failure
+    except STOPS:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - a plugin's exit is its own failure
         raise EstimatorFailure(name, f"failed in update at t={step.t:g}: {describe_error(exc)}") from exc
     try:
         return checked_probabilities(probs, len(step.goals))

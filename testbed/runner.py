@@ -152,15 +152,16 @@ def run_estimator(name: str, estimator, steps, goals, context) -> EstimatorOutco
     """Run one estimator over one trial; what it raises or returns invalid becomes its error
     (`testbed.plugins.run_reset` / `run_update`, as every runner reports it), but for bad input
     found in `reset` (an InputError, e.g. a model file for other goals)."""
-    from testbed.plugins import EstimatorFailure, run_reset, run_update
+    from testbed.plugins import EstimatorFailure, prints_to_stderr, run_reset, run_update
 
     if isinstance(estimator, Unavailable):
         return EstimatorOutcome(None, estimator.problem)
     out = np.empty((len(steps), len(goals)))
     try:
         run_reset(name, estimator, goals, context)
-        for i, step in enumerate(steps):
-            out[i] = run_update(name, estimator, step)
+        with prints_to_stderr():
+            for i, step in enumerate(steps):
+                out[i] = run_update(name, estimator, step)
     except EstimatorFailure as failure:
         return EstimatorOutcome(None, failure.problem)
     return EstimatorOutcome(out)
@@ -203,18 +204,23 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
 def shippable(estimators: dict) -> dict:
     """The estimators as parallel workers will get them: one that cannot be pickled (it holds
     a lock, a socket, ...) becomes Unavailable, saying so, and the others still run."""
+    from pickle import loads
+
     try:  # what joblib's workers are sent with: cloudpickle when it is installed
         from cloudpickle import dumps
     except ImportError:
         from pickle import dumps
 
+    from testbed.errors import STOPS
     from testbed.plugins import describe_error
 
     out = {}
     for name, est in estimators.items():
         try:
-            dumps(est)
-        except Exception as exc:  # noqa: BLE001 - whatever pickling raises, the estimator stays here
+            loads(dumps(est))  # a worker unpickles it: a failing __setstate__ would break the pool
+        except STOPS:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - whatever (un)pickling raises, the estimator stays here
             est = Unavailable(f"cannot be sent to the parallel workers ({describe_error(exc)}); run it with --jobs 1")
         out[name] = est
     return out
@@ -261,12 +267,12 @@ def resolve_estimators(requested: tuple[str, ...]) -> list[str]:
     """Expand `all` (the estimators whose status is ok) and check every name: an unknown one
     is bad input; a registered one that cannot load stays in, to be reported in the results
     (`prepare_estimators`) while the others run."""
-    from testbed.plugins import estimator_infos, is_known_estimator, unknown_estimator
+    from testbed.plugins import ALL, estimator_infos, is_known_estimator, unknown_estimator
 
     ok = [n for n, info in estimator_infos().items() if info.status == "ok"]
     names: list[str] = []
-    for name in requested or ("all",):
-        for n in ok if name == "all" else [name]:
+    for name in requested or (ALL,):
+        for n in ok if name == ALL else [name]:
             if not is_known_estimator(n):
                 raise unknown_estimator(n)
             if n not in names:

@@ -23,6 +23,7 @@ TOP_LEVEL_FIELDS = {"name", "description", "arena", "obstacles", "goals", "start
 # no leading dot, nothing a file system could refuse.
 # not starting with "." (hidden files) or "-" (a bag named -rf-p1-s0-000.bag reads as options)
 NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,63}")
+NAME_RULE = "up to 64 letters, digits, '-', '_' or '.', not starting with '.' or '-'"
 # The maps (0.05 m cells) take about 2 KB of memory per cell to build: an 80 m x 80 m arena
 # (2.6 million cells) 5.5 GB, the largest packaged world (22 m x 18 m) 0.34 GB.
 MAX_ARENA_SIDE = 80.0
@@ -245,8 +246,7 @@ def parse_world(document: Any, source: str) -> World:
             raise f.fail(required, "missing required field")
     name = f.text(doc["name"], "name")
     if not NAME_PATTERN.fullmatch(name):
-        raise f.fail("name", "expected up to 64 letters, digits, '-', '_' or '.', not starting with '.' or '-', "
-                             f"got {show_value(name)}")
+        raise f.fail("name", f"expected {NAME_RULE}, got {show_value(name)}")
     description = doc.get("description", "")
     if not isinstance(description, str):
         raise f.fail("description", f"expected a string, got {show_value(description)}")

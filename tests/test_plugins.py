@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from testbed import hookspecs, plugins
-from testbed.errors import InputError
+from testbed.errors import InputError, Terminated
 from testbed.estimator import Context, Estimator
 from testbed.features import Step
 
@@ -293,3 +293,174 @@ def test_example_plugin_installs_with_pip_and_runs(tmp_path):
     assert json.loads(scored.stdout)["estimators"]["closing-speed"]["accuracy"]["mean"] > 50
     only_builtins = run_cli("estimators", env_extra=dict(env, TESTBED_PLUGINS=""))
     assert "closing-speed" not in only_builtins.stdout and "boir" in only_builtins.stdout
+
+
+def install_plugin(tmp_path, monkeypatch, module: str, source: str) -> None:
+    """One more installed plugin distribution, `module`, importable in this process."""
+    fake_distribution(tmp_path, module.replace("_", "-"), {module: source})
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, module, raising=False)
+
+
+class Bail(BaseException):
+    """Neither an Exception nor SystemExit, as pytest's own Skipped is."""
+
+
+def raising(what: str) -> str:
+    return {"exit": "sys.exit(3)", "base": "raise tests_bail()"}[what]
+
+
+@pytest.mark.parametrize("what", ["exit", "base"])
+@pytest.mark.parametrize("where", ["import", "hook", "__init__", "prepare", "reset", "update"])
+def test_whatever_a_plugin_raises_is_its_failure_alone(tmp_path, monkeypatch, where, what):
+    """sys.exit() or a BaseException outside Exception, anywhere in a plugin, fails that plugin
+    (or that estimator) only: the registry, the listing and the other estimators go on."""
+    monkeypatch.setitem(sys.modules, "tests_bail", type(sys)("tests_bail"))
+    sys.modules["tests_bail"].Bail = Bail
+    raise_it = raising(what)
+    install_plugin(tmp_path, monkeypatch, "tb_raiser", f"""
+        import sys
+        from tests_bail import Bail as tests_bail
+        from testbed.estimator import Estimator
+        from testbed.hookspecs import hookimpl
+        {raise_it if where == "import" else ""}
+
+        class Raiser(Estimator):
+            def __init__(self):
+                {raise_it if where == "__init__" else "pass"}
+            def prepare(self, world, **options):
+                {raise_it if where == "prepare" else "pass"}
+            def reset(self, goals, context):
+                {raise_it if where == "reset" else "pass"}
+            def update(self, step):
+                {raise_it if where == "update" else "pass"}
+                return [0.5, 0.5]
+
+        @hookimpl
+        def register_estimators(register):
+            {raise_it if where == "hook" else ""}
+            register("raiser", Raiser)
+    """)
+    problem = "SystemExit: 3" if what == "exit" else "Bail"
+    infos = plugins.estimator_infos()
+    assert infos["boir"].status == "ok"
+    if where in ("import", "hook", "__init__"):
+        failed = infos["tb_raiser" if where != "__init__" else "raiser"]
+        assert failed.status.startswith("error: ") and problem in failed.status
+        if where == "__init__":
+            with pytest.raises(plugins.EstimatorFailure, match=f"cannot be constructed: {problem}"):
+                plugins.make_estimator("raiser")
+        return
+    est = plugins.make_estimator("raiser")
+    with pytest.raises(plugins.EstimatorFailure, match=f"'raiser' failed in {where}.*{problem}"):
+        plugins.run_prepare("raiser", est, None)
+        plugins.run_reset("raiser", est, ("a", "b"), Context())
+        plugins.run_update("raiser", est, Step(0.0, ("a", "b"), *[np.ones(2)] * 5))
+
+
+@pytest.mark.parametrize("stop", [KeyboardInterrupt, Terminated])
+def test_the_users_stop_is_never_taken_for_a_plugin_failure(stop):
+    class Stopped(Estimator):
+        def reset(self, goals, context):
+            raise stop()
+
+    with pytest.raises(stop):
+        plugins.run_reset("s", Stopped(), ("a", "b"), Context())
+
+
+def test_an_estimator_that_does_not_keep_its_parameters_is_listed_with_its_error(tmp_path, monkeypatch):
+    install_plugin(tmp_path, monkeypatch, "tb_forgetful", """
+        from testbed.estimator import Estimator
+        from testbed.hookspecs import hookimpl
+
+        class Forgetful(Estimator):
+            '''Stores its weight under another name.'''
+            def __init__(self, weight=0.9):
+                self.w = weight
+
+        @hookimpl
+        def register_estimators(register):
+            register("forgetful", Forgetful)
+    """)
+    info = plugins.estimator_infos()["forgetful"]
+    assert info.status == ("error: cannot report its parameters (get_params): AttributeError: Forgetful.__init__ "
+                           "parameter 'weight' is not kept on self.weight, where get_params() reads it")
+    assert info.parameters == {"weight": 0.9}
+
+
+@pytest.mark.parametrize("hook, name, arg, error", [
+    ("register_estimators", "42", "Uniform", "estimator name 42: expected up to 64 letters"),
+    ("register_estimators", "'two words'", "Uniform", 'estimator name "two words": expected'),
+    ("register_estimators", "''", "Uniform", 'estimator name "": expected'),
+    ("register_estimators", "'all'", "Uniform", "estimator name 'all' is reserved"),
+    ("register_worlds", "7", "'/x.yaml'", "world name 7: expected"),
+    ("register_worlds", "'a/b'", "'/x.yaml'", 'world name "a/b": expected'),
+    ("register_worlds", "'w'", "'w.yaml'", "world 'w': path 'w.yaml' is relative; give an absolute one"),
+    ("register_worlds", "'w'", "3", "world 'w': path is a int, not a str or Path"),
+])
+def test_a_name_or_path_that_cannot_be_used_is_the_plugins_error(tmp_path, monkeypatch, hook, name, arg, error):
+    install_plugin(tmp_path, monkeypatch, "tb_names", f"""
+        from estimators.baselines import Uniform
+        from testbed.hookspecs import hookimpl
+
+        @hookimpl
+        def {hook}(register):
+            register({name}, {arg})
+    """)
+    infos = plugins.estimator_infos()
+    assert error in infos["tb_names"].status and infos["boir"].status == "ok"
+    assert plugins.registered_worlds() == {}
+
+
+def test_complex_probabilities_are_refused_not_cast():
+    with pytest.raises(ValueError, match="complex values"):
+        plugins.checked_probabilities(np.array([0.5 + 0.1j, 0.5 - 0.1j]), 2)
+
+
+def test_what_a_plugin_prints_goes_to_stderr_and_json_stays_json(tmp_path):
+    fake_distribution(tmp_path, "chatty", {"tb_chatty": """
+        print("chatty: imported")
+        from estimators.baselines import Uniform
+        from testbed.hookspecs import hookimpl
+
+        class Chatty(Uniform):
+            '''Prints everywhere.'''
+            def __init__(self):
+                print("chatty: built")
+            def prepare(self, world, **options):
+                print("chatty: prepared")
+            def reset(self, goals, context):
+                print("chatty: reset")
+                super().reset(goals, context)
+            def update(self, step):
+                print("chatty: update")
+                return super().update(step)
+
+        @hookimpl
+        def register_estimators(register):
+            print("chatty: registering")
+            register("chatty", Chatty)
+    """})
+    env = {"PYTHONPATH": str(tmp_path)}
+    listed = run_cli("estimators", "--json", env_extra=env)
+    assert json.loads(listed.stdout)["estimators"] and "chatty: registering" in listed.stderr
+    scored = run_cli("score", "--features", str(EXAMPLE_LOG), "-e", "chatty", "--json", env_extra=env)
+    assert scored.returncode == 0, scored.stderr
+    assert json.loads(scored.stdout)["estimators"]["chatty"]["accuracy"]["mean"] > 0
+    for said in ("imported", "built", "prepared", "reset", "update"):
+        assert f"chatty: {said}" in scored.stderr
+
+
+def test_an_estimator_that_cannot_be_unpickled_is_kept_out_of_the_workers():
+    from testbed.runner import Unavailable, shippable
+
+    picky = NoUnpickling()
+    picky.model_ = "state that __setstate__ gets back"
+    shipped = shippable({"picky": picky, "uniform": plugins.make_estimator("uniform")})
+    assert isinstance(shipped["picky"], Unavailable) and "ValueError: not here" in shipped["picky"].problem
+    assert not isinstance(shipped["uniform"], Unavailable)
+
+
+class NoUnpickling(Estimator):
+    def __setstate__(self, state):
+        raise ValueError("not here")
