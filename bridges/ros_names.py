@@ -11,6 +11,17 @@ import re
 from testbed.errors import InputError
 
 _INVALID = re.compile(r"[^A-Za-z0-9_]")
+# A legal ROS graph name (rosgraph.names.is_legal_name): a letter, "/" or "~" first, then
+# letters, digits, "_" and "/", never "//".
+_GRAPH_NAME = re.compile(r"[~/A-Za-z][A-Za-z0-9_/]*")
+
+
+def check_topic(option: str, name: str) -> str:
+    """`name` if it is a legal ROS topic name; else InputError naming `option`."""
+    if not _GRAPH_NAME.fullmatch(name) or "//" in name:
+        raise InputError(f"{option}: {name!r} is not a ROS topic name (a letter, '/' or '~' first, then "
+                         "letters, digits, '_' and '/')")
+    return name
 
 
 def ros_name(estimator: str) -> str:

@@ -94,9 +94,14 @@ def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose
             raise InputError(f"{option}: only without --no-sim (there is no simulation)")
     if (world_name is None) == (goals_file is None):
         raise InputError("--no-sim: give either --world or --goals FILE.yaml")
-    if odom_topic and pose_topic:
+    if odom_topic is not None and pose_topic is not None:
         raise InputError("--odom-topic and --pose-topic: give one or the other")
     from bridges.ros_live import LiveOptions, run_live_bridge
+    from bridges.ros_names import check_topic
+
+    for option, topic in (("--odom-topic", odom_topic), ("--pose-topic", pose_topic)):
+        if topic is not None:
+            check_topic(option, topic)
 
     world = maps = None
     if world_name is not None:
