@@ -18,7 +18,7 @@ import numpy as np
 
 from testbed.files import atomic_path, output_folder, remove_temporaries
 from testbed.errors import InputError
-from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry, unit_quaternions
+from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL, Trial, states_from_odometry, unit_quaternions
 from testbed.world import World, finite_number, show_value
 
 CMD_VEL = "/cmd_vel"
@@ -304,9 +304,11 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
     if not stamps:
         raise InputError(f"{bag.path}: {topic}: no odometry messages")
     for part, values in (("position", xy), ("orientation", quat), ("twist", twist)):
-        bad = np.flatnonzero(~np.isfinite(np.array(values)).all(axis=1))
+        values = np.array(values)
+        bad = np.flatnonzero(~(np.abs(values) <= MAX_MAGNITUDE).all(axis=1))  # NaN fails too
         if bad.size:
-            raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the {part} is not finite")
+            problem = "is not finite" if not np.isfinite(values[bad[0]]).all() else f"is beyond ±{MAX_MAGNITUDE:g}"
+            raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the {part} {problem}")
     bad = np.flatnonzero(~unit_quaternions(np.array(quat)))
     if bad.size:
         norm = math.hypot(*quat[bad[0]])

@@ -64,7 +64,7 @@ class LiveBridge:
 
         state = odometry_state(msg)
         if state is None:
-            rospy.logwarn_throttle(5.0, "%s: odometry with NaN, inf or a non-unit orientation ignored", self.topic)
+            rospy.logwarn_throttle(5.0, "%s: odometry with NaN, inf, a value beyond ±1e9 or a non-unit orientation ignored", self.topic)
             return
         self._check_frame(msg.header.frame_id)
         self._observe(self._time_ns(msg.header), *state)
@@ -76,7 +76,7 @@ class LiveBridge:
 
         pose = pose_state(msg)
         if pose is None:
-            rospy.logwarn_throttle(5.0, "%s: pose with NaN, inf or a non-unit orientation ignored", self.topic)
+            rospy.logwarn_throttle(5.0, "%s: pose with NaN, inf, a value beyond ±1e9 or a non-unit orientation ignored", self.topic)
             return
         self._check_frame(msg.header.frame_id)
         ns = self._time_ns(msg.header)

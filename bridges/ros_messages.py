@@ -20,7 +20,7 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from bridges.ros_names import goals_label
-from testbed.trial import unit_quaternions
+from testbed.trial import in_range, unit_quaternions
 
 ODOM_FRAME = "odom"
 BASE_FRAME = "base_link"
@@ -158,15 +158,15 @@ def stamp_ns(header) -> int:
 
 
 def odometry_state(msg: Odometry) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
-    """Pose (x, y, yaw) and world-frame velocity (vx, vy, omega) from Odometry, None if not finite
-    or the orientation is no unit quaternion.
+    """Pose (x, y, yaw) and world-frame velocity (vx, vy, omega) from Odometry, None if a value
+    is not finite or beyond testbed.trial.MAX_MAGNITUDE, or the orientation is no unit quaternion.
 
     The Odometry twist is in the child frame (base_link); it is rotated by the yaw into the
     pose's frame.
     """
     p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
     values = (p.x, p.y, tw.linear.x, tw.linear.y, tw.angular.z)
-    if not (all(math.isfinite(v) for v in values) and _unit(q)):
+    if not (all(map(in_range, values)) and _unit(q)):
         return None
     yaw = quaternion_yaw(q)
     c, s = math.cos(yaw), math.sin(yaw)
@@ -175,15 +175,16 @@ def odometry_state(msg: Odometry) -> tuple[tuple[float, float, float], tuple[flo
 
 
 def pose_state(msg: PoseWithCovarianceStamped) -> tuple[float, float, float] | None:
-    """Pose (x, y, yaw) from a PoseWithCovarianceStamped, None if not finite or the orientation
-    is no unit quaternion."""
+    """Pose (x, y, yaw) from a PoseWithCovarianceStamped, None if x or y is not finite or beyond
+    MAX_MAGNITUDE, or the orientation is no unit quaternion."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    if not (math.isfinite(p.x) and math.isfinite(p.y) and _unit(q)):
+    if not (in_range(p.x) and in_range(p.y) and _unit(q)):
         return None
     return p.x, p.y, quaternion_yaw(q)
 
 
 def indication(msg: PoseStamped) -> tuple[float, float] | None:
-    """The (x, y) an operator pointed at with RViz's goal tool, None if not finite."""
+    """The (x, y) an operator pointed at with RViz's goal tool, None if not finite or beyond
+    MAX_MAGNITUDE."""
     x, y = msg.pose.position.x, msg.pose.position.y
-    return (x, y) if math.isfinite(x) and math.isfinite(y) else None
+    return (x, y) if in_range(x) and in_range(y) else None

@@ -22,7 +22,7 @@ import numpy as np
 from testbed.files import atomic_path
 from testbed.errors import InputError
 from testbed.features import Indication, Step
-from testbed.trial import UNKNOWN_GOAL
+from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL, in_range
 
 FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
 # The values each feature can take (metres, radians) and how the error says it; a value outside
@@ -103,14 +103,18 @@ def _header(path: str, header: list[str]) -> tuple[tuple[str, ...], dict[str, in
     return tuple(goals), index
 
 
-def _number(path: str, row: int, column: str, text: str, allow_inf: bool = False) -> float:
-    """The cell as a finite float (or +inf with `allow_inf`: an unreachable goal's path length)."""
+def _number(path: str, row: int, column: str, text: str, allow_inf: bool = False, bounded: bool = True) -> float:
+    """The cell as a finite float (or +inf with `allow_inf`: an unreachable goal's path length),
+    within MAX_MAGNITUDE of zero when `bounded` (every column but the time)."""
     try:
         value = float(text)
     except ValueError:
         raise InputError(f"{path}: row {row}: column {column!r}: not a number ({text!r})") from None
     if math.isnan(value) or (math.isinf(value) and not (allow_inf and value > 0)):
         raise InputError(f"{path}: row {row}: column {column!r}: not a finite number ({text!r})")
+    if bounded and math.isfinite(value) and not in_range(value):
+        raise InputError(f"{path}: row {row}: column {column!r}: {text!r} is beyond ±{MAX_MAGNITUDE:g}, "
+                         "no robot's value")
     return value
 
 
@@ -141,7 +145,7 @@ def read_feature_log(path: str | Path) -> FeatureLog:
         if len(cells) != len(index):
             raise InputError(f"{name}: row {r}: {len(cells)} cells, the header has {len(index)}")
         cell = [c.strip() for c in cells]
-        t[i] = _number(name, r, "t", cell[index["t"]])
+        t[i] = _number(name, r, "t", cell[index["t"]], bounded=False)  # e.g. seconds since 1970
         if i and t[i] <= t[i - 1]:
             raise InputError(f"{name}: row {r}: column 't': {cell[index['t']]} is not after the previous row's "
                              f"{previous_t} (rows must be in time order)")

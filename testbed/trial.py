@@ -17,6 +17,14 @@ UNKNOWN_GOAL = -1
 # How far an orientation's norm may be from 1 (RViz's tolerance): (0, 0, 0, 0), an orientation
 # never set, has no yaw, and a far larger one is garbage.
 QUATERNION_NORM_TOLERANCE = 0.01
+# No robot's position (m), speed (m/s, rad/s) or feature comes near this: a larger value is
+# garbage, and the products and squares the features and estimators take of it could overflow.
+MAX_MAGNITUDE = 1e9
+
+
+def in_range(value: float) -> bool:
+    """Whether `value` is finite and within MAX_MAGNITUDE of zero."""
+    return abs(value) <= MAX_MAGNITUDE  # False for NaN too
 
 
 def unit_quaternions(quat: np.ndarray) -> np.ndarray:

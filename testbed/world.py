@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from testbed.errors import InputError
+from testbed.trial import MAX_MAGNITUDE, in_range
 
 if TYPE_CHECKING:
     import numpy as np
@@ -411,7 +412,7 @@ def _parse_task(f: _Fields, value: Any, goals: dict) -> Task:
 
 def parse_goals(value: Any, source: str) -> dict[str, tuple[float, float]]:
     """A `goals` mapping (a world's, or a goals file's): at least two goals, identifier names,
-    finite [x, y] each; InputError naming `source` and the field."""
+    finite [x, y] each within MAX_MAGNITUDE; InputError naming `source` and the field."""
     f = _Fields(source)
     goals_doc = f.mapping(value, "goals")
     if len(goals_doc) < 2:
@@ -421,6 +422,8 @@ def parse_goals(value: Any, source: str) -> dict[str, tuple[float, float]]:
         if not isinstance(key, str) or not key.isidentifier():
             raise f.fail(f"goals.{_key(key)}", "goal names must be short identifiers such as a, b, c")
         goals[key] = f.vector(xy, f"goals.{key}", 2, "x, y")  # type: ignore[assignment]
+        if not all(map(in_range, goals[key])):  # a goals file's: a world's lie in its arena
+            raise f.fail(f"goals.{key}", f"{list(goals[key])} is beyond ±{MAX_MAGNITUDE:g} m, no robot's goal")
         same = [other for other, there in goals.items() if other != key and there == goals[key]]
         if same:  # no motion could tell the two apart
             raise f.fail(f"goals.{key}", f"{list(goals[key])} is goal {same[0]}'s position too")

@@ -449,22 +449,23 @@ def test_a_command_before_the_time_origin_is_refused(tmp_path):
     assert str(info.value) == f"{path}: /cmd_vel: message 0 (counting from 0) was recorded 0.5 s before time_origin_ns"
 
 
-def test_odometry_that_is_not_finite(tmp_path):
-    """NaN in /odom (crashed run --bag; replay reported 'deviation nan'): one line naming the
-    bag, the topic and the message."""
+@pytest.mark.parametrize("value, problem", [(float("nan"), "is not finite"), (3e300, "is beyond ±1e+09")])
+def test_odometry_that_is_not_finite_or_out_of_range(tmp_path, value, problem):
+    """NaN in /odom (crashed run --bag; replay reported 'deviation nan'), or a value so large
+    the features overflow: one line naming the bag, the topic and the message."""
     good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
 
-    def nan_at_10(k, m):
+    def bad_at_10(k, m):
         if k == 10:
-            m.pose.pose.position.x = float("nan")
+            m.pose.pose.position.x = value
         return m
 
-    path = _edited(good, tmp_path / "nan.bag", "/odom", nan_at_10)
+    path = _edited(good, tmp_path / "bad.bag", "/odom", bad_at_10)
     for args in (["replay", str(path)],
                  ["run", "--bag", str(path), "--world", "scenario1", "-e", "nearest", "--quiet"]):
         proc = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True)
         assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {path}: /odom: message 10 (counting from 0): "
-                                                        "the position is not finite\n"), (args, proc.stderr)
+                                                        f"the position {problem}\n"), (args, proc.stderr)
 
 
 

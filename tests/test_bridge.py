@@ -78,6 +78,7 @@ def test_names_map_to_valid_ros_topics():
     ({"goals": {"a": [0, 0], "b,c": [1, 1]}}, 'goals."b,c": goal names must be'),
     ({"goals": {"a": [10**400, 0], "b": [0, 0]}}, "goals.a: expected [x, y] numbers"),  # was an OverflowError
     ({"goals": {"a": [0, 0], "b": [1, 1]}, "frame": "map"}, "frame: unknown field"),
+    ({"goals": {"a": [0, 0], "b": [1, 1e300]}}, "goals.b: [1.0, 1e+300] is beyond ±1e+09 m, no robot's goal"),
 ])
 def test_goals_file_errors_name_the_field(document, problem):
     with pytest.raises(InputError) as info:
@@ -162,6 +163,24 @@ def odometry(rospy, t: float, x: float, y: float, yaw: float, v: float):
     return msg
 
 
+def test_messages_with_values_no_robot_has_are_ignored():
+    """A live message beyond ±1e9 (garbage; the features would overflow) is ignored as NaN is."""
+    import rospy
+    from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+
+    from bridges.ros_messages import indication, odometry_state, pose_state
+
+    assert odometry_state(odometry(rospy, 1.0, 3.0, 4.0, 0.5, 0.8)) is not None
+    assert odometry_state(odometry(rospy, 1.0, 3e300, 4.0, 0.5, 0.8)) is None
+    assert odometry_state(odometry(rospy, 1.0, 3.0, 4.0, 0.5, -2e9)) is None
+    pose, point = PoseWithCovarianceStamped(), PoseStamped()
+    pose.pose.pose.orientation.w = 1.0
+    pose.pose.pose.position.y = point.pose.position.y = 1e9
+    assert pose_state(pose) is not None and indication(point) is not None
+    pose.pose.pose.position.y = point.pose.position.y = -1.5e9
+    assert pose_state(pose) is None and indication(point) is None
+
+
 def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
     from nav_msgs.msg import Odometry
     from std_msgs.msg import Float64MultiArray, String
@@ -192,7 +211,8 @@ def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
         unset = odometry(rospy, 103.5, x0, y0, yaw, 0.8)  # an orientation never filled in: no yaw
         unset.pose.pose.orientation.z = unset.pose.pose.orientation.w = 0.0
         pub.publish(unset)
-        wait_until(lambda: "/robot/odom: odometry with NaN, inf or a non-unit orientation ignored" in bridge.output(),
+        wait_until(lambda: "/robot/odom: odometry with NaN, inf, a value beyond ±1e9 or a non-unit orientation "
+                           "ignored" in bridge.output(),
                    5, "the orientation warning")
         pub.publish(odometry(rospy, 50.0, x0, y0, yaw, 0.0))  # a bag restarting: time goes backwards
         wait_until(lambda: "time went backwards" in bridge.output(), 5, "the restart warning")
