@@ -501,7 +501,11 @@ def load_world(name_or_path: str | Path) -> World:
         return load_world_file(text)
     known = world_files()
     if text not in known:
-        raise InputError(f"unknown world {text!r} (known worlds: {', '.join(sorted(known))})")
+        from testbed.plugins import errors
+
+        failed = ", ".join(dict.fromkeys(e.source.distribution for e in errors()))
+        note = f"; failed plugins, which may register it: {failed} (see 'testbed estimators')" if failed else ""
+        raise InputError(f"unknown world {text!r} (known worlds: {', '.join(sorted(known))}{note})")
     world = load_world_file(known[text])
     if world.name != text:
         raise InputError(f"{known[text]}: name: {world.name!r}, but the file is registered as world {text!r}")

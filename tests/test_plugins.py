@@ -15,6 +15,7 @@ from testbed import hookspecs, plugins
 from testbed.errors import InputError, Terminated
 from testbed.estimator import Context, Estimator
 from testbed.features import Step
+from testbed.world import load_world
 
 from fakeplugins import GOOD, HOOK_RAISES, RAISES_ON_IMPORT, UPDATE_RAISES, fake_distribution
 
@@ -73,7 +74,7 @@ def test_hook_register_estimators(plugin_dir):
 
 
 def test_hook_register_worlds(plugin_dir):
-    from testbed.world import load_world, world_files
+    from testbed.world import world_files
 
     assert plugins.registered_worlds() == {"plugged": plugin_dir / "plugged.yaml"}
     assert "plugged" in world_files() and load_world("plugged").name == "plugged"
@@ -103,6 +104,9 @@ def test_broken_plugins_are_reported_by_name_and_the_rest_still_load(plugin_dir)
     assert infos["tb_broken"].distribution == "broken-plugin"
     assert "register_estimators raised ValueError: hook failed halfway" in infos["tb_hook_raises"].status
     assert "half-registered" not in infos  # a failing hook registers nothing
+    with pytest.raises(InputError, match=r"unknown world 'gone' \(known worlds: .*; failed plugins, which may "
+                                         r"register it: broken-plugin \(see 'testbed estimators'\)\)"):
+        load_world("gone")
     assert BUILTINS | {"fixed", "explodes"} <= {n for n, i in infos.items() if i.status == "ok"}
     with pytest.raises(plugins.EstimatorFailure, match="tb_broken.*broken on purpose"):
         plugins.make_estimator("tb_broken")
