@@ -116,9 +116,11 @@ class LiveBridge:
         import rospy
 
         with self.lock:
+            last_ns = self.gate.last_update_ns()
             due = self.gate.admit(ns)
             if due == "restart":
-                rospy.logwarn("message time went backwards (%.3f s): the estimators start afresh", ns * 1e-9)
+                rospy.logwarn("message time went backwards by %.3f s (from %.3f s to %.3f s): the estimators start "
+                              "afresh", (last_ns - ns) * 1e-9, last_ns * 1e-9, ns * 1e-9)
                 self.intents.reset()
             if not due:
                 return
@@ -138,6 +140,11 @@ class RateGate:
     def __init__(self, period_ns: int):
         self.period_ns = period_ns
         self.next_ns: int | None = None
+
+    def last_update_ns(self) -> int | None:
+        """The grid time of the last update (its message time to a tenth of a period), None
+        before the first."""
+        return None if self.next_ns is None else self.next_ns - self.period_ns
 
     def admit(self, ns: int) -> bool | str:
         """True to update at `ns`, False to skip it, "restart" (also an update) when time went back."""

@@ -215,7 +215,8 @@ def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
                            "ignored" in bridge.output(),
                    5, "the orientation warning")
         pub.publish(odometry(rospy, 50.0, x0, y0, yaw, 0.0))  # a bag restarting: time goes backwards
-        wait_until(lambda: "time went backwards" in bridge.output(), 5, "the restart warning")
+        wait_until(lambda: "time went backwards by 52.900 s (from 102.900 s to 50.000 s): the estimators start "
+                           "afresh" in bridge.output(), 5, "the restart warning")
         assert "is not the goals' frame" not in bridge.output()
         in_map = odometry(rospy, 51.0, x0, y0, yaw, 0.0)
         in_map.header.frame_id = "map"
