@@ -3,6 +3,7 @@
 import ast
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -96,6 +97,14 @@ def test_a_plugin_world_that_does_not_load_is_listed_with_its_error(plugin_dir):
     refused = run_cli("run", "--world", "plugged", "-e", "boir", env_extra={"PYTHONPATH": str(plugin_dir)})
     assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
     assert "plugged.yaml" in refused.stderr and "invalid YAML" in refused.stderr
+
+
+def test_worlds_lists_every_line_of_a_description_indented(plugin_dir):
+    two_lines = re.sub(r"description: >\n(  .*\n)+", "description: |\n  First line.\n\n  Second line.\n", WORLD)
+    (plugin_dir / "plugged.yaml").write_text(two_lines)
+    listed = run_cli("worlds", env_extra={"PYTHONPATH": str(plugin_dir)})
+    entry = listed.stdout.split("plugged\n", 1)[1].split("\n\n", 1)[0]
+    assert entry.splitlines()[1:] == ["  First line.", "  Second line."], listed.stdout
 
 
 def test_broken_plugins_are_reported_by_name_and_the_rest_still_load(plugin_dir):

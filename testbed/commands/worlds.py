@@ -34,4 +34,5 @@ def worlds(as_json: bool) -> None:
             click.echo(f"{w['name']}\n  error: {w['error']}\n")
             continue
         goals = ", ".join(f"{k} ({x:g}, {y:g})" for k, (x, y) in w["goals"].items())
-        click.echo(f"{w['name']}\n  goals: {goals}\n  {w['description']}\n")
+        description = "".join(f"  {line}\n" for line in w["description"].splitlines() if line.strip())
+        click.echo(f"{w['name']}\n  goals: {goals}\n{description}")
