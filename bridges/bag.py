@@ -305,7 +305,8 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
         raise InputError(f"{bag.path}: {topic}: no odometry messages")
     for part, values in (("position", xy), ("orientation", quat), ("twist", twist)):
         values = np.array(values)
-        bad = np.flatnonzero(~(np.abs(values) <= MAX_MAGNITUDE).all(axis=1))  # NaN fails too
+        limit = math.inf if part == "orientation" else MAX_MAGNITUDE  # the unit check below is its range
+        bad = np.flatnonzero(~(np.abs(values) <= limit).all(axis=1))  # NaN fails too
         if bad.size:
             problem = "is not finite" if not np.isfinite(values[bad[0]]).all() else f"is beyond ±{MAX_MAGNITUDE:g}"
             raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the {part} {problem}")
