@@ -149,7 +149,8 @@ def load_model(path: str | Path) -> ForestModel:
     if magic != b"PK\x03\x04":
         raise InputError(f"{where}: not a model archive (.npz)")
     try:
-        with np.load(path, allow_pickle=False) as archive:
+        # our own handle: np.load leaks the one it opens when the zip turns out unreadable
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as archive:
             if not isinstance(archive, np.lib.npyio.NpzFile):
                 raise InputError(f"{where}: not a model archive (.npz)")
             keys = set(archive.files)

@@ -590,7 +590,7 @@ def _save(path: Path, key: str, maps: WorldMaps) -> None:
 def _load(path: Path, key: str, world: World) -> WorldMaps | None:
     """Read a cache file; None when it is missing, corrupt or for other parameters."""
     try:
-        with np.load(path, allow_pickle=False) as data:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:  # np.load's own handle can leak
             if str(data["key"]) != key:
                 return None
             g, v = data["grid_geometry"], data["nav_geometry"]

@@ -31,7 +31,8 @@ def free_port() -> int:
 def master_answers(uri: str) -> bool:
     """True when the master at `uri` answers getPid."""
     try:
-        return xmlrpc.client.ServerProxy(uri).getPid("/probe")[0] == 1
+        with xmlrpc.client.ServerProxy(uri) as proxy:
+            return proxy.getPid("/probe")[0] == 1
     except OSError:
         return False
 
@@ -44,36 +45,38 @@ class RosMaster:
     env: dict[str, str]
     home: Path
 
-    def proxy(self) -> xmlrpc.client.ServerProxy:
-        return xmlrpc.client.ServerProxy(self.uri)
+    def call(self, method: str, *args, uri: str | None = None):
+        """One XML-RPC call to the master (or to the node at `uri`) as the caller "/probe"."""
+        with xmlrpc.client.ServerProxy(uri or self.uri) as proxy:
+            return getattr(proxy, method)("/probe", *args)
 
     def published_topics(self) -> dict[str, str]:
         """Topic name -> type of everything published now."""
-        return dict(self.proxy().getPublishedTopics("/probe", "")[2])
+        return dict(self.call("getPublishedTopics", "")[2])
 
     def node_registered(self, name: str) -> bool:
         """True while a node of that name publishes, subscribes or serves anything."""
-        publishers, subscribers, services = self.proxy().getSystemState("/probe")[2]
+        publishers, subscribers, services = self.call("getSystemState")[2]
         return any(name in nodes for _, nodes in publishers + subscribers + services)
 
     def subscriptions(self, node: str) -> set[str]:
         """The topics `node` subscribes to."""
-        subscribers = self.proxy().getSystemState("/probe")[2][1]
+        subscribers = self.call("getSystemState")[2][1]
         return {topic for topic, nodes in subscribers if node in nodes}
 
     def sends(self, node: str, topic: str) -> bool:
         """True once `node` has an outbound connection on `topic` (its publisher's side of the
         handshake done: a subscriber counts its connection a moment before the publisher does,
         and a message published in between never reaches it)."""
-        code, _, uri = self.proxy().lookupNode("/probe", node)
+        code, _, uri = self.call("lookupNode", node)
         if code != 1:
             return False
-        bus = xmlrpc.client.ServerProxy(uri).getBusInfo("/probe")[2]
+        bus = self.call("getBusInfo", uri=uri)[2]
         return any(entry[4] == topic and entry[2] == "o" for entry in bus)
 
     def param(self, name: str):
         """A parameter's value, or None when it is not set."""
-        code, _, value = self.proxy().getParam("/probe", name)
+        code, _, value = self.call("getParam", name)
         return value if code == 1 else None
 
 
