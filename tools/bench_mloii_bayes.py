@@ -6,7 +6,12 @@ that load from other processes falls on all alike. The mloii-bayes figure is the
 the per-goal feature rows, the forest over all goals in one call and the filter. It also times
 the three parts on their own. The model is the cached one (trained on first use).
 
-    python tools/bench_mloii_bayes.py [--passes N]
+Shared machines slow down as a whole for seconds at a time (BOIR then takes twice as long as
+well), so the whole measurement is repeated in rounds and each figure is the fastest round's
+median, as `timeit` advises; the ratio to BOIR, taken within that round, shows the cost
+relative to a load-free reference. The slowest round's mloii-bayes median is printed too.
+
+    python tools/bench_mloii_bayes.py [--passes N] [--rounds N]
 """
 
 from __future__ import annotations
@@ -63,23 +68,34 @@ def part_medians(est: MLOIIBayes, steps: list, goals: list, context: Context) ->
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--passes", type=int, default=5, help="replays of each trial's steps")
+    parser.add_argument("--rounds", type=int, default=5, help="repeats of the whole measurement")
     args = parser.parse_args()
     bayes = MLOIIBayes()
     bayes.prepare(None, quiet=True)
     print(f"model: {bayes.model_path_} ({bayes.forest_.n_trees} trees)")
-    print(f"{'world':10} {'goals':>5} {'steps':>6} {'mloii-bayes us':>15} {'boir us':>8} "
-          f"{'rows us':>8} {'forest us':>10} {'filter us':>10} {'budget / mloii-bayes':>21}")
+    cases = {}
     for name in WORLDS:
         world = load_world(name)
         maps = maps_for(world)
         trial = simulate_trial(world, "p1", 1, lidar=False)
-        steps = observe(trial, maps, 10.0).steps
         goals = list(trial.goals)
-        context = Context(positions=dict(trial.goals), world=world, maps=maps)
-        medians = timed_passes({"mloii-bayes": bayes, "boir": BOIR()}, steps, goals, context, args.passes)
-        parts = part_medians(bayes, steps, goals, context)
+        cases[name] = (observe(trial, maps, 10.0).steps, goals,
+                       Context(positions=dict(trial.goals), world=world, maps=maps))
+    rounds: dict[str, list[tuple[dict, dict]]] = {name: [] for name in WORLDS}
+    for _ in range(args.rounds):
+        for name, (steps, goals, context) in cases.items():
+            medians = timed_passes({"mloii-bayes": bayes, "boir": BOIR()}, steps, goals, context, args.passes)
+            rounds[name].append((medians, part_medians(bayes, steps, goals, context)))
+    print(f"{'world':10} {'goals':>5} {'steps':>6} {'mloii-bayes us':>15} {'boir us':>8} {'x boir':>7} "
+          f"{'rows us':>8} {'forest us':>10} {'filter us':>10} {'slowest us':>11} {'budget / mloii-bayes':>21}")
+    for name, results in rounds.items():
+        steps, goals, _ = cases[name]
+        medians, parts = min(results, key=lambda res: res[0]["mloii-bayes"])
+        slowest = max(res[0]["mloii-bayes"] for res in results)
+        best = {k: min(res[1][k] for res in results) for k in parts}
         print(f"{name:10} {len(goals):5d} {len(steps):6d} {medians['mloii-bayes']:15.1f} {medians['boir']:8.1f} "
-              f"{parts['rows']:8.1f} {parts['forest']:10.1f} {parts['filter']:10.1f} "
+              f"{medians['mloii-bayes'] / medians['boir']:6.1f}x "
+              f"{best['rows']:8.1f} {best['forest']:10.1f} {best['filter']:10.1f} {slowest:11.1f} "
               f"{BUDGET_US / medians['mloii-bayes']:20.2f}x")
 
 
