@@ -201,15 +201,19 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     )
 
 
+def pickled(obj) -> bytes:
+    """`obj` pickled as joblib sends it to its workers: by cloudpickle when it is installed."""
+    try:
+        from cloudpickle import dumps
+    except ImportError:
+        from pickle import dumps
+    return dumps(obj)
+
+
 def shippable(estimators: dict) -> dict:
     """The estimators as parallel workers will get them: one that cannot be pickled (it holds
     a lock, a socket, ...) becomes Unavailable, saying so, and the others still run."""
     from pickle import loads
-
-    try:  # what joblib's workers are sent with: cloudpickle when it is installed
-        from cloudpickle import dumps
-    except ImportError:
-        from pickle import dumps
 
     from testbed.errors import STOPS
     from testbed.plugins import describe_error
@@ -217,13 +221,27 @@ def shippable(estimators: dict) -> dict:
     out = {}
     for name, est in estimators.items():
         try:
-            loads(dumps(est))  # a worker unpickles it: a failing __setstate__ would break the pool
+            loads(pickled(est))  # a worker unpickles it: a failing __setstate__ would break the pool
         except STOPS:
             raise
         except BaseException as exc:  # noqa: BLE001 - whatever (un)pickling raises, the estimator stays here
             est = Unavailable(f"cannot be sent to the parallel workers ({describe_error(exc)}); run it with --jobs 1")
         out[name] = est
     return out
+
+
+def execute_shipped_trial(spec: TrialSpec, shipped: bytes, rate: float, lidar: bool = True,
+                          save_bags: str | None = None) -> TrialResult:
+    """`execute_trial` in a worker, with the estimators sent `pickled`: they are unpickled
+    here, so what their plugin prints when the worker imports it goes to stderr, not into the
+    command's output."""
+    from pickle import loads
+
+    from testbed.plugins import prints_to_stderr
+
+    with prints_to_stderr():
+        estimators = loads(shipped)
+    return execute_trial(spec, estimators, rate, lidar, save_bags)
 
 
 def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, jobs: int = 1,
@@ -234,10 +252,11 @@ def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, 
     from testbed.parallel import ordered_map
 
     n_jobs = 1 if len(specs) <= 1 else jobs
+    trial, sent = execute_trial, estimators
     if n_jobs != 1:
-        estimators = shippable(estimators)
-    calls = ((s, estimators, rate, lidar, save_bags) for s in specs)
-    for result in ordered_map(execute_trial, calls, n_jobs, None if backend == "dask" else backend):
+        trial, sent = execute_shipped_trial, pickled(shippable(estimators))
+    calls = ((s, sent, rate, lidar, save_bags) for s in specs)
+    for result in ordered_map(trial, calls, n_jobs, None if backend == "dask" else backend):
         if progress:
             progress(result)
         yield result

@@ -462,6 +462,11 @@ def test_what_a_plugin_prints_goes_to_stderr_and_json_stays_json(tmp_path):
     assert json.loads(scored.stdout)["estimators"]["chatty"]["accuracy"]["mean"] > 0
     for said in ("imported", "built", "prepared", "reset", "update"):
         assert f"chatty: {said}" in scored.stderr
+    ran = run_cli("run", "--world", "scenario1", "-e", "chatty", "--operators", "p1,p2", "--trials-per-operator", "1",
+                  "--jobs", "2", "--quiet", "--json", env_extra=env)
+    assert ran.returncode == 0, ran.stderr
+    assert json.loads(ran.stdout)["estimators"]["chatty"]["accuracy"]["mean"] > 0
+    assert "chatty: update" in ran.stderr
 
 
 def test_an_estimator_that_cannot_be_unpickled_is_kept_out_of_the_workers():
