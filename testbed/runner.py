@@ -210,9 +210,10 @@ def pickled(obj) -> bytes:
     return dumps(obj)
 
 
-def shippable(estimators: dict) -> dict:
-    """The estimators as parallel workers will get them: one that cannot be pickled (it holds
-    a lock, a socket, ...) becomes Unavailable, saying so, and the others still run."""
+def shippable(estimators: dict) -> dict[str, bytes]:
+    """Each estimator `pickled` as parallel workers will get it. One that cannot be pickled (it
+    holds a lock, a socket, ...) or unpickled is sent as Unavailable, saying so, and the others
+    still run."""
     from pickle import loads
 
     from testbed.errors import STOPS
@@ -221,26 +222,37 @@ def shippable(estimators: dict) -> dict:
     out = {}
     for name, est in estimators.items():
         try:
-            loads(pickled(est))  # a worker unpickles it: a failing __setstate__ would break the pool
+            out[name] = pickled(est)
+            loads(out[name])  # a worker unpickles it: a failing __setstate__ would break the pool
         except STOPS:
             raise
         except BaseException as exc:  # noqa: BLE001 - whatever (un)pickling raises, the estimator stays here
-            est = Unavailable(f"cannot be sent to the parallel workers ({describe_error(exc)}); run it with --jobs 1")
-        out[name] = est
+            out[name] = pickled(Unavailable(f"cannot be sent to the parallel workers ({describe_error(exc)}); "
+                                            "run it with --jobs 1"))
     return out
 
 
-def execute_shipped_trial(spec: TrialSpec, shipped: bytes, rate: float, lidar: bool = True,
+def execute_shipped_trial(spec: TrialSpec, shipped: dict[str, bytes], rate: float, lidar: bool = True,
                           save_bags: str | None = None) -> TrialResult:
-    """`execute_trial` in a worker, with the estimators sent `pickled`: they are unpickled
-    here, so what their plugin prints when the worker imports it goes to stderr, not into the
-    command's output."""
+    """`execute_trial` in a worker, with the estimators sent `shippable`. They are unpickled
+    here, one at a time: what their plugin prints when the worker imports it goes to stderr,
+    not into the command's output, and one the worker cannot unpickle (its plugin is not
+    installed there) becomes Unavailable while the others run."""
     from pickle import loads
 
-    from testbed.plugins import prints_to_stderr
+    from testbed.errors import STOPS
+    from testbed.plugins import describe_error, prints_to_stderr
 
-    with prints_to_stderr():
-        estimators = loads(shipped)
+    estimators = {}
+    for name, blob in shipped.items():
+        try:
+            with prints_to_stderr():
+                estimators[name] = loads(blob)
+        except STOPS:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - whatever unpickling raises, the trial still runs
+            estimators[name] = Unavailable(f"cannot be unpickled in a parallel worker ({describe_error(exc)}); "
+                                           "install its plugin there or run it with --jobs 1")
     return execute_trial(spec, estimators, rate, lidar, save_bags)
 
 
@@ -254,7 +266,7 @@ def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, 
     n_jobs = 1 if len(specs) <= 1 else jobs
     trial, sent = execute_trial, estimators
     if n_jobs != 1:
-        trial, sent = execute_shipped_trial, pickled(shippable(estimators))
+        trial, sent = execute_shipped_trial, shippable(estimators)
     calls = ((s, sent, rate, lidar, save_bags) for s in specs)
     for result in ordered_map(trial, calls, n_jobs, None if backend == "dask" else backend):
         if progress:

@@ -70,6 +70,7 @@ UPDATE_RAISES = """
         register("explodes", Explodes)
 """
 MISBEHAVING = """
+    import os
     import sys
     import threading
 
@@ -102,9 +103,19 @@ MISBEHAVING = """
         def __init__(self):
             raise ValueError("ctor boom")
 
+    class Homebound(Uniformish):
+        '''Unpickles only in the process that prepared it, like a plugin a worker lacks.'''
+        def prepare(self, world, **options):
+            self.home_ = os.getpid()
+        def __setstate__(self, state):
+            if state["home_"] != os.getpid():
+                raise ModuleNotFoundError("No module named 'tb_homebound'")
+            self.__dict__.update(state)
+
     @hookimpl
     def register_estimators(register):
         register("reset-raises", ResetRaises)
+        register("homebound", Homebound)
         register("exits", Exits)
         register("locked", Locked)
         register("cannot-build", CannotBuild)

@@ -470,11 +470,14 @@ def test_what_a_plugin_prints_goes_to_stderr_and_json_stays_json(tmp_path):
 
 
 def test_an_estimator_that_cannot_be_unpickled_is_kept_out_of_the_workers():
+    from pickle import loads
+
     from testbed.runner import Unavailable, shippable
 
     picky = NoUnpickling()
     picky.model_ = "state that __setstate__ gets back"
-    shipped = shippable({"picky": picky, "uniform": plugins.make_estimator("uniform")})
+    shipped = {name: loads(blob) for name, blob in
+               shippable({"picky": picky, "uniform": plugins.make_estimator("uniform")}).items()}
     assert isinstance(shipped["picky"], Unavailable) and "ValueError: not here" in shipped["picky"].problem
     assert not isinstance(shipped["uniform"], Unavailable)
 

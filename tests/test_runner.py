@@ -283,8 +283,8 @@ def test_estimators_failing_in_reset_update_construction_or_pickling_are_reporte
     env = _misbehaving(tmp_path)
     out = tmp_path / "out"
     r = run_testbed("run", "--world", "scenario1", "-e", "reset-raises", "-e", "exits", "-e", "locked",
-                    "-e", "cannot-build", "-e", "boir", "--operators", "p1", "--trials-per-operator", "2",
-                    "--jobs", "2", "--out", str(out), "--quiet", env=env)
+                    "-e", "homebound", "-e", "cannot-build", "-e", "boir", "--operators", "p1",
+                    "--trials-per-operator", "2", "--jobs", "2", "--out", str(out), "--quiet", env=env)
     assert r.returncode == 1, r.stderr
     lines = r.stderr.strip().splitlines()
     assert lines == [
@@ -292,6 +292,8 @@ def test_estimators_failing_in_reset_update_construction_or_pickling_are_reporte
         "testbed: estimator 'exits' failed in update at t=0: SystemExit: 3 (all 2 trials)",
         "testbed: estimator 'locked' cannot be sent to the parallel workers (TypeError: cannot pickle "
         "'_thread.lock' object); run it with --jobs 1 (all 2 trials)",
+        "testbed: estimator 'homebound' cannot be unpickled in a parallel worker (ModuleNotFoundError: No module "
+        "named 'tb_homebound'); install its plugin there or run it with --jobs 1 (all 2 trials)",
         "testbed: estimator 'cannot-build' cannot be constructed: ValueError: ctor boom (all 2 trials)",
     ], r.stderr
     data = json.loads((out / "results.json").read_text())
