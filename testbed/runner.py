@@ -223,7 +223,7 @@ def shippable(estimators: dict) -> dict[str, bytes]:
     for name, est in estimators.items():
         try:
             out[name] = pickled(est)
-            loads(out[name])  # a worker unpickles it: a failing __setstate__ would break the pool
+            loads(out[name])  # a __setstate__ that always fails is told here, once, to run with --jobs 1
         except STOPS:
             raise
         except BaseException as exc:  # noqa: BLE001 - whatever (un)pickling raises, the estimator stays here

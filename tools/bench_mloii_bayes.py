@@ -8,8 +8,8 @@ the three parts on their own. The model is the cached one (trained on first use)
 
 Shared machines slow down as a whole for seconds at a time (BOIR then takes twice as long as
 well), so the whole measurement is repeated in rounds and each figure is the fastest round's
-median, as `timeit` advises; the ratio to BOIR, taken within that round, shows the cost
-relative to a load-free reference. The slowest round's mloii-bayes median is printed too.
+median, as `timeit` advises; the ratio to BOIR, taken within that round, is the cost with
+the machine's speed divided out. The slowest round's mloii-bayes median is printed too.
 
     python tools/bench_mloii_bayes.py [--passes N] [--rounds N]
 """
@@ -90,9 +90,9 @@ def main() -> None:
           f"{'rows us':>8} {'forest us':>10} {'filter us':>10} {'slowest us':>11} {'budget / mloii-bayes':>21}")
     for name, results in rounds.items():
         steps, goals, _ = cases[name]
-        medians, parts = min(results, key=lambda res: res[0]["mloii-bayes"])
+        medians = min((res[0] for res in results), key=lambda m: m["mloii-bayes"])
         slowest = max(res[0]["mloii-bayes"] for res in results)
-        best = {k: min(res[1][k] for res in results) for k in parts}
+        best = {part: min(res[1][part] for res in results) for part in ("rows", "forest", "filter")}
         print(f"{name:10} {len(goals):5d} {len(steps):6d} {medians['mloii-bayes']:15.1f} {medians['boir']:8.1f} "
               f"{medians['mloii-bayes'] / medians['boir']:6.1f}x "
               f"{best['rows']:8.1f} {best['forest']:10.1f} {best['filter']:10.1f} {slowest:11.1f} "
