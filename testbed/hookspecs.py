@@ -19,7 +19,7 @@ hookimpl = pluggy.HookimplMarker(PROJECT)
 def register_estimators(register: Callable) -> None:
     """Add estimators: call `register(name, factory)` for each one.
 
-    `factory` is an `testbed.estimator.Estimator` subclass (or any callable taking the
+    `factory` is a `testbed.estimator.Estimator` subclass (or any callable taking the
     estimator's keyword parameters and returning an Estimator).
     """
 
