@@ -112,19 +112,23 @@ def check_name(kind: str, name: Any) -> None:
         raise ValueError(f"estimator name {name!r} is reserved (--estimator {ALL} selects every estimator)")
 
 
-def _selected(points: Sequence[EntryPoint]) -> list[EntryPoint]:
-    """Built-ins first, then the third-party entry points TESTBED_PLUGINS allows."""
+def _allowed() -> list[str] | None:
+    """The distributions TESTBED_PLUGINS names, normalised (None: it is not set)."""
     allowed = os.environ.get(ENV_PLUGINS)
-    names = None if allowed is None else {_normalise(n) for n in allowed.split(",") if n.strip()}
+    return None if allowed is None else list(dict.fromkeys(_normalise(n) for n in allowed.split(",") if n.strip()))
 
-    def distribution(ep: EntryPoint) -> str:
-        return _normalise(ep.dist.name) if ep.dist is not None else ""
 
+def _distribution(ep: EntryPoint) -> str:
+    return _normalise(ep.dist.name) if ep.dist is not None else ""
+
+
+def _selected(points: Sequence[EntryPoint], allowed: list[str] | None) -> list[EntryPoint]:
+    """Built-ins first, then the third-party entry points TESTBED_PLUGINS allows."""
     chosen = [
         ep for ep in points
-        if distribution(ep) == BUILTIN_DISTRIBUTION or names is None or distribution(ep) in names
+        if _distribution(ep) == BUILTIN_DISTRIBUTION or allowed is None or _distribution(ep) in allowed
     ]
-    return sorted(chosen, key=lambda ep: (distribution(ep) != BUILTIN_DISTRIBUTION, distribution(ep), ep.name))
+    return sorted(chosen, key=lambda ep: (_distribution(ep) != BUILTIN_DISTRIBUTION, _distribution(ep), ep.name))
 
 
 def _source(ep: EntryPoint) -> Source:
@@ -200,8 +204,16 @@ def load_registry() -> Registry:
     manager = pluggy.PluginManager(hookspecs.PROJECT)
     manager.add_hookspecs(hookspecs)
     registry = Registry()
-    for ep in _selected(list(entry_points(group=ENTRY_POINT_GROUP))):
+    points = list(entry_points(group=ENTRY_POINT_GROUP))
+    allowed = _allowed()
+    for ep in _selected(points, allowed):
         _load_entry_point(ep, manager, registry)
+    installed = {_distribution(ep) for ep in points}
+    for name in allowed or []:  # a typo there would otherwise load nothing, silently
+        if name not in installed:
+            registry.errors.append(PluginError(name, Source(ENV_PLUGINS, name, "?"),
+                                               f"{ENV_PLUGINS} names it, but no installed distribution of that "
+                                               f"name has {ENTRY_POINT_GROUP} entry points"))
     return registry
 
 
@@ -284,10 +296,16 @@ def estimator_infos() -> dict[str, EstimatorInfo]:
     return infos
 
 
+def failed_plugins_note() -> str:
+    """For an unknown name's error: the plugins that failed to load and may have registered it."""
+    failed = ", ".join(dict.fromkeys(e.source.distribution for e in errors()))
+    return f"; failed plugins, which may register it: {failed} (see 'testbed estimators')" if failed else ""
+
+
 def unknown_estimator(name: str) -> InputError:
     """The error for an estimator name nobody registered: it lists the registered ones."""
     known = ", ".join(sorted(registry().estimators))
-    return InputError(f"--estimator: unknown estimator {name!r} (known estimators: {known})")
+    return InputError(f"--estimator: unknown estimator {name!r} (known estimators: {known}{failed_plugins_note()})")
 
 
 def is_known_estimator(name: str) -> bool:

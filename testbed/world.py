@@ -501,11 +501,9 @@ def load_world(name_or_path: str | Path) -> World:
         return load_world_file(text)
     known = world_files()
     if text not in known:
-        from testbed.plugins import errors
+        from testbed.plugins import failed_plugins_note
 
-        failed = ", ".join(dict.fromkeys(e.source.distribution for e in errors()))
-        note = f"; failed plugins, which may register it: {failed} (see 'testbed estimators')" if failed else ""
-        raise InputError(f"unknown world {text!r} (known worlds: {', '.join(sorted(known))}{note})")
+        raise InputError(f"unknown world {text!r} (known worlds: {', '.join(sorted(known))}{failed_plugins_note()})")
     world = load_world_file(known[text])
     if world.name != text:
         raise InputError(f"{known[text]}: name: {world.name!r}, but the file is registered as world {text!r}")

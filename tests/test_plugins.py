@@ -116,6 +116,18 @@ def test_broken_plugins_are_reported_by_name_and_the_rest_still_load(plugin_dir)
     with pytest.raises(InputError, match=r"unknown world 'gone' \(known worlds: .*; failed plugins, which may "
                                          r"register it: broken-plugin \(see 'testbed estimators'\)\)"):
         load_world("gone")
+    with pytest.raises(InputError, match=r"unknown estimator 'gone' \(known estimators: .*; failed plugins, "
+                                         r"which may register it: broken-plugin \(see 'testbed estimators'\)\)"):
+        plugins.make_estimator("gone")
+    listed = run_cli("worlds", "--json", env_extra={"PYTHONPATH": str(plugin_dir)})
+    assert listed.returncode == 0, listed.stderr
+    failed = json.loads(listed.stdout)["failed_plugins"]
+    assert [(f["entry_point"], f["distribution"]) for f in failed] == [("tb_broken", "broken-plugin"),
+                                                                       ("tb_hook_raises", "broken-plugin")]
+    assert failed[0]["error"] == "failed to load: RuntimeError: this plugin is broken on purpose"
+    text = run_cli("worlds", env_extra={"PYTHONPATH": str(plugin_dir)}).stdout
+    assert ("plugin broken-plugin (tb_broken) did not load; any worlds it registers are missing:\n"
+            "  error: failed to load: RuntimeError: this plugin is broken on purpose\n") in text
     assert BUILTINS | {"fixed", "explodes"} <= {n for n, i in infos.items() if i.status == "ok"}
     with pytest.raises(plugins.EstimatorFailure, match="tb_broken.*broken on purpose"):
         plugins.make_estimator("tb_broken")
@@ -179,6 +191,18 @@ def test_testbed_plugins_restricts_the_distributions(plugin_dir, monkeypatch):
     assert {"fixed", "explodes"} <= set(plugins.estimator_infos())
     monkeypatch.delenv("TESTBED_PLUGINS")
     assert "tb_broken" in plugins.estimator_infos()
+
+
+def test_testbed_plugins_naming_no_installed_distribution_is_reported(plugin_dir, monkeypatch):
+    """A typo there would load nothing of that plugin; it is listed like a broken plugin."""
+    monkeypatch.setenv("TESTBED_PLUGINS", "good-plugin,goood-plugin")
+    infos = plugins.estimator_infos()
+    assert infos["fixed"].status == "ok"
+    assert infos["goood-plugin"].status == ("error: TESTBED_PLUGINS names it, but no installed distribution "
+                                            "of that name has testbed.estimators entry points")
+    with pytest.raises(InputError, match=r"unknown estimator 'gone' .*; failed plugins, which may register it: "
+                                         r"goood-plugin \(see 'testbed estimators'\)\)"):
+        plugins.make_estimator("gone")
 
 
 def test_make_estimator_refuses_unknown_names_and_parameters():

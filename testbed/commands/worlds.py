@@ -22,12 +22,15 @@ def _summary(name: str) -> dict:
 @click.option("--json", "as_json", is_flag=True, help="Print the list as JSON.")
 def worlds(as_json: bool) -> None:
     """List every known world: name, goals and description (or why a plugin's world does not
-    load)."""
+    load), then any plugin that failed to load."""
+    from testbed.plugins import errors
     from testbed.world import world_files
 
     found = [_summary(name) for name in sorted(world_files())]
+    failed = [{"entry_point": e.source.entry_point, "distribution": e.source.distribution,
+               "version": e.source.version, "error": e.error} for e in errors()]
     if as_json:
-        click.echo(json.dumps({"worlds": found}, indent=2))
+        click.echo(json.dumps({"worlds": found, "failed_plugins": failed}, indent=2))
         return
     for w in found:
         if "error" in w:
@@ -36,3 +39,6 @@ def worlds(as_json: bool) -> None:
         goals = ", ".join(f"{k} ({x:g}, {y:g})" for k, (x, y) in w["goals"].items())
         description = "".join(f"  {line}\n" for line in w["description"].splitlines() if line.strip())
         click.echo(f"{w['name']}\n  goals: {goals}\n{description}")
+    for f in failed:
+        click.echo(f"plugin {f['distribution']} ({f['entry_point']}) did not load; any worlds it registers are missing:\n"
+                   f"  error: {f['error']}\n")
