@@ -78,6 +78,14 @@ def ns(t: float) -> int:
 # --------------------------------------------------------------------------- writing
 
 
+def metadata_json(meta: dict[str, Any]) -> str:
+    """The metadata as JSON with every object's keys sorted (the same bytes on every run), but
+    the goals in goal order: it is the order of the estimators' probability vectors."""
+    ordered = json.loads(json.dumps(meta, sort_keys=True))
+    ordered["goals"] = meta["goals"]
+    return json.dumps(ordered)
+
+
 def trial_metadata(trial: Trial, scans: bool = True) -> dict[str, Any]:
     """The latched /testbed/trial JSON: what the trial is and what a replay needs. `scans`:
     the bag holds the trial's scans; without them `lidar` is null."""
@@ -157,7 +165,7 @@ def _write(trial: Trial, path: Path, scan: bool) -> None:
 
         t0 = int(ticks[0]) * dt_ns if len(ticks) else 0
         with_scans = scan and trial.scans is not None
-        meta = json.dumps(trial_metadata(trial, with_scans), sort_keys=True)
+        meta = metadata_json(trial_metadata(trial, with_scans))
         bag.write(conn(TRIAL, latching=1), t0 + TIME_ORIGIN_NS,
                   store.serialize_ros1(String(data=meta), TYPES[TRIAL]))
         for k, t_cmd in enumerate(trial.cmd_t):

@@ -58,6 +58,19 @@ def test_round_trip_is_bit_identical(tmp_path):
     assert back.meta["lidar"] == LIDAR
 
 
+def test_goals_keep_their_order_whatever_their_names(tmp_path):
+    """The metadata's keys are sorted, the goals' are not: their order is the estimators'."""
+    world = load_world("scenario1")
+    reordered = dataclasses.replace(world, goals=dict(reversed(list(world.goals.items()))))
+    trial = dataclasses.replace(make_trial(), goals=dict(reordered.goals))
+    path = write_trial_bag(trial, tmp_path / "a.bag")
+    assert list(read_trial_bag(path).goals) == ["c", "b", "a"]
+    assert list(read_trial_metadata(path)["goals"]) == ["c", "b", "a"]
+    assert list(read_any_bag(path, world=reordered).goals) == ["c", "b", "a"]
+    with pytest.raises(InputError, match=r"not the goals of world 'scenario1' \(in this order\)"):
+        read_any_bag(path, world=world)
+
+
 def test_without_scans(tmp_path):
     path = write_trial_bag(make_trial(), tmp_path / "a.bag", scan=False)
     back = read_trial_bag(path)
