@@ -23,12 +23,21 @@ def _umask() -> int:
     return mask
 
 
+def _refuse_special(path: Path) -> None:
+    """InputError if `path` is a device, pipe or socket: a rename would replace it (/dev/null
+    itself, when run as root) with a regular file."""
+    if path.exists() and not path.is_file() and not path.is_dir():
+        raise InputError(f"{path}: is a device, pipe or socket, not a file; expected a file name")
+
+
 @contextmanager
 def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     """A hidden temporary path beside `path` (not yet created) for the block to write; renamed
     onto `path` with the usual permissions (0666 less the umask) when the block ends cleanly,
-    removed when it raises or is interrupted. The folder is created if needed."""
+    removed when it raises or is interrupted. The folder is created if needed; a device, pipe
+    or socket at `path` is refused (InputError) before the block runs."""
     path = Path(path)
+    _refuse_special(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{suffix}")
     try:
@@ -78,6 +87,7 @@ def output_file(path: str | Path) -> Path:
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path}: is a folder; expected a file name")
+    _refuse_special(path)
     output_folder(path.parent)
     return path
 
@@ -116,6 +126,7 @@ def staged_output(folder: str | Path) -> Iterator[Path]:
         for name in names:
             if (out / name).is_dir():
                 raise InputError(f"{out / name}: a folder is in the way of this output file; nothing was written")
+            _refuse_special(out / name)
         with interrupts_deferred():
             for name in names:
                 os.replace(stage / name, out / name)

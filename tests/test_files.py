@@ -97,3 +97,26 @@ def test_output_file_is_checked_before_any_work(tmp_path):
     assert output_file(tmp_path / "new" / "m.npz") == tmp_path / "new" / "m.npz"
     with pytest.raises(InputError, match="is a folder; expected a file name"):
         output_file(tmp_path)
+
+
+def test_a_pipe_or_device_is_refused_not_replaced(tmp_path):
+    """A rename over a FIFO (or /dev/null, when run as root) would replace it with a file."""
+    import os
+    import stat
+
+    from testbed_cli import run_testbed
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    for check in (output_file, lambda p: atomic_path(p).__enter__()):
+        with pytest.raises(InputError, match="fifo: is a device, pipe or socket, not a file; expected a file name"):
+            check(fifo)
+    refused = run_testbed("train", "--world", "scenario1", "--trials", "4", "--out", str(fifo), "--quiet",
+                          timeout=120)
+    assert refused.returncode == 2 and refused.stderr.strip().splitlines() == [
+        f"testbed: error: {fifo}: is a device, pipe or socket, not a file; expected a file name"]
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and sorted(p.name for p in tmp_path.iterdir()) == ["fifo"]
+    with pytest.raises(InputError, match="fifo: is a device, pipe or socket"):
+        with staged_output(tmp_path) as stage:
+            (stage / "fifo").write_text("results")
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and sorted(p.name for p in tmp_path.iterdir()) == ["fifo"]
