@@ -238,6 +238,25 @@ def test_dask_backend_runs_a_small_sweep():
     assert got == pytest.approx(expected, abs=1e-12)
 
 
+@pytest.mark.parametrize("args, problem", [
+    (("--backend", "dask", "--scheduler", "garbage"),
+     "--scheduler: 'garbage' is not a scheduler address (missing port number in address 'garbage'); "
+     "expected e.g. tcp://HOST:PORT"),
+    (("--backend", "dask", "--scheduler", "http://127.0.0.1:8786"),
+     "--scheduler: unknown address scheme 'http' in 'http://127.0.0.1:8786' (expected tcp, tls, ws, wss or ucx, "
+     "e.g. tcp://HOST:PORT)"),
+    (("--backend", "dask", "--scheduler", "tcp://127.0.0.1:99999"),
+     "--scheduler: port 99999 in 'tcp://127.0.0.1:99999' is not from 1 to 65535"),
+    (("--backend", "dask"), "--backend dask: give the scheduler address with --scheduler tcp://HOST:PORT"),
+    (("--scheduler", "tcp://127.0.0.1:8786"), "--scheduler: only used with --backend dask"),
+])
+def test_backend_options_are_checked_before_any_work(args, problem):
+    pytest.importorskip("dask.distributed", reason="the optional dask extra is not installed")
+    for command in (("run", "--world", "scenario1"), ("compare",)):
+        r = run_testbed(*command, "--estimator", "boir", *args, "--quiet", timeout=60)
+        assert r.returncode == 2 and r.stderr.splitlines() == [f"testbed: error: {problem}"], r.stderr
+
+
 def test_trial_spec_seeds_are_below_the_training_namespace():
     specs = protocol_specs("scenario4", ["p1", "p2", "p3", "p4"], 5, seed=0)
     assert len({s.seed for s in specs}) == 20 and all(0 <= s.seed < 2**31 for s in specs)

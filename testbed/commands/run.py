@@ -78,6 +78,36 @@ def check_trial_options(operators: str, trials_per_operator: int, rate: float, j
     return names, jobs
 
 
+DASK_SCHEMES = ("tcp", "tls", "ws", "wss")  # the ones whose host and port can be read before connecting
+
+
+def check_backend(backend: str, scheduler: str | None) -> None:
+    """Validate --backend and --scheduler before any work (a model may train first)."""
+    if backend != "dask":
+        if scheduler:
+            raise InputError("--scheduler: only used with --backend dask")
+        return
+    try:
+        from distributed.comm.addressing import get_address_host_port, normalize_address
+    except ImportError:
+        raise InputError("--backend dask: dask is not installed (pip install 'testbed[dask]')") from None
+    if not scheduler:
+        raise InputError("--backend dask: give the scheduler address with --scheduler tcp://HOST:PORT")
+    scheme = scheduler.split("://", 1)[0] if "://" in scheduler else "tcp"
+    if scheme == "ucx":  # read by its own backend, if installed, when connecting
+        return
+    if scheme not in DASK_SCHEMES:
+        raise InputError(f"--scheduler: unknown address scheme {scheme!r} in {scheduler!r} "
+                         f"(expected {', '.join(DASK_SCHEMES)} or ucx, e.g. tcp://HOST:PORT)")
+    try:
+        _, port = get_address_host_port(normalize_address(scheduler))
+    except ValueError as exc:
+        raise InputError(f"--scheduler: {scheduler!r} is not a scheduler address ({exc}); "
+                         "expected e.g. tcp://HOST:PORT") from None
+    if not 1 <= port <= 65535:
+        raise InputError(f"--scheduler: port {port} in {scheduler!r} is not from 1 to 65535")
+
+
 def progress_bar(total: int, desc: str, quiet: bool):
     from tqdm import tqdm
 
@@ -122,13 +152,10 @@ class _backend:
     def __enter__(self):
         if self.backend != "dask":
             return self
-        try:
-            from dask.distributed import Client
-            from joblib import parallel_backend
-        except ImportError:
-            raise InputError("--backend dask: dask is not installed (pip install 'testbed[dask]')") from None
-        if not self.scheduler:
-            raise InputError("--backend dask: give the scheduler address with --scheduler tcp://HOST:PORT")
+        check_backend(self.backend, self.scheduler)
+        from dask.distributed import Client
+        from joblib import parallel_backend
+
         try:
             self.client = Client(self.scheduler, timeout=10)
         except (OSError, TimeoutError) as exc:
@@ -229,6 +256,7 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     from testbed.world import load_world
 
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
+    check_backend(backend, scheduler)
     names = resolve_estimators(estimators)
     if bags_dir and bag_file:
         raise InputError("--bags and --bag: give one or the other")
