@@ -423,6 +423,8 @@ def _metadata(bag: _Bag) -> dict[str, Any]:
 def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
     """InputError naming the first field the readers use whose value they cannot use."""
     fields: list[tuple[str, Callable[[Any], bool], str]] = [
+        ("format", lambda v: v == FORMAT and not isinstance(v, bool),
+         f"{FORMAT} (the layout this testbed reads; a newer testbed wrote this bag?)"),
         ("world", lambda v: isinstance(v, str) and v != "", "a world name"),
         ("world_digest", lambda v: isinstance(v, str), "a string"),
         ("goals", lambda v: isinstance(v, dict) and bool(v) and all(_numbers(p, 2) for p in v.values()),
@@ -438,6 +440,7 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
         ("goal_sequence", lambda v: isinstance(v, list) and all(isinstance(g, str) and g in meta["goals"] for g in v),
          "a list of goal names"),
         ("time_origin_ns", lambda v: _count(v) and v <= INT64_MAX, "an integer from 0 to 2**63 - 1 (ns)"),
+        ("end", lambda v: isinstance(v, str), "a string (why the drive ended)"),
     ]
     for key, ok, expected in fields:
         if key in meta and not ok(meta[key]):

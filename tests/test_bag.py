@@ -408,6 +408,10 @@ def test_bad_metadata_names_the_field(tmp_path):
         "simseed": (field("sim_seed", None), "sim_seed: expected an integer >= 0, got null"),
         "start": (field("start_pose", [1, "a"]), 'start_pose: expected null or [x, y, yaw], got [1, "a"]'),
         "sequence": (field("goal_sequence", ["zz"]), 'goal_sequence: expected a list of goal names, got ["zz"]'),
+        "format2": (field("format", 2), "format: expected 1 (the layout this testbed reads; a newer testbed wrote "
+                                        "this bag?), got 2"),
+        "formattrue": (field("format", True), "format: expected 1 (the layout this testbed reads"),
+        "endlist": (field("end", ["goal"]), 'end: expected a string (why the drive ended), got ["goal"]'),
     }
     world = load_world("scenario1")
     for name, (change, message) in cases.items():
