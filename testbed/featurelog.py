@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -30,6 +31,8 @@ FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
 RANGES = {"distance": (0.0, math.inf, ">= 0 m"), "bearing": (-math.pi, math.pi, "in [-pi, pi] rad"),
           "angle": (0.0, math.pi, "in [0, pi] rad"), "path_length": (0.0, math.inf, ">= 0 m")}
 SLACK = 1e-3
+# What a CSV number looks like: float() would also take "1_000" and digits of other scripts.
+NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)(e[+-]?\d+)?|[+-]?(inf|infinity|nan)", re.IGNORECASE | re.ASCII)
 POSE = ("x", "y", "yaw")
 VELOCITY = ("vx", "vy")
 OMEGA = "omega"
@@ -106,10 +109,9 @@ def _header(path: str, header: list[str]) -> tuple[tuple[str, ...], dict[str, in
 def _number(path: str, row: int, column: str, text: str, allow_inf: bool = False, bounded: bool = True) -> float:
     """The cell as a finite float (or +inf with `allow_inf`: an unreachable goal's path length),
     within MAX_MAGNITUDE of zero when `bounded` (every column but the time)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise InputError(f"{path}: row {row}: column {column!r}: not a number ({text!r})") from None
+    if not NUMBER.fullmatch(text):
+        raise InputError(f"{path}: row {row}: column {column!r}: not a number ({text!r})")
+    value = float(text)
     if math.isnan(value) or (math.isinf(value) and not (allow_inf and value > 0)):
         raise InputError(f"{path}: row {row}: column {column!r}: not a finite number ({text!r})")
     if bounded and math.isfinite(value) and not in_range(value):
@@ -160,6 +162,9 @@ def read_feature_log(path: str | Path) -> FeatureLog:
                 value = features[f][i, k] = _number(name, r, column, cell[index[column]], allow_inf=f == "path_length")
                 if f in RANGES and not RANGES[f][0] - SLACK <= value <= RANGES[f][1] + SLACK:
                     raise InputError(f"{name}: row {r}: column {column!r}: {cell[index[column]]} is not {RANGES[f][2]}")
+                if f == "angle" and abs(value - abs(features["bearing"][i, k])) > SLACK:
+                    raise InputError(f"{name}: row {r}: column {column!r}: {cell[index[column]]} is not "
+                                     f"|{g}.bearing| ({cell[index[f'{g}.bearing']]})")
         if pose is not None:
             pose[i] = [_number(name, r, c, cell[index[c]]) for c in POSE]
         if velocity is not None:

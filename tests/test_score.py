@@ -111,6 +111,9 @@ def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
     (lambda rows: [r.__setitem__(1, "") for r in rows[1:]], "column 'label': every row is empty"),
     (lambda rows: rows[4].__setitem__(9, "7.5"), "row 5: column 'a.bearing': 7.5 is not in [-pi, pi] rad"),
     (lambda rows: rows[4].__setitem__(10, "-0.1"), "row 5: column 'a.angle': -0.1 is not in [0, pi] rad"),
+    (lambda rows: rows[4].__setitem__(10, "0.9"), "row 5: column 'a.angle': 0.9 is not |a.bearing| (0.5"),
+    (lambda rows: rows[2].__setitem__(8, "1_000"), "row 3: column 'a.distance': not a number ('1_000')"),
+    (lambda rows: rows[2].__setitem__(8, "\u0661\u0662"), "row 3: column 'a.distance': not a number ('\u0661\u0662')"),
     (lambda rows: rows[4].__setitem__(8, "-2"), "row 5: column 'a.distance': -2 is not >= 0 m"),
     (lambda rows: rows[4].__setitem__(8, "1e308"), "row 5: column 'a.distance': '1e308' is beyond ±1e+09, "
                                                    "no robot's value"),
