@@ -230,8 +230,11 @@ class _Bag:
 
         self.path = Path(path)
         self._error = ReaderError
-        if not self.path.is_file():
+        if not self.path.exists():
             raise InputError(f"{self.path}: no such bag file")
+        if not self.path.is_file():  # a bag is read by seeking in it: a pipe will not do
+            kind = "a folder" if self.path.is_dir() else "a device, pipe or socket"
+            raise InputError(f"{self.path}: is {kind}, not a bag file")
         self.reader = Reader(self.path)
         try:
             self.reader.open()

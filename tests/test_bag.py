@@ -313,6 +313,7 @@ def _bad_inputs(tmp_path):
         "no cmd_vel": (_without(tmp_path, good, "/cmd_vel"), "no /cmd_vel commands"),
         "no metadata": (_without(tmp_path, good, "/testbed/trial"), "no /testbed/trial metadata"),
         "missing": (tmp_path / "nowhere.bag", "no such bag file"),
+        "device": ("/dev/null", "is a device, pipe or socket, not a bag file"),
     }
 
 
