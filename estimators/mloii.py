@@ -68,21 +68,22 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
     from testbed.files import exclusive, output_file
     from testbed.forest import load_model, save_model
 
-    def stored() -> tuple[Any, str]:
-        """The usable model at `path`, or None and why it is not."""
+    def stored() -> tuple[Any, str, bool]:
+        """The usable model at `path`, or None, why it is not, and whether that is a problem
+        (a damaged or stale file: said even with `quiet`)."""
         if retrain:
-            return None, "retraining as asked"
+            return None, "retraining as asked", False
         if not path.is_file():
-            return None, "no trained model yet"
+            return None, "no trained model yet", False
         try:
             model = load_model(path)
             if check is not None:
                 check(model)
-            return model, ""
+            return model, "", False
         except InputError as exc:
-            return None, f"cached model unusable ({exc})"
+            return None, f"cached model unusable ({exc})", True
 
-    model, reason = stored()
+    model, reason, problem = stored()
     if model is not None:
         return model
     try:
@@ -100,13 +101,13 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
     shared = cached and unwritable is None
     with exclusive(path.with_name(path.name + ".lock"), waiting) if shared else nullcontext():
         if shared:
-            model, reason = stored()  # trained by the process waited for
+            model, reason, problem = stored()  # trained by the process waited for
             if model is not None:
                 return model
         if unwritable is not None:
             print(f"{title}: {reason}; training it now for this run only ({duration}): cannot cache it: {unwritable}",
                   file=sys.stderr)
-        elif not quiet:
+        elif problem or not quiet:
             keep = "once: then it is cached" if cached else f"into {path}"
             print(f"{title}: {reason}; training it now ({duration}, {keep})", file=sys.stderr)
         model = train()

@@ -82,8 +82,9 @@ def test_corrupt_cache_is_trained_again(trained, world, capsys):
     good = path.read_bytes()
     path.write_bytes(good[: len(good) // 3])
     est = MLOII(trials=TRIALS)
-    est.prepare(world)
-    assert "cached model unusable" in capsys.readouterr().err
+    est.prepare(world, quiet=True)  # a damaged cache is a problem to report, not progress to hide
+    err = capsys.readouterr().err
+    assert err.startswith(f"mloii: cached model unusable ({path}: ") and "training it now" in err
     load_model(path)  # whole again
 
 
