@@ -26,6 +26,7 @@ class LiveOptions:
     rate: float = 10.0
     goals_frame: str = "odom"
     master_timeout: float = 5.0
+    model_path: str | None = None  # for learned estimators, instead of the world's cached model
 
 
 class LiveBridge:
@@ -49,7 +50,7 @@ class LiveBridge:
         self.previous: tuple[int, tuple[float, float, float]] | None = None
         self.updates = 0
         self.topic = ""  # the resolved name of the pose or odometry topic, for warnings
-        self.warned_frames: set[str] = set()
+        self.warned_frames: set[tuple[str, str]] = set()
 
     def _time_ns(self, header: Any) -> int:
         from bridges.ros_messages import stamp_ns
@@ -66,7 +67,7 @@ class LiveBridge:
         if state is None:
             rospy.logwarn_throttle(5.0, "%s: odometry with NaN, inf, a value beyond ±1e9 or a non-unit orientation ignored", self.topic)
             return
-        self._check_frame(msg.header.frame_id)
+        self._check_frame(self.topic, msg.header.frame_id)
         self._observe(self._time_ns(msg.header), *state)
 
     def on_pose(self, msg: Any) -> None:
@@ -78,7 +79,7 @@ class LiveBridge:
         if pose is None:
             rospy.logwarn_throttle(5.0, "%s: pose with NaN, inf, a value beyond ±1e9 or a non-unit orientation ignored", self.topic)
             return
-        self._check_frame(msg.header.frame_id)
+        self._check_frame(self.topic, msg.header.frame_id)
         ns = self._time_ns(msg.header)
         velocity = (0.0, 0.0, 0.0)
         if self.previous is not None and ns > self.previous[0]:
@@ -88,15 +89,16 @@ class LiveBridge:
         self.previous = (ns, pose)
         self._observe(ns, pose, velocity)
 
-    def _check_frame(self, frame_id: str) -> None:
-        """Warn (once per frame) when a message is not in the goals' frame: nothing transforms it."""
+    def _check_frame(self, topic: str, frame_id: str) -> None:
+        """Warn (once per topic and frame) when a message is not in the goals' frame: nothing
+        transforms it."""
         import rospy
 
         frame = frame_id.lstrip("/")
-        if frame and frame != self.frame and frame not in self.warned_frames:
-            self.warned_frames.add(frame)
+        if frame and frame != self.frame and (topic, frame) not in self.warned_frames:
+            self.warned_frames.add((topic, frame))
             rospy.logwarn("%s: header.frame_id %r is not the goals' frame %r; used as if it were "
-                          "(--goals-frame sets it)", self.topic, frame, self.frame)
+                          "(--goals-frame sets it)", topic, frame, self.frame)
 
     def on_indication(self, msg: Any) -> None:
         import rospy
@@ -108,6 +110,7 @@ class LiveBridge:
         if point is None:
             rospy.logwarn_throttle(5.0, "move_base_simple/goal: a goal with NaN or inf ignored")
             return
+        self._check_frame("move_base_simple/goal", msg.header.frame_id)
         self.indication_pub.publish(indication_point(self._time_ns(msg.header), *point, self.frame))
         with self.lock:
             self.events.append(Indication(*point))
@@ -178,7 +181,7 @@ def run_live_bridge(
     from bridges.ros_messages import goal_markers
     from testbed.estimator import Context
 
-    estimators = make_estimators(estimator_names, world)
+    estimators = make_estimators(estimator_names, world, options.model_path)
     with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=False) as stop:
         source = f"world {world.name}: path lengths from its map" if maps is not None else "goals file: straight-line path lengths (no map)"
         rospy.loginfo("testbed bridge --no-sim: %s; goals %s", source, ", ".join(goals))

@@ -18,9 +18,9 @@ _GRAPH_NAME = re.compile(r"[~/A-Za-z][A-Za-z0-9_/]*")
 
 def check_topic(option: str, name: str) -> str:
     """`name` if it is a legal ROS topic name; else InputError naming `option`."""
-    if not _GRAPH_NAME.fullmatch(name) or "//" in name:
+    if not _GRAPH_NAME.fullmatch(name) or "//" in name or name.endswith("/") or name == "~":
         raise InputError(f"{option}: {name!r} is not a ROS topic name (a letter, '/' or '~' first, then "
-                         "letters, digits, '_' and '/')")
+                         "letters, digits, '_' and '/', not ending in '/')")
     return name
 
 

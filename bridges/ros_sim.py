@@ -27,6 +27,7 @@ class SimOptions:
     rate: float = 10.0
     seed: int = 0
     master_timeout: float = 5.0
+    model_path: str | None = None  # for learned estimators, instead of the world's cached model
 
 
 class Inbox:
@@ -86,7 +87,7 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
     from testbed.features import FeatureStage
     from testbed.maps import maps_for
 
-    estimators = make_estimators(estimator_names, world)
+    estimators = make_estimators(estimator_names, world, options.model_path)
     from testbed import sim as simulation  # PyBullet: only once the estimators are known good
 
     maps = maps_for(world)

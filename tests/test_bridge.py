@@ -110,6 +110,8 @@ def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     (["--no-sim", "--world", WORLD, "--odom-topic", ""], "--odom-topic: '' is not a ROS topic name"),
     (["--no-sim", "--world", WORLD, "--pose-topic", "1abc"], "--pose-topic: '1abc' is not a ROS topic name"),
     (["--no-sim", "--world", WORLD, "--pose-topic", "/a//b"], "--pose-topic: '/a//b' is not a ROS topic name"),
+    (["--no-sim", "--world", WORLD, "--odom-topic", "/"], "--odom-topic: '/' is not a ROS topic name"),
+    (["--world", WORLD, "--speed", "1e-12"], "--speed: expected 0.01 to 1000 times real time, got 1e-12"),
 ])
 def test_bad_options_are_one_line_exit_2(args, message):
     done = run_cli("bridge", *args)
@@ -223,9 +225,50 @@ def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
         pub.publish(in_map)
         wait_until(lambda: "/robot/odom: header.frame_id 'map' is not the goals' frame 'odom'" in bridge.output(), 5,
                    "the frame warning")
+        from geometry_msgs.msg import PoseStamped
+
+        goal_pub = rospy.Publisher("/move_base_simple/goal", PoseStamped, queue_size=10)
+        wait_until(lambda: goal_pub.get_num_connections() > 0, 10, "the goal tool's subscriber")
+        clicked = PoseStamped()
+        clicked.header.frame_id = "base_link"
+        clicked.pose.orientation.w = 1.0
+        goal_pub.publish(clicked)
+        wait_until(lambda: "move_base_simple/goal: header.frame_id 'base_link' is not the goals' frame 'odom'"
+                   in bridge.output(), 5, "the goal frame warning")
     finally:
         assert bridge.stop() == 0, bridge.output()
     assert not ros_master.node_registered("/testbed_bridge")
+
+
+def test_no_sim_learned_estimator_from_a_model_file_with_a_goals_file(ros_master, ros_node, tmp_path):
+    """On a real robot there may be no world, only its goals: --model gives MLOII its forest."""
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Float64MultiArray
+
+    from testbed.world import load_world
+
+    model = tmp_path / "m.npz"
+    trained = run_cli("train", "--world", WORLD, "--trials", "8", "--out", str(model), "--quiet")
+    assert trained.returncode == 0, trained.stderr
+    goals = tmp_path / "goals.yaml"
+    goals.write_text("goals:\n" + "".join(f"  {g}: [{x}, {y}]\n" for g, (x, y) in load_world(WORLD).goals.items()))
+    refused = run_cli("bridge", "--no-sim", "--goals", str(goals), "-e", "mloii")
+    assert refused.returncode == 2 and "mloii: needs a world (--world) or a model file (--model)" in refused.stderr
+    rospy = ros_node
+    probs = Recorder(rospy, "/intent/mloii/probabilities", Float64MultiArray)
+    pub = rospy.Publisher("/odom", Odometry, queue_size=100)
+    bridge = Bridge(ros_master, "--no-sim", "--goals", str(goals), "-e", "mloii", "--model", str(model))
+    try:
+        wait_until(lambda: connected(pub, probs.sub) or bridge.proc.poll() is not None, STARTUP_S, "the bridge")
+        assert bridge.proc.poll() is None, bridge.output()
+        for k in range(40):
+            pub.publish(odometry(rospy, 10.0 + 0.05 * k, 28.7, 5.3 + 0.04 * k, math.pi / 2, 0.8))
+            time.sleep(0.01)
+        wait_until(lambda: probs.count() >= 5, 10, "mloii probabilities")
+        last = probs.last()
+        assert last.layout.dim[0].label == ",".join(GOALS) and abs(sum(last.data) - 1) < 1e-9
+    finally:
+        assert bridge.stop() == 0, bridge.output()
 
 
 def test_no_sim_pose_topic_with_a_goals_file(ros_master, ros_node, tmp_path):

@@ -11,6 +11,9 @@ from testbed.commands.paths import PathOption
 from testbed.errors import InputError
 
 
+MIN_SPEED, MAX_SPEED = 0.01, 1000.0
+
+
 def _positive(option: str, value: float, upper: float | None = None) -> float:
     if not (math.isfinite(value) and value > 0) or (upper is not None and value > upper):
         bound = f" up to {upper:g}" if upper is not None else ""
@@ -33,9 +36,11 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
 @click.option("--goals-frame", default=None,
               help="--no-sim: frame of the /goals markers [default: odom, or map with --pose-topic].")
 @click.option("--master-timeout", type=float, default=5.0, show_default=True, help="Seconds to wait for the ROS master.")
+@click.option("--model", "model_path", type=PathOption(dir_okay=False, exists=True), default=None,
+              help="Model file for learned estimators (e.g. from 'testbed train'), instead of the world's cached one.")
 @click.argument("ros_args", nargs=-1, metavar="[NAME:=VALUE]...")
 def bridge(world_name, estimators, no_sim, goals_file, speed, rate, seed, odom_topic, pose_topic, goals_frame,
-           master_timeout, ros_args) -> None:
+           master_timeout, model_path, ros_args) -> None:
     """Run a ROS 1 node: the PyBullet simulation with live intent estimates, or with --no-sim
     the estimators alone, on a real robot's odometry. Extra NAME:=VALUE arguments are ROS
     remappings (e.g. cmd_vel:=/husky_velocity_controller/cmd_vel). See docs/ros.md.
@@ -55,10 +60,10 @@ def bridge(world_name, estimators, no_sim, goals_file, speed, rate, seed, odom_t
     names = list(dict.fromkeys(estimators)) or ["boir"]
     if no_sim:
         _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
-                  ros_args)
+                  model_path, ros_args)
     else:
         _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_topic, goals_frame,
-                 master_timeout, ros_args)
+                 master_timeout, model_path, ros_args)
 
 
 def _estimator_errors(run, *args) -> None:
@@ -71,7 +76,7 @@ def _estimator_errors(run, *args) -> None:
 
 
 def _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_topic, goals_frame, master_timeout,
-             ros_args) -> None:
+             model_path, ros_args) -> None:
     for option, value in (("--goals", goals_file), ("--odom-topic", odom_topic), ("--pose-topic", pose_topic),
                           ("--goals-frame", goals_frame)):
         if value is not None:
@@ -82,13 +87,16 @@ def _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_
     from testbed.world import load_world
 
     world = load_world(world_name)
-    options = SimOptions(speed=_positive("--speed", 1.0 if speed is None else speed), rate=_positive("--rate", rate, 50.0),
-                         seed=0 if seed is None else seed, master_timeout=master_timeout)
+    speed = 1.0 if speed is None else speed
+    if not (math.isfinite(speed) and MIN_SPEED <= speed <= MAX_SPEED):  # beyond, the loop's sleeps overflow
+        raise InputError(f"--speed: expected {MIN_SPEED:g} to {MAX_SPEED:g} times real time, got {speed:g}")
+    options = SimOptions(speed=speed, rate=_positive("--rate", rate, 50.0),
+                         seed=0 if seed is None else seed, master_timeout=master_timeout, model_path=model_path)
     _estimator_errors(run_sim_bridge, world, names, options, ros_args)
 
 
 def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
-              ros_args) -> None:
+              model_path, ros_args) -> None:
     for option, value in (("--speed", speed), ("--seed", seed)):
         if value is not None:
             raise InputError(f"{option}: only without --no-sim (there is no simulation)")
@@ -115,5 +123,6 @@ def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose
 
         goals = load_goals_file(goals_file)
     options = LiveOptions(odom_topic=None if pose_topic else (odom_topic or "/odom"), pose_topic=pose_topic, rate=rate,
-                          goals_frame=goals_frame or ("map" if pose_topic else "odom"), master_timeout=master_timeout)
+                          goals_frame=goals_frame or ("map" if pose_topic else "odom"), master_timeout=master_timeout,
+                          model_path=model_path)
     _estimator_errors(run_live_bridge, goals, world, maps, names, options, ros_args)
