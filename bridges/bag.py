@@ -364,19 +364,23 @@ def _labels(at_ns: np.ndarray, times: np.ndarray, goals: np.ndarray) -> np.ndarr
     return np.r_[UNKNOWN_GOAL, goals].astype(np.int64)[k]
 
 
-def _commands(bag: _Bag) -> tuple[np.ndarray, np.ndarray]:
-    """Bag times (ns) and (linear.x, angular.z) of the /cmd_vel messages, each finite."""
+def _commands(bag: _Bag, skip_invalid: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Bag times (ns) and (linear.x, angular.z) of the /cmd_vel messages, each finite; with
+    `skip_invalid` one that is not is left out (the bridge ignored it when it was sent)."""
     t, cmd = [], []
     for t_ns, m in bag.messages(CMD_VEL, TYPES[CMD_VEL]):
         t.append(t_ns)
         cmd.append((m.linear.x, m.angular.z))
-    cmd = np.array(cmd, dtype=float).reshape(-1, 2)
+    t, cmd = np.array(t, dtype=np.int64), np.array(cmd, dtype=float).reshape(-1, 2)
+    if skip_invalid:
+        finite = np.isfinite(cmd).all(axis=1)
+        return t[finite], cmd[finite]
     bad = np.argwhere(~np.isfinite(cmd))
     if bad.size:
         k, part = bad[0]
         raise InputError(f"{bag.path}: {CMD_VEL}: message {k} (counting from 0): "
                          f"{('linear.x', 'angular.z')[part]} is not finite ({cmd[k, part]})")
-    return np.array(t, dtype=np.int64), cmd
+    return t, cmd
 
 
 def _scans(bag: _Bag) -> tuple[np.ndarray | None, np.ndarray | None, dict | None]:
@@ -517,7 +521,8 @@ def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> T
             stamps, received, xy, quat, twist = _odometry(bag, odom_topic)
             names = list(world.goals)
             times, goals = _goal_changes(bag, names)
-            cmd_ns, cmd = _commands(bag) if bag.has(CMD_VEL) else (np.zeros(0, np.int64), np.zeros((0, 2)))
+            cmd_ns, cmd = _commands(bag, skip_invalid=True) if bag.has(CMD_VEL) else (np.zeros(0, np.int64),
+                                                                                       np.zeros((0, 2)))
             scan_ns, scans, lidar = _scans(bag)
             events = _events(bag)
     if own:

@@ -117,10 +117,12 @@ def test_overwrites_atomically(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["a.bag"]
 
 
-def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=True, stamped=True, repeat=None):
+def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=True, stamped=True, repeat=None,
+                 commands=()):
     """A bag as stock `rosbag record` on a robot would write it: odometry at 20 Hz with
     wall-clock stamps (all 0 unless `stamped`: a driver that leaves them unset; message `repeat`
-    written twice), no testbed metadata."""
+    written twice), no testbed metadata; `commands`: linear.x of /cmd_vel messages, one per
+    odometry message from the first."""
     from rosbags.rosbag1 import Writer
 
     store = typestore()
@@ -129,6 +131,7 @@ def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=Tru
     with Writer(path) as w:
         odom = w.add_connection(topic, TYPES["/odom"], typestore=store)
         truth = w.add_connection("/intent/true_goal", TYPES["/intent/true_goal"], typestore=store)
+        cmd_vel = w.add_connection("/cmd_vel", TYPES["/cmd_vel"], typestore=store) if commands else None
         for i in range(40):
             t = base + i * 50_000_000
             stamp = t if stamped else 0
@@ -148,10 +151,21 @@ def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=Tru
             w.write(odom, t + 3_000_000, store.serialize_ros1(msg, TYPES["/odom"]))
             if i == repeat:  # published twice
                 w.write(odom, t + 4_000_000, store.serialize_ros1(msg, TYPES["/odom"]))
+            if i < len(commands):
+                w.write(cmd_vel, t + 2_000_000, store.serialize_ros1(T["geometry_msgs/msg/Twist"](
+                    linear=T["geometry_msgs/msg/Vector3"](x=commands[i], y=0.0, z=0.0),
+                    angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)), TYPES["/cmd_vel"]))
             if with_truth and i in (5, 20):
                 w.write(truth, t + 3_000_000, store.serialize_ros1(T["std_msgs/msg/String"](
                     data=goals[0] if i == 5 else goals[1]), TYPES["/intent/true_goal"]))
     return path
+
+
+def test_a_command_the_bridge_ignored_is_left_out_of_a_bag_recorded_elsewhere(tmp_path):
+    """The bridge ignores a NaN /cmd_vel, and `rosbag record` keeps it: scoring leaves it out."""
+    path = _foreign_bag(tmp_path / "session.bag", commands=(0.5, float("nan"), 0.4, float("inf")))
+    trial = read_any_bag(path, world=load_world("scenario1"), odom_topic="/husky/odometry")
+    assert trial.cmd.tolist() == [[0.5, 0.0], [0.4, 0.0]] and len(trial.cmd_t) == 2
 
 
 def test_read_a_bag_recorded_elsewhere(tmp_path):
