@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import importlib
 import signal
+import sys
 import threading
 import time
 import xmlrpc.client
@@ -23,6 +24,7 @@ from testbed.errors import InputError
 
 NODE_NAME = "testbed_bridge"
 OWN_SHUTDOWN = "testbed bridge stopping"  # the reason the bridge gives rospy when it stops itself
+NAME_TAKEN = "new node registered with same name"  # the master's reason when another node takes ours
 SHUTDOWN_WAIT = 5.0  # s: how long a shutdown rospy began on its own may take to record its reason
 ROS_PACKAGES = (
     "ros-core python3-rospy python3-std-msgs python3-geometry-msgs python3-nav-msgs "
@@ -134,9 +136,11 @@ def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) 
                     master.setParam("/use_sim_time", previous)
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
-    if reasons and reasons[0] != OWN_SHUTDOWN:  # e.g. another node registered under this one's name
+    if reasons and NAME_TAKEN in reasons[0]:
         raise InputError(f"ROS shut the bridge down: {reasons[0]} (a second bridge on the same master needs "
                          f"its own name, e.g. __name:={NODE_NAME}2)")
+    if reasons and reasons[0] != OWN_SHUTDOWN:  # asked to stop, e.g. by `rosnode kill`: a normal end
+        print(f"testbed: ROS shut the bridge down: {reasons[0]}", file=sys.stderr)
 
 
 class IntentTopics:

@@ -543,7 +543,13 @@ def test_a_bridge_that_ros_shuts_down_says_why_and_a_second_one_runs_under_its_o
         wait_until(lambda: ros_master.node_registered("/testbed_bridge"), 30, "the first bridge")
         named = Bridge(ros_master, "--no-sim", "--world", WORLD, "__name:=testbed_bridge2")
         wait_until(lambda: ros_master.node_registered("/testbed_bridge2"), 30, "the second bridge")
-        assert first.proc.poll() is None and named.stop() == 0
+        assert first.proc.poll() is None
+        killed = subprocess.run(["rosnode", "kill", "/testbed_bridge2"], env=ros_master.env, capture_output=True,
+                                text=True, timeout=30)
+        assert killed.returncode == 0, killed.stderr
+        assert named.proc.wait(30) == 0  # a node asked to stop ends normally
+        assert "testbed: ROS shut the bridge down: " in named.output() and "user request" in named.output()
+        assert "__name:=" not in named.output() and "Traceback" not in named.output()
         clash = Bridge(ros_master, "--no-sim", "--world", WORLD)  # the same name: ROS stops the first
         assert first.proc.wait(30) == 2
         assert ("testbed: error: ROS shut the bridge down: external shutdown request from [/master]: "
