@@ -162,11 +162,10 @@ class IntentTopics:
         self.estimators = dict(estimators)
         self.publishers: dict[str, tuple[Any, Any]] = {}
         for name, space in intent_namespaces(list(estimators)).items():
-            self.publishers[name] = (
-                rospy.Publisher(f"{space}/probabilities", Float64MultiArray, queue_size=10),
-                rospy.Publisher(f"{space}/most_probable", String, queue_size=10),
-            )
-            rospy.loginfo("estimator %s -> /%s/{probabilities,most_probable}", name, space)
+            probabilities = rospy.Publisher(f"{space}/probabilities", Float64MultiArray, queue_size=10)
+            self.publishers[name] = (probabilities, rospy.Publisher(f"{space}/most_probable", String, queue_size=10))
+            where = probabilities.resolved_name.rsplit("/", 1)[0]  # under __ns:=, and remapped, as it is
+            rospy.loginfo("estimator %s -> %s/{probabilities,most_probable}", name, where)
         self.reset()
 
     def reset(self) -> None:

@@ -490,14 +490,17 @@ def test_sim_sigint_shuts_down_cleanly(ros_master, sim_bridge):
 def test_speed_scales_real_time_and_ros_remappings_apply(ros_master, ros_node):
     from rosgraph_msgs.msg import Clock
 
-    bridge = Bridge(ros_master, "--world", WORLD, "--speed", "4", "cmd_vel:=/husky_velocity_controller/cmd_vel")
+    bridge = Bridge(ros_master, "--world", WORLD, "--speed", "4", "cmd_vel:=/husky_velocity_controller/cmd_vel",
+                    "__ns:=robot1")
     try:
         wait_until(lambda: ros_master.published_topics().get("/clock") or bridge.proc.poll() is not None, STARTUP_S,
                    "the bridge's /clock")
         assert bridge.proc.poll() is None, bridge.output()
         assert 3.0 < pace(ros_node, Clock, 2.0) < 4.4
-        subscribed = ros_master.subscriptions("/testbed_bridge")
-        assert "/husky_velocity_controller/cmd_vel" in subscribed and "/cmd_vel" not in subscribed
+        subscribed = ros_master.subscriptions("/robot1/testbed_bridge")
+        assert "/husky_velocity_controller/cmd_vel" in subscribed and "/robot1/cmd_vel" not in subscribed
+        assert "/robot1/intent/boir/probabilities" in ros_master.published_topics()
+        assert "estimator boir -> /robot1/intent/boir/{probabilities,most_probable}" in bridge.output()
     finally:
         assert bridge.stop() == 0, bridge.output()
 
