@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import os
 import signal
 import sys
 import threading
@@ -26,6 +27,7 @@ NODE_NAME = "testbed_bridge"
 OWN_SHUTDOWN = "testbed bridge stopping"  # the reason the bridge gives rospy when it stops itself
 NAME_TAKEN = "new node registered with same name"  # the master's reason when another node takes ours
 SHUTDOWN_WAIT = 5.0  # s: how long a shutdown rospy began on its own may take to record its reason
+STOP_GRACE = 10.0  # s: how long the bridge may take to stop once asked (a master may not answer)
 ROS_PACKAGES = (
     "ros-core python3-rospy python3-std-msgs python3-geometry-msgs python3-nav-msgs "
     "python3-sensor-msgs python3-visualization-msgs python3-tf2-msgs python3-rosbag"
@@ -114,7 +116,25 @@ def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) 
         previous = master.getParam("/use_sim_time") if master.hasParam("/use_sim_time") else None
         master.setParam("/use_sim_time", True)
     stop = threading.Event()
-    handlers = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+    # rospy's calls to the master have no timeout (each log line asks it for a parameter, the
+    # shutdown unregisters every topic), so a master that stopped answering would hold the
+    # exit for ever: a second signal, or STOP_GRACE seconds after the first, ends the process.
+    watchdog: list[threading.Timer] = []
+
+    def give_up(signum: int, why: str) -> None:
+        print(f"testbed: {why}; stopped without unregistering from the ROS master", file=sys.stderr, flush=True)
+        os._exit(128 + signum)
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        if watchdog:
+            give_up(signum, "asked to stop again")
+        why = f"the bridge had not stopped {STOP_GRACE:g} s after it was asked to (does the ROS master answer?)"
+        watchdog.append(threading.Timer(STOP_GRACE, give_up, args=(signum, why)))
+        watchdog[0].daemon = True
+        watchdog[0].start()
+        stop.set()
+
+    handlers = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     reasons: list[str] = []  # why rospy shut down, the first one first
     try:
         rospy.init_node(NODE_NAME, argv=["testbed", *ros_args], disable_signals=True)
@@ -136,6 +156,8 @@ def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) 
                     master.setParam("/use_sim_time", previous)
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
+        for timer in watchdog:
+            timer.cancel()
     if reasons and NAME_TAKEN in reasons[0]:
         raise InputError(f"ROS shut the bridge down: {reasons[0]} (a second bridge on the same master needs "
                          f"its own name, e.g. __name:={NODE_NAME}2)")

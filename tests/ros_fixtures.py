@@ -7,6 +7,7 @@ only one test module may use it.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -16,6 +17,7 @@ import time
 import xmlrpc.client
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 import pytest
 from testbed_cli import default_sigint
@@ -86,10 +88,9 @@ def ros_env(uri: str, home: Path) -> dict[str, str]:
             "ROS_IP": "127.0.0.1", "PYTHONUNBUFFERED": "1"}
 
 
-@pytest.fixture(scope="module")
-def ros_master(tmp_path_factory) -> RosMaster:
-    """`rosmaster --core -p PORT` for the whole module; stopped (and waited for) afterwards."""
-    home = tmp_path_factory.mktemp("ros_home")
+@contextlib.contextmanager
+def running_master(home: Path) -> Iterator[tuple[RosMaster, subprocess.Popen]]:
+    """`rosmaster --core -p PORT` with its files in `home`; stopped (and waited for) afterwards."""
     port = free_port()
     uri = f"http://127.0.0.1:{port}/"
     env = ros_env(uri, home)
@@ -102,13 +103,23 @@ def ros_master(tmp_path_factory) -> RosMaster:
             proc.kill()
             pytest.fail(f"rosmaster did not start: {(home / 'master.log').read_text()[-2000:]}")
         time.sleep(0.1)
-    yield RosMaster(uri, env, home)
-    proc.send_signal(signal.SIGINT)
     try:
-        proc.wait(10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+        yield RosMaster(uri, env, home), proc
+    finally:
+        proc.send_signal(signal.SIGCONT)  # a test may have stopped it
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.fixture(scope="module")
+def ros_master(tmp_path_factory) -> Iterator[RosMaster]:
+    """A master for the whole module (`running_master`)."""
+    with running_master(tmp_path_factory.mktemp("ros_home")) as (master, _):
+        yield master
 
 
 @pytest.fixture(scope="module")

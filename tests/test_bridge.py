@@ -7,11 +7,12 @@ import os
 import statistics
 import subprocess
 import sys
+import signal
 import threading
 import time
 
 import pytest
-from ros_fixtures import Bridge, free_port, ros_env, ros_master, ros_node, wait_until  # noqa: F401
+from ros_fixtures import Bridge, free_port, ros_env, ros_master, ros_node, running_master, wait_until  # noqa: F401
 
 from bridges.goals_file import parse_goals
 from bridges.ros_names import intent_namespaces, ros_name
@@ -561,6 +562,29 @@ def test_a_bridge_that_ros_shuts_down_says_why_and_a_second_one_runs_under_its_o
         clash.stop()
     finally:
         first.stop()
+
+
+def test_a_master_that_stops_answering_cannot_hold_the_bridge(tmp_path):
+    """rospy's calls to the master have no timeout: the bridge gives up STOP_GRACE s after
+    Ctrl-C, or at once on a second one."""
+    with running_master(tmp_path) as (master, master_proc):
+        for signals in (1, 2):
+            bridge = Bridge(master, "--no-sim", "--world", WORLD)
+            wait_until(lambda: "listening to /odom" in bridge.output(), 30, "the bridge")  # the node is up
+            master_proc.send_signal(signal.SIGSTOP)
+            try:
+                started = time.monotonic()
+                for _ in range(signals):
+                    time.sleep(0.5)
+                    bridge.proc.send_signal(signal.SIGINT)
+                assert bridge.proc.wait(30) == 130
+                took = time.monotonic() - started
+            finally:
+                master_proc.send_signal(signal.SIGCONT)
+            why = ("the bridge had not stopped 10 s after it was asked to (does the ROS master answer?)" if signals == 1
+                   else "asked to stop again")
+            assert f"testbed: {why}; stopped without unregistering from the ROS master" in bridge.output()
+            assert (9 < took < 20) if signals == 1 else took < 5, took
 
 
 def test_a_shutdown_rospy_begins_is_reported_even_when_its_hooks_are_slow(ros_master):
