@@ -589,20 +589,16 @@ def test_a_master_that_stops_answering_cannot_hold_the_bridge(tmp_path):
 
 def test_a_shutdown_rospy_begins_is_reported_even_when_its_hooks_are_slow(ros_master):
     """rospy sets the bridge's stop event (a client hook) before the hooks that record why it
-    shuts down: the bridge must wait for them, or it takes ROS's shutdown for its own (exit 0)."""
+    shuts down: the bridge must wait for them, or it takes ROS's shutdown for its own (silent)."""
     code = (
         "import threading, time, rospy\n"
         "from bridges.ros import ros_node\n"
-        "from testbed.errors import InputError\n"
-        "try:\n"
-        "    with ros_node([], master_timeout=10, sim_time=False) as stop:\n"
-        "        rospy.on_shutdown(lambda: time.sleep(0.5))  # runs after stop.set, before the reason is recorded\n"
-        "        threading.Thread(target=rospy.signal_shutdown, args=('external reason',)).start()\n"
-        "        stop.wait(10)\n"
-        "except InputError as exc:\n"
-        "    print(exc)\n"
+        "with ros_node([], master_timeout=10, sim_time=False) as stop:\n"
+        "    rospy.on_shutdown(lambda: time.sleep(0.5))  # runs after stop.set, before the reason is recorded\n"
+        "    threading.Thread(target=rospy.signal_shutdown, args=('external reason',)).start()\n"
+        "    stop.wait(10)\n"
     )
     done = subprocess.run([sys.executable, "-c", code], env=ros_master.env, capture_output=True, text=True,
                           timeout=60, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     assert done.returncode == 0, done.stderr
-    assert done.stdout.startswith("ROS shut the bridge down: external reason"), (done.stdout, done.stderr[-500:])
+    assert "testbed: ROS shut the bridge down: external reason\n" in done.stderr, done.stderr[-500:]
