@@ -106,6 +106,7 @@ def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     (["--world", WORLD, "--estimator", "nope"], "--estimator: unknown estimator 'nope' (known estimators: boir"),
     (["--world", WORLD, "--estimator", "min-angle", "--estimator", "min_angle"], "map to the same ROS topic"),
     (["--world", WORLD, "cmd_vel"], "cmd_vel: unexpected argument (ROS remappings look like NAME:=VALUE)"),
+    (["--world", WORLD, "_rate:=5"], "_rate:=5: the bridge reads no private parameters; use its options"),
     (["--world", WORLD, "--rate", "100"], "--rate: expected a positive number up to 50"),
     (["--no-sim", "--world", WORLD, "--odom-topic", "a b"], "--odom-topic: 'a b' is not a ROS topic name"),
     (["--no-sim", "--world", WORLD, "--odom-topic", ""], "--odom-topic: '' is not a ROS topic name"),

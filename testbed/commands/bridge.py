@@ -55,6 +55,8 @@ def bridge(world_name, estimators, no_sim, goals_file, speed, rate, seed, odom_t
     for arg in ros_args:
         if ":=" not in arg:
             raise InputError(f"{arg}: unexpected argument (ROS remappings look like NAME:=VALUE)")
+        if arg.startswith("_") and not arg.startswith("__"):  # rospy would set it on the master, unread
+            raise InputError(f"{arg}: the bridge reads no private parameters; use its options (testbed bridge --help)")
     _positive("--rate", rate)
     _positive("--master-timeout", master_timeout)
     names = list(dict.fromkeys(estimators)) or ["boir"]
