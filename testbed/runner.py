@@ -294,6 +294,16 @@ def prepare_estimators(names: list[str], world, *, model_path: str | None = None
     return built
 
 
+def left_out_by_all(requested: tuple[str, ...]) -> list[str]:
+    """The estimators (and failed entry points) that `all`, if requested, leaves out: those
+    whose status is not ok."""
+    from testbed.plugins import ALL, estimator_infos
+
+    if requested and ALL not in requested:
+        return []
+    return [name for name, info in estimator_infos().items() if info.status != "ok"]
+
+
 def resolve_estimators(requested: tuple[str, ...]) -> list[str]:
     """Expand `all` (the estimators whose status is ok) and check every name: an unknown one
     is bad input; a registered one that cannot load stays in, to be reported in the results

@@ -263,6 +263,20 @@ def test_trial_spec_seeds_are_below_the_training_namespace():
     assert isinstance(specs[0], TrialSpec)
 
 
+def test_estimator_all_says_what_it_leaves_out(tmp_path):
+    from fakeplugins import RAISES_ON_IMPORT, fake_distribution
+
+    fake_distribution(tmp_path / "site", "broken-plugin", {"tb_broken": RAISES_ON_IMPORT})
+    env = dict(os.environ, PYTHONPATH=str(tmp_path / "site"))
+    for command in ("run", "compare"):  # an unknown world stops the command before any model trains
+        r = run_testbed(command, "--world", "nowhere", "-e", "boir", "-e", "all", "--quiet", env=env, timeout=120)
+        assert r.returncode == 2 and r.stderr.splitlines()[0] == (
+            "testbed: --estimator all leaves out tb_broken, whose status is not ok (see 'testbed estimators')"), r.stderr
+        assert "unknown world 'nowhere'" in r.stderr.splitlines()[1]
+        r = run_testbed(command, "--world", "nowhere", "-e", "boir", env=env, timeout=120)
+        assert r.returncode == 2 and "leaves out" not in r.stderr
+
+
 def test_cli_reports_an_exploding_plugin_and_writes_the_others(tmp_path):
     from fakeplugins import UPDATE_RAISES, fake_distribution
 

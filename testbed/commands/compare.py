@@ -7,8 +7,8 @@ import sys
 import click
 
 from testbed.commands.paths import PathOption
-from testbed.commands.run import (check_backend, check_trial_options, report_failures, report_trial_notes, run_world,
-                                  trial_options)
+from testbed.commands.run import (check_backend, check_trial_options, report_failures, report_left_out,
+                                  report_trial_notes, run_world, trial_options)
 from testbed.errors import InputError
 
 DEFAULT_WORLDS = ("scenario1", "scenario2", "scenario3", "scenario4")
@@ -36,6 +36,7 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
     check_backend(backend, scheduler)
     names = resolve_estimators(estimators or DEFAULT_ESTIMATORS)
+    report_left_out(estimators or DEFAULT_ESTIMATORS)
     loaded = [load_world(w) for w in (worlds or DEFAULT_WORLDS)]
     seen: dict[str, str] = {}
     for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):

@@ -186,6 +186,16 @@ def report_trial_notes(result) -> None:
                    "nothing was scored", err=True)
 
 
+def report_left_out(requested: tuple[str, ...]) -> None:
+    """Say which estimators `--estimator all` leaves out, as their status is not ok."""
+    from testbed.runner import left_out_by_all
+
+    left_out = left_out_by_all(requested)
+    if left_out:
+        click.echo(f"testbed: --estimator all leaves out {', '.join(left_out)}, whose status is not ok "
+                   "(see 'testbed estimators')", err=True)
+
+
 def report_failures(result) -> None:
     """One line per estimator and error: the same failure in several trials (the same
     message but for its time) is listed once, as in its first trial; the other estimators'
@@ -258,6 +268,7 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
     check_backend(backend, scheduler)
     names = resolve_estimators(estimators)
+    report_left_out(estimators)
     if bags_dir and bag_file:
         raise InputError("--bags and --bag: give one or the other")
     if bags_dir or bag_file:
