@@ -571,9 +571,9 @@ def test_a_master_that_stops_answering_cannot_hold_the_bridge(tmp_path):
     with running_master(tmp_path) as (master, master_proc):
         for signals in (1, 2):
             bridge = Bridge(master, "--no-sim", "--world", WORLD)
-            wait_until(lambda: "listening to /odom" in bridge.output(), 30, "the bridge")  # the node is up
-            master_proc.send_signal(signal.SIGSTOP)
             try:
+                wait_until(lambda: "listening to /odom" in bridge.output(), 30, "the bridge")  # the node is up
+                master_proc.send_signal(signal.SIGSTOP)
                 started = time.monotonic()
                 for _ in range(signals):
                     time.sleep(0.5)
@@ -582,6 +582,9 @@ def test_a_master_that_stops_answering_cannot_hold_the_bridge(tmp_path):
                 took = time.monotonic() - started
             finally:
                 master_proc.send_signal(signal.SIGCONT)
+                if bridge.proc.poll() is None:  # a failed check leaves no bridge behind
+                    bridge.proc.kill()
+                    bridge.proc.wait()
             why = ("the bridge had not stopped 10 s after it was asked to (does the ROS master answer?)" if signals == 1
                    else "asked to stop again")
             assert f"testbed: {why}; stopped without unregistering from the ROS master" in bridge.output()
