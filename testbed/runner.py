@@ -294,23 +294,15 @@ def prepare_estimators(names: list[str], world, *, model_path: str | None = None
     return built
 
 
-def left_out_by_all(requested: tuple[str, ...]) -> list[str]:
-    """The estimators (and failed entry points) that `all`, if requested, leaves out: those
-    whose status is not ok."""
-    from testbed.plugins import ALL, estimator_infos
-
-    if requested and ALL not in requested:
-        return []
-    return [name for name, info in estimator_infos().items() if info.status != "ok"]
-
-
-def resolve_estimators(requested: tuple[str, ...]) -> list[str]:
+def resolve_estimators(requested: tuple[str, ...]) -> tuple[list[str], list[str]]:
     """Expand `all` (the estimators whose status is ok) and check every name: an unknown one
     is bad input; a registered one that cannot load stays in, to be reported in the results
-    (`prepare_estimators`) while the others run."""
+    (`prepare_estimators`) while the others run. Returns the names and, when `all` was asked
+    for, the estimators (and failed entry points) it leaves out, whose status is not ok."""
     from testbed.plugins import ALL, estimator_infos, is_known_estimator, unknown_estimator
 
-    ok = [n for n, info in estimator_infos().items() if info.status == "ok"]
+    infos = estimator_infos()  # builds every estimator once: plugin code, so only once
+    ok = [n for n, info in infos.items() if info.status == "ok"]
     names: list[str] = []
     for name in requested or (ALL,):
         for n in ok if name == ALL else [name]:
@@ -318,4 +310,5 @@ def resolve_estimators(requested: tuple[str, ...]) -> list[str]:
                 raise unknown_estimator(n)
             if n not in names:
                 names.append(n)
-    return names
+    left_out = [n for n, info in infos.items() if info.status != "ok"] if ALL in (requested or (ALL,)) else []
+    return names, left_out

@@ -35,8 +35,8 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
 
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
     check_backend(backend, scheduler)
-    names = resolve_estimators(estimators or DEFAULT_ESTIMATORS)
-    report_left_out(estimators or DEFAULT_ESTIMATORS)
+    names, left_out = resolve_estimators(estimators or DEFAULT_ESTIMATORS)
+    report_left_out(left_out)
     loaded = [load_world(w) for w in (worlds or DEFAULT_WORLDS)]
     seen: dict[str, str] = {}
     for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):

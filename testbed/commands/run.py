@@ -186,11 +186,8 @@ def report_trial_notes(result) -> None:
                    "nothing was scored", err=True)
 
 
-def report_left_out(requested: tuple[str, ...]) -> None:
+def report_left_out(left_out: list[str]) -> None:
     """Say which estimators `--estimator all` leaves out, as their status is not ok."""
-    from testbed.runner import left_out_by_all
-
-    left_out = left_out_by_all(requested)
     if left_out:
         click.echo(f"testbed: --estimator all leaves out {', '.join(left_out)}, whose status is not ok "
                    "(see 'testbed estimators')", err=True)
@@ -267,8 +264,8 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
 
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
     check_backend(backend, scheduler)
-    names = resolve_estimators(estimators)
-    report_left_out(estimators)
+    names, left_out = resolve_estimators(estimators)
+    report_left_out(left_out)
     if bags_dir and bag_file:
         raise InputError("--bags and --bag: give one or the other")
     if bags_dir or bag_file:
