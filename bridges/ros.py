@@ -225,14 +225,15 @@ class IntentTopics:
         self.estimators.pop(name)
 
 
-def make_estimators(names: Sequence[str], world: Any, model_path: str | None = None) -> dict[str, Any]:
-    """Build the named estimators and prepare them for `world` (None: no world), learned ones
-    from `model_path` when given."""
+def make_estimators(names: Sequence[str], world: Any, model_path: str | None = None,
+                    params: dict[str, dict] | None = None) -> dict[str, Any]:
+    """Build the named estimators, with their `params` if any, and prepare them for `world`
+    (None: no world), learned ones from `model_path` when given."""
     from bridges.ros_names import intent_namespaces
     from testbed.plugins import make_estimator, run_prepare
 
     intent_namespaces(list(names))  # reject names that clash as ROS topics before any work
-    estimators = {name: make_estimator(name) for name in names}
+    estimators = {name: make_estimator(name, **(params or {}).get(name, {})) for name in names}
     for name, estimator in estimators.items():
         run_prepare(name, estimator, world, model_path=model_path)
     return estimators

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from bridges.ros import IntentTopics, make_estimators, ros_node
@@ -27,6 +27,7 @@ class LiveOptions:
     goals_frame: str = "odom"
     master_timeout: float = 5.0
     model_path: str | None = None  # for learned estimators, instead of the world's cached model
+    params: dict[str, dict] = field(default_factory=dict)  # estimator -> parameters (--param)
 
 
 class LiveBridge:
@@ -181,7 +182,7 @@ def run_live_bridge(
     from bridges.ros_messages import goal_markers
     from testbed.estimator import Context
 
-    estimators = make_estimators(estimator_names, world, options.model_path)
+    estimators = make_estimators(estimator_names, world, options.model_path, options.params)
     with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=False) as stop:
         source = f"world {world.name}: path lengths from its map" if maps is not None else "goals file: straight-line path lengths (no map)"
         rospy.loginfo("testbed bridge --no-sim: %s; goals %s", source, ", ".join(goals))

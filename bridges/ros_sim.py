@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from bridges.ros import IntentTopics, make_estimators, ros_node
@@ -28,6 +28,7 @@ class SimOptions:
     seed: int = 0
     master_timeout: float = 5.0
     model_path: str | None = None  # for learned estimators, instead of the world's cached model
+    params: dict[str, dict] = field(default_factory=dict)  # estimator -> parameters (--param)
 
 
 class Inbox:
@@ -87,7 +88,7 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
     from testbed.features import FeatureStage
     from testbed.maps import maps_for
 
-    estimators = make_estimators(estimator_names, world, options.model_path)
+    estimators = make_estimators(estimator_names, world, options.model_path, options.params)
     from testbed import sim as simulation  # PyBullet: only once the estimators are known good
 
     maps = maps_for(world)

@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 
 from testbed.intent_filter import update as filter_update
-from testbed.estimator import Context, Estimator
+from testbed.estimator import Context, Estimator, check_number
 from testbed.features import Step
 from testbed.hookspecs import hookimpl
 
@@ -35,6 +35,10 @@ class Nearest(Estimator):
         self.switch_prob = switch_prob
         self.c = c
 
+    def check_params(self) -> None:
+        check_number("switch_prob", self.switch_prob, 0.0, 1.0)
+        check_number("c", self.c, 0.0)
+
     def reset(self, goals: Sequence[str], context: Context) -> None:
         self.belief_ = np.full(len(goals), 1.0 / len(goals))
 
@@ -48,6 +52,9 @@ class MinAngle(Estimator):
 
     def __init__(self, tau: float = 1.0):
         self.tau = tau
+
+    def check_params(self) -> None:
+        check_number("tau", self.tau, 0.0, above=True)
 
     def reset(self, goals: Sequence[str], context: Context) -> None:
         pass
@@ -66,6 +73,9 @@ class Dragan(Estimator):
 
     def __init__(self, beta: float = 1.0):
         self.beta = beta
+
+    def check_params(self) -> None:
+        check_number("beta", self.beta, 0.0)
 
     def reset(self, goals: Sequence[str], context: Context) -> None:
         self.start_: np.ndarray | None = None

@@ -22,7 +22,7 @@ from typing import Sequence
 
 import numpy as np
 
-from testbed.estimator import Context, Estimator
+from testbed.estimator import Context, Estimator, check_flag, check_number
 from testbed.features import Indication, Step
 from testbed.hookspecs import hookimpl
 from testbed.intent_filter import update as filter_update
@@ -67,6 +67,16 @@ class BOIR(Estimator):
         self.airm_start = airm_start
         self.airm_end = airm_end
         self.airm_steps = airm_steps
+
+    def check_params(self) -> None:
+        check_number("switch_prob", self.switch_prob, 0.0, 1.0)
+        for name in ("max_angle", "w_angle", "max_path", "w_path"):
+            check_number(name, getattr(self, name), 0.0, above=True)
+        check_flag("airm", self.airm)
+        check_number("airm_radius", self.airm_radius, 0.0)
+        for name in ("airm_belief", "airm_start", "airm_end"):
+            check_number(name, getattr(self, name), 0.0, 1.0)
+        check_number("airm_steps", self.airm_steps, 1, integer=True)
 
     def reset(self, goals: Sequence[str], context: Context) -> None:
         n = len(goals)

@@ -24,7 +24,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from testbed.errors import InputError
-from testbed.estimator import Context, Estimator
+from testbed.estimator import Context, Estimator, check_number
 from testbed.features import Step
 from testbed.hookspecs import hookimpl
 from testbed.training import DEFAULT_OPERATORS, DEFAULT_RATE, DEFAULT_TRIALS, feature_names
@@ -212,6 +212,13 @@ def train_world_model(world, *, trials: int, seed: int, n_estimators: int,
                        progress=TrainingProgress(quiet, f"mloii {world.name}"))
 
 
+def check_training_params(estimator: Estimator) -> None:
+    """Check the training parameters of a learned estimator: trials, seed and n_estimators."""
+    check_number("trials", estimator.trials, 1, integer=True)
+    check_number("seed", estimator.seed, 0, integer=True)
+    check_number("n_estimators", estimator.n_estimators, 1, integer=True)
+
+
 class MLOII(Estimator):
     """Random forest over per-goal distance, bearing and approach speed (MLOII), trained per world."""
 
@@ -219,6 +226,9 @@ class MLOII(Estimator):
         self.trials = trials
         self.seed = seed
         self.n_estimators = n_estimators
+
+    def check_params(self) -> None:
+        check_training_params(self)
 
     def prepare(self, world, *, model_path: str | Path | None = None, retrain: bool = False,
                 quiet: bool = False) -> None:

@@ -97,6 +97,11 @@ class MLOIIBayes(Estimator):
         self.seed = seed
         self.n_estimators = n_estimators
 
+    def check_params(self) -> None:
+        from estimators.mloii import check_training_params
+
+        check_training_params(self)
+
     def prepare(self, world, *, model_path: str | Path | None = None, retrain: bool = False,
                 quiet: bool = False) -> None:
         """Load the model (given file, or the cached one), training it in the training worlds

@@ -52,7 +52,7 @@ def comparison_dict(compared: list[Compared]) -> dict:
             "estimators": summary,
             "tests": [t.as_dict() for t in c.tests],
         }
-    return {"scenarios": scenarios}
+    return {"scenarios": scenarios, "parameters": compared[0].result.parameters if compared else {}}
 
 
 def trials_csv(compared: list[Compared]) -> str:

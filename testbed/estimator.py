@@ -3,17 +3,23 @@
 scikit-learn style: every parameter is an explicit keyword argument of `__init__`, stored
 unchanged on an attribute of the same name, so `get_params()` can read them back; no work is
 done in `__init__`. A trial then runs `reset(goals, context)` once and `update(step)` once per
-update step; learned estimators load or train their model in `prepare(world, ...)`.
+update step; learned estimators load or train their model in `prepare(world, ...)`. Values out
+of range are reported by `check_params()`, which the testbed calls as soon as an estimator is
+built, before any estimator prepares (or trains).
 """
 
 from __future__ import annotations
 
 import inspect
+import math
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
+
+from testbed.errors import InputError
 
 if TYPE_CHECKING:
     from testbed.features import Step
@@ -44,6 +50,28 @@ def constructor_params(cls: type) -> dict[str, Any]:
     }
 
 
+def check_number(name: str, value: Any, low: float, high: float = math.inf, *,
+                 integer: bool = False, above: bool = False) -> None:
+    """InputError unless parameter `name` is a finite number (an integer with `integer`) from
+    `low` (above it with `above`) to `high`."""
+    kind = numbers.Integral if integer else numbers.Real
+    if (isinstance(value, kind) and not isinstance(value, bool) and math.isfinite(value)
+            and (value > low if above else value >= low) and value <= high):
+        return
+    what = "an integer" if integer else "a number"
+    if high == math.inf:
+        bounds = f"{'>' if above else '>='} {low:g}"
+    else:
+        bounds = f"in {'(' if above else '['}{low:g}, {high:g}]"
+    raise InputError(f"parameter {name}: expected {what} {bounds}, got {value!r}")
+
+
+def check_flag(name: str, value: Any) -> None:
+    """InputError unless parameter `name` is True or False."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InputError(f"parameter {name}: expected true or false, got {value!r}")
+
+
 class Estimator:
     """Base class: probabilities over goals, in goal order, from a stream of feature steps."""
 
@@ -57,6 +85,9 @@ class Estimator:
                 raise AttributeError(f"{type(self).__name__}.__init__ parameter {name!r} is not kept on "
                                      f"self.{name}, where get_params() reads it") from None
         return params
+
+    def check_params(self) -> None:
+        """Raise InputError naming a parameter whose value is out of range (see `check_number`)."""
 
     def prepare(
         self,

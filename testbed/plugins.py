@@ -243,7 +243,8 @@ def errors() -> list[PluginError]:
     return list(registry().errors)
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
+    """A parameter value for JSON: itself if JSON has it, else its repr."""
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     if value is inspect.Parameter.empty:
@@ -280,12 +281,12 @@ def estimator_infos() -> dict[str, EstimatorInfo]:
         status = "ok"
         try:
             params = make_estimator(entry.name).get_params()
-        except EstimatorFailure as failure:  # reported as the estimator's status
-            status = f"error: {failure.problem}"
+        except (EstimatorFailure, InputError) as failure:  # reported as the estimator's status
+            status = f"error: {failure.problem if isinstance(failure, EstimatorFailure) else failure}"
             params = constructor_params(entry.factory) if inspect.isclass(entry.factory) else {}
         infos[entry.name] = EstimatorInfo(
             entry.name, entry.source.distribution, entry.source.version, entry.source.entry_point,
-            _summary(entry.factory), {k: _jsonable(v) for k, v in params.items()}, status,
+            _summary(entry.factory), {k: jsonable(v) for k, v in params.items()}, status,
         )
     for failure in registry().errors:
         key = failure.name if failure.name not in infos else f"{failure.name} ({failure.source.distribution})"
@@ -317,9 +318,10 @@ def is_known_estimator(name: str) -> bool:
 def make_estimator(name: str, **params: Any) -> Estimator:
     """A new estimator by registered name.
 
-    Raises InputError for an unknown name or parameter, EstimatorFailure when the name belongs
-    to a plugin that failed to load, the constructor raises (SystemExit too) or `get_params()`
-    cannot read the parameters back.
+    Raises InputError for an unknown name or parameter or one that `check_params()` refuses,
+    EstimatorFailure when the name belongs to a plugin that failed to load, the constructor
+    raises (SystemExit too), `get_params()` cannot read the parameters back or `check_params()`
+    raises anything but InputError.
     """
     reg = registry()
     if name not in reg.estimators:
@@ -348,7 +350,24 @@ def make_estimator(name: str, **params: Any) -> Estimator:
         raise
     except BaseException as exc:  # noqa: BLE001 - e.g. a parameter not kept on its attribute
         raise EstimatorFailure(name, f"cannot report its parameters (get_params): {describe_error(exc)}") from exc
+    try:
+        estimator.check_params()
+    except InputError as exc:  # a value out of range: bad input, before any estimator prepares
+        raise InputError(f"estimator {name!r}: {exc}") from None
+    except STOPS:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - reported against this estimator only
+        raise EstimatorFailure(name, f"cannot check its parameters (check_params): {describe_error(exc)}") from exc
     return estimator
+
+
+def parameter_defaults(name: str) -> dict[str, Any]:
+    """The parameters the estimator `name` takes, with their defaults (`inspect._empty` if
+    none); raises as `make_estimator` does for a name that cannot be built."""
+    factory = registry().estimators[name].factory if name in registry().estimators else None
+    if inspect.isclass(factory):
+        return constructor_params(factory)
+    return make_estimator(name).get_params()
 
 
 def checked_probabilities(probs: Any, n_goals: int) -> np.ndarray:

@@ -78,6 +78,7 @@ class RunResult:
     world: str
     estimators: list[str]
     trials: list[TrialResult] = field(default_factory=list)
+    parameters: dict[str, dict] = field(default_factory=dict)  # each estimator's, as run
 
     def failures(self) -> list[tuple[str, str, str]]:
         """(estimator, trial, error) for every failed estimator run."""
@@ -110,6 +111,7 @@ class RunResult:
             "world": self.world,
             "trials": len(self.trials),
             "estimators": {n: self.summary(n) for n in self.estimators},
+            "parameters": self.parameters,
         }
 
     def scored_trials(self, *names: str) -> int:
@@ -274,24 +276,40 @@ def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, 
         yield result
 
 
-def prepare_estimators(names: list[str], world, *, model_path: str | None = None, retrain: bool = False,
-                       quiet: bool = False) -> dict:
-    """Build every estimator by name and let learned ones load or train what they need; one
-    that fails here stays in the result as Unavailable, reported in every trial."""
+def prepare_estimators(names: list[str], world, *, params: dict[str, dict] | None = None,
+                       model_path: str | None = None, retrain: bool = False, quiet: bool = False) -> dict:
+    """Build every estimator by name, with its `params` if any, and let learned ones load or
+    train what they need; one that fails here stays in the result as Unavailable, reported in
+    every trial."""
     from testbed.files import output_file
     from testbed.plugins import EstimatorFailure, make_estimator, run_prepare
 
     if retrain and model_path is not None:
         output_file(model_path)  # before any training, not after it
     built = {}
-    for name in names:
+    for name in names:  # every one built (and its parameters checked) before any prepares
         try:
-            est = make_estimator(name)
+            built[name] = make_estimator(name, **(params or {}).get(name, {}))
+        except EstimatorFailure as failure:
+            built[name] = Unavailable(failure.problem)
+    for name, est in built.items():
+        if isinstance(est, Unavailable):
+            continue
+        try:
             run_prepare(name, est, world, model_path=model_path, retrain=retrain, quiet=quiet)
         except EstimatorFailure as failure:
-            est = Unavailable(failure.problem)
-        built[name] = est
+            built[name] = Unavailable(failure.problem)
     return built
+
+
+def parameters_of(estimators: dict, params: dict[str, dict] | None = None) -> dict[str, dict]:
+    """Each prepared estimator's parameters for the results (as asked, where it is Unavailable)."""
+    from testbed.plugins import jsonable
+
+    given = params or {}
+    return {name: {k: jsonable(v) for k, v in (given.get(name, {}) if isinstance(est, Unavailable)
+                                                 else est.get_params()).items()}
+            for name, est in estimators.items()}
 
 
 def resolve_estimators(requested: tuple[str, ...]) -> tuple[list[str], list[str]]:

@@ -1,5 +1,6 @@
 """Fake installed plugin distributions for the plugin and runner tests."""
 
+import sys
 import textwrap
 from pathlib import Path
 
@@ -14,6 +15,13 @@ def fake_distribution(root: Path, dist: str, modules: dict[str, str]) -> Path:
     for module, source in modules.items():
         (root / f"{module}.py").write_text(textwrap.dedent(source))
     return root
+
+
+def install_plugin(tmp_path, monkeypatch, module: str, source: str) -> None:
+    """One more installed plugin distribution, `module`, importable in this process."""
+    fake_distribution(tmp_path, module.replace("_", "-"), {module: source})
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, module, raising=False)
 
 
 GOOD = """

@@ -114,6 +114,9 @@ def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     (["--no-sim", "--world", WORLD, "--pose-topic", "/a//b"], "--pose-topic: '/a//b' is not a ROS topic name"),
     (["--no-sim", "--world", WORLD, "--odom-topic", "/"], "--odom-topic: '/' is not a ROS topic name"),
     (["--world", WORLD, "--speed", "1e-12"], "--speed: expected 0.01 to 1000 times real time, got 1e-12"),
+    (["--world", WORLD, "--param", "boir.switch_prob=2"],
+     "estimator 'boir': parameter switch_prob: expected a number in [0, 1], got 2.0"),
+    (["--no-sim", "--world", WORLD, "-e", "nearest", "--param", "boir.c=1"], "estimator 'boir' is not run here"),
 ])
 def test_bad_options_are_one_line_exit_2(args, message):
     done = run_cli("bridge", *args)
@@ -269,6 +272,32 @@ def test_no_sim_learned_estimator_from_a_model_file_with_a_goals_file(ros_master
         wait_until(lambda: probs.count() >= 5, 10, "mloii probabilities")
         last = probs.last()
         assert last.layout.dim[0].label == ",".join(GOALS) and abs(sum(last.data) - 1) < 1e-9
+    finally:
+        assert bridge.stop() == 0, bridge.output()
+
+
+def test_no_sim_estimators_take_their_parameters(ros_master, ros_node):
+    """--param reaches the node's estimators: nearest with c = 0 has a flat likelihood, so its
+    belief stays uniform while the default one follows the robot."""
+    from nav_msgs.msg import Odometry
+    from std_msgs.msg import Float64MultiArray
+
+    rospy = ros_node
+    flat = Recorder(rospy, "/intent/nearest/probabilities", Float64MultiArray)
+    default = Recorder(rospy, "/intent/boir/probabilities", Float64MultiArray)
+    pub = rospy.Publisher("/odom", Odometry, queue_size=100)
+    bridge = Bridge(ros_master, "--no-sim", "--world", WORLD, "-e", "nearest", "-e", "boir",
+                    "--param", "nearest.c=0")
+    try:
+        wait_until(lambda: connected(pub, flat.sub, default.sub) or bridge.proc.poll() is not None, STARTUP_S,
+                   "the bridge")
+        assert bridge.proc.poll() is None, bridge.output()
+        for k in range(40):
+            pub.publish(odometry(rospy, 10.0 + 0.05 * k, 28.7, 5.3 + 0.04 * k, math.pi / 2, 0.8))
+            time.sleep(0.01)
+        wait_until(lambda: flat.count() >= 5 and default.count() >= 5, 10, "intent messages")
+        assert flat.last().data == pytest.approx([1 / 3] * 3, abs=1e-12)
+        assert max(default.last().data) > 1 / 3 + 0.01
     finally:
         assert bridge.stop() == 0, bridge.output()
 

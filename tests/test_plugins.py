@@ -18,7 +18,7 @@ from testbed.estimator import Context, Estimator
 from testbed.features import Step
 from testbed.world import load_world
 
-from fakeplugins import GOOD, HOOK_RAISES, RAISES_ON_IMPORT, UPDATE_RAISES, fake_distribution
+from fakeplugins import GOOD, HOOK_RAISES, RAISES_ON_IMPORT, UPDATE_RAISES, fake_distribution, install_plugin
 
 ROOT = Path(__file__).resolve().parent.parent
 BUILTINS = {"boir", "nearest", "min-angle", "dragan", "uniform"}
@@ -330,13 +330,6 @@ def test_example_plugin_installs_with_pip_and_runs(tmp_path):
     assert json.loads(scored.stdout)["estimators"]["closing-speed"]["accuracy"]["mean"] > 50
     only_builtins = run_cli("estimators", env_extra=dict(env, TESTBED_PLUGINS=""))
     assert "closing-speed" not in only_builtins.stdout and "boir" in only_builtins.stdout
-
-
-def install_plugin(tmp_path, monkeypatch, module: str, source: str) -> None:
-    """One more installed plugin distribution, `module`, importable in this process."""
-    fake_distribution(tmp_path, module.replace("_", "-"), {module: source})
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.delitem(sys.modules, module, raising=False)
 
 
 class Bail(BaseException):

@@ -8,6 +8,7 @@ import sys
 import click
 
 from testbed.commands.paths import PathOption
+from testbed.commands.run import param_option
 from testbed.errors import InputError
 
 
@@ -24,6 +25,7 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--world", "world_name", default=None, help="World name or YAML path.")
 @click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator to run (repeatable; default: boir).")
+@param_option
 @click.option("--no-sim", is_flag=True, help="No simulation: estimate from odometry or a pose published by others.")
 @click.option("--goals", "goals_file", type=PathOption(dir_okay=False), default=None,
               help="--no-sim: goals YAML file (goals: {a: [x, y], ...}) instead of --world.")
@@ -39,13 +41,14 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
 @click.option("--model", "model_path", type=PathOption(dir_okay=False, exists=True), default=None,
               help="Model file for learned estimators (e.g. from 'testbed train'), instead of the world's cached one.")
 @click.argument("ros_args", nargs=-1, metavar="[NAME:=VALUE]...")
-def bridge(world_name, estimators, no_sim, goals_file, speed, rate, seed, odom_topic, pose_topic, goals_frame,
+def bridge(world_name, estimators, param_values, no_sim, goals_file, speed, rate, seed, odom_topic, pose_topic, goals_frame,
            master_timeout, model_path, ros_args) -> None:
     """Run a ROS 1 node: the PyBullet simulation with live intent estimates, or with --no-sim
     the estimators alone, on a real robot's odometry. Extra NAME:=VALUE arguments are ROS
     remappings (e.g. cmd_vel:=/husky_velocity_controller/cmd_vel). See docs/ros.md.
     """
     from bridges.ros import RosMissing, require_ros
+    from testbed.estimator_params import parse_params
 
     try:
         require_ros()
@@ -60,12 +63,13 @@ def bridge(world_name, estimators, no_sim, goals_file, speed, rate, seed, odom_t
     _positive("--rate", rate)
     _positive("--master-timeout", master_timeout)
     names = list(dict.fromkeys(estimators)) or ["boir"]
+    params = parse_params(param_values, names)
     if no_sim:
         _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
-                  model_path, ros_args)
+                  model_path, params, ros_args)
     else:
         _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_topic, goals_frame,
-                 master_timeout, model_path, ros_args)
+                 master_timeout, model_path, params, ros_args)
 
 
 def _estimator_errors(run, *args) -> None:
@@ -78,7 +82,7 @@ def _estimator_errors(run, *args) -> None:
 
 
 def _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_topic, goals_frame, master_timeout,
-             model_path, ros_args) -> None:
+             model_path, params, ros_args) -> None:
     for option, value in (("--goals", goals_file), ("--odom-topic", odom_topic), ("--pose-topic", pose_topic),
                           ("--goals-frame", goals_frame)):
         if value is not None:
@@ -93,12 +97,13 @@ def _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_
     if not (math.isfinite(speed) and MIN_SPEED <= speed <= MAX_SPEED):  # beyond, the loop's sleeps overflow
         raise InputError(f"--speed: expected {MIN_SPEED:g} to {MAX_SPEED:g} times real time, got {speed:g}")
     options = SimOptions(speed=speed, rate=_positive("--rate", rate, 50.0),
-                         seed=0 if seed is None else seed, master_timeout=master_timeout, model_path=model_path)
+                         seed=0 if seed is None else seed, master_timeout=master_timeout, model_path=model_path,
+                         params=params)
     _estimator_errors(run_sim_bridge, world, names, options, ros_args)
 
 
 def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
-              model_path, ros_args) -> None:
+              model_path, params, ros_args) -> None:
     for option, value in (("--speed", speed), ("--seed", seed)):
         if value is not None:
             raise InputError(f"{option}: only without --no-sim (there is no simulation)")
@@ -126,5 +131,5 @@ def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose
         goals = load_goals_file(goals_file)
     options = LiveOptions(odom_topic=None if pose_topic else (odom_topic or "/odom"), pose_topic=pose_topic, rate=rate,
                           goals_frame=goals_frame or ("map" if pose_topic else "odom"), master_timeout=master_timeout,
-                          model_path=model_path)
+                          model_path=model_path, params=params)
     _estimator_errors(run_live_bridge, goals, world, maps, names, options, ros_args)

@@ -7,8 +7,8 @@ import sys
 import click
 
 from testbed.commands.paths import PathOption
-from testbed.commands.run import (check_backend, check_trial_options, report_failures, report_left_out,
-                                  report_trial_notes, run_world, trial_options)
+from testbed.commands.run import (check_backend, check_trial_options, param_option, report_failures,
+                                  report_left_out, report_trial_notes, run_world, trial_options)
 from testbed.errors import InputError
 
 DEFAULT_WORLDS = ("scenario1", "scenario2", "scenario3", "scenario4")
@@ -19,15 +19,17 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
 @click.option("--world", "worlds", multiple=True, help="World (repeatable; default: scenario1-4).")
 @click.option("--estimator", "-e", "estimators", multiple=True,
               help="Estimator (repeatable, or 'all'; default: mloii and boir).")
+@param_option
 @trial_options
 @click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
               help="Write compare.md, compare.json, compare-trials.csv and the two figures here.")
-def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
+def compare(worlds, estimators, param_values, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
             retrain, as_json, quiet, out_dir):
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
     from testbed.compare import compare_results, comparison_dict, markdown_table, write_comparison
     from testbed.files import output_folder
     from testbed.driving import check_drivable
+    from testbed.estimator_params import parse_params
     from testbed.maps import maps_for
     from testbed.report import to_json
     from testbed.runner import protocol_specs, resolve_estimators
@@ -37,6 +39,7 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
     check_backend(backend, scheduler)
     names, left_out = resolve_estimators(estimators or DEFAULT_ESTIMATORS)
     report_left_out(left_out)
+    params = parse_params(param_values, names)
     loaded = [load_world(w) for w in (worlds or DEFAULT_WORLDS)]
     seen: dict[str, str] = {}
     for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):
@@ -52,7 +55,7 @@ def compare(worlds, estimators, operators, trials_per_operator, seed, rate, jobs
     for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):
         specs = protocol_specs(ref, ops, trials_per_operator, seed)
         result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
-                           model_path=model_path, retrain=retrain, quiet=quiet, world=world)
+                           model_path=model_path, retrain=retrain, quiet=quiet, world=world, params=params)
         report_failures(result)
         report_trial_notes(result)
         results.append(result)

@@ -38,6 +38,11 @@ def check_count(option: str, value: int) -> None:
         raise InputError(f"{option}: expected 1 to {MAX_TRIALS:,}, got {value}")
 
 
+param_option = click.option(
+    "--param", "param_values", multiple=True, metavar="ESTIMATOR.NAME=VALUE",
+    help="Set a parameter of an estimator, e.g. boir.switch_prob=0.1 (repeatable; see 'testbed estimators').")
+
+
 def trial_options(fn):
     """The trial options `run` and `compare` share."""
     options = [
@@ -116,11 +121,11 @@ def progress_bar(total: int, desc: str, quiet: bool):
 
 def run_world(world_name: str, names: list[str], specs, *, rate: float, jobs: int, backend: str,
               scheduler: str | None, model_path: str | None, retrain: bool, quiet: bool,
-              save_bags: str | None = None, world=None):
+              save_bags: str | None = None, world=None, params: dict[str, dict] | None = None):
     """Prepare the estimators for one world and run its trials; returns a RunResult. With
     `save_bags`, no partial bag is left there, whatever stops the run."""
     from bridges.bag import remove_partial_bags
-    from testbed.runner import RunResult, prepare_estimators, run_trials, saved_bag
+    from testbed.runner import RunResult, parameters_of, prepare_estimators, run_trials, saved_bag
     from testbed.world import load_world
 
     world = world or load_world(world_name)
@@ -128,8 +133,9 @@ def run_world(world_name: str, names: list[str], specs, *, rate: float, jobs: in
     for path in bags:
         if path.is_dir():
             raise InputError(f"{path}: cannot write the bag (Is a directory)")
-    estimators = prepare_estimators(names, world, model_path=model_path, retrain=retrain, quiet=quiet)
-    result = RunResult(world=world.name, estimators=names)
+    estimators = prepare_estimators(names, world, params=params, model_path=model_path, retrain=retrain,
+                                    quiet=quiet)
+    result = RunResult(world=world.name, estimators=names, parameters=parameters_of(estimators, params))
     bar = progress_bar(len(specs), f"{world.name} trials", quiet)
     try:
         with _backend(backend, scheduler):
@@ -240,6 +246,7 @@ def _refuse_simulation_options(source: str) -> None:
 @click.command()
 @click.option("--world", "world_name", default=None, help="World name or path to a YAML world file.")
 @click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator name (repeatable), or 'all'.")
+@param_option
 @trial_options
 @click.option("--bags", "bags_dir", type=PathOption(file_okay=False), default=None,
               help="Score the trials recorded earlier in this folder instead of simulating.")
@@ -249,7 +256,7 @@ def _refuse_simulation_options(source: str) -> None:
 @click.option("--odom-topic", default="/odom", show_default=True, help="Odometry topic of --bag.")
 @click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
               help="Write results.json, per-trial CSVs and plots here.")
-def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
+def run(world_name, estimators, param_values, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
         retrain, as_json, quiet, bags_dir, save_bags, bag_file, odom_topic, out_dir):
     """Run estimators on the same trials of one world and score them.
 
@@ -257,6 +264,7 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     """
     from testbed.files import output_folder
     from testbed.driving import check_drivable
+    from testbed.estimator_params import parse_params
     from testbed.maps import maps_for
     from testbed.report import run_table, to_json, write_run
     from testbed.runner import bag_specs, protocol_specs, resolve_estimators
@@ -266,6 +274,7 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
     check_backend(backend, scheduler)
     names, left_out = resolve_estimators(estimators)
     report_left_out(left_out)
+    params = parse_params(param_values, names)
     if bags_dir and bag_file:
         raise InputError("--bags and --bag: give one or the other")
     if bags_dir or bag_file:
@@ -299,7 +308,8 @@ def run(world_name, estimators, operators, trials_per_operator, seed, rate, jobs
         if folder:
             output_folder(folder)
     result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
-                       model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world)
+                       model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world,
+                       params=params)
     report_failures(result)
     report_trial_notes(result)
     if out_dir:

@@ -11,30 +11,31 @@ from typing import Any
 import click
 
 from testbed.commands.paths import PathOption
+from testbed.commands.run import param_option
 
 GOAL_TOLERANCE = 0.05  # m: a log's goal positions (from its poses) vs the world's
 
 
 def score_logs(logs: list, names: list[str], world=None, maps=None,
-               prepare_options: dict[str, Any] | None = None) -> dict[str, dict]:
-    """Score every estimator on every log: {name: {"accuracy", "log_loss", "trials"} or {"error"}}.
+               prepare_options: dict[str, Any] | None = None,
+               params: dict[str, dict] | None = None) -> dict[str, dict]:
+    """Score every estimator (with its `params` if any) on every log: {name: {"accuracy",
+    "log_loss", "trials"} or {"error"}}.
 
     An estimator that cannot be built or fails on any log is reported by its error; the
     others are scored as if it were not there. Unknown names raise InputError.
     """
     from testbed.estimator import Context
     from testbed.metrics import score_labelled, summarise
-    from testbed.plugins import EstimatorFailure, make_estimator, run_prepare
-    from testbed.runner import run_estimator
+    from testbed.plugins import EstimatorFailure
+    from testbed.runner import Unavailable, prepare_estimators, run_estimator
 
     steps = [list(log.steps()) for log in logs]
     results: dict[str, dict] = {}
-    for name in names:
-        try:
-            estimator = make_estimator(name)
-            run_prepare(name, estimator, world, **(prepare_options or {}))
-        except EstimatorFailure as exc:
-            results[name] = {"error": str(exc)}
+    built = prepare_estimators(list(names), world, params=params, **(prepare_options or {}))
+    for name, estimator in built.items():
+        if isinstance(estimator, Unavailable):
+            results[name] = {"error": str(EstimatorFailure(name, estimator.problem))}
             continue
         trials = []
         for log, log_steps in zip(logs, steps):
@@ -78,16 +79,21 @@ def _sd(value: float | None, fmt: str) -> str:
 @click.argument("more_features", type=PathOption(), nargs=-1, metavar="[FILE.csv ...]")
 @click.option("--estimator", "-e", "names", multiple=True, required=True,
               help="An estimator to score (repeat for more; see `testbed estimators`).")
+@param_option
 @click.option("--world", default=None, help="The logs' world: goal positions, maps and learned models.")
 @click.option("--model", "model_path", type=PathOption(dir_okay=False), default=None,
               help="Use this model file for learned estimators (e.g. from `testbed train --out`).")
 @click.option("--retrain", is_flag=True, help="Retrain learned estimators' models (into --model if given).")
 @click.option("--json", "as_json", is_flag=True, help="Print the scores as JSON.")
 def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tuple[str, ...],
-          world: str | None, model_path: str | None, retrain: bool, as_json: bool) -> None:
+          param_values: tuple[str, ...], world: str | None, model_path: str | None, retrain: bool, as_json: bool) -> None:
     """Score estimators on feature logs: accuracy and log-loss per file, mean and SD."""
     from testbed.errors import InputError
+    from testbed.estimator_params import parse_params
     from testbed.featurelog import read_feature_log
+
+    names = tuple(dict.fromkeys(names))
+    params = parse_params(param_values, names)
 
     paths = (*features, *more_features)
     seen: set[str] = set()
@@ -111,7 +117,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
         maps = maps_for(loaded)
     # Learned estimators' options (model file, retraining) are passed to prepare() from here.
     prepare_options: dict[str, Any] = {"quiet": as_json, "model_path": model_path, "retrain": retrain}
-    results = score_logs(logs, list(dict.fromkeys(names)), loaded, maps, prepare_options)
+    results = score_logs(logs, list(names), loaded, maps, prepare_options, params)
     if as_json:
         click.echo(json.dumps({"estimators": results}, indent=2))
     else:

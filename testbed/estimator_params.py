@@ -1,0 +1,73 @@
+"""Estimator parameters from the command line: `--param ESTIMATOR.NAME=VALUE`, each value
+typed by the parameter's default (bool, int, float or str; JSON for any other default)."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any, Sequence
+
+from testbed.errors import InputError
+
+OPTION = "--param"
+EXAMPLE = "boir.switch_prob=0.1"
+
+
+def _typed(where: str, raw: str, default: Any) -> Any:
+    """`raw` as the default's type; InputError naming `where` if it is not one."""
+    if isinstance(default, bool):
+        words = {"true": True, "1": True, "yes": True, "false": False, "0": False, "no": False}
+        if raw.lower() not in words:
+            raise InputError(f"{where}: expected true or false, got {raw!r}")
+        return words[raw.lower()]
+    if isinstance(default, int):
+        try:
+            return int(raw)
+        except ValueError:
+            raise InputError(f"{where}: expected an integer, got {raw!r}") from None
+    if isinstance(default, float):
+        try:
+            value = float(raw)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise InputError(f"{where}: expected a finite number, got {raw!r}")
+        return value
+    if isinstance(default, str):
+        return raw
+    try:  # no default, None or another type: a JSON value, else the text itself
+        return json.loads(raw)
+    except ValueError:
+        return raw
+
+
+def parse_params(values: Sequence[str], names: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """{estimator: {parameter: value}} from `--param` values, for the estimators `names`.
+
+    Raises InputError for a value not of the form ESTIMATOR.NAME=VALUE, an estimator not among
+    `names`, a parameter it does not take or one given twice, and a value that is not of the
+    default's type. Ranges are the estimator's to check, in `prepare`.
+    """
+    from testbed.plugins import EstimatorFailure, parameter_defaults
+
+    params: dict[str, dict[str, Any]] = {}
+    for text in values:
+        key, equals, raw = text.partition("=")
+        estimator, dot, name = key.rpartition(".")  # estimator names may hold dots, parameters not
+        if not (equals and dot and estimator and name):
+            raise InputError(f"{OPTION} {text!r}: expected ESTIMATOR.NAME=VALUE, e.g. {EXAMPLE}")
+        if estimator not in names:
+            raise InputError(f"{OPTION} {key}: estimator {estimator!r} is not run here "
+                             f"(add --estimator {estimator}; running: {', '.join(names)})")
+        try:
+            defaults = parameter_defaults(estimator)
+        except EstimatorFailure as failure:
+            raise InputError(f"{OPTION} {key}: {failure}") from None
+        if name not in defaults:
+            known = ", ".join(defaults) or "none"
+            raise InputError(f"{OPTION} {key}: {estimator} has no parameter {name!r} (parameters: {known})")
+        given = params.setdefault(estimator, {})
+        if name in given:
+            raise InputError(f"{OPTION} {key}: given twice")
+        given[name] = _typed(f"{OPTION} {key}", raw, defaults[name])
+    return params

@@ -1,0 +1,199 @@
+"""Estimator parameters: `--param ESTIMATOR.NAME=VALUE` and each estimator's `check_params`."""
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from fakeplugins import install_plugin
+from testbed import plugins
+from testbed.errors import InputError
+from testbed.estimator_params import parse_params
+from testbed.runner import Unavailable, prepare_estimators
+from testbed_cli import run_testbed
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE_LOG = ROOT / "docs/examples/scenario1-example.csv"
+SHORT_RUN = ("--world", "scenario1", "--operators", "p1", "--trials-per-operator", "1", "--quiet")
+
+TYPED = """
+    import numpy as np
+    from testbed.estimator import Estimator
+    from testbed.hookspecs import hookimpl
+
+    class Typed(Estimator):
+        '''One parameter of each kind.'''
+        def __init__(self, flag=True, count=3, weight=0.5, label="x", extra=None):
+            self.flag, self.count, self.weight, self.label, self.extra = flag, count, weight, label, extra
+        def reset(self, goals, context):
+            self.n_ = len(goals)
+        def update(self, step):
+            return np.full(self.n_, 1.0 / self.n_)
+
+    class Checked(Typed):
+        '''Refuses a negative weight; a count of 13 breaks its check.'''
+        def check_params(self):
+            from testbed.estimator import check_number
+            if self.count == 13:
+                raise RuntimeError("unlucky")
+            check_number("weight", self.weight, 0.0)
+
+    def made(gain=1.0):
+        '''A factory function, not a class.'''
+        est = Typed()
+        est.gain = gain
+        return est
+
+    @hookimpl
+    def register_estimators(register):
+        register("typed", Typed)
+        register("checked", Checked)
+        register("made", made)
+"""
+
+
+@pytest.fixture
+def typed_plugin(tmp_path, monkeypatch):
+    install_plugin(tmp_path, monkeypatch, "tb_typed", TYPED)
+    plugins.clear_cache()
+    yield
+    plugins.clear_cache()
+
+
+def test_values_take_the_type_of_the_parameters_default(typed_plugin):
+    params = parse_params(["typed.flag=false", "typed.count=7", "typed.weight=2", "typed.label=0.5",
+                           "typed.extra=[1, 2]", "boir.airm=yes"], ["typed", "boir"])
+    assert params == {"typed": {"flag": False, "count": 7, "weight": 2.0, "label": "0.5", "extra": [1, 2]},
+                      "boir": {"airm": True}}
+    assert type(params["typed"]["weight"]) is float
+    assert parse_params(["typed.extra=some text"], ["typed"]) == {"typed": {"extra": "some text"}}
+    assert plugins.make_estimator("typed", **params["typed"]).get_params() == params["typed"]
+
+
+def test_a_factory_functions_parameters_are_read_from_what_it_builds(typed_plugin):
+    # get_params of what `made` returns: Typed's parameters; `gain` is not kept as one
+    assert parse_params(["made.count=2"], ["made"]) == {"made": {"count": 2}}
+    with pytest.raises(InputError, match="made has no parameter 'gain' "):
+        parse_params(["made.gain=2"], ["made"])
+
+
+@pytest.mark.parametrize("value, names, message", [
+    ("boir", ["boir"], "--param 'boir': expected ESTIMATOR.NAME=VALUE, e.g. boir.switch_prob=0.1"),
+    ("switch_prob=0.1", ["boir"], "--param 'switch_prob=0.1': expected ESTIMATOR.NAME=VALUE"),
+    (".x=1", ["boir"], "--param '.x=1': expected ESTIMATOR.NAME=VALUE"),
+    ("boir.=1", ["boir"], "--param 'boir.=1': expected ESTIMATOR.NAME=VALUE"),
+    ("mloii.trials=3", ["boir"], "--param mloii.trials: estimator 'mloii' is not run here (add --estimator mloii; "
+                                 "running: boir)"),
+    ("boir.speed=1", ["boir"], "--param boir.speed: boir has no parameter 'speed' (parameters: switch_prob, "),
+    ("uniform.x=1", ["uniform"], "--param uniform.x: uniform has no parameter 'x' (parameters: none)"),
+    ("boir.switch_prob=abc", ["boir"], "--param boir.switch_prob: expected a finite number, got 'abc'"),
+    ("boir.switch_prob=inf", ["boir"], "--param boir.switch_prob: expected a finite number, got 'inf'"),
+    ("boir.airm_steps=2.5", ["boir"], "--param boir.airm_steps: expected an integer, got '2.5'"),
+    ("boir.airm=maybe", ["boir"], "--param boir.airm: expected true or false, got 'maybe'"),
+])
+def test_bad_values_name_the_option_and_the_problem(value, names, message):
+    with pytest.raises(InputError) as raised:
+        parse_params([value], names)
+    assert str(raised.value).startswith(message)
+
+
+def test_a_parameter_given_twice_is_refused():
+    with pytest.raises(InputError, match=r"^--param boir.w_path: given twice$"):
+        parse_params(["boir.w_path=0.1", "boir.w_path=0.2"], ["boir"])
+
+
+def test_a_broken_plugins_estimator_cannot_take_parameters(tmp_path, monkeypatch):
+    install_plugin(tmp_path, monkeypatch, "tb_gone", "raise RuntimeError('broken on purpose')\n")
+    plugins.clear_cache()
+    try:
+        with pytest.raises(InputError, match=r"^--param tb_gone.x: estimator 'tb_gone' is unavailable \(tb-gone: "):
+            parse_params(["tb_gone.x=1"], ["tb_gone"])
+    finally:
+        plugins.clear_cache()
+
+
+@pytest.mark.parametrize("name, params, message", [
+    ("boir", {"switch_prob": 1.5}, "parameter switch_prob: expected a number in [0, 1], got 1.5"),
+    ("boir", {"w_angle": 0.0}, "parameter w_angle: expected a number > 0, got 0.0"),
+    ("boir", {"max_path": -1.0}, "parameter max_path: expected a number > 0, got -1.0"),
+    ("boir", {"airm": 1}, "parameter airm: expected true or false, got 1"),
+    ("boir", {"airm_steps": 0}, "parameter airm_steps: expected an integer >= 1, got 0"),
+    ("boir", {"airm_belief": float("nan")}, "parameter airm_belief: expected a number in [0, 1], got nan"),
+    ("nearest", {"c": -1.0}, "parameter c: expected a number >= 0, got -1.0"),
+    ("min-angle", {"tau": 0.0}, "parameter tau: expected a number > 0, got 0.0"),
+    ("dragan", {"beta": "1"}, "parameter beta: expected a number >= 0, got '1'"),
+    ("mloii", {"trials": 0}, "parameter trials: expected an integer >= 1, got 0"),
+    ("mloii", {"n_estimators": 2.0}, "parameter n_estimators: expected an integer >= 1, got 2.0"),
+    ("mloii-bayes", {"seed": -1}, "parameter seed: expected an integer >= 0, got -1"),
+])
+def test_builtin_estimators_refuse_values_out_of_range(name, params, message):
+    with pytest.raises(InputError) as raised:
+        plugins.make_estimator(name, **params)
+    assert str(raised.value) == f"estimator {name!r}: {message}"
+
+
+@pytest.mark.parametrize("name", ["boir", "dragan", "min-angle", "mloii", "mloii-bayes", "nearest", "uniform"])
+def test_builtin_defaults_pass_their_own_checks(name):
+    plugins.make_estimator(name).check_params()
+
+
+def test_a_value_out_of_range_is_refused_before_any_estimator_prepares(monkeypatch):
+    from estimators.mloii_bayes import MLOIIBayes
+
+    prepared = []
+    monkeypatch.setattr(MLOIIBayes, "prepare", lambda self, world, **kw: prepared.append(world))
+    with pytest.raises(InputError, match="estimator 'boir': parameter switch_prob"):
+        prepare_estimators(["mloii-bayes", "boir"], None, params={"boir": {"switch_prob": 2.0}})
+    assert prepared == []  # no training started for a run that could not go on
+
+
+def test_a_plugin_whose_check_raises_is_that_estimators_failure(typed_plugin):
+    built = prepare_estimators(["checked", "uniform"], None, params={"checked": {"count": 13}})
+    assert built["checked"] == Unavailable("cannot check its parameters (check_params): RuntimeError: unlucky")
+    assert not isinstance(built["uniform"], Unavailable)
+
+
+def test_a_plugin_whose_defaults_fail_its_check_is_listed_with_the_error(tmp_path, monkeypatch):
+    install_plugin(tmp_path, monkeypatch, "tb_strict", TYPED.replace('"checked", Checked', '"strict", Strict')
+                   + "\n    class Strict(Checked):\n        def __init__(self, weight=-1.0):\n"
+                     "            self.weight = weight\n            self.count = 0\n")
+    plugins.clear_cache()
+    try:
+        info = plugins.estimator_infos()["strict"]
+    finally:
+        plugins.clear_cache()
+    assert info.status == "error: estimator 'strict': parameter weight: expected a number >= 0, got -1.0"
+    assert info.parameters == {"weight": -1.0}
+
+
+def test_run_uses_the_parameter_and_records_every_parameter_in_its_json():
+    default = run_testbed("run", *SHORT_RUN, "-e", "nearest", "--json", cwd=ROOT)
+    flat = run_testbed("run", *SHORT_RUN, "-e", "nearest", "--param", "nearest.c=0", "--json", cwd=ROOT)
+    assert default.returncode == 0 and flat.returncode == 0, flat.stderr
+    flat_json, default_json = json.loads(flat.stdout), json.loads(default.stdout)
+    assert flat_json["parameters"] == {"nearest": {"switch_prob": 0.2, "c": 0.0}}
+    assert default_json["parameters"] == {"nearest": {"switch_prob": 0.2, "c": 5.5}}
+    # with c = 0 the likelihood is flat: the belief stays uniform, log-loss log10(3)
+    assert flat_json["estimators"]["nearest"]["log_loss"]["mean"] == pytest.approx(math.log10(3), abs=1e-9)
+    assert default_json["estimators"]["nearest"]["log_loss"]["mean"] != pytest.approx(math.log10(3), abs=1e-3)
+
+
+def test_compare_records_the_parameters_and_bad_ones_stop_it_before_any_world_runs():
+    done = run_testbed("compare", *SHORT_RUN, "-e", "nearest", "-e", "uniform", "--param", "nearest.c=0",
+                       "--json", cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["parameters"] == {"nearest": {"switch_prob": 0.2, "c": 0.0}, "uniform": {}}
+    bad = run_testbed("compare", *SHORT_RUN, "-e", "boir", "--param", "boir.switch_prob=-0.1", cwd=ROOT)
+    assert bad.returncode == 2 and bad.stdout == ""
+    assert bad.stderr == "testbed: error: estimator 'boir': parameter switch_prob: expected a number in [0, 1], got -0.1\n"
+
+
+def test_score_uses_the_parameter():
+    done = run_testbed("score", "--features", str(EXAMPLE_LOG), "-e", "nearest", "--param", "nearest.c=0",
+                       "--json", cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["estimators"]["nearest"]["log_loss"]["mean"] == pytest.approx(math.log10(3), abs=1e-9)
+    bad = run_testbed("score", "--features", str(EXAMPLE_LOG), "-e", "nearest", "--param", "nearest.k=0", cwd=ROOT)
+    assert bad.returncode == 2
+    assert bad.stderr == "testbed: error: --param nearest.k: nearest has no parameter 'k' (parameters: switch_prob, c)\n"
