@@ -328,6 +328,16 @@ def test_example_plugin_installs_with_pip_and_runs(tmp_path):
     scored = run_cli("score", "--features", str(EXAMPLE_LOG), "-e", "closing-speed", "--json", env_extra=env)
     assert scored.returncode == 0, scored.stderr
     assert json.loads(scored.stdout)["estimators"]["closing-speed"]["accuracy"]["mean"] > 50
+    sharper = run_cli("score", "--features", str(EXAMPLE_LOG), "-e", "closing-speed", "--param", "closing-speed.tau=0.05",
+                      "--json", env_extra=env)
+    assert sharper.returncode == 0, sharper.stderr
+    assert (json.loads(sharper.stdout)["estimators"]["closing-speed"]["log_loss"]
+            != json.loads(scored.stdout)["estimators"]["closing-speed"]["log_loss"])
+    refused = run_cli("score", "--features", str(EXAMPLE_LOG), "-e", "closing-speed", "--param", "closing-speed.tau=0",
+                      env_extra=env)
+    assert refused.returncode == 2
+    assert refused.stderr == ("testbed: error: estimator 'closing-speed': parameter tau: expected a number > 0, "
+                              "got 0.0\n")
     only_builtins = run_cli("estimators", env_extra=dict(env, TESTBED_PLUGINS=""))
     assert "closing-speed" not in only_builtins.stdout and "boir" in only_builtins.stdout
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from testbed.estimator import Estimator
+from testbed.estimator import Estimator, check_number
 from testbed.hookspecs import hookimpl
 
 
@@ -16,6 +16,10 @@ class ClosingSpeed(Estimator):
     def __init__(self, tau: float = 0.2, smoothing: float = 0.7):
         self.tau = tau
         self.smoothing = smoothing
+
+    def check_params(self):
+        check_number("tau", self.tau, 0.0, above=True)
+        check_number("smoothing", self.smoothing, 0.0, 1.0)
 
     def reset(self, goals, context):
         self.speed_ = np.zeros(len(goals))
