@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.files import staged_output, write_atomic
-from testbed.report import bar_heights, fmt, save_png, to_json
+from testbed.report import bar_heights, fmt, params_note, save_png, to_json
 from testbed.runner import RunResult
 from testbed.stats import PairedTest, paired_test
 
@@ -101,6 +101,8 @@ def markdown_table(compared: list[Compared]) -> str:
                  "scored by both). Paired t-test where the differences pass Shapiro-Wilk (p >= .05), otherwise "
                  "Wilcoxon signed-rank (Z). t and Z are signed as A - B (positive: A higher); p two-sided, not "
                  "corrected for multiple comparisons. n: trials scored, where an estimator failed in some.")
+    note = params_note(compared[0].result.set_params) if compared else []
+    lines += [""] + note if note else []
     return "\n".join(lines) + "\n"
 
 

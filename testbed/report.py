@@ -27,6 +27,15 @@ def bar_heights(means, sds) -> tuple[np.ndarray, np.ndarray]:
     return heights, np.where(np.isnan(heights), np.nan, errors)
 
 
+def params_note(set_params: dict[str, dict]) -> list[str]:
+    """The line under a table that says which parameters `--param` set (none: no line)."""
+    if not any(set_params.values()):
+        return []
+    parts = [f"{name} " + ", ".join(f"{k}={json.dumps(v)}" for k, v in given.items())
+             for name, given in set_params.items() if given]
+    return [f"Parameters set: {'; '.join(parts)}; the rest at their defaults."]
+
+
 def run_table(result: RunResult) -> str:
     """estimator | accuracy M (SD) % | log-loss M (SD), one row per estimator."""
     header = ("estimator", "accuracy M (SD) %", "log-loss M (SD)")
@@ -43,7 +52,7 @@ def run_table(result: RunResult) -> str:
     n = len(result.trials)
     out = [f"{result.world}: {n} trial{'' if n == 1 else 's'}", line.format(*header), line.format(*("-" * w for w in widths))]
     out += [line.format(*r) for r in rows]
-    return "\n".join(out)
+    return "\n".join(out + params_note(result.set_params))
 
 
 def trial_csv(result: RunResult, index: int) -> str:

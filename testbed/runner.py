@@ -79,6 +79,7 @@ class RunResult:
     estimators: list[str]
     trials: list[TrialResult] = field(default_factory=list)
     parameters: dict[str, dict] = field(default_factory=dict)  # each estimator's, as run
+    set_params: dict[str, dict] = field(default_factory=dict)  # the ones set with --param
 
     def failures(self) -> list[tuple[str, str, str]]:
         """(estimator, trial, error) for every failed estimator run."""

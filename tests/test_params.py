@@ -179,11 +179,25 @@ def test_run_uses_the_parameter_and_records_every_parameter_in_its_json():
     assert default_json["estimators"]["nearest"]["log_loss"]["mean"] != pytest.approx(math.log10(3), abs=1e-3)
 
 
-def test_compare_records_the_parameters_and_bad_ones_stop_it_before_any_world_runs():
-    done = run_testbed("compare", *SHORT_RUN, "-e", "nearest", "-e", "uniform", "--param", "nearest.c=0",
-                       "--json", cwd=ROOT)
+def test_run_tables_say_which_parameters_were_set():
+    done = run_testbed("run", *SHORT_RUN, "-e", "boir", "-e", "nearest", "--param", "nearest.c=3",
+                       "--param", "boir.airm=no", "--param", "boir.w_path=0.5", cwd=ROOT)
     assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout)["parameters"] == {"nearest": {"switch_prob": 0.2, "c": 0.0}, "uniform": {}}
+    assert done.stdout.splitlines()[-1] == ("Parameters set: nearest c=3.0; boir airm=false, w_path=0.5; "
+                                            "the rest at their defaults.")
+    plain = run_testbed("run", *SHORT_RUN, "-e", "boir", cwd=ROOT)
+    assert "Parameters" not in plain.stdout
+
+
+def test_compare_records_the_parameters_and_bad_ones_stop_it_before_any_world_runs(tmp_path):
+    done = run_testbed("compare", *SHORT_RUN, "-e", "nearest", "-e", "uniform", "--param", "nearest.c=0",
+                       "--out", str(tmp_path / "out"), cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    written = json.loads((tmp_path / "out/compare.json").read_text())
+    assert written["parameters"] == {"nearest": {"switch_prob": 0.2, "c": 0.0}, "uniform": {}}
+    table = (tmp_path / "out/compare.md").read_text()
+    assert table.endswith("for multiple comparisons. n: trials scored, where an estimator failed in some.\n\n"
+                          "Parameters set: nearest c=0.0; the rest at their defaults.\n")
     bad = run_testbed("compare", *SHORT_RUN, "-e", "boir", "--param", "boir.switch_prob=-0.1", cwd=ROOT)
     assert bad.returncode == 2 and bad.stdout == ""
     assert bad.stderr == "testbed: error: estimator 'boir': parameter switch_prob: expected a number in [0, 1], got -0.1\n"

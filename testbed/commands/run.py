@@ -135,7 +135,8 @@ def run_world(world_name: str, names: list[str], specs, *, rate: float, jobs: in
             raise InputError(f"{path}: cannot write the bag (Is a directory)")
     estimators = prepare_estimators(names, world, params=params, model_path=model_path, retrain=retrain,
                                     quiet=quiet)
-    result = RunResult(world=world.name, estimators=names, parameters=parameters_of(estimators, params))
+    result = RunResult(world=world.name, estimators=names, parameters=parameters_of(estimators, params),
+                       set_params=params or {})
     bar = progress_bar(len(specs), f"{world.name} trials", quiet)
     try:
         with _backend(backend, scheduler):
