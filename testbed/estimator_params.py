@@ -45,10 +45,11 @@ def parse_params(values: Sequence[str], names: Sequence[str]) -> dict[str, dict[
     """{estimator: {parameter: value}} from `--param` values, for the estimators `names`.
 
     Raises InputError for a value not of the form ESTIMATOR.NAME=VALUE, an estimator not among
-    `names`, a parameter it does not take or one given twice, and a value that is not of the
-    default's type. Ranges are the estimator's to check, in `prepare`.
+    `names`, a parameter it does not take or one given twice, a value that is not of the
+    default's type, and values the estimator cannot be built with or its `check_params()`
+    refuses: all before any work.
     """
-    from testbed.plugins import EstimatorFailure, parameter_defaults
+    from testbed.plugins import EstimatorFailure, make_estimator, parameter_defaults
 
     params: dict[str, dict[str, Any]] = {}
     for text in values:
@@ -70,4 +71,10 @@ def parse_params(values: Sequence[str], names: Sequence[str]) -> dict[str, dict[
         if name in given:
             raise InputError(f"{OPTION} {key}: given twice")
         given[name] = _typed(f"{OPTION} {key}", raw, defaults[name])
+    for estimator, given in params.items():
+        try:
+            make_estimator(estimator, **given)  # check_params() raises InputError itself
+        except EstimatorFailure as failure:
+            keys = ", ".join(f"{estimator}.{name}" for name in given)
+            raise InputError(f"{OPTION} {keys}: {failure}") from None
     return params

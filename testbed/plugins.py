@@ -362,12 +362,24 @@ def make_estimator(name: str, **params: Any) -> Estimator:
 
 
 def parameter_defaults(name: str) -> dict[str, Any]:
-    """The parameters the estimator `name` takes, with their defaults (`inspect._empty` if
-    none); raises as `make_estimator` does for a name that cannot be built."""
-    factory = registry().estimators[name].factory if name in registry().estimators else None
+    """The keyword parameters `make_estimator(name, ...)` hands to the estimator's factory, with
+    their defaults (`inspect._empty` if none): a class's constructor's, or a factory function's
+    own (with those of what it builds if it takes **kwargs). Raises as `make_estimator` does
+    for a name that cannot be built."""
+    if name not in registry().estimators:
+        make_estimator(name)  # an unknown name, or a plugin that failed to load: raises
+    factory = registry().estimators[name].factory
     if inspect.isclass(factory):
         return constructor_params(factory)
-    return make_estimator(name).get_params()
+    try:
+        signature = inspect.signature(factory)
+    except (TypeError, ValueError):  # a callable without a signature: what it builds tells
+        return make_estimator(name).get_params()
+    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    params = {n: p.default for n, p in signature.parameters.items() if p.kind in kinds}
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in signature.parameters.values()):
+        params = {**make_estimator(name).get_params(), **params}
+    return params
 
 
 def checked_probabilities(probs: Any, n_goals: int) -> np.ndarray:

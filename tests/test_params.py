@@ -45,11 +45,16 @@ TYPED = """
         est.gain = gain
         return est
 
+    def made_kw(**kwargs):
+        '''A factory that passes everything on.'''
+        return Typed(**kwargs)
+
     @hookimpl
     def register_estimators(register):
         register("typed", Typed)
         register("checked", Checked)
         register("made", made)
+        register("made-kw", made_kw)
 """
 
 
@@ -71,11 +76,12 @@ def test_values_take_the_type_of_the_parameters_default(typed_plugin):
     assert plugins.make_estimator("typed", **params["typed"]).get_params() == params["typed"]
 
 
-def test_a_factory_functions_parameters_are_read_from_what_it_builds(typed_plugin):
-    # get_params of what `made` returns: Typed's parameters; `gain` is not kept as one
-    assert parse_params(["made.count=2"], ["made"]) == {"made": {"count": 2}}
-    with pytest.raises(InputError, match="made has no parameter 'gain' "):
-        parse_params(["made.gain=2"], ["made"])
+def test_a_factory_functions_parameters_are_its_own(typed_plugin):
+    assert parse_params(["made.gain=2"], ["made"]) == {"made": {"gain": 2.0}}
+    with pytest.raises(InputError, match=r"made has no parameter 'count' \(parameters: gain\)"):
+        parse_params(["made.count=2"], ["made"])
+    # one that takes **kwargs also takes the parameters of what it builds
+    assert parse_params(["made-kw.count=4"], ["made-kw"]) == {"made-kw": {"count": 4}}
 
 
 @pytest.mark.parametrize("value, names, message", [
@@ -146,6 +152,19 @@ def test_a_value_out_of_range_is_refused_before_any_estimator_prepares(monkeypat
     with pytest.raises(InputError, match="estimator 'boir': parameter switch_prob"):
         prepare_estimators(["mloii-bayes", "boir"], None, params={"boir": {"switch_prob": 2.0}})
     assert prepared == []  # no training started for a run that could not go on
+
+
+def test_values_the_estimator_refuses_stop_the_command_before_any_work(typed_plugin, tmp_path):
+    with pytest.raises(InputError, match=r"^estimator 'checked': parameter weight: expected a number >= 0, got -1.0$"):
+        parse_params(["checked.weight=-1"], ["checked"])
+    with pytest.raises(InputError) as raised:
+        parse_params(["checked.count=13", "checked.flag=no"], ["checked"])
+    assert str(raised.value) == ("--param checked.count, checked.flag: estimator 'checked' cannot check its "
+                                 "parameters (check_params): RuntimeError: unlucky")
+    out = tmp_path / "results"
+    done = run_testbed("run", *SHORT_RUN, "-e", "boir", "--param", "boir.airm_radius=-2", "--out", str(out), cwd=ROOT)
+    assert done.returncode == 2 and not out.exists()  # refused before the output folder is made
+    assert done.stderr == "testbed: error: estimator 'boir': parameter airm_radius: expected a number >= 0, got -2.0\n"
 
 
 def test_a_plugin_whose_check_raises_is_that_estimators_failure(typed_plugin):
