@@ -275,12 +275,15 @@ class EstimatorInfo:
 
 def estimator_infos() -> dict[str, EstimatorInfo]:
     """Every estimator by name, then every failed entry point by entry point name; status is
-    "ok" or "error: ..."; parameters map each constructor parameter to its default."""
+    "ok" or "error: ..."; parameters map each parameter `--param` can set (a class's
+    constructor's, a factory function's own) to its default."""
     infos: dict[str, EstimatorInfo] = {}
     for entry in registry().estimators.values():
         status = "ok"
         try:
             params = make_estimator(entry.name).get_params()
+            if not inspect.isclass(entry.factory):  # what --param can set: the factory's own
+                params = parameter_defaults(entry.name)
         except (EstimatorFailure, InputError) as failure:  # reported as the estimator's status
             status = f"error: {failure.problem if isinstance(failure, EstimatorFailure) else failure}"
             params = constructor_params(entry.factory) if inspect.isclass(entry.factory) else {}

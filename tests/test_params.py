@@ -82,6 +82,9 @@ def test_a_factory_functions_parameters_are_its_own(typed_plugin):
         parse_params(["made.count=2"], ["made"])
     # one that takes **kwargs also takes the parameters of what it builds
     assert parse_params(["made-kw.count=4"], ["made-kw"]) == {"made-kw": {"count": 4}}
+    listed = plugins.estimator_infos()
+    assert listed["made"].parameters == {"gain": 1.0}
+    assert listed["made-kw"].parameters == {"flag": True, "count": 3, "weight": 0.5, "label": "x", "extra": None}
 
 
 @pytest.mark.parametrize("value, names, message", [
