@@ -281,9 +281,9 @@ def estimator_infos() -> dict[str, EstimatorInfo]:
     for entry in registry().estimators.values():
         status = "ok"
         try:
-            params = make_estimator(entry.name).get_params()
-            if not inspect.isclass(entry.factory):  # what --param can set: the factory's own
-                params = parameter_defaults(entry.name)
+            estimator = make_estimator(entry.name)
+            # what --param can set: a class's parameters, or a factory function's own
+            params = estimator.get_params() if inspect.isclass(entry.factory) else parameter_defaults(entry.name)
         except (EstimatorFailure, InputError) as failure:  # reported as the estimator's status
             status = f"error: {failure.problem if isinstance(failure, EstimatorFailure) else failure}"
             params = constructor_params(entry.factory) if inspect.isclass(entry.factory) else {}

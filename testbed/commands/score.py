@@ -102,10 +102,6 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
             raise InputError(f"{path}: given more than once (each feature log is one trial)")
         seen.add(os.path.realpath(path))
     logs = [read_feature_log(path) for path in paths]
-    if retrain and model_path is not None:
-        from testbed.files import output_file
-
-        output_file(model_path)  # before any training, not after it
     loaded = maps = None
     if world is not None:
         from testbed.maps import maps_for
@@ -115,7 +111,8 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
         for log in logs:
             check_world(log, loaded)
         maps = maps_for(loaded)
-    # Learned estimators' options (model file, retraining) are passed to prepare() from here.
+    # Learned estimators' options (model file, retraining) are passed to prepare() from here;
+    # prepare_estimators checks that a model file to retrain into can be written, before training.
     prepare_options: dict[str, Any] = {"quiet": as_json, "model_path": model_path, "retrain": retrain}
     results = score_logs(logs, list(names), loaded, maps, prepare_options, params)
     if as_json:
