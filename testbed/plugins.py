@@ -9,8 +9,9 @@ distribution ("testbed"), registered exactly as a third party's are.
 `TESTBED_PLUGINS=` (empty) loads only the built-ins.
 
 While a trial runs, `run_reset` / `run_update` call an estimator and turn anything it raises,
-or any invalid output, into an `EstimatorFailure` naming it, so a runner can drop that one
-estimator and carry on with the rest; an InputError from `prepare` or `reset` (bad input, such
+any invalid output, or a call that runs over the time limit given them, into an
+`EstimatorFailure` naming it, so a runner can drop that one estimator and carry on with the
+rest; an InputError from `prepare` or `reset` (bad input, such
 as a model file) stays an InputError, naming the estimator. "Anything" is any BaseException
 but the user's stops (`testbed.errors.STOPS`: Ctrl-C, SIGTERM), SystemExit included. What
 plugin code prints goes to stderr (`prints_to_stderr`): stdout is the command's.
@@ -35,6 +36,7 @@ from testbed import hookspecs
 from testbed.errors import STOPS, InputError
 from testbed.estimator import Context, Estimator, constructor_params
 from testbed.metrics import SUM_TOLERANCE
+from testbed.time_limit import TimedOut, time_limit
 
 ENTRY_POINT_GROUP = "testbed.estimators"
 BUILTIN_DISTRIBUTION = "testbed"
@@ -422,25 +424,35 @@ def run_prepare(name: str, estimator: Estimator, world: Any, **options: Any) -> 
         raise EstimatorFailure(name, f"failed in prepare: {describe_error(exc)}") from exc
 
 
-def run_reset(name: str, estimator: Estimator, goals: Sequence[str], context: Context) -> None:
-    """`estimator.reset(goals, context)`; bad input (a model file for other goals, found only
-    once the goals are known) -> InputError naming the estimator, as from `run_prepare`; any
-    other failure -> EstimatorFailure."""
+def run_reset(name: str, estimator: Estimator, goals: Sequence[str], context: Context,
+              timeout: float | None = None) -> None:
+    """`estimator.reset(goals, context)`, in at most `timeout` seconds if given; bad input (a
+    model file for other goals, found only once the goals are known) -> InputError naming the
+    estimator, as from `run_prepare`; any other failure -> EstimatorFailure."""
     try:
-        with prints_to_stderr():
+        with prints_to_stderr(), time_limit(timeout):
             estimator.reset(tuple(goals), context)
     except InputError as exc:
         raise InputError(f"estimator {name!r}: {exc}") from None
+    except TimedOut:
+        raise EstimatorFailure(name, f"ran over its {timeout:g} s time limit in reset") from None
     except STOPS:
         raise
     except BaseException as exc:  # noqa: BLE001 - a plugin's exit is its own failure
         raise EstimatorFailure(name, f"failed in reset: {describe_error(exc)}") from exc
 
 
-def run_update(name: str, estimator: Estimator, step: Any) -> np.ndarray:
-    """`estimator.update(step)`, checked; a raise or an invalid output -> EstimatorFailure."""
+def run_update(name: str, estimator: Estimator, step: Any, timeout: float | None = None) -> np.ndarray:
+    """`estimator.update(step)`, in at most `timeout` seconds if given, checked; a raise, an
+    overrun or an invalid output -> EstimatorFailure."""
     try:
-        probs = estimator.update(step)
+        if timeout is None:  # the hot path: no context manager (about 1 us) for no limit
+            probs = estimator.update(step)
+        else:
+            with time_limit(timeout):
+                probs = estimator.update(step)
+    except TimedOut:
+        raise EstimatorFailure(name, f"ran over its {timeout:g} s time limit in update at t={step.t:g}") from None
     except STOPS:
         raise
     except BaseException as exc:  # noqa: BLE001 - a plugin's exit is its own failure

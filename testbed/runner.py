@@ -151,28 +151,30 @@ def saved_bag(folder: str | Path, world: str, label: str) -> Path:
     return Path(folder) / f"{world}-{label}.bag"
 
 
-def run_estimator(name: str, estimator, steps, goals, context) -> EstimatorOutcome:
-    """Run one estimator over one trial; what it raises or returns invalid becomes its error
-    (`testbed.plugins.run_reset` / `run_update`, as every runner reports it), but for bad input
-    found in `reset` (an InputError, e.g. a model file for other goals)."""
+def run_estimator(name: str, estimator, steps, goals, context, timeout: float | None = None) -> EstimatorOutcome:
+    """Run one estimator over one trial; what it raises or returns invalid, or a call of it
+    longer than `timeout` seconds, becomes its error (`testbed.plugins.run_reset` /
+    `run_update`, as every runner reports it), but for bad input found in `reset` (an
+    InputError, e.g. a model file for other goals)."""
     from testbed.plugins import EstimatorFailure, prints_to_stderr, run_reset, run_update
 
     if isinstance(estimator, Unavailable):
         return EstimatorOutcome(None, estimator.problem)
     out = np.empty((len(steps), len(goals)))
     try:
-        run_reset(name, estimator, goals, context)
+        run_reset(name, estimator, goals, context, timeout)
         with prints_to_stderr():
             for i, step in enumerate(steps):
-                out[i] = run_update(name, estimator, step)
+                out[i] = run_update(name, estimator, step, timeout)
     except EstimatorFailure as failure:
         return EstimatorOutcome(None, failure.problem)
     return EstimatorOutcome(out)
 
 
 def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = True,
-                  save_bags: str | None = None) -> TrialResult:
-    """Simulate or read one trial, observe it once and hand the same steps to every estimator."""
+                  save_bags: str | None = None, timeout: float | None = None) -> TrialResult:
+    """Simulate or read one trial, observe it once and hand the same steps to every estimator
+    (each call of one limited to `timeout` seconds if given)."""
     from testbed.estimator import Context
     from testbed.maps import maps_for
     from testbed.observe import observe
@@ -195,7 +197,8 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     obs = observe(trial, maps, rate)
     goals = list(trial.goals)
     context = Context(positions=dict(trial.goals), world=world, maps=maps)
-    outcomes = {name: run_estimator(name, est, obs.steps, goals, context) for name, est in estimators.items()}
+    outcomes = {name: run_estimator(name, est, obs.steps, goals, context, timeout)
+                for name, est in estimators.items()}
     return TrialResult(
         label=spec.label, operator=spec.operator or trial.operator,
         seed=spec.seed if spec.bag is None else trial.seed,  # a recorded trial's own seed
@@ -236,7 +239,7 @@ def shippable(estimators: dict) -> dict[str, bytes]:
 
 
 def execute_shipped_trial(spec: TrialSpec, shipped: dict[str, bytes], rate: float, lidar: bool = True,
-                          save_bags: str | None = None) -> TrialResult:
+                          save_bags: str | None = None, timeout: float | None = None) -> TrialResult:
     """`execute_trial` in a worker, with the estimators sent `shippable`. They are unpickled
     here, one at a time: what their plugin prints when the worker imports it goes to stderr,
     not into the command's output, and one the worker cannot unpickle (its plugin is not
@@ -256,21 +259,24 @@ def execute_shipped_trial(spec: TrialSpec, shipped: dict[str, bytes], rate: floa
         except BaseException as exc:  # noqa: BLE001 - whatever unpickling raises, the trial still runs
             estimators[name] = Unavailable(f"cannot be unpickled in a parallel worker ({describe_error(exc)}); "
                                            "install its plugin there or run it with --jobs 1")
-    return execute_trial(spec, estimators, rate, lidar, save_bags)
+    return execute_trial(spec, estimators, rate, lidar, save_bags, timeout)
 
 
 def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, jobs: int = 1,
                lidar: bool = True, save_bags: str | None = None, backend: str = "loky",
+               timeout: float | None = None,
                progress: Callable[[TrialResult], None] | None = None) -> Iterator[TrialResult]:
     """Run trials in parallel through joblib; results come back in the order of `specs`, and
-    are identical whatever `jobs` is (each trial is seeded on its own)."""
+    are identical whatever `jobs` is (each trial is seeded on its own). With `timeout`, an
+    estimator call longer than that many seconds drops the estimator from its trial; it needs
+    the trials to run in a main thread (here, or in loky's worker processes)."""
     from testbed.parallel import ordered_map
 
     n_jobs = 1 if len(specs) <= 1 else jobs
     trial, sent = execute_trial, estimators
     if n_jobs != 1:
         trial, sent = execute_shipped_trial, shippable(estimators)
-    calls = ((s, sent, rate, lidar, save_bags) for s in specs)
+    calls = ((s, sent, rate, lidar, save_bags, timeout) for s in specs)
     for result in ordered_map(trial, calls, n_jobs, None if backend == "dask" else backend):
         if progress:
             progress(result)

@@ -81,6 +81,7 @@ MISBEHAVING = """
     import os
     import sys
     import threading
+    import time
 
     from testbed.estimator import Estimator
     from testbed.hookspecs import hookimpl
@@ -120,8 +121,26 @@ MISBEHAVING = """
                 raise ModuleNotFoundError("No module named 'tb_homebound'")
             self.__dict__.update(state)
 
+    class Sleeps(Uniformish):
+        '''Hangs in a blocking call from t = 1 s on.'''
+        def update(self, step):
+            if step.t >= 1.0:
+                time.sleep(3600)
+            return super().update(step)
+
+    class Spins(Uniformish):
+        '''Loops for ever in reset, swallowing every Exception.'''
+        def reset(self, goals, context):
+            while True:
+                try:
+                    sum(range(1000))
+                except Exception:
+                    pass
+
     @hookimpl
     def register_estimators(register):
+        register("sleeps", Sleeps)
+        register("spins", Spins)
         register("reset-raises", ResetRaises)
         register("homebound", Homebound)
         register("exits", Exits)

@@ -158,6 +158,10 @@ def test_out_folder_has_results_csvs_and_plots(tmp_path):
         (["--world", "scenario1", "--estimator", "boir", "--out", ""], "'--out': expected a path, got ''"),
         (["--world", "scenario1", "--estimator", "boir", "--save-bags", ""], "'--save-bags': expected a path, got ''"),
         (["--estimator", "boir", "--bags", "no/such/folder"], "no/such/folder: no such folder"),
+        (["--world", "scenario1", "--estimator", "boir", "--timeout", "0"],
+         "--timeout: expected a positive number of seconds, got 0"),
+        (["--world", "scenario1", "--estimator", "boir", "--timeout", "inf"],
+         "--timeout: expected a positive number of seconds, got inf"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, needle):
@@ -249,6 +253,8 @@ def test_dask_backend_runs_a_small_sweep():
      "--scheduler: port 99999 in 'tcp://127.0.0.1:99999' is not from 1 to 65535"),
     (("--backend", "dask"), "--backend dask: give the scheduler address with --scheduler tcp://HOST:PORT"),
     (("--scheduler", "tcp://127.0.0.1:8786"), "--scheduler: only used with --backend dask"),
+    (("--backend", "dask", "--scheduler", "tcp://127.0.0.1:8786", "--timeout", "5"),
+     "--timeout: not with --backend dask, whose workers run trials in threads (the limit needs a main thread)"),
 ])
 def test_backend_options_are_checked_before_any_work(args, problem):
     pytest.importorskip("dask.distributed", reason="the optional dask extra is not installed")
@@ -529,3 +535,20 @@ def test_an_empty_path_is_refused_not_taken_for_the_current_folder(tmp_path, arg
     r = run_testbed(*args, cwd=tmp_path)
     assert r.returncode == 2 and r.stderr.startswith(f"testbed: error: Invalid value for '{option}': expected a path, got ''")
     assert len(r.stderr.splitlines()) == 1 and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("command, jobs", [("run", "1"), ("compare", "2")])
+def test_an_estimator_that_hangs_is_dropped_at_the_timeout(tmp_path, command, jobs):
+    """In this process (--jobs 1) and in the workers: a blocking call, and a loop that swallows
+    every Exception, are both cut off, and the others score."""
+    r = run_testbed(command, "--world", "scenario1", "-e", "sleeps", "-e", "spins", "-e", "boir", "--operators", "p1",
+                    "--trials-per-operator", "2", "--jobs", jobs, "--timeout", "0.5", "--json", "--quiet",
+                    env=_misbehaving(tmp_path), timeout=120)
+    assert r.returncode == 1, r.stderr
+    assert r.stderr.strip().splitlines() == [
+        "testbed: estimator 'sleeps' ran over its 0.5 s time limit in update at t=1 (all 2 trials)",
+        "testbed: estimator 'spins' ran over its 0.5 s time limit in reset (all 2 trials)",
+    ], r.stderr
+    data = json.loads(r.stdout)
+    boir = data["estimators"]["boir"] if command == "run" else data["scenarios"]["scenario1"]["estimators"]["boir"]
+    assert boir["accuracy"]["mean"] > 0

@@ -271,3 +271,21 @@ def test_an_input_error_in_reset_is_bad_input_and_other_failures_stay_the_estima
     assert outcome.error == "failed in reset: ValueError: a bug"
     outcome = run_estimator("m", Refuses(InputError("odd"), when="update"), steps, goals, Context())
     assert outcome.error.startswith("failed in update at t=0: InputError: odd")
+
+
+def test_score_drops_an_estimator_that_runs_over_the_timeout(tmp_path, monkeypatch, capsys):
+    from fakeplugins import MISBEHAVING, install_plugin
+    from testbed import plugins
+
+    install_plugin(tmp_path, monkeypatch, "tb_misbehaving", MISBEHAVING)
+    plugins.clear_cache()
+    try:
+        code, out, err = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "sleeps", "-e", "boir",
+                             "--timeout", "0.3", "--json")
+    finally:
+        plugins.clear_cache()
+    assert code == 1
+    result = json.loads(out)["estimators"]
+    assert result["sleeps"] == {"error": "estimator 'sleeps' ran over its 0.3 s time limit in update at t=1"}
+    assert result["boir"]["accuracy"]["mean"] > 0
+    assert err == "testbed: 1 estimator(s) failed: sleeps\n"

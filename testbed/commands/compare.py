@@ -7,8 +7,8 @@ import sys
 import click
 
 from testbed.commands.paths import PathOption
-from testbed.commands.run import (check_backend, check_trial_options, param_option, report_failures,
-                                  report_left_out, report_trial_notes, run_world, trial_options)
+from testbed.commands.run import (check_backend, check_timeout_option, check_trial_options, param_option,
+                                  report_failures, report_left_out, report_trial_notes, run_world, trial_options)
 from testbed.errors import InputError
 
 DEFAULT_WORLDS = ("scenario1", "scenario2", "scenario3", "scenario4")
@@ -23,8 +23,8 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
 @trial_options
 @click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
               help="Write compare.md, compare.json, compare-trials.csv and the two figures here.")
-def compare(worlds, estimators, param_values, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
-            retrain, as_json, quiet, out_dir):
+def compare(worlds, estimators, param_values, operators, trials_per_operator, seed, rate, timeout, jobs, backend,
+            scheduler, model_path, retrain, as_json, quiet, out_dir):
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
     from testbed.compare import compare_results, comparison_dict, markdown_table, write_comparison
     from testbed.files import output_folder
@@ -37,6 +37,7 @@ def compare(worlds, estimators, param_values, operators, trials_per_operator, se
 
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
     check_backend(backend, scheduler)
+    check_timeout_option(timeout, backend)
     names, left_out = resolve_estimators(estimators or DEFAULT_ESTIMATORS)
     report_left_out(left_out)
     params = parse_params(param_values, names)
@@ -55,7 +56,8 @@ def compare(worlds, estimators, param_values, operators, trials_per_operator, se
     for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):
         specs = protocol_specs(ref, ops, trials_per_operator, seed)
         result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
-                           model_path=model_path, retrain=retrain, quiet=quiet, world=world, params=params)
+                           model_path=model_path, retrain=retrain, quiet=quiet, world=world, params=params,
+                           timeout=timeout)
         report_failures(result)
         report_trial_notes(result)
         results.append(result)

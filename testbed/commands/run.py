@@ -43,6 +43,25 @@ param_option = click.option(
     help="Set a parameter of an estimator, e.g. boir.switch_prob=0.1 (repeatable; see 'testbed estimators').")
 
 
+timeout_option = click.option(
+    "--timeout", type=float, default=None, metavar="SECONDS",
+    help="Drop an estimator from a trial when one call of it (reset or update) takes longer than this.")
+
+
+def check_timeout_option(timeout: float | None, backend: str = "loky") -> None:
+    """Validate --timeout before any work: a positive number of seconds, and a backend whose
+    trials run in a main thread (the limit is kept with SIGALRM)."""
+    from testbed.time_limit import check_timeout
+
+    if timeout is not None and backend == "dask":
+        raise InputError("--timeout: not with --backend dask, whose workers run trials in threads "
+                         "(the limit needs a main thread)")
+    try:
+        check_timeout(timeout)
+    except ValueError as exc:
+        raise InputError(f"--timeout: {exc}") from None
+
+
 def trial_options(fn):
     """The trial options `run` and `compare` share."""
     options = [
@@ -53,6 +72,7 @@ def trial_options(fn):
         click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
                      help="Seed of the evaluation trials."),
         click.option("--rate", type=float, default=10.0, show_default=True, help="Estimator update rate (Hz)."),
+        timeout_option,
         click.option("--jobs", type=int, default=None, help="Trials run in parallel (default: all cores)."),
         click.option("--backend", type=click.Choice(["loky", "dask"]), default="loky", show_default=True,
                      help="joblib backend; dask runs trials on a Dask cluster."),
@@ -121,7 +141,8 @@ def progress_bar(total: int, desc: str, quiet: bool):
 
 def run_world(world_name: str, names: list[str], specs, *, rate: float, jobs: int, backend: str,
               scheduler: str | None, model_path: str | None, retrain: bool, quiet: bool,
-              save_bags: str | None = None, world=None, params: dict[str, dict] | None = None):
+              save_bags: str | None = None, world=None, params: dict[str, dict] | None = None,
+              timeout: float | None = None):
     """Prepare the estimators for one world and run its trials; returns a RunResult. With
     `save_bags`, no partial bag is left there, whatever stops the run."""
     from bridges.bag import remove_partial_bags
@@ -141,7 +162,7 @@ def run_world(world_name: str, names: list[str], specs, *, rate: float, jobs: in
     try:
         with _backend(backend, scheduler):
             for trial in run_trials(specs, estimators, rate=rate, jobs=jobs, save_bags=save_bags,
-                                    backend=backend, progress=lambda _: bar.update(1)):
+                                    backend=backend, timeout=timeout, progress=lambda _: bar.update(1)):
                 result.trials.append(trial)
     finally:  # a worker killed mid-write (another trial failed, Ctrl-C) leaves its temporary bag
         for path in bags:
@@ -257,8 +278,8 @@ def _refuse_simulation_options(source: str) -> None:
 @click.option("--odom-topic", default="/odom", show_default=True, help="Odometry topic of --bag.")
 @click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
               help="Write results.json, per-trial CSVs and plots here.")
-def run(world_name, estimators, param_values, operators, trials_per_operator, seed, rate, jobs, backend, scheduler, model_path,
-        retrain, as_json, quiet, bags_dir, save_bags, bag_file, odom_topic, out_dir):
+def run(world_name, estimators, param_values, operators, trials_per_operator, seed, rate, timeout, jobs, backend,
+        scheduler, model_path, retrain, as_json, quiet, bags_dir, save_bags, bag_file, odom_topic, out_dir):
     """Run estimators on the same trials of one world and score them.
 
     Example: testbed run --world scenario2 --estimator mloii
@@ -273,6 +294,7 @@ def run(world_name, estimators, param_values, operators, trials_per_operator, se
 
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
     check_backend(backend, scheduler)
+    check_timeout_option(timeout, backend)
     names, left_out = resolve_estimators(estimators)
     report_left_out(left_out)
     params = parse_params(param_values, names)
@@ -310,7 +332,7 @@ def run(world_name, estimators, param_values, operators, trials_per_operator, se
             output_folder(folder)
     result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
                        model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world,
-                       params=params)
+                       params=params, timeout=timeout)
     report_failures(result)
     report_trial_notes(result)
     if out_dir:

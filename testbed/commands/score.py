@@ -11,16 +11,17 @@ from typing import Any
 import click
 
 from testbed.commands.paths import PathOption
-from testbed.commands.run import param_option
+from testbed.commands.run import check_timeout_option, param_option, timeout_option
 
 GOAL_TOLERANCE = 0.05  # m: a log's goal positions (from its poses) vs the world's
 
 
 def score_logs(logs: list, names: list[str], world=None, maps=None,
                prepare_options: dict[str, Any] | None = None,
-               params: dict[str, dict] | None = None) -> dict[str, dict]:
+               params: dict[str, dict] | None = None, timeout: float | None = None) -> dict[str, dict]:
     """Score every estimator (with its `params` if any) on every log: {name: {"accuracy",
-    "log_loss", "trials"} or {"error"}}.
+    "log_loss", "trials"} or {"error"}}. With `timeout`, a call of an estimator longer than that
+    many seconds is its error.
 
     An estimator that cannot be built or fails on any log is reported by its error; the
     others are scored as if it were not there. Unknown names raise InputError.
@@ -41,7 +42,7 @@ def score_logs(logs: list, names: list[str], world=None, maps=None,
         for log, log_steps in zip(logs, steps):
             positions = dict(world.goals) if world is not None else log.positions()
             outcome = run_estimator(name, estimator, log_steps, list(log.goals),
-                                    Context(positions=positions, world=world, maps=maps))
+                                    Context(positions=positions, world=world, maps=maps), timeout)
             if not outcome.ok:
                 results[name] = {"error": str(EstimatorFailure(name, outcome.error))}
                 break
@@ -84,15 +85,18 @@ def _sd(value: float | None, fmt: str) -> str:
 @click.option("--model", "model_path", type=PathOption(dir_okay=False), default=None,
               help="Use this model file for learned estimators (e.g. from `testbed train --out`).")
 @click.option("--retrain", is_flag=True, help="Retrain learned estimators' models (into --model if given).")
+@timeout_option
 @click.option("--json", "as_json", is_flag=True, help="Print the scores as JSON.")
 def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tuple[str, ...],
-          param_values: tuple[str, ...], world: str | None, model_path: str | None, retrain: bool, as_json: bool) -> None:
+          param_values: tuple[str, ...], world: str | None, model_path: str | None, retrain: bool,
+          timeout: float | None, as_json: bool) -> None:
     """Score estimators on feature logs: accuracy and log-loss per file, mean and SD."""
     from testbed.errors import InputError
     from testbed.estimator_params import parse_params
     from testbed.featurelog import read_feature_log
 
     names = tuple(dict.fromkeys(names))
+    check_timeout_option(timeout)
     params = parse_params(param_values, names)
 
     paths = (*features, *more_features)
@@ -114,7 +118,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
     # Learned estimators' options (model file, retraining) are passed to prepare() from here;
     # prepare_estimators checks that a model file to retrain into can be written, before training.
     prepare_options: dict[str, Any] = {"quiet": as_json, "model_path": model_path, "retrain": retrain}
-    results = score_logs(logs, list(names), loaded, maps, prepare_options, params)
+    results = score_logs(logs, list(names), loaded, maps, prepare_options, params, timeout)
     if as_json:
         click.echo(json.dumps({"estimators": results}, indent=2))
     else:
