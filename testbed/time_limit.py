@@ -9,18 +9,22 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 
+MAX_SECONDS = 1e6  # about 11.6 days; the timer takes far less than the 1e12 s it overflows at
+
+
 class TimedOut(BaseException):
     """Raised into code that ran past its time limit. Not an Exception, so that a plugin's own
     `except Exception` does not swallow it."""
 
 
 def check_timeout(seconds: float | None) -> None:
-    """ValueError unless `seconds` is None or a positive finite number, and a limit can be kept
-    here: SIGALRM exists and this is the main thread (a Dask worker runs tasks in threads)."""
+    """ValueError unless `seconds` is None or a positive number up to MAX_SECONDS, and a limit
+    can be kept here: SIGALRM exists and this is the main thread (a Dask worker runs tasks in
+    threads)."""
     if seconds is None:
         return
-    if not (math.isfinite(seconds) and seconds > 0):
-        raise ValueError(f"expected a positive number of seconds, got {seconds:g}")
+    if not (math.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
+        raise ValueError(f"expected a positive number of seconds up to {MAX_SECONDS:g}, got {seconds:g}")
     if not hasattr(signal, "setitimer"):
         raise ValueError("this platform has no SIGALRM timer")
     if threading.current_thread() is not threading.main_thread():

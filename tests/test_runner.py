@@ -159,9 +159,9 @@ def test_out_folder_has_results_csvs_and_plots(tmp_path):
         (["--world", "scenario1", "--estimator", "boir", "--save-bags", ""], "'--save-bags': expected a path, got ''"),
         (["--estimator", "boir", "--bags", "no/such/folder"], "no/such/folder: no such folder"),
         (["--world", "scenario1", "--estimator", "boir", "--timeout", "0"],
-         "--timeout: expected a positive number of seconds, got 0"),
-        (["--world", "scenario1", "--estimator", "boir", "--timeout", "inf"],
-         "--timeout: expected a positive number of seconds, got inf"),
+         "--timeout: expected a positive number of seconds up to 1e+06, got 0"),
+        (["--world", "scenario1", "--estimator", "boir", "--timeout", "1e12"],
+         "--timeout: expected a positive number of seconds up to 1e+06, got 1e+12"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, needle):

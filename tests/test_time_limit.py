@@ -12,7 +12,7 @@ import pytest
 from testbed.estimator import Estimator
 from testbed.features import Step
 from testbed.plugins import EstimatorFailure, run_reset, run_update
-from testbed.time_limit import TimedOut, check_timeout, time_limit
+from testbed.time_limit import MAX_SECONDS, TimedOut, check_timeout, time_limit
 
 
 def test_a_block_within_its_limit_runs_and_leaves_no_alarm_behind():
@@ -44,10 +44,15 @@ def test_no_limit_is_no_signal():
         assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
 
 
-@pytest.mark.parametrize("seconds", [0.0, -1.0, float("nan"), float("inf")])
-def test_a_limit_must_be_a_positive_number_of_seconds(seconds):
-    with pytest.raises(ValueError, match="expected a positive number of seconds"):
+@pytest.mark.parametrize("seconds", [0.0, -1.0, float("nan"), float("inf"), 1e12])
+def test_a_limit_must_be_a_positive_number_of_seconds_the_timer_can_take(seconds):
+    with pytest.raises(ValueError, match="expected a positive number of seconds up to 1e"):
         check_timeout(seconds)
+
+
+def test_the_longest_limit_can_be_armed():
+    with time_limit(MAX_SECONDS):
+        assert signal.getitimer(signal.ITIMER_REAL)[0] > MAX_SECONDS - 10
 
 
 def test_a_limit_needs_the_main_thread():
