@@ -13,6 +13,16 @@ whose nearest goal lies within `airm_radius` sets the belief to `airm_belief` fo
 k = 1 .. airm_steps, the posterior is further multiplied by a term giving that goal
 d_k = airm_start - (airm_start - airm_end) * k / airm_steps and every other goal
 (1 - d_k) / (n - 1). An indication farther than `airm_radius` from every goal is ignored.
+
+The defaults are those of BOIR's published scenario scripts (github.com/uob-erl/
+operator_intent_packages, bayes_scenarios/Scenario{1,2,3,4}_BAYES.py: maxA 180, maxP 25,
+w_phi 0.6, w_path 0.4, Delta 0.2 in all four; AIRM: P0 0.95 for a point within 4 m, then a
+term falling linearly from 0.95 towards 0.35 over 10 loops). Those scripts loop at a nominal
+4 Hz (`rospy.Rate(4)`); here an update comes at the runner's `--rate`, 10 Hz by default, so the
+switching probability acts 2.5 times as often per second (`--rate 4` runs the estimators at 4
+Hz). Their AIRM loop also weighs the indication's own loop with the likelihood and starts the
+term at k = 0, so it ends at 0.41; this one follows the testbed's contract above (k = 1 ..
+airm_steps, ending at airm_end).
 """
 
 from __future__ import annotations
