@@ -23,6 +23,7 @@ from testbed.errors import InputError
 from testbed.joystick import Joystick
 from testbed.operators import Profile, SyntheticOperator, get_profile
 from testbed.trial import Trial, odometry_from_states, states_from_odometry
+from testbed.world import finite_number
 
 if TYPE_CHECKING:
     from testbed.lidar import LidarConfig
@@ -374,10 +375,12 @@ def recorded_lidar(trial: Trial) -> LidarConfig | None:
         raise InputError("lidar: the trial has scans but no LaserScan geometry")
     rate, noise = geometry.get("rate"), geometry.get("noise")
     try:
+        if not (finite_number(rate) and finite_number(noise)):
+            raise ValueError("not finite numbers")
         lidar = LidarConfig(rate=float(rate), noise=float(noise))
         scan_every(lidar)
         return lidar
-    except (TypeError, ValueError):
+    except ValueError:
         raise InputError(f"lidar: rate and noise: expected a rate the simulation can scan at and a noise >= 0, "
                          f"got {rate!r} and {noise!r}") from None
 

@@ -106,6 +106,23 @@ def test_replay_check_fails_on_a_changed_scan(recorded, tmp_path):
         "and a noise >= 0, got 7 and 0.01\n"), proc.stderr
 
 
+@pytest.mark.parametrize("field, value", [("rate", 10**400), ("rate", "10"), ("noise", 10**400), ("noise", -0.5)],
+                         ids=["huge-rate", "text-rate", "huge-noise", "negative-noise"])
+def test_replay_refuses_unusable_lidar_metadata_in_one_line(recorded, tmp_path, field, value):
+    """A rate or noise that is no finite number (a JSON integer too large for a float, text) or
+    out of range: one line naming the bag, exit 2, no traceback."""
+    import json
+
+    from test_bag import _with_metadata
+
+    source = recorded[0] / "scenario1-p1-s7-000.bag"
+    bad = _with_metadata(tmp_path, source, f"bad{field}",
+                         lambda meta: json.dumps({**meta, "lidar": {**meta["lidar"], field: value}}))
+    proc = run_cli("replay", bad)
+    assert proc.returncode == 2 and proc.stderr.startswith(
+        f"testbed: error: {bad}: /testbed/trial: lidar: rate and noise: expected ") and proc.stderr.count("\n") == 1, proc.stderr
+
+
 def test_replay_reports_a_changed_odometry_twist(recorded, tmp_path):
     """A twist changed in the bag is no position or yaw deviation: the verdict says where it is."""
     from test_bag import _edited
