@@ -61,12 +61,20 @@ def clone(estimator: "Estimator") -> "Estimator":
     return type(estimator)(**estimator.get_params())
 
 
+def _finite(value: numbers.Real) -> bool:
+    """Whether a real number is finite; an integer too large for a float is not."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
 def check_number(name: str, value: Any, low: float, high: float = math.inf, *,
                  integer: bool = False, above: bool = False) -> None:
-    """InputError unless parameter `name` is a finite number (an integer with `integer`) from
-    `low` (above it with `above`) to `high`."""
+    """InputError unless parameter `name` is a finite number that fits a float (an integer with
+    `integer`) from `low` (above it with `above`) to `high`."""
     kind = numbers.Integral if integer else numbers.Real
-    if (isinstance(value, kind) and not isinstance(value, bool) and math.isfinite(value)
+    if (isinstance(value, kind) and not isinstance(value, bool) and _finite(value)
             and (value > low if above else value >= low) and value <= high):
         return
     what = "an integer" if integer else "a number"
@@ -74,7 +82,9 @@ def check_number(name: str, value: Any, low: float, high: float = math.inf, *,
         bounds = f"{'>' if above else '>='} {low:g}"
     else:
         bounds = f"in {'(' if above else '['}{low:g}, {high:g}]"
-    raise InputError(f"parameter {name}: expected {what} {bounds}, got {value!r}")
+    huge = isinstance(value, numbers.Integral) and not isinstance(value, bool) and not _finite(value)
+    got = "an integer too large for a float" if huge else repr(value)
+    raise InputError(f"parameter {name}: expected {what} {bounds}, got {got}")
 
 
 def check_flag(name: str, value: Any) -> None:
