@@ -88,9 +88,9 @@ class Dragan(Estimator):
         finite = np.isfinite(step.path_length) & np.isfinite(self.start_)
         if not finite.any():
             return np.full(finite.shape, 1.0 / finite.size)
-        progress = np.full(finite.shape, np.inf)
+        progress = np.zeros(finite.shape)
         np.subtract(step.path_length, self.start_, out=progress, where=finite)
-        return softmax(-self.beta * progress)
+        return softmax(np.where(finite, -self.beta * progress, -np.inf))
 
 
 @hookimpl

@@ -74,6 +74,15 @@ def test_dragan_gives_unreachable_goals_zero():
     np.testing.assert_allclose(est.update(step(path=(math.inf,) * 3)), [1 / 3] * 3)
 
 
+def test_dragan_with_beta_zero_is_uniform_over_the_reachable_goals():
+    """beta = 0 weighs no progress: the reachable goals share alike, an unreachable one gets 0
+    (-0 * inf gave NaN)."""
+    est = started(Dragan(beta=0.0))
+    est.update(step(path=(5.0, math.inf, 9.0)))
+    with np.errstate(all="raise"):
+        np.testing.assert_array_equal(est.update(step(path=(4.0, math.inf, 10.0))), [0.5, 0.0, 0.5])
+
+
 def test_baselines_expose_their_parameters():
     assert Nearest().get_params() == {"switch_prob": 0.2, "c": 5.5}
     assert MinAngle().get_params() == {"tau": 1.0}
