@@ -217,6 +217,20 @@ def test_score_with_a_world_uses_its_goals(capsys, tmp_path):
     assert code == 2 and "goals a, b, c are not world training2's goals (a, b, c, d, e, in this order)" in err
 
 
+def test_an_indication_without_poses_needs_a_world(capsys, tmp_path):
+    """An indication is a point in the map: without pose columns only --world places the goals.
+    Refused up front, not a failure of whichever estimator reads the event."""
+    path = tmp_path / "nopose.csv"
+    path.write_text("t,label,a.distance,a.bearing,a.angle,a.approach_speed,a.path_length,"
+                    "b.distance,b.bearing,b.angle,b.approach_speed,b.path_length,indication_x,indication_y\n"
+                    "0,a,1,0.5,0.5,0.1,2,2,-0.1,0.1,0.3,2.5,,\n"
+                    "0.1,a,1,0.5,0.5,0.1,2,2,-0.1,0.1,0.3,2.5,3.0,4.0\n")
+    code, out, err = cli(capsys, "score", "--features", str(path), "-e", "boir", "-e", "uniform")
+    assert code == 2 and out == "" and err == (
+        f"testbed: error: {path}: columns indication_x, indication_y: an indication needs the pose columns "
+        "(x, y, yaw) or --world to place the goals\n")
+
+
 def test_score_bad_input_is_one_line_and_exit_2(tmp_path):
     bad = rewrite(EXAMPLE, tmp_path / "bad.csv", lambda rows: rows[9].__setitem__(2, "east"))
     run = subprocess.run([sys.executable, "-m", "testbed", "score", "--features", str(bad), "-e", "boir"],
