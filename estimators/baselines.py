@@ -21,6 +21,8 @@ def softmax(logits: np.ndarray) -> np.ndarray:
 class Uniform(Estimator):
     """Probability 1/n for every goal: the floor every method must beat."""
 
+    uses_scan = False
+
     def reset(self, goals: Sequence[str], context: Context) -> None:
         self.probs_ = np.full(len(goals), 1.0 / len(goals))
 
@@ -30,6 +32,8 @@ class Uniform(Estimator):
 
 class Nearest(Estimator):
     """Proximity only: BOIR's transition model with likelihood exp(-c * distance)."""
+
+    uses_scan = False
 
     def __init__(self, switch_prob: float = 0.2, c: float = 5.5):
         self.switch_prob = switch_prob
@@ -49,6 +53,8 @@ class Nearest(Estimator):
 
 class MinAngle(Estimator):
     """The goal straight ahead: softmax(-angle / tau), angle in radians."""
+
+    uses_scan = False
 
     def __init__(self, tau: float = 1.0):
         self.tau = tau
@@ -70,6 +76,8 @@ class Dragan(Estimator):
     travelled, V_g the geodesic path length to g. C is the same for every goal, so it cancels
     when normalising over goals and is not tracked: P(g) ~ exp(-beta (V_g(now) - V_g(start))).
     """
+
+    uses_scan = False
 
     def __init__(self, beta: float = 1.0):
         self.beta = beta

@@ -52,6 +52,8 @@ def goal_positions(step: Step, context_positions: dict | None) -> np.ndarray:
 class BOIR(Estimator):
     """Bayesian filter over path length and angle per goal (BOIR), with optional AIRM."""
 
+    uses_scan = False
+
     def __init__(
         self,
         switch_prob: float = 0.2,

@@ -223,6 +223,8 @@ def check_training_params(estimator: Estimator) -> None:
 class MLOII(Estimator):
     """Random forest over per-goal distance, bearing and approach speed (MLOII), trained per world."""
 
+    uses_scan = False
+
     def __init__(self, trials: int = DEFAULT_TRIALS, seed: int = 0, n_estimators: int = 50):
         self.trials = trials
         self.seed = seed

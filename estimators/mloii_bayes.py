@@ -92,6 +92,8 @@ def train_bayes_model(*, trials: int, seed: int, n_estimators: int, operators: S
 class MLOIIBayes(Estimator):
     """Per-goal random forest scores fed to a recursive Bayesian filter; any goal count, any layout."""
 
+    uses_scan = False
+
     def __init__(self, trials: int = 300, seed: int = 0, n_estimators: int = 25):
         self.trials = trials
         self.seed = seed

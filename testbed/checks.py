@@ -72,10 +72,11 @@ class Report:
                 "checks": [c.as_dict() for c in self.checks], "update_us": self.update_us}
 
 
-def _trial(world, index: int) -> tuple[list, list[str], Any]:
+def _trial(world, index: int, scans: bool) -> tuple[list, list[str], Any]:
     """The steps, goals and context of check trial `index`: 0, the world's task from its start
     (seed SEEDS[0]); 1, every goal in turn, the world's second first, from a start drawn
-    uniformly (seed SEEDS[1]). Both with the operator's indications among the steps' events."""
+    uniformly (seed SEEDS[1]). Both with the operator's indications among the steps' events,
+    and with scans if `scans` (as a run gives them: only to estimators that read them)."""
     from testbed.driving import simulate_trial
     from testbed.estimator import Context
     from testbed.maps import maps_for
@@ -84,12 +85,13 @@ def _trial(world, index: int) -> tuple[list, list[str], Any]:
 
     maps = maps_for(world)
     if index == 0:
-        trial = simulate_trial(world, OPERATOR, SEEDS[0], indications=True)
+        trial = simulate_trial(world, OPERATOR, SEEDS[0], indications=True, lidar=scans)
     else:
         goals = list(world.goals)
         tour = tuple(goals[1:] + goals[:1])
         start = uniform_start(maps, goals.index(tour[0]), np.random.default_rng(SEEDS[1]))
-        trial = simulate_trial(world, OPERATOR, SEEDS[1], start_pose=start, goal_sequence=tour, indications=True)
+        trial = simulate_trial(world, OPERATOR, SEEDS[1], start_pose=start, goal_sequence=tour, indications=True,
+                               lidar=scans)
     return observe(trial, maps, RATE).steps, list(trial.goals), Context(positions=trial.goals, world=world, maps=maps)
 
 
@@ -190,10 +192,12 @@ def run_child(name: str, folder: str, world_name: str, timeout: str) -> None:
     save its probabilities there (answer.npy), or what went wrong (error.txt)."""
     import pickle
 
+    from testbed.runner import reads_scans
     from testbed.world import load_world
 
     estimator = pickle.loads(Path(folder, "estimator.pickle").read_bytes())
-    out, error, _ = _run(name, estimator, _trial(load_world(world_name), 0), float(timeout) if timeout else None)
+    trial = _trial(load_world(world_name), 0, reads_scans({name: estimator}))
+    out, error, _ = _run(name, estimator, trial, float(timeout) if timeout else None)
     if error is not None:
         Path(folder, "error.txt").write_text(error)
     else:
@@ -206,7 +210,7 @@ def check_estimator(name: str, params: dict[str, Any] | None = None, world_name:
     each call of its reset or update limited to `timeout` seconds if given. Bad input (an
     unknown name, a parameter value it refuses, a bad world) raises InputError."""
     from testbed.plugins import EstimatorFailure, make_estimator, run_prepare
-    from testbed.runner import Unavailable, shippable, unshipped
+    from testbed.runner import Unavailable, reads_scans, shippable, unshipped
     from testbed.world import load_world
 
     world = load_world(world_name)
@@ -240,7 +244,7 @@ def check_estimator(name: str, params: dict[str, Any] | None = None, world_name:
     else:
         add(Check("pickle", True))
 
-    trials = [_trial(world, index) for index in range(len(SEEDS))]
+    trials = [_trial(world, index, reads_scans({name: estimator})) for index in range(len(SEEDS))]
     first, error, mean_update = _run(name, unshipped(sent)[name], trials[0], timeout)
     updates = sum(len(t[0]) for t in trials)
     if error is not None:

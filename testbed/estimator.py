@@ -96,6 +96,11 @@ def check_flag(name: str, value: Any) -> None:
 class Estimator:
     """Base class: probabilities over goals, in goal order, from a stream of feature steps."""
 
+    # Whether `update` reads `step.scan`. A run simulates the lidar only when one of its
+    # estimators does (or its bags are saved), which makes a trial about twice as fast; an
+    # estimator that never reads scans says False.
+    uses_scan: bool = True
+
     def get_params(self) -> dict[str, Any]:
         """The constructor parameters and their current values (as scikit-learn does)."""
         params = {}

@@ -298,17 +298,27 @@ def execute_shipped_trial(spec: TrialSpec, shipped: dict[str, bytes | object], r
     return execute_trial(spec, unshipped(shipped), rate, lidar, save_bags, timeout)
 
 
+def reads_scans(estimators: dict) -> bool:
+    """Whether any usable estimator reads `step.scan` (`Estimator.uses_scan`, True unless it
+    says otherwise)."""
+    return any(getattr(e, "uses_scan", True) for e in estimators.values() if not isinstance(e, Unavailable))
+
+
 def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, jobs: int = 1,
-               lidar: bool = True, save_bags: str | None = None, backend: str = "loky",
+               lidar: bool | None = None, save_bags: str | None = None, backend: str = "loky",
                timeout: float | None = None,
                progress: Callable[[TrialResult], None] | None = None) -> Iterator[TrialResult]:
     """Run trials in parallel through joblib; results come back in the order of `specs`, and
     are identical whatever `jobs` is (each trial is seeded on its own and runs its own copies
     of the estimators, `shippable`). With `timeout`, an
     estimator call longer than that many seconds drops the estimator from its trial; it needs
-    the trials to run in a main thread (here, or in loky's worker processes)."""
+    the trials to run in a main thread (here, or in loky's worker processes). Simulated trials
+    take scans when `lidar` says so; by default when bags are saved or an estimator reads them
+    (the operators never do, so the trials are the same either way)."""
     from testbed.parallel import ordered_map
 
+    if lidar is None:
+        lidar = bool(save_bags) or reads_scans(estimators)
     n_jobs = 1 if len(specs) <= 1 else jobs
     trial, sent = execute_trial, estimators
     if len(specs) > 1:  # every trial runs its own copies, here or in a worker

@@ -188,6 +188,13 @@ MEDDLING = """
         def update(self, step):
             step.scan[:] = 0.0
 
+    class ClaimsNoScan(Uniformish):
+        '''Says it never reads scans, then does: a run would give it none.'''
+        uses_scan = False
+        def update(self, step):
+            float(np.min(step.scan))
+            return super().update(step)
+
     class Counted(Uniformish):
         '''Its constructor leaves a file behind, to tell whether it was built.'''
         def __init__(self):
@@ -270,6 +277,7 @@ MEDDLING = """
         register("writes-positions", WritesPositions)
         register("writes-goals", WritesGoals)
         register("writes-scan", WritesScan)
+        register("claims-no-scan", ClaimsNoScan)
         register("counted", Counted)
         register("crashes", Crashes)
         register("first-goal", first_goal)

@@ -48,6 +48,7 @@ def test_state_kept_across_trials_fails_the_reset_check_only(env):
                          "run it with --jobs 1; "
                          "deterministic and reset not checked (they compare copies)"),
     ("writes-scan", "runs", "failed in update at t=0: ValueError: assignment destination is read-only"),
+    ("claims-no-scan", "runs", "failed in update at t=0: TypeError: "),
     ("exits", "runs", "failed in update at t=0: SystemExit: 3"),
     ("reset-refuses-input", "runs", "InputError in reset: estimator 'reset-refuses-input': model.npz: trained for "
                                     "other goals"),

@@ -52,6 +52,30 @@ def test_every_estimator_sees_the_identical_stream():
     assert len(spies["spy1"].seen) == len(result.t) > 50
 
 
+class Blind(Spy):
+    """A Spy that says it never reads scans."""
+
+    uses_scan = False
+
+
+def test_scans_are_simulated_only_when_an_estimator_reads_them():
+    """Built-ins say uses_scan = False, so a run of them skips the lidar; a plugin that does not
+    say (or saved bags) brings the scans back. The trial is the same either way."""
+    from testbed.plugins import make_estimator
+
+    spec = protocol_specs("scenario1", ["p1"], 1, seed=3)
+    alone = {"blind": Blind(), "boir": make_estimator("boir")}
+    [without] = run_trials(spec, alone)
+    assert alone["blind"].seen and all(s.scan is None for s in alone["blind"].seen)
+    together = {**alone, "spy": Spy()}
+    [with_scans] = run_trials(spec, together)
+    assert all(s.scan is not None for s in together["spy"].seen) and together["blind"].seen[0].scan is not None
+    np.testing.assert_array_equal(without.t, with_scans.t)
+    np.testing.assert_array_equal(without.outcomes["boir"].probabilities, with_scans.outcomes["boir"].probabilities)
+    assert all(not getattr(make_estimator(n), "uses_scan") for n in
+               ("boir", "dragan", "min-angle", "mloii", "mloii-bayes", "nearest", "uniform"))
+
+
 def test_the_stream_digest_sees_the_velocity_and_the_scan():
     from testbed.features import FeatureStage
 

@@ -16,9 +16,10 @@ import sys
 import time
 
 
-def single_trial(world_name: str, estimators: dict, repeat: int) -> tuple[float, float, float]:
-    """(simulated seconds, best wall seconds of simulation + features + estimators, best of the
-    simulation alone) over `repeat` runs of the same trial."""
+def single_trial(world_name: str, estimators: dict, repeat: int) -> tuple[float, float, float, float]:
+    """(simulated seconds, best wall seconds of simulation + features + estimators, the same
+    without the lidar (as a run of estimators that read no scans is), best of the simulation
+    alone) over `repeat` alternating runs of the same trial."""
     from testbed.driving import simulate_trial
     from testbed.runner import execute_trial, protocol_specs
     from testbed.world import load_world
@@ -26,15 +27,18 @@ def single_trial(world_name: str, estimators: dict, repeat: int) -> tuple[float,
     spec = protocol_specs(world_name, ["p1"], 1, seed=0)[0]
     world = load_world(world_name)
     result = execute_trial(spec, estimators, rate=10.0)  # warm the map cache and imports
-    full, alone = [], []
+    full, blind, alone = [], [], []
     for _ in range(repeat):
         start = time.perf_counter()
         execute_trial(spec, estimators, rate=10.0)
         full.append(time.perf_counter() - start)
         start = time.perf_counter()
+        execute_trial(spec, estimators, rate=10.0, lidar=False)
+        blind.append(time.perf_counter() - start)
+        start = time.perf_counter()
         simulate_trial(world, "p1", spec.seed, lidar=True)
         alone.append(time.perf_counter() - start)
-    return result.duration, min(full), min(alone)
+    return result.duration, min(full), min(blind), min(alone)
 
 
 def latencies(world_name: str, names: list[str]) -> dict[str, float]:
@@ -76,10 +80,11 @@ def main() -> None:
     print(f"built-in estimators: {', '.join(names)}")
     for world in ("scenario1", "scenario2", "scenario3", "scenario4"):
         ests = prepare_estimators(names, load_world(world), quiet=True)
-        simulated, wall, sim_only = single_trial(world, ests, args.repeat)
+        simulated, wall, blind, sim_only = single_trial(world, ests, args.repeat)
         print(f"{world}: one trial of {simulated:.1f} s simulated, lidar 10 Hz, all estimators at 10 Hz: "
               f"best of {args.repeat} {wall:.3f} s wall = {simulated / wall:.0f}x real time "
-              f"(simulation alone {simulated / sim_only:.0f}x)")
+              f"(simulation alone {simulated / sim_only:.0f}x); without the lidar, as `testbed run` of "
+              f"the built-ins does it, {blind:.3f} s = {simulated / blind:.0f}x, {wall / blind:.1f} times faster")
     print("per-update latency, median over one scenario4 trial (5 goals), features excluded:")
     for name, us in latencies("scenario4", names).items():
         print(f"  {name:<12} {us:8.1f} us")
