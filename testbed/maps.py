@@ -246,13 +246,6 @@ class GeodesicField:
     values: np.ndarray
     reached: np.ndarray
 
-    def at(self, xy: np.ndarray) -> np.ndarray:
-        """Bilinearly interpolated path lengths at points `xy` (..., 2)."""
-        return _bilinear(self.grid, self.values[None], np.asarray(xy, dtype=float))[..., 0]
-
-    def __call__(self, x: float, y: float) -> float:
-        return float(self.at(np.array([x, y])))
-
     def reachable(self, x: float, y: float) -> bool:
         """The navigation cell containing (x, y) is free and connected to the goal."""
         r, c = self.grid.cell_of(np.array([x, y]))

@@ -72,7 +72,7 @@ class Simulation:
         p.setPhysicsEngineParameter(fixedTimeStep=self.physics_dt, numSolverIterations=SOLVER_ITERATIONS,
                                     solverResidualThreshold=SOLVER_RESIDUAL, enableConeFriction=0,
                                     deterministicOverlappingPairs=1, physicsClientId=c)
-        self.obstacle_bodies = build_world(c, world)
+        build_world(c, world)
         self.robot = Husky(c)
         self.controller = SkidSteerController()
         self.lidar: Lidar | None = None
@@ -291,8 +291,8 @@ def _cylinder(client: int, cx: float, cy: float, radius: float, height: float) -
     return _static(client, shape, (cx, cy, height / 2))
 
 
-def build_world(client: int, world: World) -> list[int]:
-    """Ground plane, arena walls (when world.walls) and obstacles; returns the obstacle bodies."""
+def build_world(client: int, world: World) -> None:
+    """Ground plane, arena walls (when world.walls) and obstacles."""
     plane = p.createMultiBody(0.0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client),
                               useMaximalCoordinates=True, physicsClientId=client)
     # A fixed rigid body rather than a fixed multibody: the wheel and chassis contacts then cost
@@ -301,23 +301,21 @@ def build_world(client: int, world: World) -> list[int]:
     # chassis would change in the last digits, so they stay multibodies.)
     p.changeDynamics(plane, -1, lateralFriction=1.0, physicsClientId=client)
     p.setCollisionFilterGroupMask(plane, -1, GROUND_GROUP, CHASSIS_GROUP | WHEEL_GROUP, physicsClientId=client)
-    bodies = []
     (x0, y0), (x1, y1) = world.arena_min, world.arena_max
     if world.walls:
         t, h = WALL_THICKNESS, WALL_HEIGHT
         w, d = x1 - x0 + 2 * t, y1 - y0 + 2 * t
-        bodies += [_box(client, (x0 + x1) / 2, y0 - t / 2, w, t, h, wall=True),
-                   _box(client, (x0 + x1) / 2, y1 + t / 2, w, t, h, wall=True),
-                   _box(client, x0 - t / 2, (y0 + y1) / 2, t, d, h, wall=True),
-                   _box(client, x1 + t / 2, (y0 + y1) / 2, t, d, h, wall=True)]
+        _box(client, (x0 + x1) / 2, y0 - t / 2, w, t, h, wall=True)
+        _box(client, (x0 + x1) / 2, y1 + t / 2, w, t, h, wall=True)
+        _box(client, x0 - t / 2, (y0 + y1) / 2, t, d, h, wall=True)
+        _box(client, x1 + t / 2, (y0 + y1) / 2, t, d, h, wall=True)
     for i, o in enumerate(world.obstacles):
         if isinstance(o, Box):
-            bodies.append(_box(client, o.center[0], o.center[1], o.size[0], o.size[1], o.height, o.yaw))
+            _box(client, o.center[0], o.center[1], o.size[0], o.size[1], o.height, o.yaw)
         elif isinstance(o, Cylinder):
-            bodies.append(_cylinder(client, o.center[0], o.center[1], o.radius, o.height))
+            _cylinder(client, o.center[0], o.center[1], o.radius, o.height)
         elif isinstance(o, UrdfObstacle):
-            bodies.append(load_urdf_obstacle(client, o, f"{world.source or world.name}: obstacles[{i}].path"))
-    return bodies
+            load_urdf_obstacle(client, o, f"{world.source or world.name}: obstacles[{i}].path")
 
 
 def load_urdf_obstacle(client: int, o: UrdfObstacle, where: str) -> int:

@@ -72,10 +72,6 @@ class Trial:
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
 
-    @property
-    def has_truth(self) -> bool:
-        return bool(len(self.true_goal)) and bool(np.all(self.true_goal >= 0))
-
     def odometry(self) -> tuple[np.ndarray, np.ndarray]:
         """The `/odom` quaternion (N, 4: x, y, z, w) and body twist (N, 3: vx, vy, omega)."""
         if self.orientation is not None and self.twist is not None:

@@ -178,7 +178,6 @@ def test_read_a_bag_recorded_elsewhere(tmp_path):
     np.testing.assert_allclose(trial.velocity[:, 0], 0.4 * np.cos(0.05 * np.arange(40)))
     assert list(trial.true_goal[:5]) == [-1] * 5
     assert set(trial.true_goal[5:20]) == {2} and set(trial.true_goal[20:]) == {0}
-    assert not trial.has_truth
 
 
 def test_read_any_bag_checks_goals_of_testbed_bags(tmp_path):
