@@ -14,7 +14,6 @@ See docs/mloii.md.
 from __future__ import annotations
 
 import hashlib
-import math
 import sys
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -29,11 +28,7 @@ from testbed.features import Step
 from testbed.hookspecs import hookimpl
 from testbed.protocol import MAX_TREES, MAX_TRIALS
 from testbed.training import DEFAULT_OPERATORS, DEFAULT_RATE, DEFAULT_TRIALS, feature_names
-
-# m: how far a goal may be from where the model was trained for it (a feature log's goal
-# positions, found from its poses, are as close as that to the world's; see testbed score)
-GOAL_TOLERANCE = 0.05
-
+from testbed.world import misplaced_goal
 
 def cache_dir() -> Path:
     """Where trained models are cached: user_cache_dir("testbed")/models."""
@@ -156,19 +151,19 @@ class TrainedGoals:
         return cls(where, positions, world)
 
     def check(self, goals: dict[str, tuple[float, float]], place: str) -> None:
-        """InputError unless every goal of `goals` (from `place`) is within GOAL_TOLERANCE of
-        where the model was trained for it, whatever world that was."""
+        """InputError unless every goal of `goals` (from `place`) is within GOAL_TOLERANCE
+        (testbed.world) of where the model was trained for it, whatever world that was."""
         if self.positions is None:
             raise InputError(f"{self.where}: metadata.world.goals: missing, so the model's goal positions "
                              f"cannot be checked against {place}")
         missing = [goal for goal in goals if goal not in self.positions]
         if missing:
             raise InputError(f"{self.where}: metadata.world.goals: no position for goal {', '.join(missing)}")
-        for goal, (x, y) in goals.items():
-            mx, my = self.positions[goal]
-            if math.hypot(x - mx, y - my) > GOAL_TOLERANCE:
-                raise InputError(f"{self.where}: metadata.world.goals: goal {goal} is at ({mx:.4g}, {my:.4g}) in "
-                                 f"{self.world}, ({x:.4g}, {y:.4g}) in {place}")
+        goal = misplaced_goal(self.positions, goals)
+        if goal is not None:
+            (x, y), (mx, my) = goals[goal], self.positions[goal]
+            raise InputError(f"{self.where}: metadata.world.goals: goal {goal} is at ({mx:.4g}, {my:.4g}) in "
+                             f"{self.world}, ({x:.4g}, {y:.4g}) in {place}")
 
 
 def describe(model, path: Path) -> str:

@@ -9,7 +9,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Mapping
 
 import yaml
 
@@ -178,6 +178,21 @@ class _Fields:
             if key not in allowed:
                 prefix = f"{where}." if where else ""
                 raise self.fail(f"{prefix}{_key(key)}", f"unknown field (expected one of {', '.join(sorted(allowed))})")
+
+
+# m: how far a goal may be from where it is expected (a feature log's goal positions, found
+# from its poses, or a model's, against the world's) and still count as the same place
+GOAL_TOLERANCE = 0.05
+
+
+def misplaced_goal(expected: Mapping[str, tuple[float, float]],
+                   found: Mapping[str, tuple[float, float]]) -> str | None:
+    """The first goal of `found` farther than GOAL_TOLERANCE from its place in `expected`, or None."""
+    for goal, (x, y) in found.items():
+        ex, ey = expected[goal]
+        if math.hypot(x - ex, y - ey) > GOAL_TOLERANCE:
+            return goal
+    return None
 
 
 def finite_number(value: Any) -> bool:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import sys
 from typing import Any
@@ -12,9 +11,6 @@ import click
 
 from testbed.commands.paths import PathOption
 from testbed.commands.run import check_timeout_option, param_option, timeout_option
-
-GOAL_TOLERANCE = 0.05  # m: a log's goal positions (from its poses) vs the world's
-
 
 def score_logs(logs: list, names: list[str], world=None, maps=None,
                prepare_options: dict[str, Any] | None = None,
@@ -56,19 +52,21 @@ def score_logs(logs: list, names: list[str], world=None, maps=None,
     return results
 
 
-def check_world(log, world, tolerance: float = GOAL_TOLERANCE) -> None:
-    """InputError unless the log's goals are the world's: by name and order, and by place when
-    the log has poses."""
+def check_world(log, world) -> None:
+    """InputError unless the log's goals are the world's: by name and order, and by place (within
+    GOAL_TOLERANCE) when the log has poses."""
     from testbed.errors import InputError
+    from testbed.world import misplaced_goal
 
     if log.goals != tuple(world.goals):
         raise InputError(f"{log.path}: goals {', '.join(log.goals)} are not world "
                          f"{world.name}'s goals ({', '.join(world.goals)}, in this order)")
-    for goal, (x, y) in (log.positions() or {}).items():
-        wx, wy = world.goals[goal]
-        if math.hypot(x - wx, y - wy) > tolerance:
-            raise InputError(f"{log.path}: goal {goal} is at ({x:.4g}, {y:.4g}) in the log, "
-                             f"({wx:.4g}, {wy:.4g}) in world {world.name}")
+    found = log.positions() or {}
+    goal = misplaced_goal(world.goals, found)
+    if goal is not None:
+        (x, y), (wx, wy) = found[goal], world.goals[goal]
+        raise InputError(f"{log.path}: goal {goal} is at ({x:.4g}, {y:.4g}) in the log, "
+                         f"({wx:.4g}, {wy:.4g}) in world {world.name}")
 
 
 def _sd(value: float | None, fmt: str) -> str:
