@@ -8,13 +8,13 @@ is the header stamp (the receive time when a publisher leaves it at zero).
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from bridges.ros import IntentTopics, make_estimators, publish, ros_node
+from testbed.operators import wrap
 
 
 @dataclass
@@ -85,7 +85,7 @@ class LiveBridge:
         velocity = (0.0, 0.0, 0.0)
         if self.previous is not None and ns > self.previous[0]:
             (_, (x0, y0, yaw0)), dt = self.previous, (ns - self.previous[0]) * 1e-9
-            dyaw = (pose[2] - yaw0 + math.pi) % (2.0 * math.pi) - math.pi
+            dyaw = wrap(pose[2] - yaw0)
             velocity = ((pose[0] - x0) / dt, (pose[1] - y0) / dt, dyaw / dt)
         self.previous = (ns, pose)
         self._observe(ns, pose, velocity)

@@ -21,7 +21,7 @@ import numpy as np
 from testbed import __version__
 from testbed.errors import InputError
 from testbed.joystick import Joystick
-from testbed.operators import Profile, SyntheticOperator, get_profile
+from testbed.operators import Profile, SyntheticOperator, get_profile, wrap
 from testbed.trial import Trial, odometry_from_states, states_from_odometry
 from testbed.world import finite_number
 
@@ -351,7 +351,7 @@ def replay_trial(world, trial: Trial) -> ReplayResult:
     rec_quat, rec_twist = trial.odometry()
     identical = bool(np.array_equal(raw[:, :2], trial.pose[:, :2]) and np.array_equal(quat, rec_quat)
                      and np.array_equal(twist, rec_twist))
-    d_yaw = np.abs((pose[:, 2] - trial.pose[:, 2] + math.pi) % (2 * math.pi) - math.pi)
+    d_yaw = np.abs(wrap(pose[:, 2] - trial.pose[:, 2]))
     scan_error = _scan_deviation(np.array(scans, dtype=np.float32), trial.scans) if lidar else 0.0
     return ReplayResult(
         ticks=len(ticks), commands=len(commands),

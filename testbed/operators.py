@@ -97,7 +97,7 @@ def get_profile(name: str, option: str = "--operator") -> Profile:
 
 
 def wrap(angle: float) -> float:
-    """An angle in [-pi, pi)."""
+    """An angle (or an array of them) in [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
