@@ -27,7 +27,8 @@ from testbed.estimator import Context, Estimator, check_number
 from testbed.features import Step
 from testbed.hookspecs import hookimpl
 from testbed.protocol import MAX_TREES, MAX_TRIALS
-from testbed.training import DEFAULT_OPERATORS, DEFAULT_RATE, DEFAULT_TRIALS, feature_names
+from testbed.training import (DEFAULT_OPERATORS, DEFAULT_RATE, DEFAULT_TREES, DEFAULT_TRIALS, feature_names,
+                              step_features)
 from testbed.world import misplaced_goal
 
 def cache_dir() -> Path:
@@ -220,7 +221,7 @@ class MLOII(Estimator):
 
     uses_scan = False
 
-    def __init__(self, trials: int = DEFAULT_TRIALS, seed: int = 0, n_estimators: int = 50):
+    def __init__(self, trials: int = DEFAULT_TRIALS, seed: int = 0, n_estimators: int = DEFAULT_TREES):
         self.trials = trials
         self.seed = seed
         self.n_estimators = n_estimators
@@ -297,7 +298,7 @@ class MLOII(Estimator):
         self.identity_ = bool(np.array_equal(self.to_model_, np.arange(len(goals))))
 
     def update(self, step: Step) -> np.ndarray:
-        x = np.column_stack((step.distance, step.bearing, step.approach_speed))
+        x = step_features(step)
         if self.identity_:
             return self.forest_.predict_proba_row(x.ravel())
         return self.forest_.predict_proba_row(x[self.to_model_].ravel())[self.to_trial_]

@@ -26,7 +26,7 @@ import numpy as np
 from testbed.errors import InputError
 from testbed.estimator import Context, Estimator
 from testbed.features import Step
-from testbed.goal_training import MAX_SWITCH_PROB
+from testbed.goal_training import DEFAULT_TREES, DEFAULT_TRIALS, MAX_SWITCH_PROB
 from testbed.hookspecs import hookimpl
 from testbed.intent_filter import update as filter_update
 
@@ -94,7 +94,7 @@ class MLOIIBayes(Estimator):
 
     uses_scan = False
 
-    def __init__(self, trials: int = 300, seed: int = 0, n_estimators: int = 25):
+    def __init__(self, trials: int = DEFAULT_TRIALS, seed: int = 0, n_estimators: int = DEFAULT_TREES):
         self.trials = trials
         self.seed = seed
         self.n_estimators = n_estimators

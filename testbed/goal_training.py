@@ -42,6 +42,7 @@ if TYPE_CHECKING:
 TRAINING_WORLDS = ("training1", "training2", "training3")
 DEFAULT_OPERATORS = PROTOCOL_OPERATORS
 DEFAULT_TRIALS = 300
+DEFAULT_TREES = 25
 DEFAULT_RATE = 10.0
 SEQUENCE_LENGTHS = (1, 2, 3)
 SEQUENCE_WEIGHTS = (0.40, 0.35, 0.25)
@@ -227,7 +228,7 @@ def fit_filter(groups: list[dict]) -> tuple[dict[str, float], float]:
 
 
 def train_goal_model(*, trials: int = DEFAULT_TRIALS, operators: Sequence[str] = DEFAULT_OPERATORS,
-                     seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = 25, n_jobs: int = -1,
+                     seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = DEFAULT_TREES, n_jobs: int = -1,
                      worlds: Sequence[str] = TRAINING_WORLDS,
                      progress: Callable[[str, int, int], None] | None = None) -> ForestModel:
     """The whole offline phase: plan, drive, fit the forest and the filter; returns a

@@ -40,6 +40,9 @@ if TYPE_CHECKING:
     from testbed.forest import ForestModel
 
 FEATURE_KINDS = ("distance", "bearing", "approach_speed")
+DEFAULT_TREES = 50
+# The published classifier's settings besides the number of trees and the seed.
+FOREST_PARAMS = {"criterion": "gini", "max_features": "sqrt", "bootstrap": True}
 DEFAULT_OPERATORS = PROTOCOL_OPERATORS
 DEFAULT_TRIALS = 160
 DEFAULT_RATE = 10.0
@@ -52,11 +55,16 @@ def feature_names(goals: Sequence[str]) -> list[str]:
     return [f"{g}.{kind}" for g in goals for kind in FEATURE_KINDS]
 
 
+def step_features(step) -> np.ndarray:
+    """A step's features per goal (n_goals, 3), FEATURE_KINDS in columns; raveled, the row."""
+    return np.column_stack((step.distance, step.bearing, step.approach_speed))
+
+
 def feature_rows(steps: Sequence) -> np.ndarray:
     """Feature rows (n_steps, 3 * n_goals) of steps, in their goal order."""
     if not steps:
         return np.zeros((0, 0))
-    return np.stack([np.column_stack([s.distance, s.bearing, s.approach_speed]).ravel() for s in steps])
+    return np.stack([step_features(s).ravel() for s in steps])
 
 
 def namespace_seed(key: str) -> int:
@@ -198,11 +206,10 @@ def balance(y: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def make_forest(n_estimators: int, seed: int, n_jobs: int):
-    """The published classifier: 50 trees, gini, sqrt max features, bootstrap, seeded."""
+    """The published classifier (FOREST_PARAMS: gini, sqrt max features, bootstrap), seeded."""
     from sklearn.ensemble import RandomForestClassifier
 
-    return RandomForestClassifier(n_estimators=n_estimators, criterion="gini", max_features="sqrt",
-                                  bootstrap=True, random_state=seed, n_jobs=n_jobs)
+    return RandomForestClassifier(n_estimators=n_estimators, random_state=seed, n_jobs=n_jobs, **FOREST_PARAMS)
 
 
 @dataclass
@@ -213,7 +220,8 @@ class FitResult:
     summary: dict[str, Any]
 
 
-def fit(data: TrainingData, n_goals: int, *, n_estimators: int = 50, seed: int = 0, n_jobs: int = 1) -> FitResult:
+def fit(data: TrainingData, n_goals: int, *, n_estimators: int = DEFAULT_TREES, seed: int = 0,
+        n_jobs: int = 1) -> FitResult:
     """Balance, split 70/30 at random and by trial, fit, and measure both test accuracies."""
     from sklearn.model_selection import train_test_split
 
@@ -261,7 +269,7 @@ def fit(data: TrainingData, n_goals: int, *, n_estimators: int = 50, seed: int =
 
 
 def train_model(world, *, trials: int = DEFAULT_TRIALS, operators: Sequence[str] = DEFAULT_OPERATORS,
-                seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = 50, n_jobs: int = -1,
+                seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = DEFAULT_TREES, n_jobs: int = -1,
                 progress: Callable[[str, int, int], None] | None = None) -> ForestModel:
     """The whole offline phase for `world`: plan, drive, fit; returns a `ForestModel` whose
     metadata records the world, the goals, the feature layout, the data and the accuracies.
@@ -302,7 +310,7 @@ def train_model(world, *, trials: int = DEFAULT_TRIALS, operators: Sequence[str]
             "seed": seed,
             "rate": rate,
             "n_estimators": n_estimators,
-            "forest": {"criterion": "gini", "max_features": "sqrt", "bootstrap": True, "random_state": seed},
+            "forest": {**FOREST_PARAMS, "random_state": seed},
             "seed_namespace": "training:{seed}:{index} hashed, in [2**31, 2**32)",
             "drive_seconds": round(drive_seconds, 3),
             "total_seconds": round(time.perf_counter() - started, 3),

@@ -43,16 +43,18 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
         return
     from estimators.mloii import cache_path, describe, train_world_model
     from testbed.forest import save_model
-    from testbed.training import DEFAULT_TRIALS
+    from testbed.training import DEFAULT_TREES, DEFAULT_TRIALS
     from testbed.world import load_world
 
     if world_name is None:
         raise InputError("--world: mloii trains in the world it is for; give one")
     world = load_world(world_name)
     trials = DEFAULT_TRIALS if trials is None else trials
-    path = Path(out) if out else cache_path(world, trials=trials, seed=seed, n_estimators=50, operators=names)
+    path = Path(out) if out else cache_path(world, trials=trials, seed=seed, n_estimators=DEFAULT_TREES,
+                                                 operators=names)
     output_file(path)  # before the training, not after it
-    model = train_world_model(world, trials=trials, seed=seed, n_estimators=50, operators=names, quiet=quiet)
+    model = train_world_model(world, trials=trials, seed=seed, n_estimators=DEFAULT_TREES, operators=names,
+                              quiet=quiet)
     save_model(model, path)
     t = model.metadata["training"]
     click.echo(f"trained mloii for {world.name}: {t['trials']} trials ({t['simulated_seconds']:.0f} s simulated), "
