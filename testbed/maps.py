@@ -308,7 +308,9 @@ class WorldMaps:
                 for i, (g, xy) in enumerate(self.goals.items())]
 
     def field(self, goal: str) -> GeodesicField:
-        return self.fields[self._index(goal)]
+        """The field of one goal."""
+        i = self._index(goal)
+        return GeodesicField(goal, self.goals[goal], self.nav, self.values[i], self.reached[i])
 
     def __post_init__(self) -> None:
         # goal-last copy of the fields: one point's four neighbours are 4 contiguous vectors
