@@ -155,6 +155,20 @@ def test_drive_viewer_mirrors_the_simulation():
     assert viewer.keys() is None
 
 
+def test_drive_refuses_an_output_folder_it_cannot_write_before_the_drive(tmp_path, monkeypatch, capsys):
+    import testbed.commands.drive as drive
+    from testbed.cli import main
+
+    monkeypatch.setattr(drive, "display_problem", lambda: None)
+    monkeypatch.setattr(drive._Viewer, "__init__", lambda *a, **k: pytest.fail("the drive began"))
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    with pytest.raises(SystemExit) as exit_:
+        main(["drive", "--world", "scenario1", "--out", str(blocked / "bags"), "--no-scan"])
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err.startswith(f"testbed: error: {blocked / 'bags'}: output folder cannot be written")
+
+
 def test_drive_records_a_keyboard_trial_that_replays(tmp_path, monkeypatch):
     """The drive loop end to end with scripted keys (up for 2 s, then up+left, then q) on a
     DIRECT viewer, unpaced."""

@@ -82,11 +82,14 @@ def drive(world_name: str, out_dir: str | None, seed: int, no_scan: bool) -> Non
     from bridges.bag import write_trial_bag
     from testbed import sim as simulation
     from testbed.driving import COMMAND_EVERY, Recorder, plan_trial
+    from testbed.files import output_folder
     from testbed.joystick import Joystick, key_axes
     from testbed.world import load_world
 
     world = load_world(world_name)
     maps, start, sequence = plan_trial(world, seed)
+    if out_dir:
+        output_folder(out_dir)  # before the drive, not after it
     dt = simulation.CONTROL_DT
     sim = simulation.Simulation(world, seed=seed, lidar=None if no_scan else simulation.LidarConfig())
     viewer = _Viewer(world, sim)
