@@ -86,6 +86,22 @@ def test_update_is_the_filter_formula(trained):
         assert trained.update(step) == pytest.approx(belief, abs=1e-12)
 
 
+def test_the_filter_fit_scores_a_trial_as_the_estimator_does(trained):
+    """The fit's vectorised filter (filtered_log_loss, over the training rows) and the online
+    update (over the steps) are two codings of one filter: on one trial, the same log-loss."""
+    obs, context = steps_of("scenario1")
+    assert (obs.labels >= 0).all()
+    trained.reset(list(context.positions), context)
+    rows = [trained.features_.rows(step) for step in obs.steps]
+    scores = np.stack([trained.forest_.predict_proba(r)[:, trained._goal_column] for r in rows])
+    groups = goal_training.filter_groups([(np.stack(rows), obs.labels, obs.t[-1])], [scores])
+    fitted = goal_training.filtered_log_loss(trained.filter_, groups)
+    trained.reset(list(context.positions), context)
+    beliefs = np.array([trained.update(step) for step in obs.steps])
+    online = np.mean(-np.log10(np.clip(beliefs[np.arange(len(obs.labels)), obs.labels], 1e-15, 1.0)))
+    assert fitted == pytest.approx(online, rel=1e-9)
+
+
 @pytest.mark.parametrize("world_name, n", [("scenario1", 3), ("unseen4", 4), ("scenario4", 5)])
 def test_one_model_serves_any_goal_count(trained, world_name, n):
     obs, context = steps_of(world_name)
