@@ -38,6 +38,7 @@ class Compared:
 
 
 def compare_results(results: list[RunResult]) -> list[Compared]:
+    """Each world's run with the paired tests of every pair of its estimators."""
     return [Compared(r, pairwise_tests(r)) for r in results]
 
 

@@ -522,6 +522,8 @@ def cache_dir() -> Path:
 
 
 def cache_key(world: World, resolution: float, field_resolution: float, radius: float) -> str:
+    """The maps' cache name: the world's name and a digest of the world, its goal order and the
+    map parameters."""
     # The digest does not see the goals' order (it hashes the sorted document); the fields do.
     params = (f"v{FORMAT_VERSION}|{world.digest}|{','.join(world.goals)}|{resolution!r}|{field_resolution!r}|"
               f"{radius!r}|{NEIGHBOUR_REACH}")
@@ -569,6 +571,7 @@ def check_world(world: World, maps: WorldMaps, radius: float = ROBOT_RADIUS) -> 
 
 
 def clear_memory_cache() -> None:
+    """Forget the maps built in this process (the disk cache stays)."""
     _MEMORY.clear()
 
 

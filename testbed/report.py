@@ -15,6 +15,7 @@ from testbed.runner import RunResult
 
 
 def fmt(value: float | None, digits: int) -> str:
+    """`value` with `digits` decimals, or "-" for None or a value that is not finite."""
     return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 

@@ -90,6 +90,8 @@ class RunResult:
                 if not tr.outcomes[n].ok]
 
     def per_trial(self, name: str) -> list[dict]:
+        """Estimator `name`'s score in every trial (trial, operator, seed, bag, accuracy %,
+        log_loss), or the error that left the trial unscored."""
         rows = []
         for tr in self.trials:
             s = tr.score(name)
@@ -111,6 +113,8 @@ class RunResult:
         return {**summary, "n": len(scored), "trials": self.per_trial(name)}
 
     def as_dict(self) -> dict:
+        """The run as results.json has it: world, trials, each estimator's summary, the
+        parameters and how the run was made."""
         return {
             "world": self.world,
             "trials": len(self.trials),
@@ -169,6 +173,7 @@ def protocol_specs(world: str, operators: Iterable[str], trials_per_operator: in
 
 
 def bag_specs(world: str, paths: Iterable[Path], odom_topic: str = "/odom") -> list[TrialSpec]:
+    """One trial per recorded bag, labelled by the file's name, its odometry read from `odom_topic`."""
     return [TrialSpec(world=world, label=Path(p).stem, bag=str(p), odom_topic=odom_topic) for p in paths]
 
 

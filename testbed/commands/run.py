@@ -134,6 +134,7 @@ def check_backend(backend: str, scheduler: str | None) -> None:
 
 
 def progress_bar(total: int, desc: str, quiet: bool):
+    """A tqdm bar over `total` trials on stderr, gone when done; nothing with `quiet`."""
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, unit="trial", disable=quiet, leave=False, dynamic_ncols=True)
