@@ -14,28 +14,20 @@ See docs/mloii.md.
 from __future__ import annotations
 
 import hashlib
-import sys
-from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from testbed.errors import InputError
-from testbed.estimator import Context, Estimator, check_number
+from testbed.estimator import Context, Estimator
 from testbed.features import Step
 from testbed.hookspecs import hookimpl
-from testbed.protocol import MAX_TREES, MAX_TRIALS
+from testbed.model_cache import TrainingProgress, cache_dir, cached_or_trained, check_training_params
 from testbed.training import (DEFAULT_OPERATORS, DEFAULT_RATE, DEFAULT_TREES, DEFAULT_TRIALS, feature_names,
                               step_features)
 from testbed.world import misplaced_goal
-
-def cache_dir() -> Path:
-    """Where trained models are cached: user_cache_dir("testbed")/models."""
-    import platformdirs
-
-    return Path(platformdirs.user_cache_dir("testbed")) / "models"
 
 
 def cache_path(world, *, trials: int, seed: int, n_estimators: int,
@@ -51,74 +43,6 @@ def cache_path(world, *, trials: int, seed: int, n_estimators: int,
     key = (f"v{FORMAT_VERSION}|{__version__}|{world.digest}|{','.join(world.goals)}|{trials}|{seed}|{n_estimators}|"
            f"{','.join(operators)}|{DEFAULT_RATE!r}")
     return cache_dir() / f"mloii-{world.name}-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
-
-
-def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe: Callable[[Any], str], *,
-                      retrain: bool, quiet: bool, check: Callable[[Any], object] | None = None,
-                      duration: str = "a minute or less", cached: bool = True):
-    """The model at `path` when it loads and passes `check`, else `train()`'s, written to
-    `path`; `retrain` skips the file. Says on stderr why it trains, how long that takes
-    (`duration`), and what it trained. Where the cache (`cached`) cannot be written, the model
-    is trained for this run only, and stderr says so; a file the user named that cannot be
-    written is an InputError, before the training. Processes that want the same cached model
-    at once take turns: the later ones load what the first trained."""
-    from testbed.files import exclusive, is_file, output_file
-    from testbed.forest import load_model, save_model
-
-    def stored() -> tuple[Any, str, bool]:
-        """The usable model at `path`, or None, why it is not, and whether that is a problem
-        (a damaged or stale file: said even with `quiet`)."""
-        if retrain:
-            return None, "retraining as asked", False
-        if not is_file(path):
-            return None, "no trained model yet", False
-        try:
-            model = load_model(path)
-            if check is not None:
-                check(model)
-            return model, "", False
-        except InputError as exc:
-            return None, f"cached model unusable ({exc})", True
-
-    model, reason, problem = stored()
-    if model is not None:
-        return model
-    try:
-        output_file(path)
-        unwritable = None
-    except InputError as exc:
-        if not cached:
-            raise
-        unwritable = exc
-
-    def waiting() -> None:
-        if not quiet:
-            print(f"{title}: another testbed process is training this model; waiting for it", file=sys.stderr)
-
-    shared = cached and unwritable is None
-    with exclusive(path.with_name(path.name + ".lock"), waiting) if shared else nullcontext():
-        if shared:
-            model, reason, problem = stored()  # trained by the process waited for
-            if model is not None:
-                return model
-        if unwritable is not None:
-            print(f"{title}: {reason}; training it now for this run only ({duration}): cannot cache it: {unwritable}",
-                  file=sys.stderr)
-        elif problem or not quiet:
-            keep = "once: then it is cached" if cached else f"into {path}"
-            print(f"{title}: {reason}; training it now ({duration}, {keep})", file=sys.stderr)
-        model = train()
-        if not quiet:
-            print(f"{title}: trained {describe(model)}", file=sys.stderr)
-        if unwritable is None:
-            try:
-                save_model(model, path)
-            except OSError as exc:
-                if not cached:
-                    raise
-                print(f"{title}: the model is used for this run only: cannot cache it ({exc.filename}: "
-                      f"{exc.strerror or exc})", file=sys.stderr)
-    return model
 
 
 @dataclass(frozen=True)
@@ -176,30 +100,6 @@ def describe(model, path: Path) -> str:
             f"(random 70/30 split), {by_trial_text} (split by trial)")
 
 
-class TrainingProgress:
-    """tqdm bars on stderr for a training run's stages ("drive": trials, "fit": fits), each
-    closed when its count reaches its total; nothing when quiet."""
-
-    def __init__(self, quiet: bool, title: str):
-        self.quiet = quiet
-        self.title = title
-        self.bars: dict[str, object] = {}
-
-    def __call__(self, stage: str, done: int, total: int) -> None:
-        if self.quiet:
-            return
-        from tqdm import tqdm
-
-        bar = self.bars.get(stage)
-        if bar is None:
-            label, unit = ("driving", "trial") if stage == "drive" else ("fitting", "fit")
-            bar = self.bars[stage] = tqdm(total=total, desc=f"{self.title}: {label}", unit=unit, file=sys.stderr,
-                                          leave=False)
-        bar.update(done - bar.n)
-        if done >= total:
-            bar.close()
-
-
 def train_world_model(world, *, trials: int, seed: int, n_estimators: int,
                       operators: Sequence[str] = DEFAULT_OPERATORS, quiet: bool = False):
     """Train the model of `world`, with progress bars on stderr unless `quiet`."""
@@ -207,13 +107,6 @@ def train_world_model(world, *, trials: int, seed: int, n_estimators: int,
 
     return train_model(world, trials=trials, operators=operators, seed=seed, n_estimators=n_estimators,
                        progress=TrainingProgress(quiet, f"mloii {world.name}"))
-
-
-def check_training_params(estimator: Estimator) -> None:
-    """Check the training parameters of a learned estimator: trials, seed and n_estimators."""
-    check_number("trials", estimator.trials, 1, MAX_TRIALS, integer=True)
-    check_number("seed", estimator.seed, 0, integer=True)
-    check_number("n_estimators", estimator.n_estimators, 1, MAX_TREES, integer=True)
 
 
 class MLOII(Estimator):

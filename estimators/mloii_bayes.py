@@ -38,7 +38,7 @@ MIN_SCORE_CLIP = 1e-15
 
 def cache_path(*, trials: int, seed: int, n_estimators: int, operators: Sequence[str] | None = None) -> Path:
     """The cached model for these training parameters (user_cache_dir("testbed")/models)."""
-    from estimators.mloii import cache_dir
+    from testbed.model_cache import cache_dir
     from testbed import __version__
     from testbed.forest import FORMAT_VERSION
     from testbed.goal_features import FEATURES
@@ -82,7 +82,7 @@ def check_goal_model(model, where: str) -> dict[str, float]:
 def train_bayes_model(*, trials: int, seed: int, n_estimators: int, operators: Sequence[str] | None = None,
                       quiet: bool = False):
     """Train the model in the training worlds, with progress bars on stderr unless `quiet`."""
-    from estimators.mloii import TrainingProgress
+    from testbed.model_cache import TrainingProgress
     from testbed.goal_training import DEFAULT_OPERATORS, train_goal_model
 
     return train_goal_model(trials=trials, seed=seed, n_estimators=n_estimators,
@@ -100,7 +100,7 @@ class MLOIIBayes(Estimator):
         self.n_estimators = n_estimators
 
     def check_params(self) -> None:
-        from estimators.mloii import check_training_params
+        from testbed.model_cache import check_training_params
 
         check_training_params(self)
 
@@ -108,7 +108,7 @@ class MLOIIBayes(Estimator):
                 quiet: bool = False) -> None:
         """Load the model (given file, or the cached one), training it in the training worlds
         when needed; `world` is not used: the model is the same for every world."""
-        from estimators.mloii import cached_or_trained
+        from testbed.model_cache import cached_or_trained
         from testbed.forest import load_model
         from testbed.goal_training import describe_goal_model
 

@@ -15,8 +15,8 @@ import pytest
 from click.testing import CliRunner
 
 from estimators import mloii
-from estimators.mloii import MLOII, cache_dir, cache_path
-from testbed import training
+from estimators.mloii import MLOII, cache_path
+from testbed import model_cache, training
 from testbed.cli import cli
 from testbed.errors import InputError
 from testbed.estimator import Context
@@ -46,7 +46,7 @@ def trained(cache_home, world):
 
 
 def test_cache_lives_under_xdg_cache_home(cache_home, trained, world):
-    assert cache_dir() == cache_home / "testbed" / "models"
+    assert model_cache.cache_dir() == cache_home / "testbed" / "models"
     path = cache_path(world, trials=TRIALS, seed=0, n_estimators=50)
     assert trained.model_path_ == path and path.is_file()
     model = load_model(path)
@@ -115,7 +115,7 @@ def _train_into_cache(path: str, log: str) -> None:
         forest = RandomForestClassifier(n_estimators=2, random_state=0).fit([[0.0], [1.0]], [0, 1])
         return export_forest(forest, ["no", "yes"], ["x"])
 
-    model = mloii.cached_or_trained(Path(path), "unit", train, lambda m: "a forest", retrain=False, quiet=True)
+    model = model_cache.cached_or_trained(Path(path), "unit", train, lambda m: "a forest", retrain=False, quiet=True)
     assert model.classes == ["no", "yes"]
 
 
