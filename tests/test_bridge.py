@@ -14,7 +14,7 @@ import time
 import pytest
 from ros_fixtures import Bridge, free_port, ros_env, ros_master, ros_node, running_master, wait_until  # noqa: F401
 
-from bridges.goals_file import parse_goals
+from bridges.goals_file import parse_goals_document
 from bridges.ros_names import intent_namespaces, ros_name
 from testbed.errors import InputError
 
@@ -83,7 +83,7 @@ def test_names_map_to_valid_ros_topics():
 ])
 def test_goals_file_errors_name_the_field(document, problem):
     with pytest.raises(InputError) as info:
-        parse_goals(document, "g.yaml")
+        parse_goals_document(document, "g.yaml")
     assert str(info.value).startswith(f"g.yaml: {problem}")
 
 

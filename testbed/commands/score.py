@@ -52,7 +52,7 @@ def score_logs(logs: list, names: list[str], world=None, maps=None,
     return results
 
 
-def check_world(log, world) -> None:
+def check_log_goals(log, world) -> None:
     """InputError unless the log's goals are the world's: by name and order, and by place (within
     GOAL_TOLERANCE) when the log has poses."""
     from testbed.errors import InputError
@@ -116,7 +116,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
 
         loaded = load_world(world)
         for log in logs:
-            check_world(log, loaded)
+            check_log_goals(log, loaded)
         maps = maps_for(loaded)
     else:
         for log in logs:  # an indication is a point in the map; nothing else places the goals there
