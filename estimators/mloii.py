@@ -16,7 +16,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
@@ -29,8 +29,12 @@ from testbed.training import (DEFAULT_OPERATORS, DEFAULT_RATE, DEFAULT_TREES, DE
                               step_features)
 from testbed.world import misplaced_goal
 
+if TYPE_CHECKING:
+    from testbed.forest import ForestModel
+    from testbed.world import World
 
-def cache_path(world, *, trials: int, seed: int, n_estimators: int,
+
+def cache_path(world: World, *, trials: int, seed: int, n_estimators: int,
                operators: Sequence[str] = DEFAULT_OPERATORS) -> Path:
     """The cached model file of `world` for these training parameters."""
     from testbed import __version__
@@ -55,7 +59,7 @@ class TrainedGoals:
     world: str
 
     @classmethod
-    def of(cls, model, where: str) -> "TrainedGoals":
+    def of(cls, model: ForestModel, where: str) -> "TrainedGoals":
         """Read from the model's metadata; InputError naming `where` when malformed."""
         from testbed.forest import metadata_number
 
@@ -91,7 +95,7 @@ class TrainedGoals:
                              f"{self.world}, ({x:.4g}, {y:.4g}) in {place}")
 
 
-def describe(model, path: Path) -> str:
+def describe(model: ForestModel, path: Path) -> str:
     """One line: where the model is and its two test accuracies."""
     t = model.metadata.get("training", {})
     by_trial = t.get("test_accuracy_by_trial")
@@ -100,7 +104,7 @@ def describe(model, path: Path) -> str:
             f"(random 70/30 split), {by_trial_text} (split by trial)")
 
 
-def train_world_model(world, *, trials: int, seed: int, n_estimators: int,
+def train_world_model(world: World, *, trials: int, seed: int, n_estimators: int,
                       operators: Sequence[str] = DEFAULT_OPERATORS, quiet: bool = False):
     """Train the model of `world`, with progress bars on stderr unless `quiet`."""
     from testbed.training import train_model
@@ -122,7 +126,7 @@ class MLOII(Estimator):
     def check_params(self) -> None:
         check_training_params(self)
 
-    def prepare(self, world, *, model_path: str | Path | None = None, retrain: bool = False,
+    def prepare(self, world: World | None, *, model_path: str | Path | None = None, retrain: bool = False,
                 quiet: bool = False) -> None:
         """Load the model (given file, or the world's cached one), training it when needed; a
         cached model for another goal order or layout is trained again, a given one refused."""
@@ -131,7 +135,7 @@ class MLOII(Estimator):
         if world is None and model_path is None:
             raise InputError("mloii: needs a world (--world) or a model file (--model)")
 
-        def check(model) -> None:
+        def check(model: ForestModel) -> None:
             if model.metadata.get("estimator") != "mloii":
                 raise InputError(f"{path}: metadata.estimator: expected 'mloii', got {model.metadata.get('estimator')!r}")
             goals = list(world.goals) if world is not None else model.classes  # a log's are checked in reset
@@ -164,7 +168,7 @@ class MLOII(Estimator):
                   "<fitted in memory>")
         return self
 
-    def _use(self, model, where, trained: TrainedGoals | None = None) -> None:
+    def _use(self, model: ForestModel, where, trained: TrainedGoals | None = None) -> None:
         """Evaluate `model` from now on; `trained` (a model file's) is checked in every reset."""
         from testbed.forest import CompiledForest
 

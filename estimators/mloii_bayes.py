@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import math
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
@@ -29,6 +29,10 @@ from testbed.features import Step
 from testbed.goal_training import DEFAULT_TREES, DEFAULT_TRIALS, MAX_SWITCH_PROB
 from testbed.hookspecs import hookimpl
 from testbed.intent_filter import update as filter_update
+
+if TYPE_CHECKING:
+    from testbed.forest import ForestModel
+    from testbed.world import World
 
 FILTER_KEYS = ("alpha", "path_weight", "angle_weight", "switch_prob", "score_clip")
 # The smallest score clip: at 0 a score of 0 has no log-odds, and below about 1e-16 1 - score_clip
@@ -51,7 +55,7 @@ def cache_path(*, trials: int, seed: int, n_estimators: int, operators: Sequence
     return cache_dir() / f"mloii-bayes-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npz"
 
 
-def check_goal_model(model, where: str) -> dict[str, float]:
+def check_goal_model(model: ForestModel, where: str) -> dict[str, float]:
     """The model must be an mloii-bayes model with this feature layout and a valid filter;
     returns the filter parameters."""
     from testbed.forest import metadata_number
@@ -104,7 +108,7 @@ class MLOIIBayes(Estimator):
 
         check_training_params(self)
 
-    def prepare(self, world, *, model_path: str | Path | None = None, retrain: bool = False,
+    def prepare(self, world: World | None, *, model_path: str | Path | None = None, retrain: bool = False,
                 quiet: bool = False) -> None:
         """Load the model (given file, or the cached one), training it in the training worlds
         when needed; `world` is not used: the model is the same for every world."""
@@ -125,7 +129,7 @@ class MLOIIBayes(Estimator):
                 cached=model_path is None)
         self._use(model, path)
 
-    def _use(self, model, where) -> None:
+    def _use(self, model: ForestModel, where) -> None:
         from testbed.forest import CompiledForest
         from testbed.goal_features import compile_rows
 

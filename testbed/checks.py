@@ -13,11 +13,14 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from testbed.errors import InputError
+
+if TYPE_CHECKING:
+    from testbed.world import World
 
 OPERATOR = "p1"
 SEEDS = (0, 1)  # two trials: one instance running both must give the second as a fresh copy does
@@ -72,7 +75,7 @@ class Report:
                 "checks": [c.as_dict() for c in self.checks], "update_us": self.update_us}
 
 
-def _trial(world, index: int, scans: bool) -> tuple[list, list[str], Any]:
+def _trial(world: World, index: int, scans: bool) -> tuple[list, list[str], Any]:
     """The steps, goals and context of check trial `index`: 0, the world's task from its start
     (seed SEEDS[0]); 1, every goal in turn, the world's second first, from a start drawn
     uniformly (seed SEEDS[1]). Both with the operator's indications among the steps' events,

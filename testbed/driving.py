@@ -27,6 +27,7 @@ from testbed.world import finite_number
 
 if TYPE_CHECKING:
     from testbed.lidar import LidarConfig
+    from testbed.maps import WorldMaps
     from testbed.world import World
 
 COMMAND_EVERY = 2
@@ -40,7 +41,7 @@ def seed_streams(seed: int) -> tuple[np.random.Generator, np.random.Generator, n
     return tuple(np.random.default_rng(c) for c in children)  # type: ignore[return-value]
 
 
-def intent_sequence(world, rng: np.random.Generator) -> tuple[str, ...]:
+def intent_sequence(world: World, rng: np.random.Generator) -> tuple[str, ...]:
     """The intended goals in order: the task's list, or `random` distinct goals drawn with rng."""
     if world.task.goals:
         return tuple(world.task.goals)
@@ -98,7 +99,8 @@ class Intent:
         return kind
 
 
-def default_max_time(maps, start: tuple[float, float, float], sequence: list[int], goal_xy: np.ndarray) -> float:
+def default_max_time(maps: WorldMaps, start: tuple[float, float, float], sequence: list[int],
+                     goal_xy: np.ndarray) -> float:
     """Three times the geodesic tour at full speed, plus 30 s."""
     x, y = start[0], start[1]
     length = 0.0
@@ -111,7 +113,7 @@ def default_max_time(maps, start: tuple[float, float, float], sequence: list[int
 class Recorder:
     """Collects one trial tick by tick: states, ground truth, commands as sent and scans."""
 
-    def __init__(self, world, maps, sim, start: tuple[float, float, float], sequence: tuple[str, ...],
+    def __init__(self, world: World, maps: WorldMaps, sim, start: tuple[float, float, float], sequence: tuple[str, ...],
                  lidar: bool):
         names = list(world.goals)
         unknown = [g for g in sequence if g not in world.goals]
@@ -181,7 +183,8 @@ class Recorder:
         )
 
 
-def check_start_pose(world, maps, start: tuple[float, float, float], goals: Sequence[str] = ()) -> None:
+def check_start_pose(world: World, maps: WorldMaps, start: tuple[float, float, float],
+                     goals: Sequence[str] = ()) -> None:
     """InputError unless a `start_pose` override lies in the arena, in a free cell of the maps'
     grid (inflated by the robot's radius) and where each of `goals` can be reached from, as
     `maps.check_world` asks of the world's start."""
@@ -197,7 +200,7 @@ def check_start_pose(world, maps, start: tuple[float, float, float], goals: Sequ
             raise InputError(f"start_pose: goal {goal} is not reachable from {xy}")
 
 
-def check_drivable(world) -> None:
+def check_drivable(world: World) -> None:
     """InputError naming start.pose when every start the world can draw (its pose, +- its x, y
     jitter) lies within REACH_RADIUS of a goal its task can begin with: such a trial would end
     before it began, and `plan_trial`, which redraws starts within reach, would refuse it only
@@ -213,7 +216,7 @@ def check_drivable(world) -> None:
                              "end before it began")
 
 
-def plan_trial(world, seed: int, start_pose=None, goal_sequence=None):
+def plan_trial(world: World, seed: int, start_pose=None, goal_sequence=None):
     """The maps, start pose and intent sequence of a trial of `world` with `seed`; a
     `start_pose` override must be free (`check_start_pose`), a drawn start is out of reach of
     the first goal."""
@@ -317,7 +320,7 @@ class ReplayResult:
     scan_error: float = 0.0  # the largest range deviation over them, m (inf: a hit against a miss)
 
 
-def replay_trial(world, trial: Trial) -> ReplayResult:
+def replay_trial(world: World, trial: Trial) -> ReplayResult:
     """Re-drive `trial` in `world`: the same start pose and simulation seed, each recorded
     command applied at exactly its tick, and the lidar (when the trial has scans) scanning at its
     recorded rate and noise. `identical` is True when every recorded /odom value (position,

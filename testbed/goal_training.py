@@ -38,6 +38,8 @@ from testbed.protocol import PROTOCOL_OPERATORS
 
 if TYPE_CHECKING:
     from testbed.forest import ForestModel
+    from testbed.maps import WorldMaps
+    from testbed.trial import Trial
 
 TRAINING_WORLDS = ("training1", "training2", "training3")
 DEFAULT_OPERATORS = PROTOCOL_OPERATORS
@@ -99,7 +101,7 @@ def plan_goal_training(trials: int, operators: Sequence[str], seed: int,
     return plan
 
 
-def trial_rows(trial, maps, rate: float) -> tuple[np.ndarray, np.ndarray]:
+def trial_rows(trial: Trial, maps: WorldMaps, rate: float) -> tuple[np.ndarray, np.ndarray]:
     """The per-goal rows (steps, n_goals, n_features) of a driven trial and the intended goal
     index of each step, exactly as the estimator computes them online."""
     from testbed.goal_features import GoalFeatures
@@ -299,7 +301,7 @@ def _goal_scores(forest, X: np.ndarray) -> np.ndarray:
     return proba[:, list(forest.classes_).index(1)] if 1 in forest.classes_ else np.zeros(len(X))
 
 
-def describe_goal_model(model, path: Any) -> str:
+def describe_goal_model(model: ForestModel, path: Any) -> str:
     """One line: where the model is, what it was trained on and its filter parameters."""
     t, f = model.metadata.get("training", {}), model.metadata.get("filter", {})
     worlds = ", ".join(t.get("worlds", {}))

@@ -12,6 +12,8 @@ All randomness comes from the numpy Generator handed in, so a seed fixes the who
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import math
 from bisect import bisect_right
 from collections import deque
@@ -21,6 +23,9 @@ import numpy as np
 
 from testbed.errors import InputError
 from testbed.joystick import StickConfig
+
+if TYPE_CHECKING:
+    from testbed.maps import WorldMaps
 
 
 @dataclass(frozen=True)
@@ -183,7 +188,7 @@ class SyntheticOperator:
     """Drives towards one goal at a time: call `set_goal` when the intent changes and `act`
     at the command rate with the (delayed) robot pose it perceives."""
 
-    def __init__(self, profile: Profile, maps, rng: np.random.Generator, command_dt: float,
+    def __init__(self, profile: Profile, maps: WorldMaps, rng: np.random.Generator, command_dt: float,
                  stick: StickConfig = StickConfig()):
         self.profile = profile
         self.stick = stick

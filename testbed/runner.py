@@ -7,11 +7,14 @@ import hashlib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator
 
 import numpy as np
 
 from testbed.metrics import TrialScore, score_labelled, summarise
+
+if TYPE_CHECKING:
+    from testbed.world import World
 
 
 @dataclass(frozen=True)
@@ -335,7 +338,7 @@ def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, 
         yield result
 
 
-def prepare_estimators(names: list[str], world, *, params: dict[str, dict] | None = None,
+def prepare_estimators(names: list[str], world: World | None, *, params: dict[str, dict] | None = None,
                        model_path: str | None = None, retrain: bool = False, quiet: bool = False) -> dict:
     """Build every estimator by name, with its `params` if any, and let learned ones load or
     train what they need; one that fails here stays in the result as Unavailable, reported in

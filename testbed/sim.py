@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 import weakref
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 from testbed.bullet import p, pybullet_data, quiet_fd
@@ -21,6 +21,9 @@ from testbed.lidar import Lidar, LidarConfig
 from testbed.robot import (CHASSIS_GROUP, GROUND_GROUP, OBSTACLE_GROUP, RAY_GROUP, WALL_GROUP, WHEEL_GROUP, Husky,
                            SkidSteerController)
 from testbed.world import Box, Cylinder, UrdfObstacle, World, urdf_file
+
+if TYPE_CHECKING:
+    from testbed.maps import WorldMaps
 
 __all__ = ["CONTROL_DT", "PHYSICS_DT", "LidarConfig", "Simulation", "sample_start"]
 
@@ -354,7 +357,7 @@ def settled_twist(sim: Simulation, v: float, omega: float, seconds: float = 5.0,
     return float(mean[0]), float(mean[1])
 
 
-def sample_start(world: World, rng: np.random.Generator, maps=None) -> tuple[float, float, float]:
+def sample_start(world: World, rng: np.random.Generator, maps: WorldMaps | None = None) -> tuple[float, float, float]:
     """A collision-free start pose: world.start.pose plus uniform(-jitter, +jitter) per component.
 
     A draw is kept when `maps.grid.is_free(x, y)` (the grid is inflated by the robot radius) and

@@ -38,6 +38,8 @@ from testbed.protocol import PROTOCOL_OPERATORS
 
 if TYPE_CHECKING:
     from testbed.forest import ForestModel
+    from testbed.maps import WorldMaps
+    from testbed.world import World
 
 FEATURE_KINDS = ("distance", "bearing", "approach_speed")
 DEFAULT_TREES = 50
@@ -90,7 +92,7 @@ class TrainingTrial:
     start: tuple[float, float, float]
 
 
-def uniform_start(maps, goal: int, rng: np.random.Generator) -> tuple[float, float, float]:
+def uniform_start(maps: WorldMaps, goal: int, rng: np.random.Generator) -> tuple[float, float, float]:
     """A start pose uniform over the free space from which every goal is reachable, heading
     uniform, at least MIN_START_PATH (geodesic) from `goal`."""
     reachable = np.all(maps.reached, axis=0)
@@ -122,7 +124,7 @@ def check_plan(trials: int, operators: Sequence[str]) -> None:
         get_profile(op, "--operators")
 
 
-def jittered_start(world, maps, goal: int, rng: np.random.Generator) -> tuple[float, float, float]:
+def jittered_start(world: World, maps: WorldMaps, goal: int, rng: np.random.Generator) -> tuple[float, float, float]:
     """A start pose drawn from the world's start and jitter (`sim.sample_start`), drawn again
     (up to 100 times, then InputError) while it is closer than MIN_START_PATH (geodesic) to `goal`."""
     from testbed.sim import sample_start
@@ -135,7 +137,8 @@ def jittered_start(world, maps, goal: int, rng: np.random.Generator) -> tuple[fl
                      f"from goal {maps.goal_names[goal]} (100 draws)")
 
 
-def plan_training(world, maps, trials: int, operators: Sequence[str], seed: int) -> list[TrainingTrial]:
+def plan_training(world: World, maps: WorldMaps, trials: int, operators: Sequence[str],
+                  seed: int) -> list[TrainingTrial]:
     """The training trials: operators in turn, goals in shuffled rounds (each goal equally often
     up to one round), start poses as the module docstring says."""
     check_plan(trials, operators)
@@ -154,7 +157,7 @@ def plan_training(world, maps, trials: int, operators: Sequence[str], seed: int)
     return plan
 
 
-def drive(world, trial: TrainingTrial, rate: float) -> tuple[np.ndarray, np.ndarray, float]:
+def drive(world: World, trial: TrainingTrial, rate: float) -> tuple[np.ndarray, np.ndarray, float]:
     """Drive one training trial: its feature rows, their labels (the goal's index) and the
     simulated duration."""
     from testbed.driving import simulate_trial
@@ -180,7 +183,7 @@ class TrainingData:
     plan: list[TrainingTrial] = field(default_factory=list)
 
 
-def generate(world, plan: list[TrainingTrial], *, rate: float = DEFAULT_RATE, n_jobs: int = 1,
+def generate(world: World, plan: list[TrainingTrial], *, rate: float = DEFAULT_RATE, n_jobs: int = 1,
              progress: Callable[[int], None] | None = None) -> TrainingData:
     """Drive every planned trial (in parallel with joblib unless n_jobs is 1; -1: all cores)."""
     from testbed.maps import maps_for
@@ -268,7 +271,7 @@ def fit(data: TrainingData, n_goals: int, *, n_estimators: int = DEFAULT_TREES, 
     return FitResult(forest, summary)
 
 
-def train_model(world, *, trials: int = DEFAULT_TRIALS, operators: Sequence[str] = DEFAULT_OPERATORS,
+def train_model(world: World, *, trials: int = DEFAULT_TRIALS, operators: Sequence[str] = DEFAULT_OPERATORS,
                 seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = DEFAULT_TREES, n_jobs: int = -1,
                 progress: Callable[[str, int, int], None] | None = None) -> ForestModel:
     """The whole offline phase for `world`: plan, drive, fit; returns a `ForestModel` whose

@@ -5,14 +5,19 @@ from __future__ import annotations
 import json
 import os
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from testbed.commands.paths import PathOption
 from testbed.commands.run import check_timeout_option, param_option, timeout_option
 
-def score_logs(logs: list, names: list[str], world=None, maps=None,
+if TYPE_CHECKING:
+    from testbed.maps import WorldMaps
+    from testbed.world import World
+
+
+def score_logs(logs: list, names: list[str], world: World | None = None, maps: WorldMaps | None = None,
                prepare_options: dict[str, Any] | None = None,
                params: dict[str, dict] | None = None, timeout: float | None = None) -> dict[str, dict]:
     """Score every estimator (with its `params` if any) on every log: {name: {"accuracy",
@@ -52,7 +57,7 @@ def score_logs(logs: list, names: list[str], world=None, maps=None,
     return results
 
 
-def check_log_goals(log, world) -> None:
+def check_log_goals(log, world: World) -> None:
     """InputError unless the log's goals are the world's: by name and order, and by place (within
     GOAL_TOLERANCE) when the log has poses."""
     from testbed.errors import InputError
