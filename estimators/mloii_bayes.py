@@ -112,9 +112,9 @@ class MLOIIBayes(Estimator):
                 quiet: bool = False) -> None:
         """Load the model (given file, or the cached one), training it in the training worlds
         when needed; `world` is not used: the model is the same for every world."""
-        from testbed.model_cache import cached_or_trained
         from testbed.forest import load_model
         from testbed.goal_training import describe_goal_model
+        from testbed.model_cache import cached_or_trained
 
         path = Path(model_path) if model_path is not None else cache_path(
             trials=self.trials, seed=self.seed, n_estimators=self.n_estimators)

@@ -28,7 +28,7 @@ from testbed.training import balance, feature_names, plan_training, training_see
 from testbed.world import load_world
 from testbed_cli import run_testbed
 
-TRIALS = 6
+TRIALS = 12
 EXAMPLE_LOG = Path(__file__).resolve().parents[1] / "docs" / "examples" / "scenario1-example.csv"
 
 
@@ -56,6 +56,16 @@ def test_cache_lives_under_xdg_cache_home(cache_home, trained, world):
     assert t["trials"] == TRIALS and t["rows_balanced"] == 3 * min(t["rows_per_goal"])
     assert 0.0 <= t["test_accuracy_random_split"] <= 1.0 and 0.0 <= t["test_accuracy_by_trial"] <= 1.0
     assert model.metadata["sklearn_version"] and model.n_trees == 50
+
+
+def test_the_model_points_at_the_intended_goal(trained):
+    """On evaluation trials it never saw, far above chance (1/3): a model whose classes or labels
+    were off by one goal would score near 0."""
+    from testbed.runner import protocol_specs, run_trials
+
+    specs = protocol_specs("scenario1", ["p1", "p2", "p3", "p4"], 1, seed=0)
+    accuracy = [r.score("mloii").accuracy for r in run_trials(specs, {"mloii": trained})]
+    assert min(accuracy) > 0.6
 
 
 def test_second_prepare_loads_the_cache_and_retrain_trains(trained, world, monkeypatch):

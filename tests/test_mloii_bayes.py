@@ -48,7 +48,7 @@ def test_registered_through_the_entry_point():
     assert info.status == "ok"
 
 
-def test_trained_in_the_training_worlds_only_and_cached(trained, cache_home):
+def test_trained_in_the_training_worlds_only_and_cached(trained, cache_home, monkeypatch):
     path = cache_path(trials=TRIALS, seed=0, n_estimators=TREES)
     assert trained.model_path_ == path and path.is_file()
     assert str(path).startswith(str(cache_home))
@@ -57,6 +57,7 @@ def test_trained_in_the_training_worlds_only_and_cached(trained, cache_home):
     assert meta["training"]["trials"] == 3 * TRIALS
     assert 0.0 <= meta["filter"]["switch_prob"] <= goal_training.MAX_SWITCH_PROB
     # The same model whatever world it is prepared for: no training in the evaluation world.
+    monkeypatch.setattr(goal_training, "train_goal_model", lambda **kw: pytest.fail("trained again"))
     other = MLOIIBayes(trials=TRIALS, n_estimators=TREES)
     other.prepare(load_world("scenario4"), quiet=True)
     assert other.model_path_ == path
@@ -84,6 +85,16 @@ def test_update_is_the_filter_formula(trained):
         log_l = f["alpha"] * np.log(s / (1 - s)) - f["path_weight"] * step.path_length - f["angle_weight"] * step.angle
         belief = filter_update(belief, log_l, f["switch_prob"])
         assert trained.update(step) == pytest.approx(belief, abs=1e-12)
+
+
+def test_the_model_points_at_the_intended_goal(trained):
+    """On evaluation trials, far above chance (1/3), even this small model: one reading the
+    forest's other class column would score near 0."""
+    from testbed.runner import protocol_specs, run_trials
+
+    specs = protocol_specs("scenario1", ["p1", "p2", "p3", "p4"], 1, seed=0)
+    accuracy = [r.score("mloii-bayes").accuracy for r in run_trials(specs, {"mloii-bayes": trained})]
+    assert min(accuracy) > 0.7
 
 
 def test_the_filter_fit_scores_a_trial_as_the_estimator_does(trained):
