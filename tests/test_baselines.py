@@ -42,6 +42,16 @@ def test_nearest_uses_boir_transition_and_exp_minus_c_distance():
     np.testing.assert_allclose(p2, 0.8 * p1 + 0.1 * (1 - p1))
 
 
+def test_nearest_reads_the_distance_and_min_angle_the_unsigned_angle():
+    """Neither reads the path length or the signed bearing instead."""
+    p = started(Nearest()).update(step(path=(30.0, 20.0, 10.0)))
+    np.testing.assert_allclose(p, np.array([4.08677e-3, 1.67017e-5, 6.82560e-8]) / 4.10354e-3, rtol=1e-4)
+    angle = np.array([0.0, 0.5, 1.0])
+    s = Step(0.0, GOALS, np.ones(3), -angle, angle, np.zeros(3), np.ones(3))
+    e = np.exp(-angle)
+    np.testing.assert_allclose(started(MinAngle()).update(s), e / e.sum())
+
+
 def test_nearest_does_not_underflow_far_from_every_goal():
     p = started(Nearest()).update(step(distance=(300.0, 301.0, 500.0)))
     assert np.isfinite(p).all() and p.sum() == pytest.approx(1.0) and p[0] > p[1] > 0

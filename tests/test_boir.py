@@ -41,6 +41,14 @@ def test_update_matches_hand_computation():
     np.testing.assert_allclose(est.update(step(ANGLES, PATHS)), [0.902428, 0.0902427, 0.00732978], rtol=1e-5)
 
 
+def test_it_reads_the_path_length_and_the_unsigned_angle():
+    """Not the straight-line distance nor the signed bearing: the same hand computation with
+    those set to other values (distances reversed, bearings to the right)."""
+    angle = np.radians(ANGLES)
+    s = Step(0.0, GOALS, np.array([20.0, 10.0, 5.0]), -angle, angle, np.zeros(3), np.array(PATHS))
+    np.testing.assert_allclose(started().update(s), [0.765849, 0.201876, 0.0322758], rtol=1e-5)
+
+
 def test_constants_are_parameters():
     # With switch_prob 0 the filter multiplies likelihoods: two steps give L^2 normalised.
     est = started(switch_prob=0.0, max_angle=90.0, w_angle=1.0, max_path=10.0, w_path=1.0)
