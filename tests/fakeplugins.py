@@ -195,6 +195,16 @@ MEDDLING = """
             float(np.min(step.scan))
             return super().update(step)
 
+    class Doubles(Uniformish):
+        '''Keeps twice the tau it is given: a clone built from get_params() is not the same.'''
+        def __init__(self, tau=1.0):
+            self.tau = 2 * tau
+
+    class PrepareFails(Uniformish):
+        '''Cannot prepare (a model it cannot find).'''
+        def prepare(self, world, **options):
+            raise RuntimeError("no model here")
+
     class Counted(Uniformish):
         '''Its constructor leaves a file behind, to tell whether it was built.'''
         def __init__(self):
@@ -278,6 +288,8 @@ MEDDLING = """
         register("writes-goals", WritesGoals)
         register("writes-scan", WritesScan)
         register("claims-no-scan", ClaimsNoScan)
+        register("doubles", Doubles)
+        register("prepare-fails", PrepareFails)
         register("counted", Counted)
         register("crashes", Crashes)
         register("first-goal", first_goal)

@@ -49,6 +49,8 @@ def test_state_kept_across_trials_fails_the_reset_check_only(env):
                          "deterministic and reset not checked (they compare copies)"),
     ("writes-scan", "runs", "failed in update at t=0: ValueError: assignment destination is read-only"),
     ("claims-no-scan", "runs", "failed in update at t=0: TypeError: "),
+    ("doubles", "clone", "Doubles(**{'tau': 2.0}) reports {'tau': 4.0}"),
+    ("prepare-fails", "prepare", "failed in prepare: RuntimeError: no model here"),
     ("exits", "runs", "failed in update at t=0: SystemExit: 3"),
     ("reset-refuses-input", "runs", "InputError in reset: estimator 'reset-refuses-input': model.npz: trained for "
                                     "other goals"),
