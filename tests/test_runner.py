@@ -292,6 +292,16 @@ def test_backend_options_are_checked_before_any_work(args, problem):
         assert r.returncode == 2 and r.stderr.splitlines() == [f"testbed: error: {problem}"], r.stderr
 
 
+@pytest.mark.parametrize("rate", [5.0, 2.5])
+def test_run_world_updates_the_estimators_at_the_rate_given(rate):
+    from testbed.commands.run import run_world
+
+    specs = protocol_specs("scenario1", ["p1"], 1, seed=0)
+    result = run_world("scenario1", ["uniform"], specs, rate=rate, jobs=1, backend="loky", scheduler=None,
+                       model_path=None, retrain=False, quiet=True)
+    np.testing.assert_allclose(np.diff(result.trials[0].t), 1.0 / rate)
+
+
 def test_results_say_how_the_trials_and_the_model_were_made(tmp_path):
     import hashlib
 
