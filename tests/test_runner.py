@@ -588,6 +588,40 @@ def test_compare_report_shows_the_n_behind_each_figure_and_no_bar_for_nothing_sc
     assert rows[4].startswith("flaky (n = 3)") and rows[5].startswith("broken (n = 0)")
 
 
+def test_the_tables_print_each_figure_in_its_place():
+    """run's table and compare.md's two tables show each summary and test where its header
+    says: M before SD, the accuracy's p under accuracy, the log-loss's under log-loss."""
+    from testbed.compare import compare_results, markdown_table
+    from testbed.plugins import make_estimator
+    from testbed.report import fmt, run_table
+
+    specs = protocol_specs("scenario1", ["p1", "p2", "p3"], 2, seed=0)  # 6 pairs: enough for a 95 % CI
+    ests = {"boir": make_estimator("boir"), "min-angle": make_estimator("min-angle")}
+    run = RunResult("scenario1", list(ests), list(run_trials(specs, ests, jobs=1, lidar=False)))
+    summary = {n: run.summary(n) for n in ests}
+    rows = {line.split()[0]: line.split("  ") for line in run_table(run).splitlines()[3:]}
+    for n, s in summary.items():
+        cells = [c.strip() for c in rows[n] if c.strip()]
+        assert cells[1:] == [f"{fmt(s['accuracy']['mean'], 2)} ({fmt(s['accuracy']['sd'], 2)})",
+                             f"{fmt(s['log_loss']['mean'], 3)} ({fmt(s['log_loss']['sd'], 3)})"]
+    [compared] = compare_results([run])
+    table = {cells[1].strip(): [c.strip() for c in cells[2:-1]]
+             for cells in (line.split("|") for line in markdown_table([compared]).splitlines() if line.startswith("| "))}
+    for n, s in summary.items():
+        assert table[n] == [f"M = {fmt(s['accuracy']['mean'], 2)}, SD = {fmt(s['accuracy']['sd'], 2)}", "-", "-",
+                            f"M = {fmt(s['log_loss']['mean'], 3)}, SD = {fmt(s['log_loss']['sd'], 3)}", "-", "-"]
+    acc, loss = compared.tests
+    assert acc.metric == "accuracy" and loss.metric == "log_loss"
+    assert table["boir vs min-angle"] == ["-", acc.statistic_text(), acc.p_text(), "-", loss.statistic_text(),
+                                        loss.p_text()]
+    assert acc.p_text() != loss.p_text()  # so that one in the other's place shows
+    assert table["scenario1: boir vs min-angle"] == [
+        f"{fmt(acc.difference, 2)} [{fmt(acc.ci_low, 2)}, {fmt(acc.ci_high, 2)}]", "-" if acc.effect_size is None
+        else f"{'d' if acc.test == 'paired-t' else 'r'} = {acc.effect_size:.2f}",
+        f"{fmt(loss.difference, 3)} [{fmt(loss.ci_low, 3)}, {fmt(loss.ci_high, 3)}]", "-" if loss.effect_size is None
+        else f"{'d' if loss.test == 'paired-t' else 'r'} = {loss.effect_size:.2f}"]
+
+
 def test_compare_trials_csv_holds_the_values_behind_every_figure():
     """Every mean, SD and test of compare.json can be recomputed from compare-trials.csv."""
     import csv
