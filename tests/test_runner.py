@@ -251,6 +251,13 @@ def test_compare_json_has_table_layout(tmp_path):
             assert t["ci_low"] < t["difference"] < t["ci_high"] and t["effect_size"] is not None
 
 
+def test_compare_without_world_compares_the_four_scenarios():
+    r = run_testbed("compare", "--estimator", "uniform", "--operators", "p1", "--trials-per-operator", "1",
+                    "--json", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert list(json.loads(r.stdout)["scenarios"]) == ["scenario1", "scenario2", "scenario3", "scenario4"]
+
+
 def test_dask_backend_runs_a_small_sweep():
     distributed = pytest.importorskip("dask.distributed", reason="the optional dask extra is not installed")
     from testbed.plugins import make_estimator
