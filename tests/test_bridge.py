@@ -344,9 +344,10 @@ def test_no_sim_pose_topic_with_a_goals_file(ros_master, ros_node, tmp_path):
 # --- the simulation as a ROS node --------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="class")
 def sim_bridge(ros_master, ros_node):
-    """One simulation bridge for the module's sim tests; the SIGINT test stops it last."""
+    """One simulation bridge for the tests of TestSimBridge, stopped after the last of them: the
+    tests after it start simulation bridges of their own on the same master."""
     bridge = Bridge(ros_master, "--world", WORLD, "--estimator", "boir", "--estimator", "min-angle")
     from nav_msgs.msg import Odometry
 
@@ -389,145 +390,151 @@ def pace(rospy, clock_type, seconds: float) -> float:
         return (last - first) / (clock.received[-1] - clock.received[0])
 
 
-def test_sim_publishes_the_topics_and_sets_use_sim_time(ros_master, sim_bridge):
-    topics = ros_master.published_topics()
-    expected = {
-        "/clock": "rosgraph_msgs/Clock", "/odom": "nav_msgs/Odometry", "/scan": "sensor_msgs/LaserScan",
-        "/tf": "tf2_msgs/TFMessage", "/goals": "visualization_msgs/MarkerArray",
-        "/intent/boir/probabilities": "std_msgs/Float64MultiArray", "/intent/boir/most_probable": "std_msgs/String",
-        "/intent/min_angle/probabilities": "std_msgs/Float64MultiArray",
-        "/intent/min_angle/most_probable": "std_msgs/String", "/intent/indication": "geometry_msgs/PointStamped",
-    }
-    assert {k: topics.get(k) for k in expected} == expected
-    assert ros_master.param("/use_sim_time") is True
+class TestSimBridge:
+    """The simulation bridge: one bridge (sim_bridge) serves every test here."""
+
+    def test_sim_publishes_the_topics_and_sets_use_sim_time(self, ros_master, sim_bridge):
+        topics = ros_master.published_topics()
+        expected = {
+            "/clock": "rosgraph_msgs/Clock", "/odom": "nav_msgs/Odometry", "/scan": "sensor_msgs/LaserScan",
+            "/tf": "tf2_msgs/TFMessage", "/goals": "visualization_msgs/MarkerArray",
+            "/intent/boir/probabilities": "std_msgs/Float64MultiArray", "/intent/boir/most_probable": "std_msgs/String",
+            "/intent/min_angle/probabilities": "std_msgs/Float64MultiArray",
+            "/intent/min_angle/most_probable": "std_msgs/String", "/intent/indication": "geometry_msgs/PointStamped",
+        }
+        assert {k: topics.get(k) for k in expected} == expected
+        assert ros_master.param("/use_sim_time") is True
 
 
-def test_sim_clock_scan_tf_and_goals(ros_node, sim_bridge):
-    from rosgraph_msgs.msg import Clock
-    from sensor_msgs.msg import LaserScan
-    from tf2_msgs.msg import TFMessage
-    from visualization_msgs.msg import MarkerArray
+    def test_sim_clock_scan_tf_and_goals(self, ros_node, sim_bridge):
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import LaserScan
+        from tf2_msgs.msg import TFMessage
+        from visualization_msgs.msg import MarkerArray
 
-    rospy = ros_node
-    assert 0.8 < pace(rospy, Clock, 2.0) < 1.2  # --speed 1: simulation time at the wall clock's pace
-    later = rospy.wait_for_message("/clock", Clock, timeout=10).clock.to_sec()
-    assert round(later / 0.02, 6) == round(later / 0.02)  # a whole number of control ticks
-    scan = rospy.wait_for_message("/scan", LaserScan, timeout=10)
-    assert len(scan.ranges) == 720 and scan.header.frame_id == "base_laser"
-    assert all(r > 0 for r in scan.ranges)
-    assert math.isclose(scan.angle_min + 719 * scan.angle_increment, scan.angle_max, abs_tol=1e-6)
-    tf = rospy.wait_for_message("/tf", TFMessage, timeout=10)
-    assert [(t.header.frame_id, t.child_frame_id) for t in tf.transforms] == [("odom", "base_link"), ("base_link", "base_laser")]
-    markers = rospy.wait_for_message("/goals", MarkerArray, timeout=10)  # latched
-    assert [mk.text for mk in markers.markers if mk.text] == GOALS
-
-
-def test_sim_cmd_vel_moves_odom_as_commanded_until_the_timeout(ros_node, sim_bridge):
-    from geometry_msgs.msg import Twist
-    from nav_msgs.msg import Odometry
-
-    rospy = ros_node
-    odom = Recorder(rospy, "/odom", Odometry)
-    pub = rospy.Publisher("/cmd_vel", Twist, queue_size=10)
-    wait_until(lambda: pub.get_num_connections() > 0 and odom.count() > 0, 10, "the bridge's /cmd_vel subscription")
-    start = odom.last()
-    drive(rospy, pub, 0.5, 0.0, 2.0)
-    moving = odom.last()
-    x0, y0 = start.pose.pose.position.x, start.pose.pose.position.y
-    yaw = 2 * math.atan2(start.pose.pose.orientation.z, start.pose.pose.orientation.w)
-    dx, dy = moving.pose.pose.position.x - x0, moving.pose.pose.position.y - y0
-    ahead = dx * math.cos(yaw) + dy * math.sin(yaw)
-    assert 0.5 < ahead < 1.1 and abs(-dx * math.sin(yaw) + dy * math.cos(yaw)) < 0.15
-    assert body_speed(moving) == pytest.approx(0.5, abs=0.1)
-    stamps = [stamp(m) for m in odom.since(0)]
-    gaps = [round((b - a) / 0.02, 6) for a, b in zip(stamps, stamps[1:])]
-    assert all(g == int(g) >= 1 for g in gaps) and statistics.median(gaps) == 1  # stamped per tick, 50 Hz
-    drive(rospy, pub, 0.0, 0.6, 1.5)
-    turned = odom.last()
-    yaw1 = 2 * math.atan2(turned.pose.pose.orientation.z, turned.pose.pose.orientation.w)
-    assert 0.4 < (yaw1 - yaw) % (2 * math.pi) < 1.2
-    n = odom.count()
-    time.sleep(1.0)  # no command: the 0.25 s timeout stops the robot
-    assert abs(body_speed(odom.last())) < 0.05 and abs(odom.last().twist.twist.angular.z) < 0.05
-    assert len(odom.since(n)) > 30
-    odom.sub.unregister()
-    pub.unregister()
+        rospy = ros_node
+        assert 0.8 < pace(rospy, Clock, 2.0) < 1.2  # --speed 1: simulation time at the wall clock's pace
+        later = rospy.wait_for_message("/clock", Clock, timeout=10).clock.to_sec()
+        assert round(later / 0.02, 6) == round(later / 0.02)  # a whole number of control ticks
+        scan = rospy.wait_for_message("/scan", LaserScan, timeout=10)
+        assert len(scan.ranges) == 720 and scan.header.frame_id == "base_laser"
+        assert all(r > 0 for r in scan.ranges)
+        assert math.isclose(scan.angle_min + 719 * scan.angle_increment, scan.angle_max, abs_tol=1e-6)
+        tf = rospy.wait_for_message("/tf", TFMessage, timeout=10)
+        assert [(t.header.frame_id, t.child_frame_id) for t in tf.transforms] == [("odom", "base_link"),
+                                                                                 ("base_link", "base_laser")]
+        markers = rospy.wait_for_message("/goals", MarkerArray, timeout=10)  # latched
+        assert [mk.text for mk in markers.markers if mk.text] == GOALS
 
 
-def test_sim_nan_twist_is_ignored_and_the_last_command_holds_until_the_timeout(ros_node, sim_bridge):
-    from geometry_msgs.msg import Twist
-    from nav_msgs.msg import Odometry
+    def test_sim_cmd_vel_moves_odom_as_commanded_until_the_timeout(self, ros_node, sim_bridge):
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
 
-    rospy = ros_node
-    odom = Recorder(rospy, "/odom", Odometry)
-    pub = rospy.Publisher("/cmd_vel", Twist, queue_size=10)
-    wait_until(lambda: pub.get_num_connections() > 0 and odom.count() > 0, 10, "the bridge's /cmd_vel subscription")
-    drive(rospy, pub, 0.5, 0.0, 1.5)
-    switched = stamp(odom.last())
-    drive(rospy, pub, float("nan"), 0.0, 0.5)
-    drive(rospy, pub, 0.0, float("inf"), 0.5)
-    after = [m for m in odom.since(0) if stamp(m) > switched]
-    early = [body_speed(m) for m in after if stamp(m) <= switched + 0.1]
-    late = [m for m in after if stamp(m) >= switched + 0.8]
-    assert early and min(early) > 0.3  # the last valid command still holds
-    assert late and all(abs(body_speed(m)) < 0.05 and math.isfinite(m.pose.pose.position.x) for m in late)
-    wait_until(lambda: "/cmd_vel: command with NaN or inf ignored" in sim_bridge.output(), 5, "the warning")
-    odom.sub.unregister()
-    pub.unregister()
-
-
-def test_sim_intent_topics_and_the_goal_tool_indication(ros_master, ros_node, sim_bridge):
-    from geometry_msgs.msg import PoseStamped
-    from std_msgs.msg import Float64MultiArray, String
-
-    rospy = ros_node
-    for name in ("boir", "min_angle"):
-        msg = rospy.wait_for_message(f"/intent/{name}/probabilities", Float64MultiArray, timeout=10)
-        assert msg.layout.dim[0].label == ",".join(GOALS) and msg.layout.dim[0].size == 3
-        assert len(msg.data) == 3 and abs(sum(msg.data) - 1) < 1e-9 and min(msg.data) >= 0
-        assert rospy.wait_for_message(f"/intent/{name}/most_probable", String, timeout=10).data in GOALS
-    from geometry_msgs.msg import PointStamped
-
-    probs = Recorder(rospy, "/intent/boir/probabilities", Float64MultiArray)
-    echoed = Recorder(rospy, "/intent/indication", PointStamped)
-    pub = rospy.Publisher("/move_base_simple/goal", PoseStamped, queue_size=1)
-    wait_until(lambda: pub.get_num_connections() > 0 and ros_master.sends("/testbed_bridge", "/intent/indication"),
-               10, "the goal-tool and /intent/indication connections")
-    goal = PoseStamped()
-    goal.header.frame_id = "odom"
-    goal.pose.position.x, goal.pose.position.y = 33.76, 12.60  # goal c
-    goal.pose.orientation.w = 1.0
-    n = probs.count()
-    pub.publish(goal)
-    wait_until(lambda: any(m.data[2] >= 0.9 for m in probs.since(n)), 5, "AIRM to favour goal c")
-    wait_until(lambda: echoed.count() == 1, 5, "the indication on /intent/indication")
-    point = echoed.last()
-    assert (point.point.x, point.point.y, point.header.frame_id) == (33.76, 12.60, "odom")
-    assert round(point.header.stamp.to_sec() / 0.02, 6) == round(point.header.stamp.to_sec() / 0.02)
-    probs.sub.unregister()
-    echoed.sub.unregister()
-    pub.unregister()
+        rospy = ros_node
+        odom = Recorder(rospy, "/odom", Odometry)
+        pub = rospy.Publisher("/cmd_vel", Twist, queue_size=10)
+        wait_until(lambda: pub.get_num_connections() > 0 and odom.count() > 0, 10, "the bridge's /cmd_vel subscription")
+        start = odom.last()
+        drive(rospy, pub, 0.5, 0.0, 2.0)
+        moving = odom.last()
+        x0, y0 = start.pose.pose.position.x, start.pose.pose.position.y
+        yaw = 2 * math.atan2(start.pose.pose.orientation.z, start.pose.pose.orientation.w)
+        dx, dy = moving.pose.pose.position.x - x0, moving.pose.pose.position.y - y0
+        ahead = dx * math.cos(yaw) + dy * math.sin(yaw)
+        assert 0.5 < ahead < 1.1 and abs(-dx * math.sin(yaw) + dy * math.cos(yaw)) < 0.15
+        assert body_speed(moving) == pytest.approx(0.5, abs=0.1)
+        stamps = [stamp(m) for m in odom.since(0)]
+        gaps = [round((b - a) / 0.02, 6) for a, b in zip(stamps, stamps[1:])]
+        assert all(g == int(g) >= 1 for g in gaps) and statistics.median(gaps) == 1  # stamped per tick, 50 Hz
+        drive(rospy, pub, 0.0, 0.6, 1.5)
+        turned = odom.last()
+        yaw1 = 2 * math.atan2(turned.pose.pose.orientation.z, turned.pose.pose.orientation.w)
+        assert 0.4 < (yaw1 - yaw) % (2 * math.pi) < 1.2
+        n = odom.count()
+        time.sleep(1.0)  # no command: the 0.25 s timeout stops the robot
+        assert abs(body_speed(odom.last())) < 0.05 and abs(odom.last().twist.twist.angular.z) < 0.05
+        assert len(odom.since(n)) > 30
+        odom.sub.unregister()
+        pub.unregister()
 
 
-def test_a_second_simulation_on_the_master_is_refused_and_leaves_the_first_as_it_was(ros_master, sim_bridge):
-    second = Bridge(ros_master, "--world", WORLD, "__name:=testbed_bridge2")
-    assert second.proc.wait(60) == 2
-    assert second.output().strip().splitlines()[-1] == (
-        "testbed: error: /clock is already published on this master by /testbed_bridge (another simulation "
-        "bridge, or rosbag play --clock): run this bridge on a master of its own")
-    assert sim_bridge.proc.poll() is None and ros_master.param("/use_sim_time") is True
+    def test_sim_nan_twist_is_ignored_and_the_last_command_holds_until_the_timeout(self, ros_node, sim_bridge):
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+
+        rospy = ros_node
+        odom = Recorder(rospy, "/odom", Odometry)
+        pub = rospy.Publisher("/cmd_vel", Twist, queue_size=10)
+        wait_until(lambda: pub.get_num_connections() > 0 and odom.count() > 0, 10, "the bridge's /cmd_vel subscription")
+        drive(rospy, pub, 0.5, 0.0, 1.5)
+        switched = stamp(odom.last())
+        drive(rospy, pub, float("nan"), 0.0, 0.5)
+        drive(rospy, pub, 0.0, float("inf"), 0.5)
+        after = [m for m in odom.since(0) if stamp(m) > switched]
+        early = [body_speed(m) for m in after if stamp(m) <= switched + 0.1]
+        late = [m for m in after if stamp(m) >= switched + 0.8]
+        assert early and min(early) > 0.3  # the last valid command still holds
+        assert late and all(abs(body_speed(m)) < 0.05 and math.isfinite(m.pose.pose.position.x) for m in late)
+        wait_until(lambda: "/cmd_vel: command with NaN or inf ignored" in sim_bridge.output(), 5, "the warning")
+        odom.sub.unregister()
+        pub.unregister()
 
 
-def test_sim_sigint_shuts_down_cleanly(ros_master, sim_bridge):
-    from ros_fixtures import alive, children_of
+    def test_sim_intent_topics_and_the_goal_tool_indication(self, ros_master, ros_node, sim_bridge):
+        from geometry_msgs.msg import PoseStamped
+        from std_msgs.msg import Float64MultiArray, String
 
-    children = children_of(sim_bridge.proc.pid)
-    assert ros_master.node_registered("/testbed_bridge")
-    assert sim_bridge.stop() == 0, sim_bridge.output()[-3000:]
-    assert not any(alive(pid) for pid in children)
-    assert not ros_master.node_registered("/testbed_bridge")
-    assert ros_master.param("/use_sim_time") is None  # restored: it was not set before
-    assert "Traceback" not in sim_bridge.output()
+        rospy = ros_node
+        for name in ("boir", "min_angle"):
+            msg = rospy.wait_for_message(f"/intent/{name}/probabilities", Float64MultiArray, timeout=10)
+            assert msg.layout.dim[0].label == ",".join(GOALS) and msg.layout.dim[0].size == 3
+            assert len(msg.data) == 3 and abs(sum(msg.data) - 1) < 1e-9 and min(msg.data) >= 0
+            assert rospy.wait_for_message(f"/intent/{name}/most_probable", String, timeout=10).data in GOALS
+        from geometry_msgs.msg import PointStamped
+
+        probs = Recorder(rospy, "/intent/boir/probabilities", Float64MultiArray)
+        echoed = Recorder(rospy, "/intent/indication", PointStamped)
+        pub = rospy.Publisher("/move_base_simple/goal", PoseStamped, queue_size=1)
+        wait_until(lambda: pub.get_num_connections() > 0 and ros_master.sends("/testbed_bridge", "/intent/indication"),
+                   10, "the goal-tool and /intent/indication connections")
+        goal = PoseStamped()
+        goal.header.frame_id = "odom"
+        goal.pose.position.x, goal.pose.position.y = 33.76, 12.60  # goal c
+        goal.pose.orientation.w = 1.0
+        n = probs.count()
+        pub.publish(goal)
+        wait_until(lambda: any(m.data[2] >= 0.9 for m in probs.since(n)), 5, "AIRM to favour goal c")
+        wait_until(lambda: echoed.count() == 1, 5, "the indication on /intent/indication")
+        point = echoed.last()
+        assert (point.point.x, point.point.y, point.header.frame_id) == (33.76, 12.60, "odom")
+        assert round(point.header.stamp.to_sec() / 0.02, 6) == round(point.header.stamp.to_sec() / 0.02)
+        probs.sub.unregister()
+        echoed.sub.unregister()
+        pub.unregister()
+
+
+    def test_a_second_simulation_on_the_master_is_refused_and_leaves_the_first_as_it_was(self, ros_master, sim_bridge):
+        second = Bridge(ros_master, "--world", WORLD, "__name:=testbed_bridge2")
+        assert second.proc.wait(60) == 2
+        assert second.output().strip().splitlines()[-1] == (
+            "testbed: error: /clock is already published on this master by /testbed_bridge (another simulation "
+            "bridge, or rosbag play --clock): run this bridge on a master of its own")
+        assert sim_bridge.proc.poll() is None and ros_master.param("/use_sim_time") is True
+
+
+def test_sim_sigint_shuts_down_cleanly(tmp_path):
+    """On a master of its own, so that the module's shared bridge runs whatever the test order."""
+    with running_master(tmp_path) as (master, _):
+        bridge = Bridge(master, "--world", WORLD, "--estimator", "boir")
+        wait_until(lambda: master.node_registered("/testbed_bridge") or bridge.proc.poll() is not None, STARTUP_S,
+                   "the bridge to register")
+        assert bridge.proc.poll() is None, bridge.output()[-3000:]
+        assert master.param("/use_sim_time") is True
+        assert bridge.stop() == 0, bridge.output()[-3000:]
+        assert not master.node_registered("/testbed_bridge")
+        assert master.param("/use_sim_time") is None  # restored: it was not set before
+        assert "Traceback" not in bridge.output()
 
 
 def test_speed_scales_real_time_and_ros_remappings_apply(ros_master, ros_node):
