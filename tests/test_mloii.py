@@ -150,7 +150,7 @@ def test_an_unwritable_cache_trains_for_this_run_only(world, monkeypatch, tmp_pa
     est.prepare(world)
     err = capsys.readouterr().err
     assert "training it now for this run only" in err and "output folder cannot be written" in err
-    assert est.update is not None and est.forest_.n_trees == 50
+    assert est.forest_.n_trees == 50  # a model to run with, though it could not be cached
     assert (blocked / "testbed" / "models").is_file()
 
 

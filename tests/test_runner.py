@@ -83,7 +83,9 @@ def test_the_stream_digest_sees_the_velocity_and_the_scan():
     still, turning = (stage.step(0.0, (1.0, 2.0, 0.3), (0.5, 0.0, w)) for w in (0.0, 0.7))
     assert stream_digest([still]) != stream_digest([turning])
     scanned = stage.step(0.0, (1.0, 2.0, 0.3), (0.5, 0.0, 0.0), scan=np.ones(720))
-    assert stream_digest([still]) != stream_digest([scanned]) and stream_digest([still]) == stream_digest([still])
+    assert stream_digest([still]) != stream_digest([scanned])
+    again = stage.step(0.0, (1.0, 2.0, 0.3), (0.5, 0.0, 0.0))  # built anew: equal steps, equal digests
+    assert stream_digest([again]) == stream_digest([still])
 
 
 def test_failing_estimator_is_reported_and_others_still_score():
@@ -105,6 +107,7 @@ def test_parallel_results_equal_serial(tmp_path):
     ests = {"boir": make_estimator("boir"), "nearest": make_estimator("nearest")}
     serial = list(run_trials(specs, ests, jobs=1, lidar=False))
     parallel = list(run_trials(specs, ests, jobs=2, lidar=False))
+    assert len(serial) == len(parallel) == 2
     for a, b in zip(serial, parallel):
         assert a.digest == b.digest
         for name in ests:
