@@ -299,7 +299,7 @@ def test_train_and_score_commands(cache_home, tmp_path):
                                  "--estimator", "mloii", "--model", str(out), "--json"])
     assert result.exit_code == 0, result.output
     scores = json.loads(result.output)["estimators"]["mloii"]
-    assert 0.0 <= scores["accuracy"]["mean"] <= 100.0 and scores["log_loss"]["mean"] >= 0.0
+    assert scores["accuracy"]["mean"] > 70.0 and scores["log_loss"]["mean"] >= 0.0
 
 
 def test_train_bad_options():

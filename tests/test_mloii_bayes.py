@@ -97,6 +97,17 @@ def test_the_model_points_at_the_intended_goal(trained):
     assert min(accuracy) > 0.7
 
 
+def test_score_runs_it_on_a_feature_log_of_any_world(trained):
+    """A feature log without --world: the one model needs none (docs/feature-logs.md)."""
+    from pathlib import Path
+
+    log = Path(__file__).resolve().parent.parent / "docs/examples/scenario1-example.csv"
+    r = run_testbed("score", "--features", str(log), "-e", "mloii-bayes", "--model", str(trained.model_path_),
+                    "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["estimators"]["mloii-bayes"]["accuracy"]["mean"] > 70.0
+
+
 def test_the_filter_fit_scores_a_trial_as_the_estimator_does(trained):
     """The fit's vectorised filter (filtered_log_loss, over the training rows) and the online
     update (over the steps) are two codings of one filter: on one trial, the same log-loss."""
@@ -181,7 +192,7 @@ def test_run_command_scores_with_a_given_model(trained, tmp_path):
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)["estimators"]
     assert set(summary) == {"mloii-bayes", "boir"}
-    assert 0.0 <= summary["mloii-bayes"]["accuracy"]["mean"] <= 100.0
+    assert summary["mloii-bayes"]["accuracy"]["mean"] > 25.0  # above chance with four goals, even this small model
 
 
 def test_train_command_writes_a_model_run_can_use(cache_home, tmp_path):

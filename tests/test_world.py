@@ -177,6 +177,18 @@ def test_invalid_yaml_and_unknown_world_through_the_cli(tmp_path):
     assert result.returncode == 2 and result.stderr.startswith("testbed: error: --field: unknown goal 'q'")
 
 
+def test_show_draws_a_goals_field_and_the_routes(tmp_path):
+    """--field shades one goal's path lengths, --routes draws the start's route to every goal:
+    each a picture other than the plain one."""
+    pictures = []
+    for extra in ((), ("--field", "a"), ("--routes",)):
+        out = tmp_path / f"{len(pictures)}.png"
+        result = _cli("show", "--world", "scenario1", "--out", str(out), *extra)
+        assert result.returncode == 0 and result.stdout.strip() == str(out), result.stderr
+        pictures.append(out.read_bytes())
+    assert all(p[:4] == b"\x89PNG" for p in pictures) and len(set(pictures)) == 3
+
+
 @pytest.mark.parametrize("name, shown", [("", "''"), ("a\x00b", "'a\\x00b'")])
 def test_a_world_option_that_is_no_name_or_path(name, shown):
     with pytest.raises(InputError) as err:
