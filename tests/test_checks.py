@@ -33,6 +33,12 @@ def test_a_conforming_estimator_passes_every_check(env, name):
     assert checks["runs"] == (True, "2 trials, 528 updates")
 
 
+def test_another_world_checks_another_goal_count(env):
+    """--world scenario4: five goals instead of scenario1's three."""
+    code, checks, report = checked(env, "boir", "--world", "scenario4")
+    assert code == 0 and report["world"] == "scenario4" and all(ok for ok, _ in checks.values()), checks
+
+
 def test_state_kept_across_trials_fails_the_reset_check_only(env):
     code, checks, _ = checked(env, "leaky")
     assert code == 1

@@ -201,6 +201,21 @@ def test_replay_names_an_unknown_world(recorded, tmp_path):
     assert "give its file with --world" in proc.stderr
 
 
+def test_replay_takes_the_world_from_world_when_the_bag_names_an_unknown_one(recorded, tmp_path):
+    from pathlib import Path
+
+    trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
+    trial.world = "atlantis"
+    bag = write_trial_bag(trial, tmp_path / "x.bag")
+    world_file = Path(__file__).resolve().parent.parent / "worlds/scenario1.yaml"
+    proc = run_cli("replay", bag, "--world", world_file, "--check")
+    assert proc.returncode == 0 and "(bit-identical)" in proc.stdout, proc.stderr
+    proc = run_cli("replay", bag, "--world", "scenario2", "--check")
+    assert proc.returncode == 2 and proc.stderr == (
+        f"testbed: error: {bag}: world 'scenario2' differs from the one recorded (digest 2ecb02eefc1802f6 here, "
+        "5a19d330094eac97 in the bag)\n"), proc.stderr
+
+
 def test_replay_detects_a_changed_world(recorded, tmp_path):
     trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
     trial.world_digest = "0" * 16
