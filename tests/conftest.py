@@ -3,32 +3,31 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
+from typing import Iterator
 
 import pytest
+
+
+def _cache_home_in(home: Path) -> Iterator[Path]:
+    """XDG_CACHE_HOME set to `home` while the fixture lasts, then as it was."""
+    old = os.environ.get("XDG_CACHE_HOME")
+    os.environ["XDG_CACHE_HOME"] = str(home)
+    yield home
+    if old is None:
+        del os.environ["XDG_CACHE_HOME"]
+    else:
+        os.environ["XDG_CACHE_HOME"] = old
 
 
 @pytest.fixture(scope="session", autouse=True)
 def fresh_cache(tmp_path_factory):
     """The whole session (subprocesses too) caches maps and models in a folder of its own, as on
     a fresh machine: what this machine has cached must not decide a test."""
-    home = tmp_path_factory.mktemp("xdg-session")
-    old = os.environ.get("XDG_CACHE_HOME")
-    os.environ["XDG_CACHE_HOME"] = str(home)
-    yield home
-    if old is None:
-        del os.environ["XDG_CACHE_HOME"]
-    else:
-        os.environ["XDG_CACHE_HOME"] = old
+    yield from _cache_home_in(tmp_path_factory.mktemp("xdg-session"))
 
 
 @pytest.fixture(scope="module")
 def cache_home(tmp_path_factory):
     """XDG_CACHE_HOME in a temporary folder for the whole module (maps and models land there)."""
-    home = tmp_path_factory.mktemp("xdg")
-    old = os.environ.get("XDG_CACHE_HOME")
-    os.environ["XDG_CACHE_HOME"] = str(home)
-    yield home
-    if old is None:
-        del os.environ["XDG_CACHE_HOME"]
-    else:
-        os.environ["XDG_CACHE_HOME"] = old
+    yield from _cache_home_in(tmp_path_factory.mktemp("xdg"))
