@@ -16,13 +16,14 @@ d_k = airm_start - (airm_start - airm_end) * k / airm_steps and every other goal
 
 The defaults are those of BOIR's published scenario scripts (github.com/uob-erl/
 operator_intent_packages, bayes_scenarios/Scenario{1,2,3,4}_BAYES.py: maxA 180, maxP 25,
-w_phi 0.6, w_path 0.4, Delta 0.2 in all four; AIRM: P0 0.95 for a point within 4 m, then a
-term falling linearly from 0.95 towards 0.35 over 10 loops). Those scripts loop at a nominal
-4 Hz (`rospy.Rate(4)`); here an update comes at the runner's `--rate`, 10 Hz by default, so the
-switching probability acts 2.5 times as often per second (`--rate 4` runs the estimators at 4
-Hz). Their AIRM loop also weighs the indication's own loop with the likelihood and starts the
-term at k = 0, so it ends at 0.41; this one follows the testbed's contract above (k = 1 ..
-airm_steps, ending at airm_end).
+w_phi 0.6, w_path 0.4, Delta 0.2 in all four; AIRM, in the scenario3 and scenario4 scripts:
+P0 0.95 for a point within 4 m, then a term falling linearly from 0.95 towards 0.35 over 10
+loops). Those scripts loop at a nominal 4 Hz (`rospy.Rate(4)`; the AIRM loop is not
+rate-limited, each pass as long as its planner calls); here an update comes at the runner's
+`--rate`, 10 Hz by default, so the switching probability acts 2.5 times as often per second
+(`--rate 4` runs the estimators at 4 Hz). Their AIRM also weighs the indication's own loop
+with the likelihood and starts the term at k = 0, so it ends at 0.41; this one follows the
+testbed's contract above (k = 1 .. airm_steps, ending at airm_end).
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ def goal_positions(step: Step, context_positions: dict | None) -> np.ndarray:
     if context_positions is not None:
         return np.array([context_positions[g] for g in step.goals], dtype=float)
     if step.pose is None:
-        raise ValueError("an indication needs goal positions (a world or pose columns)")
+        raise ValueError("an indication is a point in the world, and nothing places the goals there: score the "
+                         "feature log with --world, or give it pose columns (x, y, yaw)")
     x, y, yaw = step.pose
     heading = yaw + step.bearing
     return np.column_stack([x + step.distance * np.cos(heading), y + step.distance * np.sin(heading)])

@@ -12,12 +12,11 @@ All randomness comes from the numpy Generator handed in, so a seed fixes the who
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import math
 from bisect import bisect_right
 from collections import deque
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 

@@ -217,18 +217,19 @@ def test_score_with_a_world_uses_its_goals(capsys, tmp_path):
     assert code == 2 and "goals a, b, c are not world training2's goals (a, b, c, d, e, in this order)" in err
 
 
-def test_an_indication_without_poses_needs_a_world(capsys, tmp_path):
+def test_an_indication_without_poses_fails_boir_only_and_says_what_would_place_it(capsys, tmp_path):
     """An indication is a point in the map: without pose columns only --world places the goals.
-    Refused up front, not a failure of whichever estimator reads the event."""
+    BOIR's AIRM cannot use it and fails saying so; an estimator that ignores it scores the log."""
     path = tmp_path / "nopose.csv"
     path.write_text("t,label,a.distance,a.bearing,a.angle,a.approach_speed,a.path_length,"
                     "b.distance,b.bearing,b.angle,b.approach_speed,b.path_length,indication_x,indication_y\n"
                     "0,a,1,0.5,0.5,0.1,2,2,-0.1,0.1,0.3,2.5,,\n"
                     "0.1,a,1,0.5,0.5,0.1,2,2,-0.1,0.1,0.3,2.5,3.0,4.0\n")
-    code, out, err = cli(capsys, "score", "--features", str(path), "-e", "boir", "-e", "uniform")
-    assert code == 2 and out == "" and err == (
-        f"testbed: error: {path}: columns indication_x, indication_y: an indication needs the pose columns "
-        "(x, y, yaw) or --world to place the goals\n")
+    code, out, _ = cli(capsys, "score", "--features", str(path), "-e", "boir", "-e", "uniform", "--json")
+    scores = json.loads(out)["estimators"]
+    assert code == 1 and scores["uniform"]["accuracy"]["mean"] == 50.0
+    assert scores["boir"]["error"].endswith("nothing places the goals there: score the feature log with --world, "
+                                            "or give it pose columns (x, y, yaw)")
 
 
 def test_score_bad_input_is_one_line_and_exit_2(tmp_path):
@@ -303,6 +304,13 @@ def test_score_drops_an_estimator_that_runs_over_the_timeout(tmp_path, monkeypat
     assert result["sleeps"] == {"error": "estimator 'sleeps' ran over its 0.3 s time limit in update at t=1"}
     assert result["boir"]["accuracy"]["mean"] > 0
     assert err == "testbed: 1 estimator(s) failed: sleeps\n"
+
+
+def test_mloii_retrain_without_a_world_is_bad_input(capsys, tmp_path):
+    code, _, err = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "mloii", "--model",
+                       str(tmp_path / "m.npz"), "--retrain")
+    assert code == 2
+    assert err == "testbed: error: estimator 'mloii': mloii: --retrain trains in a world: give it with --world\n"
 
 
 def test_all_is_every_estimator_as_in_run():

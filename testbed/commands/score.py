@@ -123,11 +123,6 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
         for log in logs:
             check_log_goals(log, loaded)
         maps = maps_for(loaded)
-    else:
-        for log in logs:  # an indication is a point in the map; nothing else places the goals there
-            if log.pose is None and any(log.events):
-                raise InputError(f"{log.path}: columns indication_x, indication_y: an indication needs the pose "
-                                 "columns (x, y, yaw) or --world to place the goals")
     # Learned estimators' options (model file, retraining) are passed to prepare() from here;
     # prepare_estimators checks that a model file to retrain into can be written, before training.
     prepare_options: dict[str, Any] = {"quiet": as_json, "model_path": model_path, "retrain": retrain}
