@@ -23,7 +23,7 @@ from testbed.errors import InputError
 from testbed.joystick import Joystick
 from testbed.operators import Profile, SyntheticOperator, get_profile, wrap
 from testbed.trial import Trial, odometry_from_states, states_from_odometry
-from testbed.world import finite_number
+from testbed.world import finite_number, shown
 
 if TYPE_CHECKING:
     from testbed.lidar import LidarConfig
@@ -385,7 +385,7 @@ def recorded_lidar(trial: Trial) -> LidarConfig | None:
         return lidar
     except ValueError:
         raise InputError(f"lidar: rate and noise: expected a rate the simulation can scan at and a noise >= 0, "
-                         f"got {rate!r} and {noise!r}") from None
+                         f"got {shown(rate)} and {shown(noise)}") from None
 
 
 def _scan_deviation(replayed: np.ndarray, recorded: np.ndarray) -> float:

@@ -61,20 +61,14 @@ def clone(estimator: "Estimator") -> "Estimator":
     return type(estimator)(**estimator.get_params())
 
 
-def _finite(value: numbers.Real) -> bool:
-    """Whether a real number is finite; an integer too large for a float is not."""
-    try:
-        return math.isfinite(value)
-    except OverflowError:
-        return False
-
-
 def check_number(name: str, value: Any, low: float, high: float = math.inf, *,
                  integer: bool = False, above: bool = False) -> None:
     """InputError unless parameter `name` is a finite number that fits a float (an integer with
     `integer`) from `low` (above it with `above`) to `high`."""
+    from testbed.world import finite_number, shown
+
     kind = numbers.Integral if integer else numbers.Real
-    if (isinstance(value, kind) and not isinstance(value, bool) and _finite(value)
+    if (isinstance(value, kind) and finite_number(value)
             and (value > low if above else value >= low) and value <= high):
         return
     what = "an integer" if integer else "a number"
@@ -82,9 +76,7 @@ def check_number(name: str, value: Any, low: float, high: float = math.inf, *,
         bounds = f"{'>' if above else '>='} {low:g}"
     else:
         bounds = f"in {'(' if above else '['}{low:g}, {high:g}]"
-    huge = isinstance(value, numbers.Integral) and not isinstance(value, bool) and not _finite(value)
-    got = "an integer too large for a float" if huge else repr(value)
-    raise InputError(f"parameter {name}: expected {what} {bounds}, got {got}")
+    raise InputError(f"parameter {name}: expected {what} {bounds}, got {shown(value)}")
 
 
 def check_flag(name: str, value: Any) -> None:

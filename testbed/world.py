@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import numbers
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -197,12 +198,20 @@ def misplaced_goal(expected: Mapping[str, tuple[float, float]],
 
 def finite_number(value: Any) -> bool:
     """A real number (not a bool) that converts to a finite float (huge ints do not)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         return False
     try:
         return math.isfinite(float(value))
     except OverflowError:
         return False
+
+
+def shown(value: Any) -> str:
+    """`value` for a message: its repr, but not the thousands of digits of an integer too large
+    for a float."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool) and not finite_number(value):
+        return "an integer too large for a float"
+    return repr(value)
 
 
 # YAML 1.1 reads a number with an exponent as a float only with a decimal point and a signed

@@ -121,6 +121,7 @@ def test_replay_refuses_unusable_lidar_metadata_in_one_line(recorded, tmp_path, 
     proc = run_cli("replay", bad)
     assert proc.returncode == 2 and proc.stderr.startswith(
         f"testbed: error: {bad}: /testbed/trial: lidar: rate and noise: expected ") and proc.stderr.count("\n") == 1, proc.stderr
+    assert str(10**400) not in proc.stderr  # the value named, not its 401 digits
 
 
 def test_replay_reports_a_changed_odometry_twist(recorded, tmp_path):
