@@ -356,8 +356,8 @@ def sim_bridge(ros_master, ros_node):
     assert bridge.proc.poll() is None, bridge.output()
     odom.sub.unregister()
     yield bridge
-    if bridge.proc.poll() is None:
-        bridge.stop()
+    # stopped mid-loop, after every test of the class: a clean exit too
+    assert bridge.stop() == 0 and "Traceback" not in bridge.output(), bridge.output()[-3000:]
 
 
 def body_speed(msg) -> float:
@@ -405,7 +405,6 @@ class TestSimBridge:
         assert {k: topics.get(k) for k in expected} == expected
         assert ros_master.param("/use_sim_time") is True
 
-
     def test_sim_clock_scan_tf_and_goals(self, ros_node, sim_bridge):
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import LaserScan
@@ -425,7 +424,6 @@ class TestSimBridge:
                                                                                  ("base_link", "base_laser")]
         markers = rospy.wait_for_message("/goals", MarkerArray, timeout=10)  # latched
         assert [mk.text for mk in markers.markers if mk.text] == GOALS
-
 
     def test_sim_cmd_vel_moves_odom_as_commanded_until_the_timeout(self, ros_node, sim_bridge):
         from geometry_msgs.msg import Twist
@@ -458,7 +456,6 @@ class TestSimBridge:
         odom.sub.unregister()
         pub.unregister()
 
-
     def test_sim_nan_twist_is_ignored_and_the_last_command_holds_until_the_timeout(self, ros_node, sim_bridge):
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
@@ -479,7 +476,6 @@ class TestSimBridge:
         wait_until(lambda: "/cmd_vel: command with NaN or inf ignored" in sim_bridge.output(), 5, "the warning")
         odom.sub.unregister()
         pub.unregister()
-
 
     def test_sim_intent_topics_and_the_goal_tool_indication(self, ros_master, ros_node, sim_bridge):
         from geometry_msgs.msg import PoseStamped
@@ -513,7 +509,6 @@ class TestSimBridge:
         echoed.sub.unregister()
         pub.unregister()
 
-
     def test_a_second_simulation_on_the_master_is_refused_and_leaves_the_first_as_it_was(self, ros_master, sim_bridge):
         second = Bridge(ros_master, "--world", WORLD, "__name:=testbed_bridge2")
         assert second.proc.wait(60) == 2
@@ -527,8 +522,9 @@ def test_sim_sigint_shuts_down_cleanly(tmp_path):
     """On a master of its own, so that the module's shared bridge runs whatever the test order."""
     with running_master(tmp_path) as (master, _):
         bridge = Bridge(master, "--world", WORLD, "--estimator", "boir")
-        wait_until(lambda: master.node_registered("/testbed_bridge") or bridge.proc.poll() is not None, STARTUP_S,
-                   "the bridge to register")
+        wait_until(lambda: "/intent/boir/probabilities" in master.published_topics() or bridge.proc.poll() is not None,
+                   STARTUP_S, "the bridge's intent topics")
+        time.sleep(1.0)  # into its loop, stepping and publishing
         assert bridge.proc.poll() is None, bridge.output()[-3000:]
         assert master.param("/use_sim_time") is True
         assert bridge.stop() == 0, bridge.output()[-3000:]

@@ -169,6 +169,22 @@ def test_drive_refuses_an_output_folder_it_cannot_write_before_the_drive(tmp_pat
     assert capsys.readouterr().err.startswith(f"testbed: error: {blocked / 'bags'}: output folder cannot be written")
 
 
+def test_drive_stopped_by_ctrl_c_leaves_no_output_folder_behind(tmp_path, monkeypatch):
+    import testbed.commands.drive as drive
+    from testbed.cli import main
+
+    def interrupted(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(drive, "display_problem", lambda: None)
+    monkeypatch.setattr(drive._Viewer, "keys", interrupted)
+    real_init = drive._Viewer.__init__
+    monkeypatch.setattr(drive._Viewer, "__init__", lambda self, world, sim: real_init(self, world, sim, gui=False))
+    with pytest.raises(SystemExit) as exit_:
+        main(["drive", "--world", "scenario1", "--out", str(tmp_path / "new" / "bags"), "--no-scan"])
+    assert exit_.value.code != 0 and not (tmp_path / "new").exists()
+
+
 def test_drive_records_a_keyboard_trial_that_replays(tmp_path, monkeypatch):
     """The drive loop end to end with scripted keys (up for 2 s, then up+left, then q) on a
     DIRECT viewer, unpaced."""

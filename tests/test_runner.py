@@ -140,6 +140,10 @@ def test_saved_bags_score_like_the_live_run(tmp_path):
         assert a["estimators"][name]["log_loss"] == b["estimators"][name]["log_loss"]
         seeds = [[t["seed"] for t in run["estimators"][name]["trials"]] for run in (a, b)]
         assert seeds[0] == seeds[1]
+    from bridges.bag import read_trial_bag
+
+    # kept with their scans, though neither estimator reads them: a bag is the whole trial
+    assert all(read_trial_bag(bag).scans is not None for bag in (tmp_path / "bags").iterdir())
 
 
 def test_out_folder_has_results_csvs_and_plots(tmp_path):

@@ -82,50 +82,49 @@ def drive(world_name: str, out_dir: str | None, seed: int, no_scan: bool) -> Non
     from bridges.bag import write_trial_bag
     from testbed import sim as simulation
     from testbed.driving import COMMAND_EVERY, Recorder, plan_trial
-    from testbed.files import output_folder
+    from testbed.files import output_folders
     from testbed.joystick import Joystick, key_axes
     from testbed.world import load_world
 
     world = load_world(world_name)
     maps, start, sequence = plan_trial(world, seed)
-    if out_dir:
-        output_folder(out_dir)  # before the drive, not after it
-    dt = simulation.CONTROL_DT
-    sim = simulation.Simulation(world, seed=seed, lidar=None if no_scan else simulation.LidarConfig())
-    viewer = _Viewer(world, sim)
-    try:
-        sim.reset(start)
-        rec = Recorder(world, maps, sim, start, sequence, lidar=not no_scan)
-        stick = Joystick()
-        viewer.show_goal(rec.intent.current)
-        began = time.perf_counter()
-        tick = 0
-        while True:
-            change = rec.observe(tick)
-            if change == "done":
-                break
-            if change is not None:
-                viewer.show_goal(rec.intent.current)
-            if tick % COMMAND_EVERY == 0:
-                keys = viewer.keys()
-                if keys is None or any(k in keys for k in QUIT_KEYS):
-                    rec.end = "stopped"
+    with output_folders(out_dir):  # checked before the drive, and removed again if it fails
+        dt = simulation.CONTROL_DT
+        sim = simulation.Simulation(world, seed=seed, lidar=None if no_scan else simulation.LidarConfig())
+        viewer = _Viewer(world, sim)
+        try:
+            sim.reset(start)
+            rec = Recorder(world, maps, sim, start, sequence, lidar=not no_scan)
+            stick = Joystick()
+            viewer.show_goal(rec.intent.current)
+            began = time.perf_counter()
+            tick = 0
+            while True:
+                change = rec.observe(tick)
+                if change == "done":
                     break
-                rec.command(tick, *stick.move(*key_axes(keys), COMMAND_EVERY * dt))
-            sim.step()
-            tick += 1
-            viewer.follow()
-            lag = began + tick * dt - time.perf_counter()
-            if lag > 0:
-                time.sleep(lag)
-    finally:
-        viewer.close()
-        sim.close()
-    trial = rec.trial("keyboard", seed, 0, {})
-    click.echo(f"{trial.duration:.1f} s, goals {'->'.join(sequence)} ({rec.end})")
-    if out_dir:
-        path = write_trial_bag(trial, free_bag_path(Path(out_dir), world.name, seed), scan=not no_scan)
-        click.echo(f"recorded {path}")
+                if change is not None:
+                    viewer.show_goal(rec.intent.current)
+                if tick % COMMAND_EVERY == 0:
+                    keys = viewer.keys()
+                    if keys is None or any(k in keys for k in QUIT_KEYS):
+                        rec.end = "stopped"
+                        break
+                    rec.command(tick, *stick.move(*key_axes(keys), COMMAND_EVERY * dt))
+                sim.step()
+                tick += 1
+                viewer.follow()
+                lag = began + tick * dt - time.perf_counter()
+                if lag > 0:
+                    time.sleep(lag)
+        finally:
+            viewer.close()
+            sim.close()
+        trial = rec.trial("keyboard", seed, 0, {})
+        click.echo(f"{trial.duration:.1f} s, goals {'->'.join(sequence)} ({rec.end})")
+        if out_dir:
+            path = write_trial_bag(trial, free_bag_path(Path(out_dir), world.name, seed), scan=not no_scan)
+            click.echo(f"recorded {path}")
 
 
 class _Viewer:
