@@ -247,7 +247,8 @@ def check_estimator(name: str, params: dict[str, Any] | None = None, world_name:
     else:
         add(Check("pickle", True))
 
-    trials = [_trial(world, index, reads_scans({name: estimator})) for index in range(len(SEEDS))]
+    scans = reads_scans({name: estimator})
+    trials = [_trial(world, index, scans) for index in range(len(SEEDS))]
     first, error, mean_update = _run(name, unshipped(sent)[name], trials[0], timeout)
     updates = sum(len(t[0]) for t in trials)
     if error is not None:

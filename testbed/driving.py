@@ -377,15 +377,15 @@ def recorded_lidar(trial: Trial) -> LidarConfig | None:
     if not isinstance(geometry, dict):
         raise InputError("lidar: the trial has scans but no LaserScan geometry")
     rate, noise = geometry.get("rate"), geometry.get("noise")
-    try:
-        if not (finite_number(rate) and finite_number(noise)):
-            raise ValueError("not finite numbers")
-        lidar = LidarConfig(rate=float(rate), noise=float(noise))
-        scan_every(lidar)
-        return lidar
-    except ValueError:
-        raise InputError(f"lidar: rate and noise: expected a rate the simulation can scan at and a noise >= 0, "
-                         f"got {shown(rate)} and {shown(noise)}") from None
+    if finite_number(rate) and finite_number(noise):
+        try:
+            lidar = LidarConfig(rate=float(rate), noise=float(noise))
+            scan_every(lidar)
+            return lidar
+        except ValueError:
+            pass
+    raise InputError(f"lidar: rate and noise: expected a rate the simulation can scan at and a noise >= 0, "
+                     f"got {shown(rate)} and {shown(noise)}")
 
 
 def _scan_deviation(replayed: np.ndarray, recorded: np.ndarray) -> float:

@@ -21,11 +21,11 @@ from typing import TYPE_CHECKING, Any, Mapping, Sequence
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.world import World, finite_number, shown
 
 if TYPE_CHECKING:
     from testbed.features import Step
     from testbed.maps import WorldMaps
-    from testbed.world import World
 
 
 @dataclass(frozen=True)
@@ -65,8 +65,6 @@ def check_number(name: str, value: Any, low: float, high: float = math.inf, *,
                  integer: bool = False, above: bool = False) -> None:
     """InputError unless parameter `name` is a finite number that fits a float (an integer with
     `integer`) from `low` (above it with `above`) to `high`."""
-    from testbed.world import finite_number, shown
-
     kind = numbers.Integral if integer else numbers.Real
     if (isinstance(value, kind) and finite_number(value)
             and (value > low if above else value >= low) and value <= high):

@@ -304,8 +304,7 @@ class WorldMaps:
     @property
     def fields(self) -> list[GeodesicField]:
         """One field per goal, in goal order."""
-        return [GeodesicField(g, xy, self.nav, self.values[i], self.reached[i])
-                for i, (g, xy) in enumerate(self.goals.items())]
+        return [self.field(g) for g in self.goals]
 
     def field(self, goal: str) -> GeodesicField:
         """The field of one goal."""

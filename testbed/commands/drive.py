@@ -12,11 +12,18 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from testbed.commands.paths import PathOption
 from testbed.errors import InputError
+
+if TYPE_CHECKING:
+    from testbed.driving import Recorder
+    from testbed.maps import WorldMaps
+    from testbed.world import World
+
 
 QUIT_KEYS = (ord("q"), 27)
 
@@ -80,51 +87,60 @@ def drive(world_name: str, out_dir: str | None, seed: int, no_scan: bool) -> Non
         raise InputError(f"drive: {problem}: the PyBullet GUI needs one (use 'testbed record' for synthetic "
                          "operators)")
     from bridges.bag import write_trial_bag
-    from testbed import sim as simulation
-    from testbed.driving import COMMAND_EVERY, Recorder, plan_trial
+    from testbed.driving import plan_trial
     from testbed.files import output_folders
-    from testbed.joystick import Joystick, key_axes
     from testbed.world import load_world
 
     world = load_world(world_name)
     maps, start, sequence = plan_trial(world, seed)
     with output_folders(out_dir):  # checked before the drive, and removed again if it fails
-        dt = simulation.CONTROL_DT
-        sim = simulation.Simulation(world, seed=seed, lidar=None if no_scan else simulation.LidarConfig())
-        viewer = _Viewer(world, sim)
-        try:
-            sim.reset(start)
-            rec = Recorder(world, maps, sim, start, sequence, lidar=not no_scan)
-            stick = Joystick()
-            viewer.show_goal(rec.intent.current)
-            began = time.perf_counter()
-            tick = 0
-            while True:
-                change = rec.observe(tick)
-                if change == "done":
-                    break
-                if change is not None:
-                    viewer.show_goal(rec.intent.current)
-                if tick % COMMAND_EVERY == 0:
-                    keys = viewer.keys()
-                    if keys is None or any(k in keys for k in QUIT_KEYS):
-                        rec.end = "stopped"
-                        break
-                    rec.command(tick, *stick.move(*key_axes(keys), COMMAND_EVERY * dt))
-                sim.step()
-                tick += 1
-                viewer.follow()
-                lag = began + tick * dt - time.perf_counter()
-                if lag > 0:
-                    time.sleep(lag)
-        finally:
-            viewer.close()
-            sim.close()
+        rec = _drive(world, maps, start, sequence, seed, lidar=not no_scan)
         trial = rec.trial("keyboard", seed, 0, {})
         click.echo(f"{trial.duration:.1f} s, goals {'->'.join(sequence)} ({rec.end})")
         if out_dir:
             path = write_trial_bag(trial, free_bag_path(Path(out_dir), world.name, seed), scan=not no_scan)
             click.echo(f"recorded {path}")
+
+
+def _drive(world: World, maps: WorldMaps, start: tuple[float, float, float], sequence: tuple[str, ...], seed: int,
+           lidar: bool) -> Recorder:
+    """The keyboard drive itself, paced to real time, until the last goal, q or Esc: its Recorder."""
+    from testbed import sim as simulation
+    from testbed.driving import COMMAND_EVERY, Recorder
+    from testbed.joystick import Joystick, key_axes
+
+    dt = simulation.CONTROL_DT
+    sim = simulation.Simulation(world, seed=seed, lidar=simulation.LidarConfig() if lidar else None)
+    viewer = _Viewer(world, sim)
+    try:
+        sim.reset(start)
+        rec = Recorder(world, maps, sim, start, sequence, lidar=lidar)
+        stick = Joystick()
+        viewer.show_goal(rec.intent.current)
+        began = time.perf_counter()
+        tick = 0
+        while True:
+            change = rec.observe(tick)
+            if change == "done":
+                break
+            if change is not None:
+                viewer.show_goal(rec.intent.current)
+            if tick % COMMAND_EVERY == 0:
+                keys = viewer.keys()
+                if keys is None or any(k in keys for k in QUIT_KEYS):
+                    rec.end = "stopped"
+                    break
+                rec.command(tick, *stick.move(*key_axes(keys), COMMAND_EVERY * dt))
+            sim.step()
+            tick += 1
+            viewer.follow()
+            lag = began + tick * dt - time.perf_counter()
+            if lag > 0:
+                time.sleep(lag)
+    finally:
+        viewer.close()
+        sim.close()
+    return rec
 
 
 class _Viewer:
