@@ -271,6 +271,12 @@ def fit(data: TrainingData, n_goals: int, *, n_estimators: int = DEFAULT_TREES, 
     return FitResult(forest, summary)
 
 
+def world_metadata(world: World) -> dict:
+    """What an MLOII model records of the world it was trained in (`metadata.world`): its name,
+    digest and goal positions, which `MLOII.prepare` checks against the world it runs in."""
+    return {"name": world.name, "digest": world.digest, "goals": {g: list(xy) for g, xy in world.goals.items()}}
+
+
 def train_model(world: World, *, trials: int = DEFAULT_TRIALS, operators: Sequence[str] = DEFAULT_OPERATORS,
                 seed: int = 0, rate: float = DEFAULT_RATE, n_estimators: int = DEFAULT_TREES, n_jobs: int = -1,
                 progress: Callable[[str, int, int], None] | None = None) -> ForestModel:
@@ -307,7 +313,7 @@ def train_model(world: World, *, trials: int = DEFAULT_TRIALS, operators: Sequen
     goals = list(world.goals)
     metadata = {
         "estimator": "mloii",
-        "world": {"name": world.name, "digest": world.digest, "goals": {g: list(xy) for g, xy in world.goals.items()}},
+        "world": world_metadata(world),
         "training": {
             **result.summary,
             "seed": seed,

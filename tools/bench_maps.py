@@ -2,11 +2,12 @@
 geodesic error against the exact visibility graph (tests/visibility.py), for the shipped
 32-neighbour field at 0.05 m side by side with 8 neighbours and with a 0.1 m field grid.
 
-    /work/venv/bin/python tools/bench_maps.py
+    /work/venv/bin/python tools/bench_maps.py [--worlds scenario1,scenario4]
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import tempfile
@@ -42,11 +43,14 @@ def build(world, reach, field_resolution):
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--worlds", default=",".join(sorted(world_files())), help="comma-separated worlds to build")
+    args = parser.parse_args()
     os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="bench-maps-")
     build(load_world("scenario1"), 3, 0.05)  # warm the imports
     print("| world | cells | " + " | ".join(f"{v}: build (s) / max err / mean err" for v in VARIANTS) + " | cached load (s) |")
     print("|---|---|" + "---|" * len(VARIANTS) + "---|")
-    for name in sorted(world_files()):
+    for name in args.worlds.split(","):
         world = load_world(name)
         pts = points(world)
         exact = np.array([VisibilityGraph(world, M.ROBOT_RADIUS, xy).path_lengths(pts) for xy in world.goals.values()]).T

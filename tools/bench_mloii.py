@@ -50,7 +50,7 @@ def main() -> None:
     from testbed.maps import maps_for
     from testbed.observe import observe
     from testbed.runner import trial_seed
-    from testbed.training import feature_names, feature_rows, fit, generate, plan_training
+    from testbed.training import feature_names, feature_rows, fit, generate, plan_training, world_metadata
     from testbed.world import load_world
 
     world = load_world(args.world)
@@ -62,7 +62,7 @@ def main() -> None:
     forest = result.forest
     forest.set_params(n_jobs=None)  # scikit-learn's default for prediction
     print(f"trained on {args.trials} trials of {world.name} in {time.perf_counter() - started:.1f} s")
-    model = export_forest(forest, goals, feature_names(goals), {"estimator": "mloii"})
+    model = export_forest(forest, goals, feature_names(goals), {"estimator": "mloii", "world": world_metadata(world)})
     compiled = CompiledForest(model)
     nodes = int(model.tree_offsets[-1])
     print(f"forest: {model.n_trees} trees, {nodes} nodes, deepest {max(e.tree_.max_depth for e in forest.estimators_)} levels")

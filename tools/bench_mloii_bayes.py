@@ -4,14 +4,14 @@ For 3, 4 and 5 goals (scenario1, unseen4, scenario4) it drives one trial, then r
 update steps through the estimators several times, timing every `update` call round-robin so
 that load from other processes falls on all alike. The mloii-bayes figure is the whole update:
 the per-goal feature rows, the forest over all goals in one call and the filter. It also times
-the three parts on their own. The model is the cached one (trained on first use).
+the three parts on their own. The model is the cached one (trained on first use); `--trials` and `--trees` time a smaller one.
 
 Shared machines slow down as a whole for seconds at a time (BOIR then takes twice as long as
 well), so the whole measurement is repeated in rounds and each figure is the fastest round's
 median, as `timeit` advises; the ratio to BOIR, taken within that round, is the cost with
 the machine's speed divided out. The slowest round's mloii-bayes median is printed too.
 
-    python tools/bench_mloii_bayes.py [--passes N] [--rounds N]
+    python tools/bench_mloii_bayes.py [--passes N] [--rounds N] [--trials N] [--trees N]
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from estimators.boir import BOIR
 from estimators.mloii_bayes import MLOIIBayes
 from testbed.driving import simulate_trial
 from testbed.estimator import Context
+from testbed.goal_training import DEFAULT_TREES, DEFAULT_TRIALS
 from testbed.maps import maps_for
 from testbed.observe import observe
 from testbed.world import load_world
@@ -69,8 +70,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--passes", type=int, default=5, help="replays of each trial's steps")
     parser.add_argument("--rounds", type=int, default=5, help="repeats of the whole measurement")
+    parser.add_argument("--trials", type=int, default=DEFAULT_TRIALS, help="the model's training trials per world")
+    parser.add_argument("--trees", type=int, default=DEFAULT_TREES, help="the model's trees")
     args = parser.parse_args()
-    bayes = MLOIIBayes()
+    bayes = MLOIIBayes(trials=args.trials, n_estimators=args.trees)
     bayes.prepare(None, quiet=True)
     print(f"model: {bayes.model_path_} ({bayes.forest_.n_trees} trees)")
     cases = {}

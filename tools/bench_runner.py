@@ -1,7 +1,7 @@
 """Runner benchmarks: one scenario trial against real time, per-update latency of every
 built-in estimator, and the wall time of the full `testbed compare` sweep.
 
-    python tools/bench_runner.py [--skip-compare]
+    python tools/bench_runner.py [--skip-compare] [--estimators boir,nearest]
 
 Prints the figures recorded in docs/benchmarks.md ("Runner" section).
 """
@@ -70,14 +70,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-compare", action="store_true", help="Skip the full compare sweep.")
     parser.add_argument("--repeat", type=int, default=5, help="Runs of each trial; the best is reported.")
+    parser.add_argument("--estimators", help="Comma-separated estimators to time (default: every built-in one).")
     args = parser.parse_args()
 
     from testbed.plugins import estimator_infos
     from testbed.runner import prepare_estimators
     from testbed.world import load_world
 
-    names = [n for n, info in estimator_infos().items() if info.status == "ok" and info.distribution == "testbed"]
-    print(f"built-in estimators: {', '.join(names)}")
+    names = args.estimators.split(",") if args.estimators else [
+        n for n, info in estimator_infos().items() if info.status == "ok" and info.distribution == "testbed"]
+    print(f"estimators: {', '.join(names)}")
     for world in ("scenario1", "scenario2", "scenario3", "scenario4"):
         ests = prepare_estimators(names, load_world(world), quiet=True)
         simulated, wall, blind, sim_only = single_trial(world, ests, args.repeat)
