@@ -193,6 +193,25 @@ def test_read_any_bag_checks_goals_of_testbed_bags(tmp_path):
         read_any_bag(path, world=reordered)
 
 
+def test_run_bag_takes_a_testbed_bags_world_and_asks_a_foreign_one_for_world(tmp_path):
+    """`--bag` of a testbed bag needs no --world (its metadata names it, as for --bags); a bag
+    recorded elsewhere does, and says so."""
+    path = write_trial_bag(make_trial(), tmp_path / "a.bag")
+    scores = []
+    for world in ([], ["--world", "scenario1"]):
+        proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(path), *world, "-e", "nearest",
+                               "--json", "--quiet"], capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        scores.append(json.loads(proc.stdout)["estimators"]["nearest"])
+    assert scores[0] == scores[1]
+    robot = _foreign_bag(tmp_path / "robot.bag")
+    proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(robot), "--odom-topic",
+                           "/husky/odometry", "-e", "nearest", "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr == (
+        f"testbed: error: {robot}: no /testbed/trial metadata: not a bag recorded by testbed "
+        f"(score it with 'testbed run --bag {robot} --world W')\n"), proc.stderr
+
+
 def test_foreign_bag_whose_odometry_stamps_are_not_set(tmp_path):
     """All 40 stamps 0 were read as one step at the last pose and scored 100 %."""
     path = _foreign_bag(tmp_path / "robot.bag", stamped=False)

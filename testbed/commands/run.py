@@ -301,7 +301,7 @@ def _refuse_simulation_options(source: str) -> None:
               help="Score the trials recorded earlier in this folder instead of simulating.")
 @click.option("--save-bags", type=PathOption(file_okay=False), default=None, help="Keep the simulated trials as bags here.")
 @click.option("--bag", "bag_file", type=PathOption(dir_okay=False), default=None,
-              help="Score one bag recorded elsewhere (goals from --world).")
+              help="Score one bag: a testbed one, or one recorded elsewhere (goals from --world).")
 @click.option("--odom-topic", default="/odom", show_default=True, help="Odometry topic of --bag.")
 @click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
               help="Write results.json, per-trial CSVs and plots here.")
@@ -329,16 +329,12 @@ def run(world_name, estimators, param_values, operators, trials_per_operator, se
         raise InputError("--bags and --bag: give one or the other")
     if bags_dir or bag_file:
         _refuse_simulation_options("--bags" if bags_dir else "--bag")
-    if world_name is None and not bags_dir:
+    if world_name is None and not (bags_dir or bag_file):
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
     world = load_world(world_name) if world_name else None
-    if bag_file:
-        if world is None:
-            raise InputError("--bag: give --world too; the goals come from the world")
-        specs = bag_specs(world_name, [bag_file], odom_topic)
-    elif bags_dir:
-        paths = recorded_bags(bags_dir)
-        if world is None:
+    if bag_file or bags_dir:
+        paths = [bag_file] if bag_file else recorded_bags(bags_dir)
+        if world is None:  # testbed bags name their world; a foreign bag is refused, asking for --world
             from bridges.bag import bags_world
 
             world = bags_world(paths)
