@@ -3,6 +3,7 @@
 import csv
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +15,7 @@ from testbed.cli import main
 from testbed.errors import InputError
 from testbed.featurelog import read_feature_log, write_feature_log
 from testbed.features import FeatureStage, Indication
+from testbed_cli import run_testbed
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "docs/examples/scenario1-example.csv"
@@ -215,6 +217,15 @@ def test_score_with_a_world_uses_its_goals(capsys, tmp_path):
     assert code == 2 and "goal a is at (24.44, 12.73) in the log, (4.6, -13.3) in world scenario2" in err
     code, _, err = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "boir", "--world", "training2")
     assert code == 2 and "goals a, b, c are not world training2's goals (a, b, c, d, e, in this order)" in err
+
+
+def test_score_quiet_hides_a_models_training_bars(tmp_path):
+    """As run's and train's --quiet do: the progress bars and the trained-model line go."""
+    args = ["score", "--features", str(EXAMPLE), "-e", "mloii", "--param", "mloii.trials=6", "--world", "scenario1"]
+    loud = run_testbed(*args, env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "a")})
+    quiet = run_testbed(*args, "--quiet", env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "b")})
+    assert loud.returncode == quiet.returncode == 0 and loud.stdout == quiet.stdout
+    assert "mloii scenario1: driving" in loud.stderr and quiet.stderr == ""
 
 
 def test_an_indication_without_poses_fails_boir_only_and_says_what_would_place_it(capsys, tmp_path):

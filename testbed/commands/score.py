@@ -91,9 +91,10 @@ def _sd(value: float | None, fmt: str) -> str:
 @click.option("--retrain", is_flag=True, help="Retrain learned estimators' models (into --model if given).")
 @timeout_option
 @click.option("--json", "as_json", is_flag=True, help="Print the scores as JSON.")
+@click.option("--quiet", is_flag=True, help="No progress bars (of a model's training).")
 def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tuple[str, ...],
           param_values: tuple[str, ...], world: str | None, model_path: str | None, retrain: bool,
-          timeout: float | None, as_json: bool) -> None:
+          timeout: float | None, as_json: bool, quiet: bool) -> None:
     """Score estimators on feature logs: accuracy and log-loss per file, mean and SD."""
     from testbed.commands.run import report_left_out
     from testbed.errors import InputError
@@ -125,7 +126,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
         maps = maps_for(loaded)
     # Learned estimators' options (model file, retraining) are passed to prepare() from here;
     # prepare_estimators checks that a model file to retrain into can be written, before training.
-    prepare_options: dict[str, Any] = {"quiet": as_json, "model_path": model_path, "retrain": retrain}
+    prepare_options: dict[str, Any] = {"quiet": quiet or as_json, "model_path": model_path, "retrain": retrain}
     results = score_logs(logs, list(names), loaded, maps, prepare_options, params, timeout)
     if as_json:
         click.echo(json.dumps({"estimators": results}, indent=2))
