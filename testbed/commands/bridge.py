@@ -7,6 +7,7 @@ import sys
 
 import click
 
+from testbed.commands.completion import complete_estimator, complete_world
 from testbed.commands.paths import PathOption
 from testbed.commands.run import param_option
 from testbed.errors import InputError
@@ -33,8 +34,9 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
 
 
 @click.command(context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--world", "world_name", default=None, help="World name or YAML path.")
-@click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator to run (repeatable; default: boir).")
+@click.option("--world", "world_name", default=None, help="World name or YAML path.", shell_complete=complete_world)
+@click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator to run (repeatable; default: boir).",
+              shell_complete=complete_estimator)
 @param_option
 @click.option("--no-sim", is_flag=True, help="No simulation: estimate from odometry or a pose published by others.")
 @click.option("--goals", "goals_file", type=PathOption(dir_okay=False), default=None,

@@ -7,14 +7,16 @@ import sys
 
 import click
 
+from testbed.commands.completion import complete_estimator, complete_world
 from testbed.commands.run import check_timeout_option, param_option, timeout_option
 
 
 @click.command()
-@click.argument("name", metavar="ESTIMATOR")
+@click.argument("name", metavar="ESTIMATOR", shell_complete=complete_estimator)
 @param_option
 @click.option("--world", "world_name", default="scenario1", show_default=True,
-              help="The world whose simulated trials the estimator runs on (name or YAML file).")
+              help="The world whose simulated trials the estimator runs on (name or YAML file).",
+              shell_complete=complete_world)
 @timeout_option
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 def check(name: str, param_values: tuple[str, ...], world_name: str, timeout: float | None, as_json: bool) -> None:

@@ -6,6 +6,7 @@ import sys
 
 import click
 
+from testbed.commands.completion import complete_estimator_or_all, complete_world
 from testbed.commands.paths import PathOption
 from testbed.commands.run import (check_backend, check_timeout_option, check_trial_options, param_option,
                                   report_failures, report_left_out, report_trial_notes, run_world, trial_options)
@@ -16,9 +17,11 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
 
 
 @click.command()
-@click.option("--world", "worlds", multiple=True, help="World (repeatable; default: scenario1-4).")
+@click.option("--world", "worlds", multiple=True, help="World (repeatable; default: scenario1-4).",
+              shell_complete=complete_world)
 @click.option("--estimator", "-e", "estimators", multiple=True,
-              help="Estimator (repeatable, or 'all'; default: mloii and boir).")
+              help="Estimator (repeatable, or 'all'; default: mloii and boir).",
+              shell_complete=complete_estimator_or_all)
 @param_option
 @trial_options
 @click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,

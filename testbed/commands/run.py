@@ -10,6 +10,7 @@ from pathlib import Path
 
 import click
 
+from testbed.commands.completion import complete_estimator_or_all, complete_operators, complete_world
 from testbed.commands.paths import PathOption
 from testbed.errors import InputError, RunFailed
 from testbed.protocol import MAX_TRIALS, PROTOCOL_OPERATORS, PROTOCOL_TRIALS_PER_OPERATOR
@@ -66,7 +67,7 @@ def trial_options(fn):
     """The trial options `run` and `compare` share."""
     options = [
         click.option("--operators", default=",".join(PROTOCOL_OPERATORS), show_default=True,
-                     help="Comma-separated synthetic operator profiles."),
+                     help="Comma-separated synthetic operator profiles.", shell_complete=complete_operators),
         click.option("--trials-per-operator", type=int, default=PROTOCOL_TRIALS_PER_OPERATOR, show_default=True,
                      help="Trials each operator drives (the published protocol: 4 x 5)."),
         click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
@@ -293,8 +294,10 @@ def _refuse_simulation_options(source: str) -> None:
 
 
 @click.command()
-@click.option("--world", "world_name", default=None, help="World name or path to a YAML world file.")
-@click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator name (repeatable), or 'all'.")
+@click.option("--world", "world_name", default=None, help="World name or path to a YAML world file.",
+              shell_complete=complete_world)
+@click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator name (repeatable), or 'all'.",
+              shell_complete=complete_estimator_or_all)
 @param_option
 @trial_options
 @click.option("--bags", "bags_dir", type=PathOption(file_okay=False), default=None,

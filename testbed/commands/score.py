@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
+from testbed.commands.completion import complete_estimator_or_all, complete_world
 from testbed.commands.paths import PathOption
 from testbed.commands.run import check_timeout_option, param_option, timeout_option
 
@@ -83,9 +84,11 @@ def _sd(value: float | None, fmt: str) -> str:
               help="A feature log to score (repeat, or list more files after it).")
 @click.argument("more_features", type=PathOption(), nargs=-1, metavar="[FILE.csv ...]")
 @click.option("--estimator", "-e", "names", multiple=True, required=True,
-              help="An estimator to score (repeat for more; 'all': every one whose status is ok; see `testbed estimators`).")
+              help="An estimator to score (repeat for more; 'all': every one whose status is ok; see `testbed estimators`).",
+              shell_complete=complete_estimator_or_all)
 @param_option
-@click.option("--world", default=None, help="The logs' world: goal positions, maps and learned models.")
+@click.option("--world", default=None, help="The logs' world: goal positions, maps and learned models.",
+              shell_complete=complete_world)
 @click.option("--model", "model_path", type=PathOption(dir_okay=False), default=None,
               help="Use this model file for learned estimators (e.g. from `testbed train --out`).")
 @click.option("--retrain", is_flag=True, help="Retrain learned estimators' models (into --model if given).")

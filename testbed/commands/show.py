@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import click
 
+from testbed.commands.completion import complete_world
 from testbed.commands.paths import PathOption
 
 
 @click.command()
 @click.option("--world", "world_name", required=True, metavar="NAME_OR_PATH",
-              help="A packaged world name or a path to a YAML world file.")
+              help="A packaged world name or a path to a YAML world file.", shell_complete=complete_world)
 @click.option("--out", required=True, type=PathOption(dir_okay=False), help="PNG file to write.")
 @click.option("--field", "field_goal", metavar="GOAL", default=None,
               help="Colour the map by the geodesic distance to this goal, with contours.")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import click
 
+from testbed.commands.completion import complete_operators, complete_world
 from testbed.commands.paths import PathOption
 from testbed.protocol import PROTOCOL_OPERATORS
 
@@ -13,11 +14,13 @@ from testbed.protocol import PROTOCOL_OPERATORS
 @click.option("--estimator", type=click.Choice(["mloii", "mloii-bayes"]), default="mloii", show_default=True,
               help="Which model to train.")
 @click.option("--world", "world_name", default=None,
-              help="The world to train for (name or YAML file); mloii only: mloii-bayes trains in the training worlds.")
+              help="The world to train for (name or YAML file); mloii only: mloii-bayes trains in the training worlds.",
+              shell_complete=complete_world)
 @click.option("--trials", type=int, default=None,
               help="Training trials to drive (mloii-bayes: per training world) [default: the estimator's].")
 @click.option("--operators", default=",".join(PROTOCOL_OPERATORS), show_default=True,
-              help="Comma-separated operator profiles, driving in turn.")
+              help="Comma-separated operator profiles, driving in turn.",
+              shell_complete=complete_operators)
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Training seed (its own namespace: never an evaluation trial's seed).")
 @click.option("--out", "out", type=PathOption(dir_okay=False), default=None,
