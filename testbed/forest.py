@@ -233,7 +233,7 @@ def validate_model(model: ForestModel, where: str) -> None:
         a = getattr(model, name)
         kind = "i" if name in int_arrays else "f"
         if not isinstance(a, np.ndarray) or a.dtype.kind != kind:
-            raise fail(name, f"expected {'integer' if kind == 'i' else 'float'} values, got {getattr(a, 'dtype', type(a))}")
+            raise fail(name, f"expected {'signed integer' if kind == 'i' else 'floating-point'} values, got {getattr(a, 'dtype', type(a))}")
     offsets = model.tree_offsets
     if offsets.ndim != 1 or len(offsets) < 2:
         raise fail("tree_offsets", f"expected at least two entries, got shape {offsets.shape}")

@@ -4,6 +4,7 @@ stopped before its first ratio when model files began to need their goal positio
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -32,7 +33,13 @@ def test_every_benchmark_is_covered():
 
 
 @pytest.mark.parametrize("script, args, last_figure", RUNS, ids=[r[0] for r in RUNS])
-def test_benchmark_runs_to_its_figures(script, args, last_figure):
-    done = subprocess.run([sys.executable, str(TOOLS / script), *args], capture_output=True, text=True, timeout=300)
+def test_benchmark_runs_to_its_figures(script, args, last_figure, tmp_path):
+    """Each runs to its last figure, leaves nothing in the temporary folder, and says of no
+    comparison it makes that the two sides differ (bench_record replays its bags)."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    done = subprocess.run([sys.executable, str(TOOLS / script), *args], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "TMPDIR": str(tmp)})
     assert done.returncode == 0, done.stderr[-2000:]
-    assert last_figure in done.stdout, done.stdout[-2000:]
+    assert last_figure in done.stdout and "DIFFERENT" not in done.stdout, done.stdout[-2000:]
+    assert not list(tmp.iterdir())

@@ -212,6 +212,10 @@ def tamper_dtype(a):
     a["children_left"] = a["children_left"].astype(np.float64)
 
 
+def tamper_unsigned(a):
+    a["tree_offsets"] = a["tree_offsets"].astype(np.uint64)
+
+
 def tamper_version(a):
     meta = json.loads(a["metadata"].tobytes())
     meta["format_version"] = 99
@@ -263,7 +267,8 @@ def tamper_n_trees(a):
     (tamper_negative_value, "non-negative"),
     (tamper_value_shape, "value"),
     (tamper_offsets, "tree_offsets"),
-    (tamper_dtype, "children_left"),
+    (tamper_dtype, "children_left: expected signed integer values, got float64"),
+    (tamper_unsigned, "tree_offsets: expected signed integer values, got uint64"),
     (tamper_version, "format_version"),
     (tamper_metadata_json, "not valid JSON"),
     (tamper_deep_metadata, "metadata: not valid JSON (nested too deeply)"),

@@ -46,38 +46,39 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--worlds", default=",".join(sorted(world_files())), help="comma-separated worlds to build")
     args = parser.parse_args()
-    os.environ["XDG_CACHE_HOME"] = tempfile.mkdtemp(prefix="bench-maps-")
-    build(load_world("scenario1"), 3, 0.05)  # warm the imports
-    print("| world | cells | " + " | ".join(f"{v}: build (s) / max err / mean err" for v in VARIANTS) + " | cached load (s) |")
-    print("|---|---|" + "---|" * len(VARIANTS) + "---|")
-    for name in args.worlds.split(","):
-        world = load_world(name)
-        pts = points(world)
-        exact = np.array([VisibilityGraph(world, M.ROBOT_RADIUS, xy).path_lengths(pts) for xy in world.goals.values()]).T
-        far = exact > 1.0
-        cells = []
-        for reach, res in VARIANTS.values():
-            maps, seconds = build(world, reach, res)
-            rel = np.abs(maps.path_lengths_at(pts) - exact)[far] / exact[far]
-            cells.append(f"{seconds:.2f} / {100 * rel.max():.1f} % / {100 * rel.mean():.2f} %")
-        build(world, 3, 0.05)
-        M.clear_memory_cache()
-        M.maps_for(world)  # writes the disk cache
-        M.clear_memory_cache()
-        t = time.perf_counter()
-        M.maps_for(world)
-        load = time.perf_counter() - t
-        print(f"| {name} | {maps.grid.occupied.size} | " + " | ".join(cells) + f" | {load:.3f} |")
-    maps = M.maps_for(load_world("scenario4"))
-    x, y = 20.3, -3.1
-    n = 20000
-    for _ in range(2):
-        scalar = timeit.timeit(lambda: maps.path_lengths(x, y), number=n) / n
-        vector = timeit.timeit(lambda: maps.path_lengths_at(np.array([x, y])), number=n) / n
-    print(f"\nscenario4 (5 goals), one point: path_lengths {1e6 * scalar:.1f} us, "
-          f"path_lengths_at {1e6 * vector:.1f} us, ratio {vector / scalar:.1f}x")
-    route = timeit.timeit(lambda: maps.route("d", 12.1, -2.7), number=50) / 50
-    print(f"scenario4 route start->d: {1e3 * route:.1f} ms")
+    with tempfile.TemporaryDirectory(prefix="bench-maps-") as cache:  # cold builds, removed after
+        os.environ["XDG_CACHE_HOME"] = cache
+        build(load_world("scenario1"), 3, 0.05)  # warm the imports
+        print("| world | cells | " + " | ".join(f"{v}: build (s) / max err / mean err" for v in VARIANTS) + " | cached load (s) |")
+        print("|---|---|" + "---|" * len(VARIANTS) + "---|")
+        for name in args.worlds.split(","):
+            world = load_world(name)
+            pts = points(world)
+            exact = np.array([VisibilityGraph(world, M.ROBOT_RADIUS, xy).path_lengths(pts) for xy in world.goals.values()]).T
+            far = exact > 1.0
+            cells = []
+            for reach, res in VARIANTS.values():
+                maps, seconds = build(world, reach, res)
+                rel = np.abs(maps.path_lengths_at(pts) - exact)[far] / exact[far]
+                cells.append(f"{seconds:.2f} / {100 * rel.max():.1f} % / {100 * rel.mean():.2f} %")
+            build(world, 3, 0.05)
+            M.clear_memory_cache()
+            M.maps_for(world)  # writes the disk cache
+            M.clear_memory_cache()
+            t = time.perf_counter()
+            M.maps_for(world)
+            load = time.perf_counter() - t
+            print(f"| {name} | {maps.grid.occupied.size} | " + " | ".join(cells) + f" | {load:.3f} |")
+        maps = M.maps_for(load_world("scenario4"))
+        x, y = 20.3, -3.1
+        n = 20000
+        for _ in range(2):
+            scalar = timeit.timeit(lambda: maps.path_lengths(x, y), number=n) / n
+            vector = timeit.timeit(lambda: maps.path_lengths_at(np.array([x, y])), number=n) / n
+        print(f"\nscenario4 (5 goals), one point: path_lengths {1e6 * scalar:.1f} us, "
+              f"path_lengths_at {1e6 * vector:.1f} us, ratio {vector / scalar:.1f}x")
+        route = timeit.timeit(lambda: maps.route("d", 12.1, -2.7), number=50) / 50
+        print(f"scenario4 route start->d: {1e3 * route:.1f} ms")
 
 
 if __name__ == "__main__":

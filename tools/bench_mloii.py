@@ -9,7 +9,7 @@ steps of one evaluation trial of that world:
   training rows, for scale).
 
 Calls are interleaved in rounds and the medians compared, so load from other processes hits
-both sides alike. Usage: python tools/bench_mloii.py [--world scenario1] [--trials N (default: the training default)]
+both sides alike. Usage: python tools/bench_mloii.py [--world scenario1] [--trials N (default: the training default)] [--rounds N]
 """
 
 from __future__ import annotations

@@ -33,20 +33,21 @@ def main() -> None:
     from testbed.driving import replay_trial, simulate_trial
     from testbed.world import load_world
 
-    folder = Path(tempfile.mkdtemp())
-    for name in args.worlds.split(","):
-        world = load_world(name)
-        simulate_trial(world, "p1", 99, lidar=False)  # maps built and cached, imports done
-        for lidar in (True, False):
-            t_sim, trial = best(lambda: simulate_trial(world, "p1", 1, lidar=lidar), args.repeat)
-            path = folder / f"{name}-{lidar}.bag"
-            t_write, _ = best(lambda: write_trial_bag(trial, path, scan=lidar), args.repeat)
-            t_read, back = best(lambda: read_trial_bag(path), args.repeat)
-            t_replay, result = best(lambda: replay_trial(world, back), args.repeat)
-            print(f"{name} lidar={'on ' if lidar else 'off'} {trial.duration:5.1f} s trial: "
-                  f"simulate {t_sim:.2f} s ({trial.duration / t_sim:.0f}x real time), "
-                  f"write {t_write:.2f} s ({path.stat().st_size / 1e6:.1f} MB), read {t_read:.2f} s, "
-                  f"replay {t_replay:.2f} s ({'bit-identical' if result.identical else 'DIFFERENT'})")
+    with tempfile.TemporaryDirectory() as tmp:  # the bags go with it
+        folder = Path(tmp)
+        for name in args.worlds.split(","):
+            world = load_world(name)
+            simulate_trial(world, "p1", 99, lidar=False)  # maps built and cached, imports done
+            for lidar in (True, False):
+                t_sim, trial = best(lambda: simulate_trial(world, "p1", 1, lidar=lidar), args.repeat)
+                path = folder / f"{name}-{lidar}.bag"
+                t_write, _ = best(lambda: write_trial_bag(trial, path, scan=lidar), args.repeat)
+                t_read, back = best(lambda: read_trial_bag(path), args.repeat)
+                t_replay, result = best(lambda: replay_trial(world, back), args.repeat)
+                print(f"{name} lidar={'on ' if lidar else 'off'} {trial.duration:5.1f} s trial: "
+                      f"simulate {t_sim:.2f} s ({trial.duration / t_sim:.0f}x real time), "
+                      f"write {t_write:.2f} s ({path.stat().st_size / 1e6:.1f} MB), read {t_read:.2f} s, "
+                      f"replay {t_replay:.2f} s ({'bit-identical' if result.identical else 'DIFFERENT'})")
 
 
 if __name__ == "__main__":

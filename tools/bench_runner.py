@@ -1,7 +1,7 @@
 """Runner benchmarks: one scenario trial against real time, per-update latency of every
 built-in estimator, and the wall time of the full `testbed compare` sweep.
 
-    python tools/bench_runner.py [--skip-compare] [--estimators boir,nearest]
+    python tools/bench_runner.py [--skip-compare] [--repeat N] [--estimators boir,nearest]
 
 Prints the figures recorded in docs/benchmarks.md ("Runner" section).
 """
