@@ -3,7 +3,10 @@ README: `eval "$(_TESTBED_COMPLETE=bash_source testbed)"`)."""
 
 from __future__ import annotations
 
-from typing import Iterable
+import contextlib
+import glob
+import io
+from typing import Iterable, Iterator
 
 import click
 from click.shell_completion import CompletionItem
@@ -13,25 +16,51 @@ def _starting(incomplete: str, names: Iterable[str], prefix: str = "") -> list[C
     return [CompletionItem(prefix + name) for name in sorted(names) if name.startswith(incomplete)]
 
 
+@contextlib.contextmanager
+def _silenced() -> Iterator[None]:
+    """What plugins print while they load stays off the terminal the user is typing in."""
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        yield
+
+
+def _estimator_names() -> list[str]:
+    """The registered estimators (none is built to find them)."""
+    from testbed.plugins import registry
+
+    with _silenced():
+        return list(registry().estimators)
+
+
 def complete_world(ctx: click.Context, param: click.Parameter, incomplete: str) -> list[CompletionItem]:
-    """The packaged and plugin worlds' names; anything else completes as a path to a YAML file."""
+    """The packaged and plugin worlds' names and the YAML files here that start so; a path
+    (with a `/`) completes as a file."""
     from testbed.world import world_files
 
-    return _starting(incomplete, world_files()) or [CompletionItem(incomplete, type="file")]
+    if "/" in incomplete:
+        return [CompletionItem(incomplete, type="file")]
+    with _silenced():
+        names = world_files()
+    files = [f for f in glob.glob(glob.escape(incomplete) + "*") if f.endswith((".yaml", ".yml"))]
+    return _starting(incomplete, [*names, *files])
 
 
 def complete_estimator(ctx: click.Context, param: click.Parameter, incomplete: str) -> list[CompletionItem]:
-    """The registered estimators' names (none is built to find them)."""
-    from testbed.plugins import registry
-
-    return _starting(incomplete, registry().estimators)
+    """The registered estimators' names."""
+    return _starting(incomplete, _estimator_names())
 
 
 def complete_estimator_or_all(ctx: click.Context, param: click.Parameter, incomplete: str) -> list[CompletionItem]:
     """The registered estimators' names and `all`."""
-    from testbed.plugins import registry
+    from testbed.plugins import ALL
 
-    return _starting(incomplete, [*registry().estimators, "all"])
+    return _starting(incomplete, [*_estimator_names(), ALL])
+
+
+def complete_operator(ctx: click.Context, param: click.Parameter, incomplete: str) -> list[CompletionItem]:
+    """One operator profile."""
+    from testbed.operators import PROFILES
+
+    return _starting(incomplete, PROFILES)
 
 
 def complete_operators(ctx: click.Context, param: click.Parameter, incomplete: str) -> list[CompletionItem]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from testbed.commands.completion import complete_operators, complete_world
+from testbed.commands.completion import complete_operator, complete_world
 from testbed.commands.paths import PathOption
 
 
@@ -16,7 +16,7 @@ def bag_name(world: str, operator: str, seed: int, index: int) -> str:
 @click.command()
 @click.option("--world", "world_name", required=True, help="World name or YAML file.", shell_complete=complete_world)
 @click.option("--operator", default="p1", show_default=True, help="Synthetic operator profile (p1..p4).",
-              shell_complete=complete_operators)
+              shell_complete=complete_operator)
 @click.option("--trials", type=int, default=1, show_default=True, help="Number of trials.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Base seed; trial i is seeded as `testbed run` seeds it, from (seed, operator, i).")
