@@ -753,3 +753,10 @@ def test_tf_places_the_lidar_when_the_bag_has_scans(tmp_path):
             assert [mount.transform.translation.x, mount.transform.translation.y,
                     mount.transform.translation.z] == list(LASER_OFFSET)
             assert mount.header.stamp == messages[-1].transforms[0].header.stamp
+
+
+def test_record_quiet_hides_the_bar_not_the_bags_it_wrote(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--no-scan", "--out",
+                           str(tmp_path), "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stderr == ""
+    assert proc.stdout == f"{tmp_path / 'scenario1-p1-s0-000.bag'}  21.4 s  goals b->a  (reached)\n"

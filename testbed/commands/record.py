@@ -22,9 +22,9 @@ def bag_name(world: str, operator: str, seed: int, index: int) -> str:
               help="Base seed; trial i is seeded as `testbed run` seeds it, from (seed, operator, i).")
 @click.option("--out", "out_dir", required=True, type=PathOption(file_okay=False), help="Output folder.")
 @click.option("--no-scan", is_flag=True, help="Do not simulate or record the lidar.")
-@click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--quiet", is_flag=True, help="No progress bar (each bag's line is still printed).")
 def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str, no_scan: bool, quiet: bool) -> None:
-    """Drive TRIALS trials with a synthetic operator and write one bag per trial."""
+    """Drive --trials trials with a synthetic operator and write one bag per trial."""
     from testbed.commands.run import check_count
     from testbed.driving import check_drivable
     from testbed.files import output_folder
@@ -50,5 +50,4 @@ def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str,
         trial = simulate_trial(world, profile, trial_seed(seed, operator, i), lidar=not no_scan, trial_index=i)
         trial.meta["base_seed"] = seed
         path = write_trial_bag(trial, out / bag_name(world.name, operator, seed, i), scan=not no_scan)
-        if not quiet:
-            tqdm.write(f"{path}  {trial.duration:.1f} s  goals {'->'.join(trial.goal_sequence)}  ({trial.meta['end']})")
+        tqdm.write(f"{path}  {trial.duration:.1f} s  goals {'->'.join(trial.goal_sequence)}  ({trial.meta['end']})")
