@@ -101,3 +101,14 @@ def test_the_text_report_and_bad_input(env):
     r = run_testbed("check", "boir", "--param", "boir.switch_prob=2")
     assert r.returncode == 2 and r.stderr == (
         "testbed: error: estimator 'boir': parameter switch_prob: expected a number in [0, 1], got 2.0\n")
+
+
+def test_quiet_hides_a_models_training_bars(tmp_path):
+    """As run's, score's and train's --quiet do; the report is the same."""
+    args = ["check", "mloii", "--param", "mloii.trials=6"]
+    loud = run_testbed(*args, env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "a")})
+    quiet = run_testbed(*args, "--quiet", env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "b")})
+    assert loud.returncode == quiet.returncode == 0, loud.stdout
+    assert "mloii scenario1: driving" in loud.stderr and quiet.stderr == ""
+    drop_timing = [line for line in loud.stdout.splitlines() if "update:" not in line]
+    assert drop_timing == [line for line in quiet.stdout.splitlines() if "update:" not in line]

@@ -210,6 +210,7 @@ def test_train_command_writes_a_model_run_can_use(cache_home, tmp_path):
     (("--estimator", "mloii-bayes", "--world", "scenario1"), "--world: mloii-bayes trains in the training worlds only"),
     (("--estimator", "mloii"), "--world: mloii trains in the world it is for"),
     (("--estimator", "mloii-bayes", "--trials", "0"), "--trials: expected 1 to 100,000, got 0"),
+    (("-e", "mloii-bayes", "--trials", "0"), "--trials: expected 1 to 100,000, got 0"),  # -e, as in run
 ])
 def test_train_command_refuses_bad_options_in_one_line(args, message):
     result = run_testbed("train", *args)

@@ -19,7 +19,9 @@ from testbed.commands.run import check_timeout_option, param_option, timeout_opt
               shell_complete=complete_world)
 @timeout_option
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
-def check(name: str, param_values: tuple[str, ...], world_name: str, timeout: float | None, as_json: bool) -> None:
+@click.option("--quiet", is_flag=True, help="No progress bars (of a model's training).")
+def check(name: str, param_values: tuple[str, ...], world_name: str, timeout: float | None, as_json: bool,
+          quiet: bool) -> None:
     """Check that an estimator behaves as testbed needs: parameters, pickling, valid output,
     determinism and a reset that starts afresh. Exit 1 if a check fails."""
     from testbed.checks import RATE, check_estimator
@@ -30,7 +32,7 @@ def check(name: str, param_values: tuple[str, ...], world_name: str, timeout: fl
     if not is_known_estimator(name):
         raise unknown_estimator(name, "ESTIMATOR")
     params = parse_params(param_values, [name], verb="checked").get(name, {})
-    report = check_estimator(name, params, world_name, quiet=as_json, timeout=timeout)
+    report = check_estimator(name, params, world_name, quiet=quiet or as_json, timeout=timeout)
     if as_json:
         click.echo(json.dumps(report.as_dict(), indent=2))
     else:

@@ -11,7 +11,7 @@ from testbed.protocol import PROTOCOL_OPERATORS
 
 
 @click.command()
-@click.option("--estimator", type=click.Choice(["mloii", "mloii-bayes"]), default="mloii", show_default=True,
+@click.option("--estimator", "-e", type=click.Choice(["mloii", "mloii-bayes"]), default="mloii", show_default=True,
               help="Which model to train.")
 @click.option("--world", "world_name", default=None,
               help="The world to train for (name or YAML file); mloii only: mloii-bayes trains in the training worlds.",
