@@ -216,6 +216,13 @@ def test_bag_without_odometry_is_refused(tmp_path):
     assert r.returncode == 2 and "/nope" in r.stderr and "Traceback" not in r.stderr
 
 
+def test_odom_topic_is_refused_for_simulated_trials():
+    """It would be ignored: simulated trials have no topics."""
+    r = run_testbed("run", "--world", "scenario1", "-e", "boir", "--odom-topic", "/odometry/filtered", "--quiet")
+    assert r.returncode == 2 and r.stderr == (
+        "testbed: error: --odom-topic: for recorded trials only (--bag, --bags); simulated ones have no topics\n")
+
+
 @pytest.mark.parametrize("option", [["--trials-per-operator", "3"], ["--seed", "2"], ["--operators", "p1"],
                                     ["--save-bags", "kept"]])
 def test_options_for_simulated_trials_are_refused_with_recorded_ones(tmp_path, option):

@@ -288,9 +288,14 @@ def _refuse_simulation_options(source: str) -> None:
     ignored, so they are refused."""
     ctx = click.get_current_context()
     for param in ("operators", "trials_per_operator", "seed", "save_bags"):
-        if ctx.get_parameter_source(param) not in (None, click.core.ParameterSource.DEFAULT):
+        if _given(ctx, param):
             option = "--" + param.replace("_", "-")
             raise InputError(f"{option}: for simulated trials only; {source} gives recorded ones")
+
+
+def _given(ctx: click.Context, param: str) -> bool:
+    """Whether the user gave option `param` (not left it at its default)."""
+    return ctx.get_parameter_source(param) not in (None, click.core.ParameterSource.DEFAULT)
 
 
 @click.command()
@@ -305,7 +310,7 @@ def _refuse_simulation_options(source: str) -> None:
 @click.option("--save-bags", type=PathOption(file_okay=False), default=None, help="Keep the simulated trials as bags here.")
 @click.option("--bag", "bag_file", type=PathOption(dir_okay=False), default=None,
               help="Score one bag: a testbed one, or one recorded elsewhere (goals from --world).")
-@click.option("--odom-topic", default="/odom", show_default=True, help="Odometry topic of --bag.")
+@click.option("--odom-topic", default="/odom", show_default=True, help="Odometry topic of --bag or --bags.")
 @click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
               help="Write results.json, per-trial CSVs and plots here.")
 def run(world_name, estimators, param_values, operators, trials_per_operator, seed, rate, timeout, jobs, backend,
@@ -332,6 +337,8 @@ def run(world_name, estimators, param_values, operators, trials_per_operator, se
         raise InputError("--bags and --bag: give one or the other")
     if bags_dir or bag_file:
         _refuse_simulation_options("--bags" if bags_dir else "--bag")
+    elif _given(click.get_current_context(), "odom_topic"):
+        raise InputError("--odom-topic: for recorded trials only (--bag, --bags); simulated ones have no topics")
     if world_name is None and not (bags_dir or bag_file):
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
     world = load_world(world_name) if world_name else None
