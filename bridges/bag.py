@@ -311,11 +311,24 @@ def _require_odometry(bag: _Bag, topic: str) -> None:
                          f"(topics: {', '.join(sorted(bag.topics)) or 'none'})")
 
 
-def check_odometry_topic(path: str | Path, odom_topic: str = ODOM) -> None:
-    """InputError unless `path` opens as a bag that has `odom_topic`: cheap (the bag's index
-    only), so a command checks it before any model is trained."""
+def check_recorded_bag(path: str | Path, world: World, odom_topic: str = ODOM) -> None:
+    """InputError unless `path` opens as a bag that has `odom_topic` and, when testbed recorded
+    it, has `world`'s goals (`read_any_bag` checks the same); cheap (the bag's index and
+    metadata only), so a command checks it before any model is trained."""
     with _Bag(path) as bag:
         _require_odometry(bag, odom_topic)
+        if bag.has(TRIAL) and odom_topic == ODOM:
+            _check_goals(path, _metadata(bag), world)
+
+
+def _check_goals(path: str | Path, meta: dict[str, Any], world: World) -> None:
+    """InputError unless a testbed bag's recorded goals are `world`'s, in the same order (every
+    per-goal array follows the goal order)."""
+    recorded = [(k, tuple(v)) for k, v in meta["goals"].items()]
+    if recorded != [(k, tuple(v)) for k, v in world.goals.items()]:
+        shown = json.dumps({k: list(v) for k, v in meta["goals"].items()})
+        raise InputError(f"{path}: recorded in world {meta['world']!r} with goals {shown}, "
+                         f"which are not the goals of world {world.name!r} (in this order)")
 
 
 def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -575,11 +588,7 @@ def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> T
                 scan_ns = scans = lidar = None
             events = _events(bag) if usable[INDICATION] else ()
     if own:
-        # In order too: every per-goal array follows the goal order.
-        if [(k, tuple(v)) for k, v in trial.goals.items()] != [(k, tuple(v)) for k, v in world.goals.items()]:
-            recorded = json.dumps({k: list(v) for k, v in trial.goals.items()})
-            raise InputError(f"{path}: recorded in world {trial.world!r} with goals {recorded}, "
-                             f"which are not the goals of world {world.name!r} (in this order)")
+        _check_goals(path, {"world": trial.world, "goals": trial.goals}, world)
         return trial
     # header stamps give the times of odometry and scans; bag (receive) times place the
     # commands and the true goal, each relative to the first odometry message

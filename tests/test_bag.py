@@ -212,6 +212,17 @@ def test_run_bag_takes_a_testbed_bags_world_and_asks_a_foreign_one_for_world(tmp
         f"(score it with 'testbed run --bag {robot} --world W')\n"), proc.stderr
 
 
+def test_run_bag_in_another_world_is_refused_before_any_model_trains(tmp_path):
+    path = write_trial_bag(make_trial(), tmp_path / "a.bag")
+    proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(path), "--world", "scenario2", "-e",
+                           "mloii", "--param", "mloii.trials=6"], capture_output=True, text=True,
+                          env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")})
+    assert proc.returncode == 2 and proc.stderr == (
+        f"testbed: error: {path}: recorded in world 'scenario1' with goals "
+        '{"a": [24.44, 12.73], "b": [29.08, 12.85], "c": [33.76, 12.6]}, '
+        "which are not the goals of world 'scenario2' (in this order)\n"), proc.stderr
+
+
 def test_foreign_bag_whose_odometry_stamps_are_not_set(tmp_path):
     """All 40 stamps 0 were read as one step at the last pose and scored 100 %."""
     path = _foreign_bag(tmp_path / "robot.bag", stamped=False)

@@ -356,10 +356,10 @@ def run(world_name, estimators, param_values, operators, trials_per_operator, se
     if not (bag_file or bags_dir):
         check_drivable(world)
     if bag_file or bags_dir:
-        from bridges.bag import check_odometry_topic
+        from bridges.bag import check_recorded_bag
 
         for spec in specs:  # before any estimator trains
-            check_odometry_topic(spec.bag, spec.odom_topic)
+            check_recorded_bag(spec.bag, world, spec.odom_topic)
     with output_folders(out_dir, save_bags):  # made once the input is known good, before the work
         result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
                            model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world,
