@@ -250,14 +250,19 @@ class IntentTopics:
 
 
 def make_estimators(names: Sequence[str], world: Any, model_path: str | None = None,
-                    params: dict[str, dict] | None = None) -> dict[str, Any]:
+                    params: dict[str, dict] | None = None, master_timeout: float | None = None) -> dict[str, Any]:
     """Build the named estimators, with their `params` if any, and prepare them for `world`
-    (None: no world), learned ones from `model_path` when given."""
+    (None: no world), learned ones from `model_path` when given. With `master_timeout`, the
+    ROS master must answer first: preparing can train a model for minutes."""
     from bridges.ros_names import intent_namespaces
     from testbed.plugins import make_estimator, run_prepare
 
     intent_namespaces(list(names))  # reject names that clash as ROS topics before any work
     estimators = {name: make_estimator(name, **(params or {}).get(name, {})) for name in names}
+    if master_timeout is not None:
+        import rosgraph
+
+        wait_for_master(rosgraph.get_master_uri(), master_timeout)
     for name, estimator in estimators.items():
         run_prepare(name, estimator, world, model_path=model_path)
     return estimators

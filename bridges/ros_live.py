@@ -182,7 +182,7 @@ def run_live_bridge(
     from bridges.ros_messages import goal_markers
     from testbed.estimator import Context
 
-    estimators = make_estimators(estimator_names, world, options.model_path, options.params)
+    estimators = make_estimators(estimator_names, world, options.model_path, options.params, options.master_timeout)
     with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=False) as stop:
         source = f"world {world.name}: path lengths from its map" if maps is not None else "goals file: straight-line path lengths (no map)"
         rospy.loginfo("testbed bridge --no-sim: %s; goals %s", source, ", ".join(goals))

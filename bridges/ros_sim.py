@@ -88,7 +88,7 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
     from testbed.features import FeatureStage
     from testbed.maps import maps_for
 
-    estimators = make_estimators(estimator_names, world, options.model_path, options.params)
+    estimators = make_estimators(estimator_names, world, options.model_path, options.params, options.master_timeout)
     from testbed import sim as simulation  # PyBullet: only once the estimators are known good
 
     maps = maps_for(world)

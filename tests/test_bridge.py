@@ -157,6 +157,16 @@ def test_unreachable_master_is_a_clear_error_after_the_timeout(tmp_path):
     assert elapsed < 30
 
 
+@pytest.mark.parametrize("mode", [[], ["--no-sim"]])
+def test_an_unreachable_master_is_found_before_a_model_trains(tmp_path, mode):
+    """Training first (minutes, for a real model) and then finding no master wasted the wait."""
+    uri = f"http://127.0.0.1:{free_port()}/"
+    done = run_cli("bridge", *mode, "--world", WORLD, "-e", "mloii", "--param", "mloii.trials=6", "--master-timeout",
+                   "1", env={**ros_env(uri, tmp_path), "XDG_CACHE_HOME": str(tmp_path / "cache")})
+    assert done.returncode == 2 and done.stderr.startswith(f"testbed: error: ROS master {uri} unreachable after 1 s")
+    assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "cache" / "testbed" / "models").exists()
+
+
 # --- --no-sim: odometry (or a pose) in, intent out --------------------------------------------
 
 
