@@ -251,6 +251,13 @@ def test_score_bad_input_is_one_line_and_exit_2(tmp_path):
     assert run.stderr == f"testbed: error: {bad}: row 10: column 'x': not a number ('east')\n"
 
 
+def test_a_missing_log_or_a_folder_is_named_so(capsys, tmp_path):
+    code, _, err = cli(capsys, "score", "--features", str(tmp_path / "absent.csv"), "-e", "boir")
+    assert code == 2 and err == f"testbed: error: {tmp_path / 'absent.csv'}: no such feature log\n"
+    code, _, err = cli(capsys, "score", "--features", str(tmp_path), "-e", "boir")
+    assert code == 2 and err == f"testbed: error: {tmp_path}: is a folder, not a feature log\n"
+
+
 def test_score_unknown_estimator_lists_the_known_ones(capsys):
     code, _, err = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "bior")
     assert code == 2 and "unknown estimator 'bior' (known estimators: boir, dragan, min-angle" in err

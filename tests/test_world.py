@@ -197,8 +197,12 @@ def test_a_world_option_that_is_no_name_or_path(name, shown):
 
 
 def test_missing_file_is_an_input_error(tmp_path):
-    with pytest.raises(InputError, match="cannot read world file"):
+    with pytest.raises(InputError) as err:
         load_world_file(tmp_path / "absent.yaml")
+    assert str(err.value) == f"{tmp_path / 'absent.yaml'}: no such world file"
+    with pytest.raises(InputError) as err:
+        load_world_file(tmp_path)
+    assert str(err.value) == f"{tmp_path}: is a folder, not a world file"
 
 
 # ---------------------------------------------------------------- random documents
