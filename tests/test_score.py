@@ -15,6 +15,7 @@ from testbed.cli import main
 from testbed.errors import InputError
 from testbed.featurelog import read_feature_log, write_feature_log
 from testbed.features import FeatureStage, Indication
+from testbed.plugins import make_estimator
 from testbed_cli import run_testbed
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -169,7 +170,7 @@ def test_rows_without_a_label_are_fed_to_the_estimators_but_not_scored(tmp_path)
     probs = run_estimator("boir", make_estimator("boir"), list(example.steps()), list(example.goals),
                           Context(positions=example.positions())).probabilities
     expected = score_trial(probs[10:], example.labels[10:])
-    scored = score_logs([log], ["boir"])["boir"]["trials"][0]
+    scored = score_logs([log], ["boir"])[0]["boir"]["trials"][0]
     assert scored["accuracy"] == 100.0 * expected.accuracy and scored["log_loss"] == expected.log_loss
     # written back with None (or "") for the unknown labels, it reads the same
     write_feature_log(tmp_path / "again.csv", list(log.steps()), [None] * 10 + [log.goals[k] for k in log.labels[10:]])
@@ -196,6 +197,16 @@ def test_score_json_has_the_documented_shape(capsys):
     assert result["uniform"]["accuracy"]["mean"] == pytest.approx(100 / 3)
     assert result["uniform"]["log_loss"]["mean"] == pytest.approx(math.log10(3))
     assert boir["accuracy"]["mean"] > 60 and boir["log_loss"]["mean"] < math.log10(3)
+    assert json.loads(out)["parameters"] == {"boir": make_estimator("boir").get_params(), "uniform": {}}
+
+
+def test_score_says_which_parameters_param_set(capsys):
+    """As run and compare do: under the table, and in the JSON's parameters."""
+    args = ["score", "--features", str(EXAMPLE), "-e", "boir", "--param", "boir.switch_prob=0.05"]
+    code, out, _ = cli(capsys, *args)
+    assert code == 0 and out.endswith("\nParameters set: boir switch_prob=0.05; the rest at their defaults.\n")
+    code, out, _ = cli(capsys, *args, "--json")
+    assert json.loads(out)["parameters"]["boir"] == {**make_estimator("boir").get_params(), "switch_prob": 0.05}
 
 
 def test_score_several_files_gives_mean_and_sample_sd(capsys, tmp_path):

@@ -20,10 +20,10 @@ if TYPE_CHECKING:
 
 def score_logs(logs: list, names: list[str], world: World | None = None, maps: WorldMaps | None = None,
                prepare_options: dict[str, Any] | None = None,
-               params: dict[str, dict] | None = None, timeout: float | None = None) -> dict[str, dict]:
+               params: dict[str, dict] | None = None, timeout: float | None = None) -> tuple[dict[str, dict], dict]:
     """Score every estimator (with its `params` if any) on every log: {name: {"accuracy",
-    "log_loss", "trials"} or {"error"}}. With `timeout`, a call of an estimator longer than that
-    many seconds is its error.
+    "log_loss", "trials"} or {"error"}}, and each one's parameters (as `run` records them).
+    With `timeout`, a call of an estimator longer than that many seconds is its error.
 
     An estimator that cannot be built or fails on any log is reported by its error; the
     others are scored as if it were not there. Unknown names raise InputError.
@@ -31,7 +31,7 @@ def score_logs(logs: list, names: list[str], world: World | None = None, maps: W
     from testbed.estimator import Context
     from testbed.metrics import score_labelled, summarise
     from testbed.plugins import EstimatorFailure
-    from testbed.runner import Unavailable, prepare_estimators, run_estimator, shippable, unshipped
+    from testbed.runner import Unavailable, parameters_of, prepare_estimators, run_estimator, shippable, unshipped
 
     steps = [list(log.steps()) for log in logs]
     results: dict[str, dict] = {}
@@ -55,7 +55,7 @@ def score_logs(logs: list, names: list[str], world: World | None = None, maps: W
             summary["trials"] = [{"file": f, "accuracy": 100.0 * s.accuracy, "log_loss": s.log_loss}
                                  for f, s in trials]
             results[name] = summary
-    return results
+    return results, parameters_of(built, params)
 
 
 def check_log_goals(log, world: World) -> None:
@@ -103,6 +103,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
     from testbed.errors import InputError
     from testbed.estimator_params import parse_params
     from testbed.featurelog import read_feature_log
+    from testbed.report import params_note
     from testbed.runner import resolve_estimators
 
     check_timeout_option(timeout)
@@ -130,9 +131,9 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
     # Learned estimators' options (model file, retraining) are passed to prepare() from here;
     # prepare_estimators checks that a model file to retrain into can be written, before training.
     prepare_options: dict[str, Any] = {"quiet": quiet or as_json, "model_path": model_path, "retrain": retrain}
-    results = score_logs(logs, list(names), loaded, maps, prepare_options, params, timeout)
+    results, parameters = score_logs(logs, list(names), loaded, maps, prepare_options, params, timeout)
     if as_json:
-        click.echo(json.dumps({"estimators": results}, indent=2))
+        click.echo(json.dumps({"estimators": results, "parameters": parameters}, indent=2))
     else:
         for name, result in results.items():
             click.echo(name)
@@ -146,6 +147,8 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
             n = len(result["trials"])
             click.echo(f"  mean over {n} log{'s' if n > 1 else ''}: accuracy {acc['mean']:.2f} % "
                        f"(SD {_sd(acc['sd'], '.2f')}), log-loss {loss['mean']:.4f} (SD {_sd(loss['sd'], '.4f')})")
+        for line in params_note(params):
+            click.echo(line)
     failed = [n for n, r in results.items() if "error" in r]
     if failed:
         click.echo(f"testbed: {len(failed)} estimator(s) failed: {', '.join(failed)}", err=True)
