@@ -120,6 +120,7 @@ def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     (["--world", WORLD, "--param", "boir.switch_prob=2"],
      "estimator 'boir': parameter switch_prob: expected a number in [0, 1], got 2.0"),
     (["--no-sim", "--world", WORLD, "-e", "nearest", "--param", "boir.c=1"], "estimator 'boir' is not run here"),
+    (["--world", WORLD, "-e", "mloii", "--model", "absent.npz"], "absent.npz: no such model file"),  # as run says it
 ])
 def test_bad_options_are_one_line_exit_2(args, message):
     done = run_cli("bridge", *args)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from pathlib import Path
 
 import click
 
@@ -11,6 +12,7 @@ from testbed.commands.completion import complete_estimator, complete_world
 from testbed.commands.paths import PathOption
 from testbed.commands.run import param_option
 from testbed.errors import InputError
+from testbed.files import is_file
 
 
 MIN_SPEED, MAX_SPEED = 0.01, 1000.0
@@ -50,7 +52,7 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
 @click.option("--goals-frame", default=None,
               help="--no-sim: frame of the /goals markers [default: odom, or map with --pose-topic].")
 @click.option("--master-timeout", type=float, default=5.0, show_default=True, help="Seconds to wait for the ROS master.")
-@click.option("--model", "model_path", type=PathOption(dir_okay=False, exists=True), default=None,
+@click.option("--model", "model_path", type=PathOption(dir_okay=False), default=None,
               help="Model file for learned estimators (e.g. from 'testbed train'), instead of the world's cached one.")
 @click.argument("ros_args", nargs=-1, metavar="[NAME:=VALUE]...")
 def bridge(world_name, estimators, param_values, no_sim, goals_file, speed, rate, seed, odom_topic, pose_topic, goals_frame,
@@ -73,6 +75,8 @@ def bridge(world_name, estimators, param_values, no_sim, goals_file, speed, rate
         if arg.startswith("_") and not arg.startswith("__"):  # rospy would set it on the master, unread
             raise InputError(f"{arg}: the bridge reads no private parameters; use its options (testbed bridge --help)")
     _positive("--master-timeout", master_timeout)
+    if model_path is not None and not is_file(Path(model_path)):  # now, not once the master answers
+        raise InputError(f"{model_path}: no such model file")
     names = list(dict.fromkeys(estimators)) or ["boir"]
     params = parse_params(param_values, names)
     if no_sim:
