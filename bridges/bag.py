@@ -312,13 +312,16 @@ def _require_odometry(bag: _Bag, topic: str) -> None:
 
 
 def check_recorded_bag(path: str | Path, world: World, odom_topic: str = ODOM) -> None:
-    """InputError unless `path` opens as a bag that has `odom_topic` and, when testbed recorded
-    it, has `world`'s goals (`read_any_bag` checks the same); cheap (the bag's index and
-    metadata only), so a command checks it before any model is trained."""
+    """InputError unless `path` opens as a bag that has `odom_topic` and, when `read_any_bag`
+    would read it as a testbed bag (not re-recorded on another clock), has `world`'s goals:
+    the index, and for a testbed bag its metadata and odometry, so a command checks it before
+    any model is trained."""
     with _Bag(path) as bag:
         _require_odometry(bag, odom_topic)
         if bag.has(TRIAL) and odom_topic == ODOM:
-            _check_goals(path, _metadata(bag), world)
+            stamps, received, *_ = _odometry(bag, odom_topic)
+            if not rerecorded(stamps, received):
+                _check_goals(path, _metadata(bag), world)
 
 
 def _check_goals(path: str | Path, meta: dict[str, Any], world: World) -> None:
@@ -326,7 +329,7 @@ def _check_goals(path: str | Path, meta: dict[str, Any], world: World) -> None:
     per-goal array follows the goal order)."""
     recorded = [(k, tuple(v)) for k, v in meta["goals"].items()]
     if recorded != [(k, tuple(v)) for k, v in world.goals.items()]:
-        shown = json.dumps({k: list(v) for k, v in meta["goals"].items()})
+        shown = json.dumps({k: [float(x) for x in v] for k, v in meta["goals"].items()})
         raise InputError(f"{path}: recorded in world {meta['world']!r} with goals {shown}, "
                          f"which are not the goals of world {world.name!r} (in this order)")
 

@@ -46,12 +46,12 @@ def read_input(path: str | Path, what: str, limit: int) -> bytes:
     try:
         with open(path, "rb") as fh:
             data = fh.read(limit + 1)
-    except FileNotFoundError:  # worded as for bags and model files
+    except (FileNotFoundError, NotADirectoryError):  # worded as for bags and model files
         raise InputError(f"{path}: no such {what}") from None
     except IsADirectoryError:
         raise InputError(f"{path}: is a folder, not a {what}") from None
     except OSError as exc:
-        raise InputError(f"{path}: cannot read {what} ({exc.__class__.__name__}: {exc})") from None
+        raise InputError(f"{path}: cannot read {what} ({exc.strerror or exc})") from None
     if len(data) > limit:
         raise InputError(f"{path}: larger than {limit / 2**20:g} MiB, no {what}")
     note_input(path)

@@ -8,16 +8,18 @@ import shutil
 import struct
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from bridges.bag import (TIME_ORIGIN_NS, TYPES, read_any_bag, read_trial_bag, read_trial_metadata, typestore,
-                         write_trial_bag)
+from bridges.bag import (TIME_ORIGIN_NS, TYPES, check_recorded_bag, read_any_bag, read_trial_bag, read_trial_metadata,
+                         typestore, write_trial_bag)
 from testbed.errors import InputError
 from testbed.trial import Trial, odometry_from_states, states_from_odometry
 from testbed.world import load_world
 
+ROOT = Path(__file__).resolve().parents[1]
 LIDAR = {"angle_min": -np.pi, "angle_max": np.pi, "angle_increment": 2 * np.pi / 720, "scan_time": 0.1,
          "range_min": 0.1, "range_max": 30.0}
 
@@ -376,6 +378,13 @@ def test_a_testbed_bag_re_recorded_on_the_wall_clock_is_scored_as_one_from_elsew
     trial = read_any_bag(copy, world=world)
     assert trial.meta["notes"][0].startswith("/testbed/trial: recorded on another clock than its /odom stamps")
     np.testing.assert_array_equal(trial.true_goal, read_any_bag(original, world=world).true_goal)
+    # read as a bag from elsewhere, its goals come from the world: run's early check agrees
+    moved = tmp_path / "moved.yaml"
+    moved.write_text((ROOT / "worlds/scenario1.yaml").read_text().replace("name: scenario1", "name: moved")
+                     .replace("[24.44, 12.73]", "[24.40, 12.73]"))
+    check_recorded_bag(copy, load_world(moved))
+    with pytest.raises(InputError, match="not the goals of world 'moved'"):
+        check_recorded_bag(original, load_world(moved))
 
 
 # --------------------------------------------------------------------------- bad input, through the CLI

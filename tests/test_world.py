@@ -203,6 +203,10 @@ def test_missing_file_is_an_input_error(tmp_path):
     with pytest.raises(InputError) as err:
         load_world_file(tmp_path)
     assert str(err.value) == f"{tmp_path}: is a folder, not a world file"
+    (tmp_path / "f").write_text("")
+    with pytest.raises(InputError) as err:  # a file where a folder should be
+        load_world_file(tmp_path / "f" / "x.yaml")
+    assert str(err.value) == f"{tmp_path / 'f' / 'x.yaml'}: no such world file"
 
 
 # ---------------------------------------------------------------- random documents
