@@ -16,7 +16,7 @@ import sys
 import threading
 import time
 import xmlrpc.client
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 from urllib.parse import urlparse
 
 import numpy as np
@@ -98,6 +98,22 @@ def wait_for_master(uri: str, timeout: float) -> None:
         time.sleep(0.2)
 
 
+def master_ready(timeout: float, *, sim_time: bool) -> Any:
+    """The master at ROS_MASTER_URI once it answers (`wait_for_master`), as a rosgraph.Master;
+    with `sim_time`, InputError if some node already publishes ``/clock`` on it."""
+    import rosgraph
+
+    uri = rosgraph.get_master_uri()
+    wait_for_master(uri, timeout)
+    master = rosgraph.Master(f"/{NODE_NAME}", master_uri=uri)
+    if sim_time:
+        clocks = [nodes for topic, nodes in master.getSystemState()[0] if topic == "/clock"]
+        if clocks and clocks[0]:
+            raise InputError(f"/clock is already published on this master by {', '.join(clocks[0])} (another "
+                             "simulation bridge, or rosbag play --clock): run this bridge on a master of its own")
+    return master
+
+
 @contextlib.contextmanager
 def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) -> Iterator[threading.Event]:
     """Init the bridge's node; yield an Event set by SIGINT/SIGTERM (or a rospy shutdown).
@@ -111,15 +127,9 @@ def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) 
     import rosgraph
     import rospy
 
-    uri = rosgraph.get_master_uri()
-    wait_for_master(uri, master_timeout)
-    master = rosgraph.Master(f"/{NODE_NAME}", master_uri=uri)
+    master = master_ready(master_timeout, sim_time=sim_time)
     previous = None
     if sim_time:
-        clocks = [nodes for topic, nodes in master.getSystemState()[0] if topic == "/clock"]
-        if clocks and clocks[0]:
-            raise InputError(f"/clock is already published on this master by {', '.join(clocks[0])} (another "
-                             "simulation bridge, or rosbag play --clock): run this bridge on a master of its own")
         previous = master.getParam("/use_sim_time") if master.hasParam("/use_sim_time") else None
         master.setParam("/use_sim_time", True)
     stop = threading.Event()
@@ -250,19 +260,19 @@ class IntentTopics:
 
 
 def make_estimators(names: Sequence[str], world: Any, model_path: str | None = None,
-                    params: dict[str, dict] | None = None, master_timeout: float | None = None) -> dict[str, Any]:
+                    params: dict[str, dict] | None = None, before_prepare: Callable[[], Any] | None = None
+                    ) -> dict[str, Any]:
     """Build the named estimators, with their `params` if any, and prepare them for `world`
-    (None: no world), learned ones from `model_path` when given. With `master_timeout`, the
-    ROS master must answer first: preparing can train a model for minutes."""
+    (None: no world), learned ones from `model_path` when given. `before_prepare` is called
+    in between: the bridges check the ROS master there, since preparing can train a model for
+    minutes (an error `prepare` would find at once then waits for the master, the price)."""
     from bridges.ros_names import intent_namespaces
     from testbed.plugins import make_estimator, run_prepare
 
     intent_namespaces(list(names))  # reject names that clash as ROS topics before any work
     estimators = {name: make_estimator(name, **(params or {}).get(name, {})) for name in names}
-    if master_timeout is not None:
-        import rosgraph
-
-        wait_for_master(rosgraph.get_master_uri(), master_timeout)
+    if before_prepare is not None:
+        before_prepare()
     for name, estimator in estimators.items():
         run_prepare(name, estimator, world, model_path=model_path)
     return estimators

@@ -8,12 +8,13 @@ is the header stamp (the receive time when a publisher leaves it at zero).
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-from bridges.ros import IntentTopics, make_estimators, publish, ros_node
+from bridges.ros import IntentTopics, make_estimators, master_ready, publish, ros_node
 from testbed.operators import wrap
 
 
@@ -182,7 +183,8 @@ def run_live_bridge(
     from bridges.ros_messages import goal_markers
     from testbed.estimator import Context
 
-    estimators = make_estimators(estimator_names, world, options.model_path, options.params, options.master_timeout)
+    estimators = make_estimators(estimator_names, world, options.model_path, options.params,
+                                 before_prepare=functools.partial(master_ready, options.master_timeout, sim_time=False))
     with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=False) as stop:
         source = f"world {world.name}: path lengths from its map" if maps is not None else "goals file: straight-line path lengths (no map)"
         rospy.loginfo("testbed bridge --no-sim: %s; goals %s", source, ", ".join(goals))

@@ -9,12 +9,13 @@ is the tick counter times CONTROL_DT; the wall clock only paces the loop (`speed
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-from bridges.ros import IntentTopics, make_estimators, ros_node
+from bridges.ros import IntentTopics, make_estimators, master_ready, ros_node
 
 REANCHOR_S = 0.25
 
@@ -88,7 +89,8 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
     from testbed.features import FeatureStage
     from testbed.maps import maps_for
 
-    estimators = make_estimators(estimator_names, world, options.model_path, options.params, options.master_timeout)
+    estimators = make_estimators(estimator_names, world, options.model_path, options.params,
+                                 before_prepare=functools.partial(master_ready, options.master_timeout, sim_time=True))
     from testbed import sim as simulation  # PyBullet: only once the estimators are known good
 
     maps = maps_for(world)

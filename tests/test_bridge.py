@@ -520,12 +520,16 @@ class TestSimBridge:
         echoed.sub.unregister()
         pub.unregister()
 
-    def test_a_second_simulation_on_the_master_is_refused_and_leaves_the_first_as_it_was(self, ros_master, sim_bridge):
-        second = Bridge(ros_master, "--world", WORLD, "__name:=testbed_bridge2")
+    def test_a_second_simulation_on_the_master_is_refused_and_leaves_the_first_as_it_was(self, ros_master, sim_bridge,
+                                                                                          tmp_path):
+        """Refused before its model trains, too."""
+        second = Bridge(ros_master, "--world", WORLD, "-e", "mloii", "--param", "mloii.trials=6",
+                        "__name:=testbed_bridge2", env={**ros_master.env, "XDG_CACHE_HOME": str(tmp_path)})
         assert second.proc.wait(60) == 2
-        assert second.output().strip().splitlines()[-1] == (
+        assert second.output().strip().splitlines() == [
             "testbed: error: /clock is already published on this master by /testbed_bridge (another simulation "
-            "bridge, or rosbag play --clock): run this bridge on a master of its own")
+            "bridge, or rosbag play --clock): run this bridge on a master of its own"]
+        assert not (tmp_path / "testbed" / "models").exists()
         assert sim_bridge.proc.poll() is None and ros_master.param("/use_sim_time") is True
 
 
