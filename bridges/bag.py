@@ -318,19 +318,27 @@ def check_recorded_bag(path: str | Path, world: World, odom_topic: str = ODOM) -
     any model is trained."""
     with _Bag(path) as bag:
         _require_odometry(bag, odom_topic)
-        if bag.has(TRIAL) and odom_topic == ODOM:
-            stamps, received, *_ = _odometry(bag, odom_topic)
-            if not rerecorded(stamps, received):
-                _check_goals(path, _metadata(bag), world)
+        if _read_as_own(bag, odom_topic):
+            meta = _metadata(bag)
+            _check_goals(path, meta["world"], meta["goals"], world)
 
 
-def _check_goals(path: str | Path, meta: dict[str, Any], world: World) -> None:
-    """InputError unless a testbed bag's recorded goals are `world`'s, in the same order (every
-    per-goal array follows the goal order)."""
-    recorded = [(k, tuple(v)) for k, v in meta["goals"].items()]
-    if recorded != [(k, tuple(v)) for k, v in world.goals.items()]:
-        shown = json.dumps({k: [float(x) for x in v] for k, v in meta["goals"].items()})
-        raise InputError(f"{path}: recorded in world {meta['world']!r} with goals {shown}, "
+def _read_as_own(bag: _Bag, odom_topic: str, odometry: tuple | None = None) -> bool:
+    """Whether `read_any_bag` reads `bag` as a testbed bag: it has the metadata and its
+    odometry on /odom, recorded on the clock of its stamps (not `rerecorded`). The odometry is
+    read only for such a bag, unless given (`_odometry`'s)."""
+    if not (bag.has(TRIAL) and odom_topic == ODOM):
+        return False
+    stamps, received, *_ = odometry if odometry is not None else _odometry(bag, odom_topic)
+    return not rerecorded(stamps, received)
+
+
+def _check_goals(path: str | Path, recorded_world: str, goals: dict[str, Any], world: World) -> None:
+    """InputError unless a testbed bag's recorded `goals` are `world`'s, in the same order
+    (every per-goal array follows the goal order)."""
+    if [(k, tuple(v)) for k, v in goals.items()] != [(k, tuple(v)) for k, v in world.goals.items()]:
+        shown = json.dumps({k: [float(x) for x in v] for k, v in goals.items()})
+        raise InputError(f"{path}: recorded in world {recorded_world!r} with goals {shown}, "
                          f"which are not the goals of world {world.name!r} (in this order)")
 
 
@@ -571,7 +579,7 @@ def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> T
     with _Bag(path) as bag:
         odometry = _odometry(bag, odom_topic)
         stamps, received, xy, quat, twist = odometry
-        own = bag.has(TRIAL) and odom_topic == ODOM and not rerecorded(stamps, received)
+        own = _read_as_own(bag, odom_topic, odometry)
         if own:
             trial = _own_trial(bag, odometry)
         else:
@@ -591,7 +599,7 @@ def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> T
                 scan_ns = scans = lidar = None
             events = _events(bag) if usable[INDICATION] else ()
     if own:
-        _check_goals(path, {"world": trial.world, "goals": trial.goals}, world)
+        _check_goals(path, trial.world, trial.goals, world)
         return trial
     # header stamps give the times of odometry and scans; bag (receive) times place the
     # commands and the true goal, each relative to the first odometry message
