@@ -133,12 +133,18 @@ def save_model(model: ForestModel, path: str | Path) -> Path:
     return path
 
 
+def require_model_file(path: str | Path) -> None:
+    """InputError unless `path` is a file (what `load_model` checks first, for a command that
+    wants to know before slower work)."""
+    if not is_file(Path(path)):
+        raise InputError(f"{path}: no such model file")
+
+
 def load_model(path: str | Path) -> ForestModel:
     """Read and validate a model file; any problem raises a one-line `InputError`."""
     path = Path(path)
     where = str(path)
-    if not is_file(path):
-        raise InputError(f"{where}: no such model file")
+    require_model_file(path)
     try:
         with path.open("rb") as fh:
             magic = fh.read(4)

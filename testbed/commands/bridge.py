@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import sys
-from pathlib import Path
 
 import click
 
@@ -12,7 +11,6 @@ from testbed.commands.completion import complete_estimator, complete_world
 from testbed.commands.paths import PathOption
 from testbed.commands.run import param_option
 from testbed.errors import InputError
-from testbed.files import is_file
 
 
 MIN_SPEED, MAX_SPEED = 0.01, 1000.0
@@ -75,8 +73,10 @@ def bridge(world_name, estimators, param_values, no_sim, goals_file, speed, rate
         if arg.startswith("_") and not arg.startswith("__"):  # rospy would set it on the master, unread
             raise InputError(f"{arg}: the bridge reads no private parameters; use its options (testbed bridge --help)")
     _positive("--master-timeout", master_timeout)
-    if model_path is not None and not is_file(Path(model_path)):  # now, not once the master answers
-        raise InputError(f"{model_path}: no such model file")
+    if model_path is not None:  # now, not once the master answers
+        from testbed.forest import require_model_file
+
+        require_model_file(model_path)
     names = list(dict.fromkeys(estimators)) or ["boir"]
     params = parse_params(param_values, names)
     if no_sim:

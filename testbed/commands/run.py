@@ -336,14 +336,15 @@ def run(world_name, estimators, param_values, operators, trials_per_operator, se
     params = parse_params(param_values, names)
     if bags_dir and bag_file:
         raise InputError("--bags and --bag: give one or the other")
-    if bags_dir or bag_file:
+    recorded = bool(bags_dir or bag_file)  # trials from bags, not simulated
+    if recorded:
         _refuse_simulation_options("--bags" if bags_dir else "--bag")
     elif _given(click.get_current_context(), "odom_topic"):
         raise InputError("--odom-topic: for recorded trials only (--bag, --bags); simulated ones have no topics")
-    if world_name is None and not (bags_dir or bag_file):
+    if world_name is None and not recorded:
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
     world = load_world(world_name) if world_name else None
-    if bag_file or bags_dir:
+    if recorded:
         paths = [bag_file] if bag_file else recorded_bags(bags_dir)
         if world is None:  # testbed bags name their world; a foreign bag is refused, asking for --world
             from bridges.bag import bags_world
@@ -354,13 +355,13 @@ def run(world_name, estimators, param_values, operators, trials_per_operator, se
     else:
         specs = protocol_specs(world_name, ops, trials_per_operator, seed)
     maps_for(world)  # a world no trial can be driven in is refused before any folder is made
-    if not (bag_file or bags_dir):
-        check_drivable(world)
-    if bag_file or bags_dir:
+    if recorded:
         from bridges.bag import check_recorded_bag
 
         for spec in specs:  # before any estimator trains
             check_recorded_bag(spec.bag, world, spec.odom_topic)
+    else:
+        check_drivable(world)
     with output_folders(out_dir, save_bags):  # made once the input is known good, before the work
         result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
                            model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world,

@@ -75,10 +75,6 @@ def check_log_goals(log, world: World) -> None:
                          f"({wx:.4g}, {wy:.4g}) in world {world.name}")
 
 
-def _sd(value: float | None, fmt: str) -> str:
-    return "-" if value is None else format(value, fmt)
-
-
 @click.command()
 @click.option("--features", "features", type=PathOption(), multiple=True, required=True, metavar="FILE.csv",
               help="A feature log to score (repeat, or list more files after it).")
@@ -103,7 +99,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
     from testbed.errors import InputError
     from testbed.estimator_params import parse_params
     from testbed.featurelog import read_feature_log
-    from testbed.report import params_note
+    from testbed.report import fmt, params_note
     from testbed.runner import resolve_estimators
 
     check_timeout_option(timeout)
@@ -146,7 +142,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
             acc, loss = result["accuracy"], result["log_loss"]
             n = len(result["trials"])
             click.echo(f"  mean over {n} log{'s' if n > 1 else ''}: accuracy {acc['mean']:.2f} % "
-                       f"(SD {_sd(acc['sd'], '.2f')}), log-loss {loss['mean']:.4f} (SD {_sd(loss['sd'], '.4f')})")
+                       f"(SD {fmt(acc['sd'], 2)}), log-loss {loss['mean']:.4f} (SD {fmt(loss['sd'], 4)})")
         for line in params_note(params):
             click.echo(line)
     failed = [n for n, r in results.items() if "error" in r]
