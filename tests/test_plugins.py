@@ -599,3 +599,37 @@ class Tensor:
 class NoUnpickling(Estimator):
     def __setstate__(self, state):
         raise ValueError("not here")
+
+
+def test_json_changes_stdout_only_and_quiet_hides_stderr_notes(tmp_path):
+    """--json is the stdout format in every command; what goes to stderr (a model's training
+    bars, passed to prepare as `quiet`, and `wrote ...`) is --quiet's alone. score and check
+    used to take --json for --quiet, run and compare hid only the `wrote` line."""
+    fake_distribution(tmp_path / "site", "telling", {"tb_telling": """
+        import sys
+        from estimators.baselines import Uniform
+        from testbed.hookspecs import hookimpl
+
+        class Telling(Uniform):
+            '''Says how it was prepared.'''
+            def prepare(self, world, **options):
+                print(f"telling: quiet={options['quiet']}", file=sys.stderr)
+
+        @hookimpl
+        def register_estimators(register):
+            register("telling", Telling)
+    """})
+    env = {"PYTHONPATH": str(tmp_path / "site")}
+    short = ("--world", "scenario1", "-e", "telling", "--operators", "p1", "--trials-per-operator", "1")
+    commands = {"score": ("score", "--features", str(EXAMPLE_LOG), "-e", "telling"),
+                "check": ("check", "telling"),
+                "run": ("run", *short, "--out", str(tmp_path / "run")),
+                "compare": ("compare", *short, "--out", str(tmp_path / "compare"))}
+    for name, args in commands.items():
+        shown = run_cli(*args, "--json", env_extra=env)
+        assert shown.returncode == 0, (name, shown.stderr)
+        json.loads(shown.stdout)
+        assert "telling: quiet=False" in shown.stderr, (name, shown.stderr)
+        assert ("wrote " in shown.stderr) == (name in ("run", "compare")), (name, shown.stderr)
+    hidden = run_cli(*commands["run"], "--json", "--quiet", env_extra=env)
+    assert "telling: quiet=True" in hidden.stderr and "wrote " not in hidden.stderr, hidden.stderr

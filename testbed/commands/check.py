@@ -32,7 +32,7 @@ def check(name: str, param_values: tuple[str, ...], world_name: str, timeout: fl
     if not is_known_estimator(name):
         raise unknown_estimator(name, "ESTIMATOR")
     params = parse_params(param_values, [name], verb="checked").get(name, {})
-    report = check_estimator(name, params, world_name, quiet=quiet or as_json, timeout=timeout)
+    report = check_estimator(name, params, world_name, quiet=quiet, timeout=timeout)
     if as_json:
         click.echo(json.dumps(report.as_dict(), indent=2))
     else:

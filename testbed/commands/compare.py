@@ -68,7 +68,7 @@ def compare(worlds, estimators, param_values, operators, trials_per_operator, se
     compared = compare_results(results)
     if out_dir:
         written = write_comparison(compared, out_dir)
-        if not quiet and not as_json:
+        if not quiet:
             click.echo(f"wrote {', '.join(p.name for p in written)} to {out_dir}", err=True)
     click.echo(to_json(comparison_dict(compared)).rstrip() if as_json else markdown_table(compared).rstrip())
     if any(r.failures() for r in results):

@@ -372,7 +372,7 @@ def run(world_name, estimators, param_values, operators, trials_per_operator, se
     report_trial_notes(result)
     if out_dir:
         written = write_run(result, out_dir)
-        if not quiet and not as_json:
+        if not quiet:
             click.echo(f"wrote {len(written)} files to {out_dir}", err=True)
     click.echo(to_json(result.as_dict()).rstrip() if as_json else run_table(result))
     if result.failures():

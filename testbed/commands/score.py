@@ -126,7 +126,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
         maps = maps_for(loaded)
     # Learned estimators' options (model file, retraining) are passed to prepare() from here;
     # prepare_estimators checks that a model file to retrain into can be written, before training.
-    prepare_options: dict[str, Any] = {"quiet": quiet or as_json, "model_path": model_path, "retrain": retrain}
+    prepare_options: dict[str, Any] = {"quiet": quiet, "model_path": model_path, "retrain": retrain}
     results, parameters = score_logs(logs, list(names), loaded, maps, prepare_options, params, timeout)
     if as_json:
         click.echo(json.dumps({"estimators": results, "parameters": parameters}, indent=2))
