@@ -243,7 +243,7 @@ def check_estimator(name: str, params: dict[str, Any] | None = None, world_name:
     copies = not isinstance(copy, Unavailable)
     if not copies:  # the one instance runs every trial: runs and params can still be checked
         add(Check("pickle", False, f"{copy.problem}; deterministic and reset not checked (they compare copies)"))
-        sent = shippable({name: estimator}, in_process=True)
+        sent = {name: estimator}  # unshipped passes it on as it is
     else:
         add(Check("pickle", True))
 

@@ -257,7 +257,9 @@ def shippable(estimators: dict, *, in_process: bool = False) -> dict[str, bytes 
     `reset` forgets to clear, can change another trial's results, and the results are the same
     whatever --jobs is. One that cannot be pickled (it holds a lock, a socket, ...) or
     unpickled is sent as Unavailable, saying so, and the others still run; `in_process` (the
-    trials run here, one after another) keeps it as it is instead, to run every trial."""
+    trials run here, one after another) keeps it as it is instead, to run every trial on that
+    one instance, and stderr says that what it keeps from one trial is not reset for the next."""
+    import sys
     from pickle import loads
 
     from testbed.errors import STOPS
@@ -272,8 +274,13 @@ def shippable(estimators: dict, *, in_process: bool = False) -> dict[str, bytes 
         except STOPS:
             raise
         except BaseException as exc:  # noqa: BLE001 - whatever (un)pickling raises, the estimator stays here
-            out[name] = est if in_process else pickled(Unavailable(
-                f"cannot be sent to the parallel workers ({describe_error(exc)}); run it with --jobs 1"))
+            if in_process:
+                out[name] = est
+                print(f"testbed: estimator {name!r} cannot be copied for each trial ({describe_error(exc)}): "
+                      "its trials share one instance, so what its reset does not clear carries over", file=sys.stderr)
+            else:
+                out[name] = pickled(Unavailable(
+                    f"cannot be sent to the parallel workers ({describe_error(exc)}); run it with --jobs 1"))
     return out
 
 

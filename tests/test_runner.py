@@ -428,6 +428,22 @@ def test_estimators_failing_in_reset_update_construction_or_pickling_are_reporte
     assert data["estimators"]["boir"]["accuracy"]["mean"] > 0
 
 
+
+def test_an_estimator_that_cannot_be_pickled_runs_in_process_and_stderr_says_its_trials_share_it(tmp_path):
+    """With --jobs 1 (and in score) it runs every trial on one instance; that used to be silent,
+    although each trial is meant to have a copy of its own."""
+    env = _misbehaving(tmp_path)
+    note = ("testbed: estimator 'locked' cannot be copied for each trial (TypeError: cannot pickle '_thread.lock' "
+            "object): its trials share one instance, so what its reset does not clear carries over")
+    ran = run_testbed("run", "--world", "scenario1", "-e", "locked", "--operators", "p1", "--trials-per-operator", "2",
+                      "--jobs", "1", "--json", "--quiet", env=env)
+    assert ran.returncode == 0 and ran.stderr.strip() == note, ran.stderr
+    assert len(json.loads(ran.stdout)["estimators"]["locked"]["trials"]) == 2
+    scored = run_testbed("score", "--features", str(ROOT / "docs/examples/scenario1-example.csv"), "-e", "locked",
+                         "--json", env=env)
+    assert scored.returncode == 0 and scored.stderr.strip() == note, scored.stderr
+
+
 def _meddling(tmp_path, **env):
     from fakeplugins import MEDDLING, fake_distribution
 
