@@ -221,13 +221,8 @@ def check_estimator(name: str, params: dict[str, Any] | None = None, world_name:
     add = report.checks.append
     try:
         estimator = make_estimator(name, **(params or {}))
-    except EstimatorFailure as failure:
+    except EstimatorFailure as failure:  # an InputError (values given that are refused) goes on
         add(Check("builds", False, failure.problem))
-        return report
-    except InputError as exc:
-        if params:  # the values given are refused
-            raise
-        add(Check("builds", False, f"its defaults are refused: {exc}"))
         return report
     add(Check("builds", True))
     built, error = _plugin_call(estimator.get_params)

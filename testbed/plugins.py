@@ -292,8 +292,8 @@ def estimator_infos() -> dict[str, EstimatorInfo]:
             # what --param can set: a class's parameters, or a factory function's own
             with prints_to_stderr():
                 params = estimator.get_params() if inspect.isclass(entry.factory) else parameter_defaults(entry.name)
-        except (EstimatorFailure, InputError) as failure:  # reported as the estimator's status
-            status = f"error: {failure.problem if isinstance(failure, EstimatorFailure) else failure}"
+        except EstimatorFailure as failure:  # reported as the estimator's status
+            status = f"error: {failure.problem}"
             params = constructor_params(entry.factory) if inspect.isclass(entry.factory) else {}
         infos[entry.name] = EstimatorInfo(
             entry.name, entry.source.distribution, entry.source.version, entry.source.entry_point,
@@ -330,10 +330,10 @@ def is_known_estimator(name: str) -> bool:
 def make_estimator(name: str, **params: Any) -> Estimator:
     """A new estimator by registered name.
 
-    Raises InputError for an unknown name or parameter or one that `check_params()` refuses,
-    EstimatorFailure when the name belongs to a plugin that failed to load, the constructor
-    raises (SystemExit too), `get_params()` cannot read the parameters back or `check_params()`
-    raises anything but InputError.
+    Raises InputError for an unknown name or parameter or a value given that `check_params()`
+    refuses, EstimatorFailure when the name belongs to a plugin that failed to load, the
+    constructor raises (SystemExit too), `get_params()` cannot read the parameters back,
+    `check_params()` refuses the defaults or raises anything but InputError.
     """
     reg = registry()
     if name not in reg.estimators:
@@ -367,6 +367,8 @@ def make_estimator(name: str, **params: Any) -> Estimator:
         with prints_to_stderr():
             estimator.check_params()
     except InputError as exc:  # a value out of range: bad input, before any estimator prepares
+        if not params:  # no value was given: the plugin's own defaults are at fault, not the user
+            raise EstimatorFailure(name, f"refuses its own defaults: {exc}") from None
         raise InputError(f"estimator {name!r}: {exc}") from None
     except STOPS:
         raise

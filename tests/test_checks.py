@@ -48,8 +48,7 @@ def test_state_kept_across_trials_fails_the_reset_check_only(env):
 
 @pytest.mark.parametrize("name, failed, detail", [
     ("cannot-build", "builds", "cannot be constructed: ValueError: ctor boom"),
-    ("refuses-its-defaults", "builds", "its defaults are refused: estimator 'refuses-its-defaults': parameter tau: "
-                                       "expected a number > 0, got 0.0"),
+    ("refuses-its-defaults", "builds", "refuses its own defaults: parameter tau: expected a number > 0, got 0.0"),
     ("locked", "pickle", "cannot be sent to the parallel workers (TypeError: cannot pickle '_thread.lock' object); "
                          "run it with --jobs 1; "
                          "deterministic and reset not checked (they compare copies)"),

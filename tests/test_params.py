@@ -189,7 +189,7 @@ def test_a_plugin_whose_defaults_fail_its_check_is_listed_with_the_error(tmp_pat
         info = plugins.estimator_infos()["strict"]
     finally:
         plugins.clear_cache()
-    assert info.status == "error: estimator 'strict': parameter weight: expected a number >= 0, got -1.0"
+    assert info.status == "error: refuses its own defaults: parameter weight: expected a number >= 0, got -1.0"
     assert info.parameters == {"weight": -1.0}
 
 

@@ -444,6 +444,25 @@ def test_an_estimator_that_cannot_be_pickled_runs_in_process_and_stderr_says_its
     assert scored.returncode == 0 and scored.stderr.strip() == note, scored.stderr
 
 
+
+def test_an_estimator_whose_defaults_its_check_params_refuses_is_dropped_not_blamed_on_the_user(tmp_path):
+    """No --param was given, so the plugin's defaults are at fault: the others run, exit 1. It
+    used to stop the command with exit 2, naming a parameter the user never set."""
+    env = _meddling(tmp_path)
+    failure = ("testbed: estimator 'refuses-its-defaults' refuses its own defaults: parameter tau: expected a "
+               "number > 0, got 0.0")
+    ran = run_testbed("run", "--world", "scenario1", "-e", "refuses-its-defaults", "-e", "nearest", "--operators", "p1",
+                      "--trials-per-operator", "1", "--json", "--quiet", env=env)
+    assert ran.returncode == 1 and ran.stderr.strip() == f"{failure} (trial p1-00)", ran.stderr
+    assert json.loads(ran.stdout)["estimators"]["nearest"]["accuracy"]["mean"] > 0
+    scored = run_testbed("score", "--features", str(ROOT / "docs/examples/scenario1-example.csv"),
+                         "-e", "refuses-its-defaults", "-e", "nearest", "--json", env=env)
+    assert scored.returncode == 1, scored.stderr
+    results = json.loads(scored.stdout)["estimators"]
+    assert results["refuses-its-defaults"]["error"].startswith("estimator 'refuses-its-defaults' refuses its own")
+    assert results["nearest"]["accuracy"]["mean"] > 0
+
+
 def _meddling(tmp_path, **env):
     from fakeplugins import MEDDLING, fake_distribution
 
