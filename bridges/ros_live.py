@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-from bridges.ros import IntentTopics, make_estimators, master_ready, publish, ros_node
+from bridges.ros import IntentTopics, RateGate, make_estimators, master_ready, publish, ros_node
 from testbed.operators import wrap
 
 
@@ -22,7 +22,7 @@ from testbed.operators import wrap
 class LiveOptions:
     """What the live node listens to and how often the estimators update."""
 
-    odom_topic: str | None = "/odom"
+    odom_topic: str | None = "odom"  # relative: under the node's namespace
     pose_topic: str | None = None
     rate: float = 10.0
     goals_frame: str = "odom"
@@ -133,37 +133,6 @@ class LiveBridge:
             step = self.stage.step(ns * 1e-9, tuple(pose), tuple(velocity), events=events)
             self.intents.update(step)
             self.updates += 1
-
-
-class RateGate:
-    """Which message times get an update at a rate of message time: updates keep to a grid of
-    the period, so stamps that jitter (a message due at t stamped t - 1 ms) skip no period; a
-    tenth of a period early counts. After a gap the grid starts again from the message; time going
-    back more than a period (and a tenth) behind the last update restarts it, less is skipped as
-    a message out of order."""
-
-    def __init__(self, period_ns: int):
-        self.period_ns = period_ns
-        self.next_ns: int | None = None
-
-    def last_update_ns(self) -> int | None:
-        """The grid time of the last update (its message time to a tenth of a period), None
-        before the first."""
-        return None if self.next_ns is None else self.next_ns - self.period_ns
-
-    def admit(self, ns: int) -> bool | str:
-        """True to update at `ns`, False to skip it, "restart" (also an update) when time went back."""
-        early = self.period_ns // 10
-        # the first, or more than a period behind the last update (at next_ns - period): time went back
-        if self.next_ns is None or ns < self.next_ns - 2 * self.period_ns - early:
-            restart = self.next_ns is not None
-            self.next_ns = ns + self.period_ns
-            return "restart" if restart else True
-        if ns < self.next_ns - early:
-            return False
-        gap = ns >= self.next_ns + self.period_ns  # the grid starts again from this message
-        self.next_ns = (ns if gap else self.next_ns) + self.period_ns
-        return True
 
 
 def run_live_bridge(

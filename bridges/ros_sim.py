@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-from bridges.ros import IntentTopics, make_estimators, master_ready, ros_node
+from bridges.ros import IntentTopics, RateGate, make_estimators, master_ready, ros_node
 
 REANCHOR_S = 0.25
 
@@ -98,11 +98,11 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
     try:
         sim.reset(simulation.sample_start(world, np.random.default_rng(options.seed), maps))
         dt_ns = int(round(simulation.CONTROL_DT * 1e9))
-        update_every = max(1, int(round(1.0 / (options.rate * simulation.CONTROL_DT))))
+        gate = RateGate(int(round(1e9 / options.rate)))  # sim time on the rate's grid, as --no-sim keeps it
         lidar = sim.lidar
         with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=True) as stop:
             rospy.loginfo("testbed bridge: world %s, goals %s, %.3g x real time, estimators at %.3g Hz",
-                          world.name, ", ".join(world.goals), options.speed, 1.0 / (update_every * simulation.CONTROL_DT))
+                          world.name, ", ".join(world.goals), options.speed, options.rate)
             clock_pub = rospy.Publisher("/clock", Clock, queue_size=50)
             odom_pub = rospy.Publisher("odom", Odometry, queue_size=50)
             tf_pub = rospy.Publisher("/tf", TFMessage, queue_size=50)
@@ -140,7 +140,7 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
                         ns, scan, angle_min=lidar.angle_min, angle_increment=lidar.angle_increment,
                         range_min=lidar.range_min, range_max=lidar.range_max,
                         scan_time=sim.scan_every * simulation.CONTROL_DT))
-                if sim.tick % update_every == 0:
+                if gate.admit(ns):
                     intents.update(stage.step(sim.time, pose, sim.velocity, scan=scan, events=events))
                     events = ()
                 due = anchor_wall + (sim.tick - anchor_tick) * simulation.CONTROL_DT / options.speed

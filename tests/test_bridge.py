@@ -102,6 +102,9 @@ def test_bad_goals_file_is_one_line_exit_2(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["--no-sim", "--world", WORLD, "--seed", "3"], "--seed: only without --no-sim"),
     (["--world", WORLD, "--pose-topic", "/amcl_pose"], "--pose-topic: only with --no-sim"),
+    (["--world", WORLD, "--goals", "lab.yaml"], "--goals: only with --no-sim (the simulation's goals are its world's)"),
+    (["--world", WORLD, "--goals-frame", "map"],
+     "--goals-frame: only with --no-sim (the simulation's goals are in its odom frame)"),
     (["--no-sim"], "--no-sim: give either --world or --goals FILE.yaml"),
     (["--world", WORLD, "--estimator", "nope"], "--estimator: unknown estimator 'nope' (known estimators: boir"),
     (["--world", WORLD, "--estimator", "min-angle", "--estimator", "min_angle"], "map to the same ROS topic"),
@@ -551,13 +554,21 @@ def test_sim_sigint_shuts_down_cleanly(tmp_path):
 def test_speed_scales_real_time_and_ros_remappings_apply(ros_master, ros_node):
     from rosgraph_msgs.msg import Clock
 
-    bridge = Bridge(ros_master, "--world", WORLD, "--speed", "4", "cmd_vel:=/husky_velocity_controller/cmd_vel",
-                    "__ns:=robot1")
+    from std_msgs.msg import String
+
+    bridge = Bridge(ros_master, "--world", WORLD, "--speed", "4", "--rate", "40",
+                    "cmd_vel:=/husky_velocity_controller/cmd_vel", "__ns:=robot1")
     try:
         wait_until(lambda: ros_master.published_topics().get("/clock") or bridge.proc.poll() is not None, STARTUP_S,
                    "the bridge's /clock")
         assert bridge.proc.poll() is None, bridge.output()
-        assert 3.0 < pace(ros_node, Clock, 2.0) < 4.4
+        intents = Recorder(ros_node, "/robot1/intent/boir/most_probable", String)
+        speed = pace(ros_node, Clock, 2.0)
+        intents.sub.unregister()
+        assert 3.0 < speed < 4.4
+        with intents.lock:  # 40 updates per second of simulation time; they were rounded to 50 (one per tick)
+            per_second = (len(intents.received) - 1) / ((intents.received[-1] - intents.received[0]) * speed)
+        assert 37 < per_second < 43, per_second
         subscribed = ros_master.subscriptions("/robot1/testbed_bridge")
         assert "/husky_velocity_controller/cmd_vel" in subscribed and "/robot1/cmd_vel" not in subscribed
         assert "/robot1/intent/boir/probabilities" in ros_master.published_topics()
@@ -611,7 +622,7 @@ def test_the_live_rate_keeps_to_its_grid_when_stamps_jitter():
     (an update skipped a period whenever the due message came stamped 1 ns early)."""
     import random
 
-    from bridges.ros_live import RateGate
+    from bridges.ros import RateGate
 
     rng = random.Random(3)
     for jitter in (0, 1_000_000):
@@ -630,11 +641,14 @@ def test_a_bridge_that_ros_shuts_down_says_why_and_a_second_one_runs_under_its_o
     first = Bridge(ros_master, "--no-sim", "--world", WORLD)
     try:
         wait_until(lambda: ros_master.node_registered("/testbed_bridge"), 30, "the first bridge")
-        named = Bridge(ros_master, "--no-sim", "--world", WORLD, "__name:=testbed_bridge2")
-        wait_until(lambda: ros_master.node_registered("/testbed_bridge2"), 30, "the second bridge")
+        named = Bridge(ros_master, "--no-sim", "--world", WORLD, "__name:=testbed_bridge2", "__ns:=robot2")
+        wait_until(lambda: ros_master.node_registered("/robot2/testbed_bridge2"), 30, "the second bridge")
         assert first.proc.poll() is None
-        killed = subprocess.run(["rosnode", "kill", "/testbed_bridge2"], env=ros_master.env, capture_output=True,
-                                text=True, timeout=30)
+        # the default odometry topic is under the namespace: it was /odom, the first robot's
+        assert "/robot2/odom" in ros_master.subscriptions("/robot2/testbed_bridge2"), named.output()
+        assert "/odom" in ros_master.subscriptions("/testbed_bridge")
+        killed = subprocess.run(["rosnode", "kill", "/robot2/testbed_bridge2"], env=ros_master.env,
+                                capture_output=True, text=True, timeout=30)
         assert killed.returncode == 0, killed.stderr
         assert named.proc.wait(30) == 0  # a node asked to stop ends normally
         assert "testbed: ROS shut the bridge down: " in named.output() and "user request" in named.output()

@@ -45,7 +45,7 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
 @click.option("--rate", type=float, default=10.0, show_default=True, help="Estimator update rate, Hz.")
 @click.option("--seed", type=click.IntRange(min=0), default=None,
               help="Simulation seed (start-pose jitter, lidar noise) [default: 0].")
-@click.option("--odom-topic", default=None, help="--no-sim: nav_msgs/Odometry topic [default: /odom].")
+@click.option("--odom-topic", default=None, help="--no-sim: nav_msgs/Odometry topic [default: odom, /odom without __ns:=].")
 @click.option("--pose-topic", default=None, help="--no-sim: geometry_msgs/PoseWithCovarianceStamped topic instead.")
 @click.option("--goals-frame", default=None,
               help="--no-sim: frame of the /goals markers [default: odom, or map with --pose-topic].")
@@ -98,10 +98,12 @@ def _estimator_errors(run, *args) -> None:
 
 def _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_topic, goals_frame, master_timeout,
              model_path, params, ros_args) -> None:
-    for option, value in (("--goals", goals_file), ("--odom-topic", odom_topic), ("--pose-topic", pose_topic),
-                          ("--goals-frame", goals_frame)):
+    for option, value, why in (("--goals", goals_file, "the simulation's goals are its world's"),
+                               ("--odom-topic", odom_topic, "the simulation publishes odom itself"),
+                               ("--pose-topic", pose_topic, "the simulation publishes odom itself"),
+                               ("--goals-frame", goals_frame, "the simulation's goals are in its odom frame")):
         if value is not None:
-            raise InputError(f"{option}: only with --no-sim (the simulation publishes /odom itself)")
+            raise InputError(f"{option}: only with --no-sim ({why})")
     if world_name is None:
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
     from bridges.ros_sim import SimOptions, run_sim_bridge
@@ -145,7 +147,7 @@ def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose
         from bridges.goals_file import load_goals_file
 
         goals = load_goals_file(goals_file)
-    options = LiveOptions(odom_topic=None if pose_topic else (odom_topic or "/odom"), pose_topic=pose_topic, rate=rate,
+    options = LiveOptions(odom_topic=None if pose_topic else (odom_topic or "odom"), pose_topic=pose_topic, rate=rate,
                           goals_frame=goals_frame or ("map" if pose_topic else "odom"), master_timeout=master_timeout,
                           model_path=model_path, params=params)
     _estimator_errors(run_live_bridge, goals, world, maps, names, options, ros_args)
