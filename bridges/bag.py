@@ -54,6 +54,9 @@ MIN_CONTROL_DT, MAX_CONTROL_DT = 1e-4, 1.0
 # grid over the whole span (at up to 50 Hz: 4.3 million steps for 24 h), and one stamp 63 years on
 # asked for 149 GiB. A gap within the span costs nothing more (its grid steps repeat one message).
 MAX_ODOMETRY_SPAN_NS = 24 * 3600 * 1_000_000_000
+# Odometry a little out of stamp order is sorted; a stamp further behind an earlier one is time
+# going back (a bag played with --loop, a robot restarted): two runs that sorting would interleave.
+MAX_STAMP_BACK_NS = 1_000_000_000
 # How far a testbed bag's record times may lie from its odometry stamps and still be its own
 # clock: a bag played with --clock and recorded under /use_sim_time lags by a few ticks.
 RECORD_CLOCK_TOLERANCE_NS = 1_000_000_000
@@ -368,7 +371,14 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
         norm = math.hypot(*quat[bad[0]])
         raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the orientation is not a unit "
                          f"quaternion (norm {norm:.6g})")
-    order = np.argsort(np.array(stamps, dtype=np.int64), kind="stable")
+    in_order = np.array(stamps, dtype=np.int64)
+    behind = np.maximum.accumulate(in_order)[:-1] - in_order[1:]
+    back = np.flatnonzero(behind > MAX_STAMP_BACK_NS)
+    if back.size:
+        raise InputError(f"{bag.path}: {topic}: message {back[0] + 1} (counting from 0): header.stamp "
+                         f"{behind[back[0]] / 1e9:.6g} s before an earlier message's: time goes back (a bag played "
+                         "with --loop, a robot restarted?); a bag is one trial, so split it there")
+    order = np.argsort(in_order, kind="stable")
     arrays = [np.asarray(a)[order] for a in (np.array(stamps, dtype=np.int64), np.array(received, dtype=np.int64),
                                              np.array(xy), np.array(quat), np.array(twist))]
     span = int(arrays[0][-1] - arrays[0][0])

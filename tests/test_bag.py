@@ -236,6 +236,33 @@ def test_foreign_bag_whose_odometry_stamps_are_not_set(tmp_path):
 
 
 
+def test_foreign_bag_whose_odometry_time_goes_back_is_refused_where_it_does(tmp_path):
+    """Stamps 3 s back from message 20 on (a bag played with --loop, a restarted robot) were
+    sorted into one trial, the two runs interleaved; at exactly 3 s back, where stamps then
+    repeat, the error blamed unset stamps. Less than a second out of order is still sorted."""
+    def back(seconds):
+        def edit(k, m):
+            if k >= 20:
+                total = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec - int(seconds * 1e9)
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(total, 10**9)
+            return m
+        return edit
+
+    robot = _foreign_bag(tmp_path / "robot.bag")
+    for seconds, shown in ((3.011, "2.961"), (3.0, "2.95")):
+        path = _edited(robot, tmp_path / f"back{seconds}.bag", "/husky/odometry", back(seconds))
+        proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(path), "--world", "scenario1",
+                               "--odom-topic", "/husky/odometry", "-e", "nearest", "--quiet"], capture_output=True,
+                              text=True, timeout=120)
+        assert proc.returncode == 2 and proc.stderr == (
+            f"testbed: error: {path}: /husky/odometry: message 20 (counting from 0): header.stamp {shown} s before "
+            "an earlier message's: time goes back (a bag played with --loop, a robot restarted?); a bag is one "
+            "trial, so split it there\n"), proc.stderr
+    jitter = read_any_bag(_edited(robot, tmp_path / "jitter.bag", "/husky/odometry", back(0.06)),
+                          world=load_world("scenario1"), odom_topic="/husky/odometry")
+    assert np.all(np.diff(jitter.t) > 0)
+
+
 def test_foreign_bag_whose_odometry_spans_over_a_day(tmp_path):
     """One stamp 63 years on made run --bag allocate its update grid over the span (149 GiB):
     the odometry may span 24 h (here 25 h, a grid small enough that the test cannot exhaust the
