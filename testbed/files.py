@@ -133,6 +133,11 @@ def output_folder(folder: str | Path) -> Path:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path, prefix=".testbed-check-"):
             pass
+    except (FileExistsError, NotADirectoryError):  # mkdir's words for a file, or a link to nowhere, in the way
+        blocked = next(p for p in (path, *path.parents) if os.path.lexists(p) and not p.is_dir())
+        what = "a link to nothing" if blocked.is_symlink() and not blocked.exists() else "a file"
+        where = "it" if blocked == path else str(blocked)
+        raise InputError(f"{folder}: output folder cannot be made: {where} is {what}") from None
     except OSError as exc:
         raise InputError(f"{folder}: output folder cannot be written ({exc.strerror or exc})") from None
     return path
@@ -207,6 +212,7 @@ def staged_output(folder: str | Path) -> Iterator[Path]:
             if (out / name).is_dir():
                 raise InputError(f"{out / name}: a folder is in the way of this output file; nothing was written")
             _refuse_special(out / name)
+            _refuse_input(out / name)
         with interrupts_deferred():
             for name in names:
                 os.replace(stage / name, out / name)

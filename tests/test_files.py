@@ -149,6 +149,40 @@ def test_no_command_writes_over_a_file_it_reads(tmp_path):
     assert {p: Path(p).read_bytes() for p in before} == before
 
 
+
+def test_an_out_folder_file_that_is_an_input_is_refused_and_nothing_is_written(tmp_path):
+    """A world or a bag named like one of run's or compare's outputs in their --out folder was
+    replaced by the results."""
+    import shutil
+    from pathlib import Path
+
+    from testbed_cli import run_testbed
+
+    root = Path(__file__).resolve().parent.parent
+    short = ("-e", "nearest", "--operators", "p1", "--trials-per-operator", "1", "--quiet")
+    for command, output in (("run", "results.json"), ("compare", "compare.md")):
+        out = tmp_path / command
+        out.mkdir()
+        world = out / output
+        shutil.copy(root / "worlds/scenario1.yaml", world)  # YAML, whatever its name
+        before = world.read_bytes()
+        _refused_as_input(run_testbed(command, "--world", world, *short, "--out", out), world)
+        assert world.read_bytes() == before and sorted(p.name for p in out.iterdir()) == [output]
+
+
+def test_an_output_folder_blocked_by_a_file_or_a_dangling_link_says_which(tmp_path):
+    """mkdir's own word was "File exists"; show found it only after drawing."""
+    from testbed_cli import run_testbed
+
+    (tmp_path / "afile").write_text("")
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    shown = run_testbed("show", "--world", "scenario1", "--out", "afile/x.png", cwd=tmp_path)
+    assert shown.returncode == 2 and shown.stderr == (
+        "testbed: error: afile: output folder cannot be made: it is a file\n"), shown.stderr
+    ran = run_testbed("run", "--world", "scenario1", "-e", "nearest", "--out", "dangling/sub", cwd=tmp_path)
+    assert ran.returncode == 2 and ran.stderr == (
+        "testbed: error: dangling/sub: output folder cannot be made: dangling is a link to nothing\n"), ran.stderr
+
 @pytest.mark.parametrize("command", [("show", "--world", "/dev/zero", "--out", "x.png"),
                                      ("score", "--features", "/dev/zero", "-e", "boir")])
 def test_an_endless_input_is_refused_not_read_for_ever(tmp_path, command):

@@ -166,7 +166,8 @@ def test_drive_refuses_an_output_folder_it_cannot_write_before_the_drive(tmp_pat
     with pytest.raises(SystemExit) as exit_:
         main(["drive", "--world", "scenario1", "--out", str(blocked / "bags"), "--no-scan"])
     assert exit_.value.code == 2
-    assert capsys.readouterr().err.startswith(f"testbed: error: {blocked / 'bags'}: output folder cannot be written")
+    assert capsys.readouterr().err.startswith(
+        f"testbed: error: {blocked / 'bags'}: output folder cannot be made: {blocked} is a file")
 
 
 def test_drive_stopped_by_ctrl_c_leaves_no_output_folder_behind(tmp_path, monkeypatch):

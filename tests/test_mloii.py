@@ -149,7 +149,7 @@ def test_an_unwritable_cache_trains_for_this_run_only(world, monkeypatch, tmp_pa
     est = MLOII(trials=TRIALS)
     est.prepare(world)
     err = capsys.readouterr().err
-    assert "training it now for this run only" in err and "output folder cannot be written" in err
+    assert "training it now for this run only" in err and "output folder cannot be made: it is a file" in err
     assert est.forest_.n_trees == 50  # a model to run with, though it could not be cached
     assert (blocked / "testbed" / "models").is_file()
 
@@ -319,7 +319,8 @@ def test_an_unwritable_model_file_is_refused_before_training(tmp_path):
                   "--model", model]):
         result = CliRunner().invoke(cli, args)
         assert isinstance(result.exception, InputError), result.output
-        assert "output folder cannot be written" in str(result.exception) and "trained" not in result.output
+        assert str(result.exception) == f"{in_the_way}: output folder cannot be made: it is a file"
+        assert "trained" not in result.output
 
 
 def test_fit_in_memory_matches_scikit_learn(world):

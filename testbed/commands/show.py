@@ -21,6 +21,7 @@ def show(world_name: str, out: str, field_goal: str | None, routes: bool) -> Non
     A world whose start or goals are blocked or unreachable is drawn too, with a warning."""
     from testbed.draw import draw_world, save_figure
     from testbed.errors import InputError
+    from testbed.files import output_file
     from testbed.maps import check_world, maps_for
     from testbed.world import load_world
 
@@ -29,6 +30,7 @@ def show(world_name: str, out: str, field_goal: str | None, routes: bool) -> Non
         raise InputError(f"--field: unknown goal {field_goal!r} (goals of {world.name} are {', '.join(world.goals)})")
     if not out.lower().endswith(".png"):
         raise InputError(f"--out: expected a .png file name, got {out!r}")
+    output_file(out)  # before the drawing: a folder in the way, an input, a folder that cannot be made
     maps = maps_for(world, check=False)
     try:
         check_world(world, maps)
