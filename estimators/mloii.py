@@ -156,7 +156,7 @@ class MLOII(Estimator):
                 path, "mloii",
                 lambda: train_world_model(world, trials=self.trials, seed=self.seed,
                                           n_estimators=self.n_estimators, quiet=quiet),
-                lambda m: describe(m, path), retrain=retrain, quiet=quiet, check=check, cached=model_path is None)
+                describe, retrain=retrain, quiet=quiet, check=check, cached=model_path is None)
         self._use(model, path, TrainedGoals.of(model, str(path)))
 
     def fit(self, X: np.ndarray, y: np.ndarray, goals: Sequence[str]) -> "MLOII":

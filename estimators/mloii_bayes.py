@@ -124,7 +124,7 @@ class MLOIIBayes(Estimator):
             model = cached_or_trained(
                 path, "mloii-bayes",
                 lambda: train_bayes_model(trials=self.trials, seed=self.seed, n_estimators=self.n_estimators, quiet=quiet),
-                lambda m: describe_goal_model(m, path), retrain=retrain, quiet=quiet,
+                describe_goal_model, retrain=retrain, quiet=quiet,
                 check=lambda m: check_goal_model(m, str(path)), duration="about 10 minutes on 2 cores",
                 cached=model_path is None)
         self._use(model, path)

@@ -125,7 +125,7 @@ def _train_into_cache(path: str, log: str) -> None:
         forest = RandomForestClassifier(n_estimators=2, random_state=0).fit([[0.0], [1.0]], [0, 1])
         return export_forest(forest, ["no", "yes"], ["x"])
 
-    model = model_cache.cached_or_trained(Path(path), "unit", train, lambda m: "a forest", retrain=False, quiet=True)
+    model = model_cache.cached_or_trained(Path(path), "unit", train, lambda m, where: "a forest", retrain=False, quiet=True)
     assert model.classes == ["no", "yes"]
 
 
@@ -150,6 +150,7 @@ def test_an_unwritable_cache_trains_for_this_run_only(world, monkeypatch, tmp_pa
     est.prepare(world)
     err = capsys.readouterr().err
     assert "training it now for this run only" in err and "output folder cannot be made: it is a file" in err
+    assert "mloii: trained model for this run only: test accuracy" in err  # it named the cache file it never wrote
     assert est.forest_.n_trees == 50  # a model to run with, though it could not be cached
     assert (blocked / "testbed" / "models").is_file()
 
