@@ -191,3 +191,22 @@ def test_an_endless_input_is_refused_not_read_for_ever(tmp_path, command):
     r = run_testbed(*command, cwd=tmp_path, timeout=60)
     what, limit = ("world file", 16) if command[0] == "show" else ("feature log", 1024)
     assert r.returncode == 2 and r.stderr == f"testbed: error: /dev/zero: larger than {limit} MiB, no {what}\n"
+
+
+@pytest.mark.parametrize("command", ["run", "compare"])
+def test_an_out_folder_whose_writing_fails_is_removed_again(tmp_path, command):
+    """A full disk (here a file size limit) when the results are written left the folders the
+    command had made, empty; a failure during the trials already removed them."""
+    import resource
+    import subprocess
+    import sys
+
+    def small_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))  # Python ignores SIGXFSZ: writes fail, EFBIG
+
+    done = subprocess.run([sys.executable, "-m", "testbed", command, "--world", "scenario1", "-e", "nearest",
+                           "--operators", "p1", "--trials-per-operator", "1", "--quiet", "--out", "new/sub"],
+                          capture_output=True, text=True, cwd=tmp_path, preexec_fn=small_files, timeout=120)
+    last = done.stderr.splitlines()[-1]  # (matplotlib may say first that it cannot save its font cache)
+    assert done.returncode == 2 and last.startswith("testbed: error: new/sub/") and last.endswith(": File too large")
+    assert not (tmp_path / "new").exists()

@@ -65,11 +65,11 @@ def compare(worlds, estimators, param_values, operators, trials_per_operator, se
             report_failures(result)
             report_trial_notes(result)
             results.append(result)
-    compared = compare_results(results)
-    if out_dir:
-        written = write_comparison(compared, out_dir)
-        if not quiet:
-            click.echo(f"wrote {', '.join(p.name for p in written)} to {out_dir}", err=True)
+        compared = compare_results(results)
+        if out_dir:  # in the block: a folder it made is removed again if the writing fails
+            written = write_comparison(compared, out_dir)
+            if not quiet:
+                click.echo(f"wrote {', '.join(p.name for p in written)} to {out_dir}", err=True)
     click.echo(to_json(comparison_dict(compared)).rstrip() if as_json else markdown_table(compared).rstrip())
     if any(r.failures() for r in results):
         sys.exit(1)

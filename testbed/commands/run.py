@@ -362,18 +362,20 @@ def run(world_name, estimators, param_values, operators, trials_per_operator, se
             check_recorded_bag(spec.bag, world, spec.odom_topic)
     else:
         check_drivable(world)
-    with output_folders(out_dir, save_bags):  # made once the input is known good, before the work
+    # made once the input is known good, before the work; removed again if still empty when it fails
+    with output_folders(out_dir, save_bags):
         result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
                            model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world,
                            params=params, timeout=timeout)
-    result.provenance = provenance([world], rate=rate, seed=seed, operators=ops, trials_per_operator=trials_per_operator,
-                                   bags=[s.bag for s in specs if s.bag], model_path=model_path)
-    report_failures(result)
-    report_trial_notes(result)
-    if out_dir:
-        written = write_run(result, out_dir)
-        if not quiet:
-            click.echo(f"wrote {len(written)} files to {out_dir}", err=True)
+        result.provenance = provenance([world], rate=rate, seed=seed, operators=ops,
+                                       trials_per_operator=trials_per_operator, bags=[s.bag for s in specs if s.bag],
+                                       model_path=model_path)
+        report_failures(result)
+        report_trial_notes(result)
+        if out_dir:
+            written = write_run(result, out_dir)
+            if not quiet:
+                click.echo(f"wrote {len(written)} files to {out_dir}", err=True)
     click.echo(to_json(result.as_dict()).rstrip() if as_json else run_table(result))
     if result.failures():
         sys.exit(1)
