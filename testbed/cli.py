@@ -96,4 +96,7 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(exc.exit_code)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
+    finally:
+        if argv is None:  # this process is the command, and it is done: a Ctrl-C during the
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # shutdown (loky's workers) has nothing left to stop
     sys.exit(0)

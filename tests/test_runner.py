@@ -602,6 +602,23 @@ def test_child_processes_get_the_resource_tracker_warnings_silenced():
                                     "ignore::UserWarning:joblib.externals.loky.backend.resource_tracker")
 
 
+
+def test_a_command_that_is_done_ignores_ctrl_c_while_python_shuts_down():
+    """Ctrl-C after a compare had written its output printed loky's exit hook's KeyboardInterrupt
+    traceback ("Exception ignored in: <module 'threading'>"). main() called with no arguments is
+    the command itself; called with some (the tests, a library) it leaves SIGINT alone."""
+    import subprocess
+    import sys
+
+    probe = ("import atexit, signal, sys; from testbed.cli import main\n"
+             "atexit.register(lambda: print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN))\n"
+             "sys.argv = ['testbed', '--version']\n"
+             "main({})\n")
+    for argv, ignored in (("", "True"), ("['--version']", "False")):
+        done = subprocess.run([sys.executable, "-c", probe.format(argv)], capture_output=True, text=True)
+        assert done.returncode == 0 and done.stdout.splitlines()[-1] == ignored, done.stdout + done.stderr
+
+
 class FailsInSecondTrial(Estimator):
     """Uniform, except that the second reset in this process raises: it fails in one trial of
     the run (counted on the class, as every trial runs a copy of the estimator)."""
