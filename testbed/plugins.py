@@ -250,9 +250,12 @@ def errors() -> list[PluginError]:
 
 
 def jsonable(value: Any) -> Any:
-    """A parameter value for JSON: itself if JSON has it, else its repr."""
+    """A parameter value for JSON: itself if JSON has it, a tuple or list as a list of such
+    values, else its repr."""
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
+    if isinstance(value, (tuple, list)):
+        return [jsonable(v) for v in value]
     if value is inspect.Parameter.empty:
         return "<required>"
     return repr(value)

@@ -1,6 +1,7 @@
 """The plugin system: entry points loaded one by one, broken plugins reported, hooks documented."""
 
 import ast
+import inspect
 import json
 import os
 import re
@@ -633,3 +634,9 @@ def test_json_changes_stdout_only_and_quiet_hides_stderr_notes(tmp_path):
         assert ("wrote " in shown.stderr) == (name in ("run", "compare")), (name, shown.stderr)
     hidden = run_cli(*commands["run"], "--json", "--quiet", env_extra=env)
     assert "telling: quiet=True" in hidden.stderr and "wrote " not in hidden.stderr, hidden.stderr
+
+
+def test_parameter_values_for_json_keep_sequences_as_lists():
+    """A tuple default was listed as the string "(1, 2)", like a string default nobody set."""
+    assert plugins.jsonable((1, 2.5, "a")) == [1, 2.5, "a"] and plugins.jsonable([None, (True,)]) == [None, [True]]
+    assert plugins.jsonable({1, 2}) == "{1, 2}" and plugins.jsonable(inspect.Parameter.empty) == "<required>"
