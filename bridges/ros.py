@@ -283,11 +283,12 @@ class RateGate:
     the period, so stamps that jitter (a message due at t stamped t - 1 ms) skip no period; a
     tenth of a period early counts. After a gap the grid starts again from the message; time going
     back more than a period (and a tenth) behind the last update restarts it, less is skipped as
-    a message out of order."""
+    a message out of order. `next_ns` puts the first update on a grid of its own (None: at the
+    first message)."""
 
-    def __init__(self, period_ns: int):
+    def __init__(self, period_ns: int, next_ns: int | None = None):
         self.period_ns = period_ns
-        self.next_ns: int | None = None
+        self.next_ns = next_ns
 
     def last_update_ns(self) -> int | None:
         """The grid time of the last update (its message time to a tenth of a period), None

@@ -98,7 +98,8 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
     try:
         sim.reset(simulation.sample_start(world, np.random.default_rng(options.seed), maps))
         dt_ns = int(round(simulation.CONTROL_DT * 1e9))
-        gate = RateGate(int(round(1e9 / options.rate)))  # sim time on the rate's grid, as --no-sim keeps it
+        period_ns = int(round(1e9 / options.rate))
+        gate = RateGate(period_ns, next_ns=period_ns)  # multiples of the period from sim time 0, as the runner's
         lidar = sim.lidar
         with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=True) as stop:
             rospy.loginfo("testbed bridge: world %s, goals %s, %.3g x real time, estimators at %.3g Hz",
