@@ -284,11 +284,12 @@ class RateGate:
     tenth of a period early counts. After a gap the grid starts again from the message; time going
     back more than a period (and a tenth) behind the last update restarts it, less is skipped as
     a message out of order. `next_ns` puts the first update on a grid of its own (None: at the
-    first message)."""
+    first message); `early_ns` is how early a message may come (None: a tenth of the period)."""
 
-    def __init__(self, period_ns: int, next_ns: int | None = None):
+    def __init__(self, period_ns: int, next_ns: int | None = None, early_ns: int | None = None):
         self.period_ns = period_ns
         self.next_ns = next_ns
+        self.early_ns = period_ns // 10 if early_ns is None else early_ns
 
     def last_update_ns(self) -> int | None:
         """The grid time of the last update (its message time to a tenth of a period), None
@@ -297,7 +298,7 @@ class RateGate:
 
     def admit(self, ns: int) -> bool | str:
         """True to update at `ns`, False to skip it, "restart" (also an update) when time went back."""
-        early = self.period_ns // 10
+        early = self.early_ns
         # the first, or more than a period behind the last update (at next_ns - period): time went back
         if self.next_ns is None or ns < self.next_ns - 2 * self.period_ns - early:
             restart = self.next_ns is not None

@@ -73,6 +73,13 @@ class Inbox:
         return command, events
 
 
+def update_gate(rate: float) -> RateGate:
+    """When the estimators update: on multiples of the period from sim time 0, as the runner's,
+    and never early (sim time is exact, where a robot's stamps jitter)."""
+    period_ns = int(round(1e9 / rate))
+    return RateGate(period_ns, next_ns=period_ns, early_ns=0)
+
+
 def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptions, ros_args: Sequence[str] = ()) -> None:
     """Run the simulation node until SIGINT/SIGTERM or a ROS shutdown."""
     import numpy as np
@@ -98,8 +105,7 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
     try:
         sim.reset(simulation.sample_start(world, np.random.default_rng(options.seed), maps))
         dt_ns = int(round(simulation.CONTROL_DT * 1e9))
-        period_ns = int(round(1e9 / options.rate))
-        gate = RateGate(period_ns, next_ns=period_ns)  # multiples of the period from sim time 0, as the runner's
+        gate = update_gate(options.rate)
         lidar = sim.lidar
         with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=True) as stop:
             rospy.loginfo("testbed bridge: world %s, goals %s, %.3g x real time, estimators at %.3g Hz",

@@ -95,13 +95,18 @@ class TrainedGoals:
                              f"{self.world}, ({x:.4g}, {y:.4g}) in {place}")
 
 
-def describe(model: ForestModel, path: Path) -> str:
-    """One line: where the model is and its two test accuracies."""
+def accuracy_summary(model: ForestModel) -> str:
+    """The model's two test accuracies, in words."""
     t = model.metadata.get("training", {})
     by_trial = t.get("test_accuracy_by_trial")
     by_trial_text = "n/a" if by_trial is None else f"{100 * by_trial:.1f} %"
-    return (f"model {path}: test accuracy {100 * t.get('test_accuracy_random_split', float('nan')):.1f} % "
+    return (f"test accuracy {100 * t.get('test_accuracy_random_split', float('nan')):.1f} % "
             f"(random 70/30 split), {by_trial_text} (split by trial)")
+
+
+def describe(model: ForestModel, path: Path) -> str:
+    """One line: where the model is and its two test accuracies."""
+    return f"model {path}: {accuracy_summary(model)}"
 
 
 def train_world_model(world: World, *, trials: int, seed: int, n_estimators: int,
@@ -156,7 +161,7 @@ class MLOII(Estimator):
                 path, "mloii",
                 lambda: train_world_model(world, trials=self.trials, seed=self.seed,
                                           n_estimators=self.n_estimators, quiet=quiet),
-                describe, retrain=retrain, quiet=quiet, check=check, cached=model_path is None)
+                accuracy_summary, retrain=retrain, quiet=quiet, check=check, cached=model_path is None)
         self._use(model, path, TrainedGoals.of(model, str(path)))
 
     def fit(self, X: np.ndarray, y: np.ndarray, goals: Sequence[str]) -> "MLOII":

@@ -113,7 +113,7 @@ class MLOIIBayes(Estimator):
         """Load the model (given file, or the cached one), training it in the training worlds
         when needed; `world` is not used: the model is the same for every world."""
         from testbed.forest import load_model
-        from testbed.goal_training import describe_goal_model
+        from testbed.goal_training import goal_model_summary
         from testbed.model_cache import cached_or_trained
 
         path = Path(model_path) if model_path is not None else cache_path(
@@ -124,7 +124,7 @@ class MLOIIBayes(Estimator):
             model = cached_or_trained(
                 path, "mloii-bayes",
                 lambda: train_bayes_model(trials=self.trials, seed=self.seed, n_estimators=self.n_estimators, quiet=quiet),
-                describe_goal_model, retrain=retrain, quiet=quiet,
+                goal_model_summary, retrain=retrain, quiet=quiet,
                 check=lambda m: check_goal_model(m, str(path)), duration="about 10 minutes on 2 cores",
                 cached=model_path is None)
         self._use(model, path)

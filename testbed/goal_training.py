@@ -303,9 +303,14 @@ def _goal_scores(forest, X: np.ndarray) -> np.ndarray:
 
 def describe_goal_model(model: ForestModel, path: Any) -> str:
     """One line: where the model is, what it was trained on and its filter parameters."""
+    return f"model {path}: {goal_model_summary(model)}"
+
+
+def goal_model_summary(model: ForestModel) -> str:
+    """What the model was trained on and its filter parameters, in words."""
     t, f = model.metadata.get("training", {}), model.metadata.get("filter", {})
     worlds = ", ".join(t.get("worlds", {}))
-    return (f"model {path}: {t.get('trials', '?')} trials in {worlds}; filter alpha {f.get('alpha', float('nan')):.3f}, "
+    return (f"{t.get('trials', '?')} trials in {worlds}; filter alpha {f.get('alpha', float('nan')):.3f}, "
             f"path weight {f.get('path_weight', float('nan')):.4f}/m, angle weight {f.get('angle_weight', float('nan')):.3f}/rad, "
             f"switch probability {f.get('switch_prob', float('nan')):.3f}; out-of-fold log-loss "
             f"{t.get('out_of_fold_filter_log_loss', float('nan')):.3f}")

@@ -23,12 +23,12 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("testbed")) / "models"
 
 
-def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe: Callable[[Any, Any], str], *,
+def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe: Callable[[Any], str], *,
                       retrain: bool, quiet: bool, check: Callable[[Any], object] | None = None,
                       duration: str = "a minute or less", cached: bool = True):
     """The model at `path` when it loads and passes `check`, else `train()`'s, written to
     `path`; `retrain` skips the file. Says on stderr why it trains, how long that takes
-    (`duration`), and what it trained (`describe(model, where it went)`). Where the cache (`cached`) cannot be written, the model
+    (`duration`), and what it trained (`describe(model)`) and where it went. Where the cache (`cached`) cannot be written, the model
     is trained for this run only, and stderr says so; a file the user named that cannot be
     written is an InputError, before the training. Processes that want the same cached model
     at once take turns: the later ones load what the first trained."""
@@ -89,7 +89,8 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
                 print(f"{title}: the model is used for this run only: cannot cache it ({exc.filename}: "
                       f"{exc.strerror or exc})", file=sys.stderr)
         if not quiet:
-            print(f"{title}: trained {describe(model, path if saved else 'for this run only')}", file=sys.stderr)
+            where = path if saved else "for this run only"
+            print(f"{title}: trained model {where}: {describe(model)}", file=sys.stderr)
     return model
 
 

@@ -640,19 +640,18 @@ def test_the_live_rate_keeps_to_its_grid_when_stamps_jitter():
 
 def test_the_simulations_rate_is_on_its_grid_from_sim_time_0():
     """The simulation bridge's gate over its 50 Hz ticks: at a rate that divides 50 Hz the ticks
-    it updated on before (every fifth at 10 Hz, from tick 5); at others as many updates a second
-    as asked (40 Hz was rounded to one update a tick, 50 Hz)."""
-    from bridges.ros import RateGate
+    it updated on before (every fifth at 10 Hz, from tick 5; every fiftieth at 1 Hz, not a tenth
+    of a period early); at others as many updates a second as asked (40 Hz was rounded to one
+    update a tick, 50 Hz)."""
+    from bridges.ros_sim import update_gate
 
     ticks = [k * 20_000_000 for k in range(1, 501)]  # 10 s
-    for rate, expected in ((10, [k for k in range(1, 501) if k % 5 == 0]), (25, list(range(2, 501, 2)))):
-        period = int(round(1e9 / rate))
-        gate = RateGate(period, next_ns=period)
-        assert [k for k, ns in enumerate(ticks, 1) if gate.admit(ns)] == expected
+    for rate in (50, 25, 10, 5, 2, 1, 0.5):
+        gate, every = update_gate(rate), round(50 / rate)
+        assert [k for k, ns in enumerate(ticks, 1) if gate.admit(ns)] == list(range(every, 501, every)), rate
     for rate in (40, 30, 7):
-        period = int(round(1e9 / rate))
-        gate = RateGate(period, next_ns=period)
-        assert sum(bool(gate.admit(ns)) for ns in ticks) == 10 * rate
+        gate = update_gate(rate)
+        assert abs(sum(bool(gate.admit(ns)) for ns in ticks) - 10 * rate) <= 1  # the last may fall past 10 s
 
 
 def test_a_bridge_that_ros_shuts_down_says_why_and_a_second_one_runs_under_its_own_name(ros_master):

@@ -125,8 +125,29 @@ def _train_into_cache(path: str, log: str) -> None:
         forest = RandomForestClassifier(n_estimators=2, random_state=0).fit([[0.0], [1.0]], [0, 1])
         return export_forest(forest, ["no", "yes"], ["x"])
 
-    model = model_cache.cached_or_trained(Path(path), "unit", train, lambda m, where: "a forest", retrain=False, quiet=True)
+    model = model_cache.cached_or_trained(Path(path), "unit", train, lambda m: "a forest", retrain=False, quiet=True)
     assert model.classes == ["no", "yes"]
+
+
+
+def test_the_trained_line_says_where_the_model_went_and_what_describe_says(tmp_path, capsys):
+    """describe(model) takes the model only, as plugins.md's own models use it; the line names
+    the file, or 'for this run only' where the cache cannot be written."""
+    from sklearn.ensemble import RandomForestClassifier
+
+    from testbed.forest import export_forest
+
+    def train():
+        return export_forest(RandomForestClassifier(n_estimators=2, random_state=0).fit([[0.0], [1.0]], [0, 1]),
+                             ["no", "yes"], ["x"])
+
+    path = tmp_path / "models" / "m.npz"
+    model_cache.cached_or_trained(path, "unit", train, lambda m: f"{m.n_trees} trees", retrain=False, quiet=False)
+    assert f"unit: trained model {path}: 2 trees" in capsys.readouterr().err and path.is_file()
+    (tmp_path / "file").write_text("")
+    blocked = tmp_path / "file" / "m.npz"
+    model_cache.cached_or_trained(blocked, "unit", train, lambda m: f"{m.n_trees} trees", retrain=False, quiet=False)
+    assert "unit: trained model for this run only: 2 trees" in capsys.readouterr().err
 
 
 def test_processes_wanting_the_same_model_train_it_once(tmp_path):
