@@ -350,11 +350,13 @@ def prepare_estimators(names: list[str], world: World | None, *, params: dict[st
     """Build every estimator by name, with its `params` if any, and let learned ones load or
     train what they need; one that fails here stays in the result as Unavailable, reported in
     every trial."""
-    from testbed.files import output_file
+    from testbed.files import note_input, output_file
     from testbed.plugins import EstimatorFailure, make_estimator, run_prepare
 
     if retrain and model_path is not None:
         output_file(model_path)  # before any training, not after it
+    elif model_path is not None:
+        note_input(model_path)  # read, not trained into: no output of the command may replace it
     built = {}
     for name in names:  # every one built (and its parameters checked) before any prepares
         try:

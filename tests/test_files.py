@@ -168,6 +168,14 @@ def test_an_out_folder_file_that_is_an_input_is_refused_and_nothing_is_written(t
         before = world.read_bytes()
         _refused_as_input(run_testbed(command, "--world", world, *short, "--out", out), world)
         assert world.read_bytes() == before and sorted(p.name for p in out.iterdir()) == [output]
+    # a --model file read (not trained into, which --retrain does) is an input too
+    model = tmp_path / "run" / "results.json"
+    run_testbed("train", "--world", "scenario1", "--trials", "4", "--out", tmp_path / "m.npz", "--quiet")
+    shutil.copy(tmp_path / "m.npz", model)
+    before = model.read_bytes()
+    _refused_as_input(run_testbed("run", "--world", "scenario1", *short, "-e", "mloii", "--model", model, "--out",
+                                  model.parent), model)
+    assert model.read_bytes() == before
 
 
 def test_an_output_folder_blocked_by_a_file_or_a_dangling_link_says_which(tmp_path):
