@@ -218,3 +218,20 @@ def test_an_out_folder_whose_writing_fails_is_removed_again(tmp_path, command):
     last = done.stderr.splitlines()[-1]  # (matplotlib may say first that it cannot save its font cache)
     assert done.returncode == 2 and last.startswith("testbed: error: new/sub/") and last.endswith(": File too large")
     assert not (tmp_path / "new").exists()
+
+
+def test_show_leaves_no_folder_it_made_when_the_picture_cannot_be_written(tmp_path):
+    """show makes --out's folder before drawing, to refuse a bad path at once; a failure (here a
+    file size limit) or Ctrl-C while drawing left it behind, empty."""
+    import resource
+    import subprocess
+    import sys
+
+    def small_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))
+
+    done = subprocess.run([sys.executable, "-m", "testbed", "show", "--world", "scenario1", "--out", "new/sub/x.png"],
+                          capture_output=True, text=True, cwd=tmp_path, preexec_fn=small_files, timeout=120)
+    last = done.stderr.splitlines()[-1]
+    assert done.returncode == 2 and last == "testbed: error: --out: cannot write new/sub/x.png (File too large)", last
+    assert not (tmp_path / "new").exists()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from testbed.commands.completion import complete_world
@@ -21,7 +23,7 @@ def show(world_name: str, out: str, field_goal: str | None, routes: bool) -> Non
     A world whose start or goals are blocked or unreachable is drawn too, with a warning."""
     from testbed.draw import draw_world, save_figure
     from testbed.errors import InputError
-    from testbed.files import output_file
+    from testbed.files import output_file, output_folders
     from testbed.maps import check_world, maps_for
     from testbed.world import load_world
 
@@ -30,15 +32,16 @@ def show(world_name: str, out: str, field_goal: str | None, routes: bool) -> Non
         raise InputError(f"--field: unknown goal {field_goal!r} (goals of {world.name} are {', '.join(world.goals)})")
     if not out.lower().endswith(".png"):
         raise InputError(f"--out: expected a .png file name, got {out!r}")
-    output_file(out)  # before the drawing: a folder in the way, an input, a folder that cannot be made
-    maps = maps_for(world, check=False)
-    try:
-        check_world(world, maps)
-    except InputError as exc:
-        click.echo(f"testbed: warning: {exc}", err=True)
-    fig = draw_world(world, maps, field=field_goal, routes=routes)
-    try:
-        save_figure(fig, out)
-    except OSError as exc:
-        raise InputError(f"--out: cannot write {out} ({exc.strerror or exc})") from None
+    with output_folders(Path(out).parent):  # a folder made here goes again if the drawing fails or stops
+        output_file(out)  # before the drawing: a folder in the way, an input
+        maps = maps_for(world, check=False)
+        try:
+            check_world(world, maps)
+        except InputError as exc:
+            click.echo(f"testbed: warning: {exc}", err=True)
+        fig = draw_world(world, maps, field=field_goal, routes=routes)
+        try:
+            save_figure(fig, out)
+        except OSError as exc:
+            raise InputError(f"--out: cannot write {out} ({exc.strerror or exc})") from None
     click.echo(out)
