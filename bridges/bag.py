@@ -55,7 +55,8 @@ MIN_CONTROL_DT, MAX_CONTROL_DT = 1e-4, 1.0
 # asked for 149 GiB. A gap within the span costs nothing more (its grid steps repeat one message).
 MAX_ODOMETRY_SPAN_NS = 24 * 3600 * 1_000_000_000
 # Odometry a little out of stamp order is sorted; a stamp further behind an earlier one is time
-# going back (a bag played with --loop, a robot restarted): two runs that sorting would interleave.
+# going back (a bag played with --loop, a robot restarted: two runs that sorting would interleave)
+# or a stamp out of place (which sorting would move seconds away, a jump in the pose).
 MAX_STAMP_BACK_NS = 1_000_000_000
 # How far a testbed bag's record times may lie from its odometry stamps and still be its own
 # clock: a bag played with --clock and recorded under /use_sim_time lags by a few ticks.
@@ -372,12 +373,15 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
         raise InputError(f"{bag.path}: {topic}: message {bad[0]} (counting from 0): the orientation is not a unit "
                          f"quaternion (norm {norm:.6g})")
     in_order = np.array(stamps, dtype=np.int64)
-    behind = np.maximum.accumulate(in_order)[:-1] - in_order[1:]
+    latest = np.maximum.accumulate(in_order)  # and which message set it:
+    latest_at = np.maximum.accumulate(np.where(in_order >= latest, np.arange(len(in_order)), 0))
+    behind = latest[:-1] - in_order[1:]
     back = np.flatnonzero(behind > MAX_STAMP_BACK_NS)
     if back.size:
         raise InputError(f"{bag.path}: {topic}: message {back[0] + 1} (counting from 0): header.stamp "
-                         f"{behind[back[0]] / 1e9:.6g} s before an earlier message's: time goes back (a bag played "
-                         "with --loop, a robot restarted?); a bag is one trial, so split it there")
+                         f"{behind[back[0]] / 1e9:.6g} s before message {latest_at[back[0]]}'s: the odometry goes "
+                         "back in time (a bag played with --loop, a robot restarted, a stamp out of place?); a bag "
+                         "is one trial")
     order = np.argsort(in_order, kind="stable")
     arrays = [np.asarray(a)[order] for a in (np.array(stamps, dtype=np.int64), np.array(received, dtype=np.int64),
                                              np.array(xy), np.array(quat), np.array(twist))]

@@ -239,7 +239,8 @@ def test_foreign_bag_whose_odometry_stamps_are_not_set(tmp_path):
 def test_foreign_bag_whose_odometry_time_goes_back_is_refused_where_it_does(tmp_path):
     """Stamps 3 s back from message 20 on (a bag played with --loop, a restarted robot) were
     sorted into one trial, the two runs interleaved; at exactly 3 s back, where stamps then
-    repeat, the error blamed unset stamps. Less than a second out of order is still sorted."""
+    repeat, the error blamed unset stamps. The message names the earlier message, so that a
+    stamp out of place is found too. Less than a second out of order is still sorted."""
     def back(seconds):
         def edit(k, m):
             if k >= 20:
@@ -256,8 +257,13 @@ def test_foreign_bag_whose_odometry_time_goes_back_is_refused_where_it_does(tmp_
                               text=True, timeout=120)
         assert proc.returncode == 2 and proc.stderr == (
             f"testbed: error: {path}: /husky/odometry: message 20 (counting from 0): header.stamp {shown} s before "
-            "an earlier message's: time goes back (a bag played with --loop, a robot restarted?); a bag is one "
-            "trial, so split it there\n"), proc.stderr
+            "message 19's: the odometry goes back in time (a bag played with --loop, a robot restarted, a stamp out "
+            "of place?); a bag is one trial\n"), proc.stderr
+    # one stamp 5 s ahead (sorting moved its pose 5 s on, a jump): the message after it is behind that one
+    ahead = _edited(robot, tmp_path / "ahead.bag", "/husky/odometry",
+                    lambda k, m: (setattr(m.header.stamp, "sec", m.header.stamp.sec + 5) or m) if k == 20 else m)
+    with pytest.raises(InputError, match=r"message 21 \(counting from 0\): header.stamp 4.95 s before message 20's"):
+        read_any_bag(ahead, world=load_world("scenario1"), odom_topic="/husky/odometry")
     jitter = read_any_bag(_edited(robot, tmp_path / "jitter.bag", "/husky/odometry", back(0.06)),
                           world=load_world("scenario1"), odom_topic="/husky/odometry")
     assert np.all(np.diff(jitter.t) > 0)
