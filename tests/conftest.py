@@ -31,3 +31,18 @@ def fresh_cache(tmp_path_factory):
 def cache_home(tmp_path_factory):
     """XDG_CACHE_HOME in a temporary folder for the whole module (maps and models land there)."""
     yield from _cache_home_in(tmp_path_factory.mktemp("xdg"))
+
+
+# A small mloii-bayes model: the trials per training world and the trees.
+TOY_BAYES_TRIALS, TOY_BAYES_TREES = 3, 4
+
+
+@pytest.fixture(scope="session")
+def toy_bayes_model(fresh_cache) -> Path:
+    """The small mloii-bayes model, trained once into the session's cache (where the
+    subprocesses that ask for one with the same options find it too)."""
+    from estimators.mloii_bayes import MLOIIBayes
+
+    est = MLOIIBayes(trials=TOY_BAYES_TRIALS, n_estimators=TOY_BAYES_TREES)
+    est.prepare(None, quiet=True)
+    return est.model_path_

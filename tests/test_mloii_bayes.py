@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 
 import numpy as np
 import pytest
 
+from conftest import TOY_BAYES_TREES, TOY_BAYES_TRIALS
 from estimators.mloii_bayes import MLOIIBayes, cache_path, check_goal_model
 from testbed import goal_training
 from testbed.driving import simulate_trial
@@ -24,12 +26,15 @@ from testbed.runner import trial_seed
 from testbed.world import load_world
 from testbed_cli import run_testbed
 
-TRIALS = 3
-TREES = 4
+TRIALS, TREES = TOY_BAYES_TRIALS, TOY_BAYES_TREES
 
 
 @pytest.fixture(scope="module")
-def trained(cache_home):
+def trained(cache_home, toy_bayes_model):
+    """The session's toy model, found in this module's own cache."""
+    path = cache_path(trials=TRIALS, seed=0, n_estimators=TREES)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(toy_bayes_model, path)
     est = MLOIIBayes(trials=TRIALS, n_estimators=TREES)
     est.prepare(load_world("scenario1"), quiet=True)
     return est

@@ -1,7 +1,7 @@
 """Runner benchmarks: one scenario trial against real time, per-update latency of every
 built-in estimator, and the wall time of the full `testbed compare` sweep.
 
-    python tools/bench_runner.py [--skip-compare] [--repeat N] [--estimators boir,nearest]
+    python tools/bench_runner.py [--skip-compare] [--repeat N] [--estimators boir,nearest] [--worlds scenario1]
 
 Prints the figures recorded in docs/benchmarks.md ("Runner" section).
 """
@@ -71,6 +71,8 @@ def main() -> None:
     parser.add_argument("--skip-compare", action="store_true", help="Skip the full compare sweep.")
     parser.add_argument("--repeat", type=int, default=5, help="Runs of each trial; the best is reported.")
     parser.add_argument("--estimators", help="Comma-separated estimators to time (default: every built-in one).")
+    parser.add_argument("--worlds", default="scenario1,scenario2,scenario3,scenario4",
+                        help="Comma-separated worlds of the single-trial figures (default: scenario1-4).")
     args = parser.parse_args()
 
     from testbed.plugins import estimator_infos
@@ -80,7 +82,7 @@ def main() -> None:
     names = args.estimators.split(",") if args.estimators else [
         n for n, info in estimator_infos().items() if info.status == "ok" and info.distribution == "testbed"]
     print(f"estimators: {', '.join(names)}")
-    for world in ("scenario1", "scenario2", "scenario3", "scenario4"):
+    for world in args.worlds.split(","):
         ests = prepare_estimators(names, load_world(world), quiet=True)
         simulated, wall, blind, sim_only = single_trial(world, ests, args.repeat)
         print(f"{world}: one trial of {simulated:.1f} s simulated, lidar 10 Hz, all estimators at 10 Hz: "
