@@ -662,8 +662,9 @@ def test_a_bridge_that_ros_shuts_down_says_why_and_a_second_one_runs_under_its_o
         wait_until(lambda: ros_master.node_registered("/robot2/testbed_bridge2"), 30, "the second bridge")
         assert first.proc.poll() is None
         # the default odometry topic is under the namespace: it was /odom, the first robot's
-        assert "/robot2/odom" in ros_master.subscriptions("/robot2/testbed_bridge2"), named.output()
-        assert "/odom" in ros_master.subscriptions("/testbed_bridge")
+        wait_until(lambda: "/robot2/odom" in ros_master.subscriptions("/robot2/testbed_bridge2"), 30,
+                   "the second bridge's /robot2/odom subscription")
+        wait_until(lambda: "/odom" in ros_master.subscriptions("/testbed_bridge"), 30, "the first bridge's /odom")
         killed = subprocess.run(["rosnode", "kill", "/robot2/testbed_bridge2"], env=ros_master.env,
                                 capture_output=True, text=True, timeout=30)
         assert killed.returncode == 0, killed.stderr
