@@ -231,12 +231,11 @@ def test_score_with_a_world_uses_its_goals(capsys, tmp_path):
 
 
 def test_score_quiet_hides_a_models_training_bars(tmp_path):
-    """As run's and train's --quiet do: the progress bars and the trained-model line go."""
-    args = ["score", "--features", str(EXAMPLE), "-e", "mloii", "--param", "mloii.trials=6", "--world", "scenario1"]
-    loud = run_testbed(*args, env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "a")})
-    quiet = run_testbed(*args, "--quiet", env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "b")})
-    assert loud.returncode == quiet.returncode == 0 and loud.stdout == quiet.stdout
-    assert "mloii scenario1: driving" in loud.stderr and quiet.stderr == ""
+    """As run's and train's --quiet do: the progress bars and the trained-model line go (that
+    they show without it is check's test; test_plugins checks that both pass `quiet` on)."""
+    quiet = run_testbed("score", "--features", str(EXAMPLE), "-e", "mloii", "--param", "mloii.trials=6", "--world",
+                        "scenario1", "--quiet", env={**os.environ, "XDG_CACHE_HOME": str(tmp_path)})
+    assert quiet.returncode == 0 and quiet.stderr == "" and "mloii\n  " in quiet.stdout, quiet.stderr
 
 
 def test_an_indication_without_poses_fails_boir_only_and_says_what_would_place_it(capsys, tmp_path):
