@@ -656,9 +656,11 @@ def test_the_simulations_rate_is_on_its_grid_from_sim_time_0():
 
 def test_a_bridge_that_ros_shuts_down_says_why_and_a_second_one_runs_under_its_own_name(ros_master):
     first = Bridge(ros_master, "--no-sim", "--world", WORLD)
+    started = [first]  # each stopped at the end, whatever fails (a second bridge outlived a failure)
     try:
         wait_until(lambda: ros_master.node_registered("/testbed_bridge"), 30, "the first bridge")
         named = Bridge(ros_master, "--no-sim", "--world", WORLD, "__name:=testbed_bridge2", "__ns:=robot2")
+        started.append(named)
         wait_until(lambda: ros_master.node_registered("/robot2/testbed_bridge2"), 30, "the second bridge")
         assert first.proc.poll() is None
         # the default odometry topic is under the namespace: it was /odom, the first robot's
@@ -672,13 +674,14 @@ def test_a_bridge_that_ros_shuts_down_says_why_and_a_second_one_runs_under_its_o
         assert "testbed: ROS shut the bridge down: " in named.output() and "user request" in named.output()
         assert "__name:=" not in named.output() and "Traceback" not in named.output()
         clash = Bridge(ros_master, "--no-sim", "--world", WORLD)  # the same name: ROS stops the first
+        started.append(clash)
         assert first.proc.wait(30) == 2
         assert ("testbed: error: ROS shut the bridge down: external shutdown request from [/master]: "
                 "[[/testbed_bridge] Reason: new node registered with same name]") in first.output()
         assert "__name:=testbed_bridge2" in first.output()
-        clash.stop()
     finally:
-        first.stop()
+        for bridge in started:
+            bridge.stop()
 
 
 def test_a_master_that_stops_answering_cannot_hold_the_bridge(tmp_path):
