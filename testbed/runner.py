@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable, Iterable, Iterator
@@ -355,8 +356,8 @@ def prepare_estimators(names: list[str], world: World | None, *, params: dict[st
 
     if retrain and model_path is not None:
         output_file(model_path)  # before any training, not after it
-    elif model_path is not None:
-        note_input(model_path)  # read, not trained into: no output of the command may replace it
+    elif model_path is not None and os.path.lexists(model_path):
+        note_input(model_path)  # to be read, not trained into: no output of the command may replace it
     built = {}
     for name in names:  # every one built (and its parameters checked) before any prepares
         try:

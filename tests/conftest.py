@@ -43,6 +43,8 @@ def toy_bayes_model(fresh_cache) -> Path:
     subprocesses that ask for one with the same options find it too)."""
     from estimators.mloii_bayes import MLOIIBayes
 
+    from testbed.world import load_world
+
     est = MLOIIBayes(trials=TOY_BAYES_TRIALS, n_estimators=TOY_BAYES_TREES)
-    est.prepare(None, quiet=True)
+    est.prepare(load_world("scenario1"), quiet=True)  # for an evaluation world: trained in the training worlds
     return est.model_path_

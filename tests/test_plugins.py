@@ -640,3 +640,39 @@ def test_parameter_values_for_json_keep_sequences_as_lists():
     """A tuple default was listed as the string "(1, 2)", like a string default nobody set."""
     assert plugins.jsonable((1, 2.5, "a")) == [1, 2.5, "a"] and plugins.jsonable([None, (True,)]) == [None, [True]]
     assert plugins.jsonable({1, 2}) == "{1, 2}" and plugins.jsonable(inspect.Parameter.empty) == "<required>"
+
+
+def test_a_plugin_model_trains_into_a_model_file_not_there_yet(tmp_path):
+    """`--model FILE` that does not exist yet is trained into by a plugin's cached_or_trained
+    (cached=False), as plugins.md describes; 124ccb6 took every --model for an input and
+    refused the write."""
+    fake_distribution(tmp_path / "site", "learned", {"tb_learned": '''
+        from pathlib import Path
+
+        from sklearn.ensemble import RandomForestClassifier
+
+        from estimators.baselines import Uniform
+        from testbed.forest import export_forest
+        from testbed.hookspecs import hookimpl
+        from testbed.model_cache import cached_or_trained
+
+        def train():
+            forest = RandomForestClassifier(n_estimators=2, random_state=0).fit([[0.0], [1.0]], [0, 1])
+            return export_forest(forest, ["no", "yes"], ["x"])
+
+        class Learned(Uniform):
+            """Trains a tiny forest into --model."""
+            def prepare(self, world, *, model_path=None, retrain=False, quiet=False):
+                cached_or_trained(Path(model_path), "learned", train, lambda m: "a forest", retrain=retrain,
+                                  quiet=quiet, cached=model_path is None)
+
+        @hookimpl
+        def register_estimators(register):
+            register("learned", Learned)
+    '''})
+    model = tmp_path / "new.npz"
+    done = run_cli("run", "--world", "scenario1", "-e", "learned", "--model", str(model), "--operators", "p1",
+                   "--trials-per-operator", "1", "--out", str(tmp_path / "out"), "--json",
+                   env_extra={"PYTHONPATH": str(tmp_path / "site")})
+    assert done.returncode == 0, done.stderr
+    assert f"learned: trained model {model}: a forest" in done.stderr and model.is_file()
