@@ -383,7 +383,7 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
                          "back in time (a bag played with --loop, a robot restarted, a stamp out of place?); a bag "
                          "is one trial")
     order = np.argsort(in_order, kind="stable")
-    arrays = [np.asarray(a)[order] for a in (np.array(stamps, dtype=np.int64), np.array(received, dtype=np.int64),
+    arrays = [np.asarray(a)[order] for a in (in_order, np.array(received, dtype=np.int64),
                                              np.array(xy), np.array(quat), np.array(twist))]
     span = int(arrays[0][-1] - arrays[0][0])
     if span > MAX_ODOMETRY_SPAN_NS:

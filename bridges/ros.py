@@ -292,7 +292,7 @@ class RateGate:
         self.early_ns = period_ns // 10 if early_ns is None else early_ns
 
     def last_update_ns(self) -> int | None:
-        """The grid time of the last update (its message time to a tenth of a period), None
+        """The grid time of the last update (its message time to within `early_ns`), None
         before the first."""
         return None if self.next_ns is None else self.next_ns - self.period_ns
 

@@ -30,8 +30,9 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
     `path`; `retrain` skips the file. Says on stderr why it trains, how long that takes
     (`duration`), what it trained (`describe(model)`) and where it went. Where the cache
     (`cached`) cannot be written, the model is trained for this run only, and stderr says so; a
-    file the user named that cannot be written is an InputError, before the training. Processes that want the same cached model
-    at once take turns: the later ones load what the first trained."""
+    file the user named that cannot be written is an InputError, before the training.
+    Processes that want the same cached model at once take turns: the later ones load what the
+    first trained."""
     from testbed.files import exclusive, is_file, output_file
     from testbed.forest import load_model, save_model
 
