@@ -24,13 +24,14 @@ interval, as the test sees it: beside a paired t-test the mean difference, its t
 Cohen's d_z (mean over SD of the differences); beside a Wilcoxon test the Hodges-Lehmann
 estimate (the median of the Walsh averages (d_i + d_j) / 2, i <= j) with its distribution-free
 interval (the Walsh averages between the signed-rank test's critical values, from its exact
-distribution without ties up to EXACT_CI_UPTO differences, from the normal approximation
-beyond; with ties the coverage is approximate) and r = Z / sqrt(n). With fewer than 6
+distribution without ties up to EXACT_CI_UPTO differences, from a corrected normal
+approximation beyond; with ties the coverage is approximate) and r = Z / sqrt(n). With fewer than 6
 differences no 95 % interval exists for the Wilcoxon case (its widest one covers 94 % at 5).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 from decimal import ROUND_FLOOR, Decimal
@@ -47,8 +48,11 @@ TIE_DECIMALS = 10
 EXACT_BELOW = 10
 CONFIDENCE = 0.95
 # Up to this many differences the Hodges-Lehmann interval uses the signed-rank statistic's exact
-# distribution (n**3 / 2 additions), beyond it the normal approximation (within one rank there).
-EXACT_CI_UPTO = 200
+# distribution (about n**3 / 4 additions: 0.4 s at 1000, once per n), beyond it the normal
+# approximation with the Cornish-Fisher term for the statistic's fourth cumulant. From 6 to 1000
+# that gives the exact cut at all n but 64, 837 and 880, one rank wider there, and at 1500, 2000,
+# 2500 and 3000 the exact one; the plain normal approximation is 2 ranks wider from n = 400 on.
+EXACT_CI_UPTO = 1000
 
 
 @dataclass(frozen=True)
@@ -159,19 +163,31 @@ def _signed_rank_cut(n: int) -> int:
     """The rank k of the interval's ends: the smallest W+ a two-sided signed-rank test at level
     1 - CONFIDENCE accepts, i.e. one more than the largest w with P(W+ <= w) <= (1 - CONFIDENCE) / 2;
     0 when no w qualifies (n < 6)."""
-    tail = (1 - CONFIDENCE) / 2
-    m = n * (n + 1) // 2
-    if n > EXACT_CI_UPTO:
-        sd = math.sqrt(n * (n + 1) * (2 * n + 1) / 24.0)
-        return max(0, math.floor(m / 2 - 0.5 + float(stats.norm.ppf(tail)) * sd) + 1)
-    cdf = np.zeros(m + 1)  # P(W+ = w), built up one rank at a time: rank r adds r or not
-    cdf[0] = 1.0
+    return _exact_cut(n) if n <= EXACT_CI_UPTO else _approximate_cut(n)
+
+
+@functools.lru_cache(maxsize=None)
+def _exact_cut(n: int) -> int:
+    """`_signed_rank_cut` from W+'s exact distribution, kept up to its median (the cut is below it)."""
+    half = n * (n + 1) // 4
+    pmf = np.zeros(half + 1)  # P(W+ = w), built up one rank at a time: rank r adds r or not
+    pmf[0] = 1.0
     for r in range(1, n + 1):
-        shifted = np.zeros_like(cdf)
-        shifted[r:] = cdf[:-r]
-        cdf = (cdf + shifted) / 2
-    below = np.flatnonzero(np.cumsum(cdf) <= tail * (1 + 1e-12))
+        if r <= half:
+            pmf[r:] += pmf[:-r].copy()
+        pmf *= 0.5
+    below = np.flatnonzero(np.cumsum(pmf) <= (1 - CONFIDENCE) / 2 * (1 + 1e-12))
     return int(below[-1]) + 1 if below.size else 0
+
+
+def _approximate_cut(n: int) -> int:
+    """`_signed_rank_cut` from the normal approximation with the Cornish-Fisher term for W+'s
+    fourth cumulant, -sum(r**4) / 8 (W+ is a sum of independent r * Bernoulli(1/2))."""
+    var = n * (n + 1) * (2 * n + 1) / 24.0
+    kappa4 = -n * (n + 1) * (2 * n + 1) * (3 * n * n + 3 * n - 1) / 240.0
+    z = float(stats.norm.ppf((1 - CONFIDENCE) / 2))
+    z += (z ** 3 - 3 * z) * kappa4 / (24.0 * var ** 2)
+    return max(0, math.floor(n * (n + 1) / 4 - 0.5 + z * math.sqrt(var)) + 1)
 
 
 def _walsh_average(d: np.ndarray, k: int) -> float:

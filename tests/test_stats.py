@@ -159,12 +159,14 @@ def test_the_signed_rank_cut_matches_the_published_critical_values():
     assert [_signed_rank_cut(n) for n in (3, 4, 5)] == [0, 0, 0]
 
 
-def test_the_normal_approximation_of_the_cut_stays_within_a_rank_of_the_exact_one(monkeypatch):
-    import testbed.stats as st
+def test_the_approximate_cut_is_the_exact_one_or_a_rank_wider():
+    """Where EXACT_CI_UPTO hands over: the plain normal approximation is 2 ranks wider at 400."""
+    from testbed.stats import EXACT_CI_UPTO, _approximate_cut, _exact_cut
 
-    exact = {n: st._signed_rank_cut(n) for n in (120, st.EXACT_CI_UPTO)}
-    monkeypatch.setattr(st, "EXACT_CI_UPTO", 0)
-    assert all(abs(st._signed_rank_cut(n) - k) <= 1 for n, k in exact.items())
+    ns = (6, 20, 120, 200, 400, 837, EXACT_CI_UPTO)
+    gaps = {n: _exact_cut(n) - _approximate_cut(n) for n in ns}
+    assert gaps == {**dict.fromkeys(ns, 0), 837: 1}
+    assert _exact_cut(400) == 35567 and _exact_cut(EXACT_CI_UPTO) == 232347
 
 
 def test_the_hodges_lehmann_interval_holds_the_shifts_the_wilcoxon_test_accepts():
