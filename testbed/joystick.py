@@ -37,7 +37,7 @@ class StickConfig:
     def __post_init__(self) -> None:
         if not 0.0 <= self.dead_zone < 1.0:
             raise ValueError(f"dead_zone must be in [0, 1), got {self.dead_zone}")
-        if self.levels < 1 or self.max_rate <= 0.0:
+        if self.levels < 1 or not self.max_rate > 0.0:  # NaN too
             raise ValueError("levels and max_rate must be positive")
 
 

@@ -73,6 +73,9 @@ def test_stick_config_validates():
         StickConfig(dead_zone=1.0)
     with pytest.raises(ValueError):
         StickConfig(levels=0)
+    for rate in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError):
+            StickConfig(max_rate=rate)
 
 
 def test_drive_without_a_display_exits_2(tmp_path):

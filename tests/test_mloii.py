@@ -58,6 +58,20 @@ def test_cache_lives_under_xdg_cache_home(cache_home, trained, world):
     assert model.metadata["sklearn_version"] and model.n_trees == 50
 
 
+def test_fit_measures_both_test_accuracies():
+    """`fit`'s two held-out accuracies are measured, not assumed: steps whose first column is
+    their goal score 1 on both splits, steps of noise score near chance (1/3)."""
+    rng = np.random.default_rng(0)
+    trials = np.repeat(np.arange(30), 40)
+    y = trials % 3
+    plan = [training.TrainingTrial(i, i, "p1", "abc"[i % 3], (0.0, 0.0, 0.0)) for i in range(30)]
+    noise = rng.normal(size=(len(y), 9))
+    for X, low, high in ((np.column_stack([y, noise[:, 1:]]), 1.0, 1.0), (noise, 0.2, 0.5)):
+        summary = training.fit(training.TrainingData(X, y, trials, 0.0, plan), 3, n_estimators=10).summary
+        for key in ("test_accuracy_random_split", "test_accuracy_by_trial"):
+            assert low <= summary[key] <= high, (key, summary[key])
+
+
 def test_the_model_points_at_the_intended_goal(trained):
     """On evaluation trials it never saw, far above chance (1/3): a model whose classes or labels
     were off by one goal would score near 0."""

@@ -46,7 +46,7 @@ def test_written_logs_read_back_exactly(tmp_path):
     write_feature_log(path, steps, ["a", "a", "b", "b", "a"])
     log = read_feature_log(path)
     assert log.goals == ("a", "b") and list(log.labels) == [0, 0, 1, 1, 0]
-    for original, read in zip(steps, log.steps()):
+    for original, read in zip(steps, log.steps(), strict=True):
         assert read.t == original.t and read.pose == original.pose and read.velocity == original.velocity
         assert read.events == original.events
         for name in ("distance", "bearing", "angle", "approach_speed", "path_length"):
