@@ -52,11 +52,8 @@ class LidarConfig:
 class Lidar:
     """The lidar of a robot in one physics client: LaserScan geometry and `scan()`."""
 
-    frame = LASER_FRAME
     offset = LASER_OFFSET
-    beams = BEAMS
     angle_min = ANGLE_MIN
-    angle_max = ANGLE_MAX
     angle_increment = ANGLE_INCREMENT
     range_min = RANGE_MIN
     range_max = RANGE_MAX

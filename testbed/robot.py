@@ -172,7 +172,6 @@ class Husky:
         names = {p.getJointInfo(self.body, j, physicsClientId=client)[1].decode(): j
                  for j in range(p.getNumJoints(self.body, physicsClientId=client))}
         self.wheels = [names[n] for n in WHEEL_JOINTS]
-        self.chassis = -1  # base_link and the other fixed links are merged into the base
         self.mass = sum(p.getDynamicsInfo(self.body, j, physicsClientId=client)[0]
                         for j in range(-1, len(names)))
         # Bullet reports and resets the base's centre-of-mass frame; the pose is base_footprint's.

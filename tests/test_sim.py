@@ -234,7 +234,7 @@ def test_urdf_geometry_constants_match_the_loaded_robot(open_sim):
         assert (x, y) == (pytest.approx(sx * R.WHEEL_X, abs=2e-3), pytest.approx(sy * R.WHEEL_Y, abs=2e-3))
         assert z == pytest.approx(R.WHEEL_RADIUS, abs=5e-3)
     assert open_sim.pose == (pytest.approx(0.0, abs=1e-3), pytest.approx(0.0, abs=1e-3), pytest.approx(0.0, abs=1e-3))
-    top = p.getAABB(body, open_sim.robot.chassis, physicsClientId=c)[1][2]
+    top = p.getAABB(body, -1, physicsClientId=c)[1][2]  # the base: base_link and the fixed links merged
     assert top == pytest.approx(R.CHASSIS_TOP, abs=5e-3)
 
 
