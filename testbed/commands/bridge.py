@@ -53,8 +53,10 @@ def _positive(option: str, value: float, upper: float | None = None) -> float:
 @click.option("--model", "model_path", type=PathOption(dir_okay=False), default=None,
               help="Model file for learned estimators (e.g. from 'testbed train'), instead of the world's cached one.")
 @click.argument("ros_args", nargs=-1, metavar="[NAME:=VALUE]...")
-def bridge(world_name, estimators, param_values, no_sim, goals_file, speed, rate, seed, odom_topic, pose_topic, goals_frame,
-           master_timeout, model_path, ros_args) -> None:
+def bridge(world_name: str | None, estimators: tuple[str, ...], param_values: tuple[str, ...], no_sim: bool,
+           goals_file: str | None, speed: float | None, rate: float, seed: int | None, odom_topic: str | None,
+           pose_topic: str | None, goals_frame: str | None, master_timeout: float, model_path: str | None,
+           ros_args: tuple[str, ...]) -> None:
     """Run a ROS 1 node: the PyBullet simulation with live intent estimates, or with --no-sim
     the estimators alone, on a real robot's odometry. Extra NAME:=VALUE arguments are ROS
     remappings (e.g. cmd_vel:=/husky_velocity_controller/cmd_vel). See docs/ros.md.

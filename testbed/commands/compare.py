@@ -26,8 +26,10 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
 @trial_options
 @click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
               help="Write compare.md, compare.json, compare-trials.csv and the two figures here.")
-def compare(worlds, estimators, param_values, operators, trials_per_operator, seed, rate, timeout, jobs, backend,
-            scheduler, model_path, retrain, as_json, quiet, out_dir):
+def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: tuple[str, ...], operators: str,
+            trials_per_operator: int, seed: int, rate: float, timeout: float | None, jobs: int | None, backend: str,
+            scheduler: str | None, model_path: str | None, retrain: bool, as_json: bool, quiet: bool,
+            out_dir: str | None) -> None:
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
     from testbed.compare import compare_results, comparison_dict, markdown_table, write_comparison
     from testbed.files import output_folders

@@ -7,6 +7,7 @@ import os
 import re
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
 
 import click
 
@@ -14,6 +15,12 @@ from testbed.commands.completion import complete_estimator_or_all, complete_oper
 from testbed.commands.paths import PathOption
 from testbed.errors import InputError, RunFailed
 from testbed.protocol import MAX_TRIALS, PROTOCOL_OPERATORS, PROTOCOL_TRIALS_PER_OPERATOR
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
+
+    from testbed.runner import RunResult, TrialSpec
+    from testbed.world import World
 
 MIN_RATE = 0.01  # Hz: a rate of 1e-300 Hz has no update period
 PRESSED_BACKUPS = 2  # back-ups from an obstacle that make a trial worth a note
@@ -63,7 +70,7 @@ def check_timeout_option(timeout: float | None, backend: str = "loky") -> None:
         raise InputError(f"--timeout: {exc}") from None
 
 
-def trial_options(fn):
+def trial_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     """The trial options `run` and `compare` share."""
     options = [
         click.option("--operators", default=",".join(PROTOCOL_OPERATORS), show_default=True,
@@ -134,17 +141,17 @@ def check_backend(backend: str, scheduler: str | None) -> None:
         raise InputError(f"--scheduler: port {port} in {scheduler!r} is not from 1 to 65535")
 
 
-def progress_bar(total: int, desc: str, quiet: bool):
+def progress_bar(total: int, desc: str, quiet: bool) -> tqdm:
     """A tqdm bar over `total` trials on stderr, gone when done; nothing with `quiet`."""
     from tqdm import tqdm
 
     return tqdm(total=total, desc=desc, unit="trial", disable=quiet, leave=False, dynamic_ncols=True)
 
 
-def run_world(world_name: str, names: list[str], specs, *, rate: float, jobs: int, backend: str,
+def run_world(world_name: str, names: list[str], specs: list[TrialSpec], *, rate: float, jobs: int, backend: str,
               scheduler: str | None, model_path: str | None, retrain: bool, quiet: bool,
-              save_bags: str | None = None, world=None, params: dict[str, dict] | None = None,
-              timeout: float | None = None):
+              save_bags: str | None = None, world: World | None = None, params: dict[str, dict] | None = None,
+              timeout: float | None = None) -> RunResult:
     """Prepare the estimators for one world and run its trials; returns a RunResult. With
     `save_bags`, no partial bag is left there, whatever stops the run."""
     from concurrent.futures.process import BrokenProcessPool
@@ -218,7 +225,7 @@ def _first_five(items: list[str]) -> str:
     return ", ".join(items[:5]) + (", ..." if len(items) > 5 else "")
 
 
-def report_trial_notes(result) -> None:
+def report_trial_notes(result: RunResult) -> None:
     """Warnings about the trials themselves: what reading a bag left out, drives that ended at
     the time limit (an operator stuck, e.g. at a gap too narrow for the robot) and runs where
     no step has a true goal."""
@@ -249,7 +256,7 @@ def report_left_out(left_out: list[str]) -> None:
                    "(see 'testbed estimators')", err=True)
 
 
-def report_failures(result) -> None:
+def report_failures(result: RunResult) -> None:
     """One line per estimator and error: the same failure in several trials (the same
     message but for its time) is listed once, as in its first trial; the other estimators'
     results stand."""
@@ -314,8 +321,10 @@ def _given(ctx: click.Context, param: str) -> bool:
 @click.option("--odom-topic", default="/odom", show_default=True, help="Odometry topic of --bag or --bags.")
 @click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
               help="Write results.json, per-trial CSVs and plots here.")
-def run(world_name, estimators, param_values, operators, trials_per_operator, seed, rate, timeout, jobs, backend,
-        scheduler, model_path, retrain, as_json, quiet, bags_dir, save_bags, bag_file, odom_topic, out_dir):
+def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple[str, ...], operators: str,
+        trials_per_operator: int, seed: int, rate: float, timeout: float | None, jobs: int | None, backend: str,
+        scheduler: str | None, model_path: str | None, retrain: bool, as_json: bool, quiet: bool, bags_dir: str | None,
+        save_bags: str | None, bag_file: str | None, odom_topic: str, out_dir: str | None) -> None:
     """Run estimators on the same trials of one world and score them.
 
     Example: testbed run --world scenario2 --estimator mloii

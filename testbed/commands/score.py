@@ -14,6 +14,7 @@ from testbed.commands.paths import PathOption
 from testbed.commands.run import check_timeout_option, param_option, timeout_option
 
 if TYPE_CHECKING:
+    from testbed.featurelog import FeatureLog
     from testbed.maps import WorldMaps
     from testbed.world import World
 
@@ -58,7 +59,7 @@ def score_logs(logs: list, names: list[str], world: World | None = None, maps: W
     return results, parameters_of(built, params)
 
 
-def check_log_goals(log, world: World) -> None:
+def check_log_goals(log: FeatureLog, world: World) -> None:
     """InputError unless the log's goals are the world's: by name and order, and by place (within
     GOAL_TOLERANCE) when the log has poses."""
     from testbed.errors import InputError
