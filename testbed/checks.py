@@ -50,9 +50,11 @@ class Check:
 
     @property
     def name(self) -> str:
+        """What the check checks, as CHECKS says."""
         return CHECKS[self.id]
 
     def as_dict(self) -> dict[str, Any]:
+        """The check with its name, as `testbed check --json` prints it."""
         return {**asdict(self), "name": self.name}
 
 
@@ -68,9 +70,11 @@ class Report:
 
     @property
     def ok(self) -> bool:
+        """Whether every check held."""
         return all(c.ok for c in self.checks)
 
     def as_dict(self) -> dict[str, Any]:
+        """The report as `testbed check --json` prints it."""
         return {"estimator": self.estimator, "world": self.world, "ok": self.ok,
                 "checks": [c.as_dict() for c in self.checks], "update_us": self.update_us}
 

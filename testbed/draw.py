@@ -5,12 +5,16 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from testbed.files import atomic_path
 from testbed.maps import WorldMaps, _footprints
 from testbed.world import World
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 OBSTACLE_COLOUR = "#4d4d4d"
 INFLATION_COLOUR = "#c9c9c9"
@@ -19,7 +23,7 @@ START_COLOUR = "#1f77b4"
 
 
 def draw_world(world: World, maps: WorldMaps | None = None, *, field: str | None = None,
-               routes: bool = False):
+               routes: bool = False) -> Figure:
     """A matplotlib Figure of `world` seen from above; `maps` adds the inflated free-space
     boundary, `field` (a goal name) the geodesic field of that goal, `routes` the route from
     the start to every goal."""
@@ -138,7 +142,7 @@ def _nice_step(span: float) -> float:
     return next(m * base for m in (1, 2, 5, 10) if m * base >= raw)
 
 
-def save_figure(fig, out: str | Path) -> None:
+def save_figure(fig: Figure, out: str | Path) -> None:
     """Save a PNG atomically (temp file in the same folder, then renamed)."""
     with atomic_path(out, suffix=".png") as tmp:
         fig.savefig(tmp, format="png", bbox_inches="tight", pad_inches=0.1)

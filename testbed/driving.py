@@ -28,6 +28,7 @@ from testbed.world import finite_number, shown
 if TYPE_CHECKING:
     from testbed.lidar import LidarConfig
     from testbed.maps import WorldMaps
+    from testbed.sim import Simulation
     from testbed.world import World
 
 COMMAND_EVERY = 2
@@ -66,14 +67,17 @@ class Intent:
         self._fraction = None if self.switch == "reach" else 1.0 - float(self.switch)
 
     def begin(self, x: float, y: float) -> None:
+        """Take the path length from (x, y) to the current goal as the reference of a fraction switch."""
         self.reference = float(self.maps.path_lengths(x, y)[self.current])
 
     @property
     def current(self) -> int:
+        """The index of the goal intended now."""
         return self.sequence[self.position]
 
     @property
     def last(self) -> bool:
+        """Whether the goal intended now is the sequence's last."""
         return self.position == len(self.sequence) - 1
 
     def update(self, x: float, y: float) -> str | None:
@@ -113,8 +117,8 @@ def default_max_time(maps: WorldMaps, start: tuple[float, float, float], sequenc
 class Recorder:
     """Collects one trial tick by tick: states, ground truth, commands as sent and scans."""
 
-    def __init__(self, world: World, maps: WorldMaps, sim, start: tuple[float, float, float], sequence: tuple[str, ...],
-                 lidar: bool):
+    def __init__(self, world: World, maps: WorldMaps, sim: Simulation, start: tuple[float, float, float],
+                 sequence: tuple[str, ...], lidar: bool):
         names = list(world.goals)
         unknown = [g for g in sequence if g not in world.goals]
         if unknown or not sequence:
@@ -154,9 +158,11 @@ class Recorder:
         self.cmds.append((v, w))
 
     def indicate(self, t: float, goal: int) -> None:
+        """Record the operator pointing at goal index `goal` at time `t`."""
         self.events.append((t, float(self.goal_xy[goal][0]), float(self.goal_xy[goal][1])))
 
     def trial(self, operator: str, seed: int, trial_index: int, meta: dict) -> Trial:
+        """What was recorded as a Trial; `meta` is added to its meta."""
         from testbed import sim as simulation
 
         dt = simulation.CONTROL_DT
@@ -216,7 +222,9 @@ def check_drivable(world: World) -> None:
                              "end before it began")
 
 
-def plan_trial(world: World, seed: int, start_pose=None, goal_sequence=None):
+def plan_trial(
+    world: World, seed: int, start_pose: Sequence[float] | None = None, goal_sequence: Sequence[str] | None = None
+) -> tuple[WorldMaps, tuple[float, float, float], tuple[str, ...]]:
     """The maps, start pose and intent sequence of a trial of `world` with `seed`; a
     `start_pose` override must be free (`check_start_pose`), a drawn start is out of reach of
     the first goal."""
@@ -397,7 +405,7 @@ def _scan_deviation(replayed: np.ndarray, recorded: np.ndarray) -> float:
     return float(np.max(np.where(same, 0.0, np.abs(replayed.astype(float) - recorded)), initial=0.0))
 
 
-def lidar_geometry(sim) -> dict:
+def lidar_geometry(sim: Simulation) -> dict:
     """The LaserScan geometry, rate and noise of the simulation's lidar, for the bag."""
     from testbed.sim import CONTROL_DT
 

@@ -35,13 +35,16 @@ import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from testbed.files import atomic_path, is_file
 from testbed.errors import InputError
 from testbed.world import finite_number, show_value
+
+if TYPE_CHECKING:
+    from sklearn.ensemble import RandomForestClassifier
 
 FORMAT = "testbed-forest"
 FORMAT_VERSION = 1
@@ -64,22 +67,27 @@ class ForestModel:
 
     @property
     def n_trees(self) -> int:
+        """The number of trees."""
         return len(self.tree_offsets) - 1
 
     @property
     def n_classes(self) -> int:
+        """The number of classes (columns of `value`)."""
         return self.value.shape[1]
 
     @property
     def n_features(self) -> int:
+        """The number of features a row has."""
         return int(self.metadata["n_features"])
 
     @property
     def classes(self) -> list[str]:
+        """The class names, in label order."""
         return list(self.metadata["classes"])
 
 
-def export_forest(forest, classes: list[str], features: list[str], metadata: dict[str, Any] | None = None) -> ForestModel:
+def export_forest(forest: RandomForestClassifier, classes: list[str], features: list[str],
+                  metadata: dict[str, Any] | None = None) -> ForestModel:
     """The node arrays of a fitted `RandomForestClassifier` whose labels are 0 .. n_classes - 1.
 
     `classes` names the labels in order, `features` the columns; `metadata` is added as is.

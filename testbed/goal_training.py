@@ -37,6 +37,8 @@ from testbed.metrics import CLIP
 from testbed.protocol import PROTOCOL_OPERATORS
 
 if TYPE_CHECKING:
+    from sklearn.ensemble import RandomForestClassifier
+
     from testbed.forest import ForestModel
     from testbed.maps import WorldMaps
     from testbed.trial import Trial
@@ -149,7 +151,7 @@ def flatten(trials: Sequence[tuple[np.ndarray, np.ndarray, float]]) -> tuple[np.
     return X, y
 
 
-def make_goal_forest(n_estimators: int, seed: int, n_jobs: int):
+def make_goal_forest(n_estimators: int, seed: int, n_jobs: int) -> RandomForestClassifier:
     """The per-goal forest: bootstrapped trees with FOREST_PARAMS."""
     from sklearn.ensemble import RandomForestClassifier
 

@@ -58,6 +58,7 @@ class OccupancyGrid:
 
     @property
     def shape(self) -> tuple[int, int]:
+        """(rows, cols) of the grid."""
         return self.occupied.shape  # type: ignore[return-value]
 
     def cell_of(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -288,6 +289,7 @@ class WorldMaps:
 
     @property
     def goal_names(self) -> list[str]:
+        """The goal names, in goal order."""
         return list(self.goals)
 
     def check_goals(self, names: Sequence[str], positions: dict[str, Sequence[float]] | None = None) -> None:
@@ -370,6 +372,7 @@ class WorldMaps:
         return _bilinear(self.nav, self.values, np.asarray(xy, dtype=float))
 
     def path_length(self, goal: str, x: float, y: float) -> float:
+        """Path length from (x, y) to `goal`."""
         return float(self.path_lengths(x, y)[self._index(goal)])
 
     def reachable(self, goal: str, x: float, y: float) -> bool:

@@ -9,11 +9,14 @@ from __future__ import annotations
 import sys
 from contextlib import nullcontext
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from testbed.errors import InputError
 from testbed.estimator import Estimator, check_number
 from testbed.protocol import MAX_TREES, MAX_TRIALS
+
+if TYPE_CHECKING:
+    from testbed.forest import ForestModel
 
 
 def cache_dir() -> Path:
@@ -25,7 +28,7 @@ def cache_dir() -> Path:
 
 def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe: Callable[[Any], str], *,
                       retrain: bool, quiet: bool, check: Callable[[Any], object] | None = None,
-                      duration: str = "a minute or less", cached: bool = True):
+                      duration: str = "a minute or less", cached: bool = True) -> ForestModel:
     """The model at `path` when it loads and passes `check`, else `train()`'s, written to
     `path`; `retrain` skips the file. Says on stderr why it trains, how long that takes
     (`duration`), what it trained (`describe(model)`) and where it went. Where the cache

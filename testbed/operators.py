@@ -24,7 +24,7 @@ from testbed.errors import InputError
 from testbed.joystick import StickConfig
 
 if TYPE_CHECKING:
-    from testbed.maps import WorldMaps
+    from testbed.maps import OccupancyGrid, WorldMaps
 
 
 @dataclass(frozen=True)
@@ -115,7 +115,7 @@ class Clearance:
 
     _cache: dict[int, "Clearance"] = {}
 
-    def __init__(self, grid):
+    def __init__(self, grid: OccupancyGrid):
         from scipy import ndimage
 
         self.grid = grid
@@ -129,7 +129,8 @@ class Clearance:
         self._resolution = float(grid.resolution)
 
     @classmethod
-    def of(cls, grid) -> "Clearance":
+    def of(cls, grid: OccupancyGrid) -> "Clearance":
+        """The Clearance of `grid`, made once per grid."""
         found = cls._cache.get(id(grid))
         if found is None or found.grid is not grid:
             found = cls._cache[id(grid)] = cls(grid)

@@ -280,6 +280,7 @@ class EstimatorInfo:
     status: str
 
     def as_dict(self) -> dict[str, Any]:
+        """The fields, as `testbed estimators --json` prints them."""
         return asdict(self)
 
 

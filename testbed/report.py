@@ -7,11 +7,15 @@ import io
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING, Iterable
 
 import numpy as np
 
 from testbed.files import staged_output, write_atomic
 from testbed.runner import RunResult
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def fmt(value: float | None, digits: int) -> str:
@@ -19,7 +23,7 @@ def fmt(value: float | None, digits: int) -> str:
     return "-" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
-def bar_heights(means, sds) -> tuple[np.ndarray, np.ndarray]:
+def bar_heights(means: Iterable[float | None], sds: Iterable[float | None]) -> tuple[np.ndarray, np.ndarray]:
     """Bar heights and error bars to plot: no bar (NaN) where the mean is NaN, i.e. nothing was
     scored, rather than a bar of 0 that would read as a perfect log-loss; an undefined SD (None
     or NaN: a single trial) is drawn as 0."""
@@ -84,7 +88,7 @@ def write_run(result: RunResult, folder: str | Path) -> list[Path]:
     return [Path(folder) / p.name for p in written]
 
 
-def to_json(obj) -> str:
+def to_json(obj: object) -> str:
     """JSON text with NaN and infinities (e.g. the SD of a single trial) as null."""
     return json.dumps(_finite(obj), indent=2, allow_nan=False) + "\n"
 
@@ -161,7 +165,7 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
     return written
 
 
-def save_png(fig, path: Path) -> None:
+def save_png(fig: Figure, path: Path) -> None:
     """Write a matplotlib figure as a PNG atomically and close it."""
     import matplotlib.pyplot as plt
 

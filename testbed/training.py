@@ -37,6 +37,9 @@ from testbed.errors import InputError
 from testbed.protocol import PROTOCOL_OPERATORS
 
 if TYPE_CHECKING:
+    from sklearn.ensemble import RandomForestClassifier
+
+    from testbed.features import Step
     from testbed.forest import ForestModel
     from testbed.maps import WorldMaps
     from testbed.world import World
@@ -57,7 +60,7 @@ def feature_names(goals: Sequence[str]) -> list[str]:
     return [f"{g}.{kind}" for g in goals for kind in FEATURE_KINDS]
 
 
-def step_features(step) -> np.ndarray:
+def step_features(step: Step) -> np.ndarray:
     """A step's features per goal (n_goals, 3), FEATURE_KINDS in columns; raveled, the row."""
     return np.column_stack((step.distance, step.bearing, step.approach_speed))
 
@@ -208,7 +211,7 @@ def balance(y: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.sort(np.concatenate(keep))
 
 
-def make_forest(n_estimators: int, seed: int, n_jobs: int):
+def make_forest(n_estimators: int, seed: int, n_jobs: int) -> RandomForestClassifier:
     """The published classifier (FOREST_PARAMS: gini, sqrt max features, bootstrap), seeded."""
     from sklearn.ensemble import RandomForestClassifier
 

@@ -70,6 +70,7 @@ class Trial:
 
     @property
     def duration(self) -> float:
+        """Time from the first tick to the last (s)."""
         return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
 
     def odometry(self) -> tuple[np.ndarray, np.ndarray]:

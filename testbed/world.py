@@ -117,10 +117,12 @@ class World:
 
     @property
     def goal_names(self) -> list[str]:
+        """The goal names, in goal order."""
         return list(self.goals)
 
     @property
     def goal_array(self) -> "np.ndarray":
+        """The goal positions (n_goals, 2), in goal order."""
         import numpy as np
 
         return np.array([self.goals[g] for g in self.goals], dtype=float)
