@@ -12,7 +12,7 @@ import json
 import math
 import struct
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -20,6 +20,10 @@ from testbed.files import atomic_path, note_input, output_folder, remove_tempora
 from testbed.errors import InputError
 from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL, Trial, states_from_odometry, unit_quaternions
 from testbed.world import World, finite_number, show_value
+
+if TYPE_CHECKING:
+    from rosbags.interfaces import Connection
+    from rosbags.typesys.store import Typestore
 
 CMD_VEL = "/cmd_vel"
 ODOM = "/odom"
@@ -67,7 +71,7 @@ PARTIAL = ".partial"  # suffix of a bag being written (.<name>.<pid>.<token>.par
 TF_MESSAGE_DEFINITION = "geometry_msgs/TransformStamped[] transforms\n"
 
 
-def typestore():
+def typestore() -> Typestore:
     """The ROS 1 Noetic typestore with tf2_msgs/TFMessage registered."""
     from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
@@ -161,13 +165,15 @@ def _write(trial: Trial, path: Path, scan: bool) -> None:
     with Writer(path) as bag:
         conns = {}
 
-        def conn(topic: str, latching: int | None = None):
+        def conn(topic: str, latching: int | None = None) -> Connection:
+            """The connection of `topic`, added on first use."""
             if topic not in conns:
                 conns[topic] = bag.add_connection(topic, TYPES[topic], typestore=store, latching=latching,
                                                   callerid="/testbed")
             return conns[topic]
 
-        def put(topic: str, t_ns: int, msg) -> None:
+        def put(topic: str, t_ns: int, msg: object) -> None:
+            """Write `msg` on `topic` at trial time `t_ns`."""
             bag.write(conn(topic), t_ns + TIME_ORIGIN_NS, store.serialize_ros1(msg, TYPES[topic]))
 
         t0 = int(ticks[0]) * dt_ns if len(ticks) else 0

@@ -61,6 +61,7 @@ class LiveBridge:
         return ns if ns > 0 else time.time_ns()
 
     def on_odometry(self, msg: Any) -> None:
+        """The odometry subscriber: pose and velocity to the estimators; a message with a bad value is ignored."""
         import rospy
 
         from bridges.ros_messages import odometry_state
@@ -73,6 +74,7 @@ class LiveBridge:
         self._observe(self._time_ns(msg.header), *state)
 
     def on_pose(self, msg: Any) -> None:
+        """The pose subscriber, as `on_odometry`; the velocity by finite differences from the previous pose."""
         import rospy
 
         from bridges.ros_messages import pose_state
@@ -103,6 +105,7 @@ class LiveBridge:
                           "(--goals-frame sets it)", topic, frame, self.frame)
 
     def on_indication(self, msg: Any) -> None:
+        """The move_base_simple/goal subscriber: an explicit indication, echoed on intent/indication."""
         import rospy
 
         from bridges.ros_messages import indication, indication_point

@@ -15,7 +15,7 @@ from geometry_msgs.msg import PointStamped, PoseStamped, PoseWithCovarianceStamp
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan
-from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension, String
+from std_msgs.msg import ColorRGBA, Float64MultiArray, Header, MultiArrayDimension, String
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -152,7 +152,7 @@ def indication_point(ns: int, x: float, y: float, frame: str) -> PointStamped:
     return msg
 
 
-def stamp_ns(header) -> int:
+def stamp_ns(header: Header) -> int:
     """A header's stamp in integer nanoseconds (0 when unset)."""
     return int(header.stamp.secs) * 1_000_000_000 + int(header.stamp.nsecs)
 

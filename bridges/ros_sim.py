@@ -43,6 +43,7 @@ class Inbox:
         self.topic = "cmd_vel"  # its resolved name once subscribed, for warnings
 
     def on_twist(self, msg: Any) -> None:
+        """The cmd_vel subscriber: keeps the latest valid command; one with NaN or inf is counted and ignored."""
         import rospy
 
         from bridges.ros_messages import twist_command
@@ -58,6 +59,7 @@ class Inbox:
             self.command = command
 
     def on_indication(self, msg: Any) -> None:
+        """The move_base_simple/goal subscriber: an explicit indication (one with NaN or inf is ignored)."""
         from bridges.ros_messages import indication
         from testbed.features import Indication
 
@@ -67,6 +69,7 @@ class Inbox:
                 self.events.append(Indication(*point))
 
     def take(self) -> tuple[tuple[float, float] | None, tuple[Any, ...]]:
+        """The command (None: no new one) and the indications since the last take, which are cleared."""
         with self.lock:
             command, events = self.command, tuple(self.events)
             self.command, self.events = None, []

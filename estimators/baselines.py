@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -102,7 +102,7 @@ class Dragan(Estimator):
 
 
 @hookimpl
-def register_estimators(register) -> None:
+def register_estimators(register: Callable[[str, Callable[..., Estimator]], None]) -> None:
     register("uniform", Uniform)
     register("nearest", Nearest)
     register("min-angle", MinAngle)

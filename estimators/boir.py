@@ -29,7 +29,7 @@ testbed's contract above (k = 1 .. airm_steps, ending at airm_end).
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -135,5 +135,5 @@ class BOIR(Estimator):
 
 
 @hookimpl
-def register_estimators(register) -> None:
+def register_estimators(register: Callable[[str, Callable[..., Estimator]], None]) -> None:
     register("boir", BOIR)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
@@ -110,7 +110,7 @@ def describe(model: ForestModel, path: Path) -> str:
 
 
 def train_world_model(world: World, *, trials: int, seed: int, n_estimators: int,
-                      operators: Sequence[str] = DEFAULT_OPERATORS, quiet: bool = False):
+                      operators: Sequence[str] = DEFAULT_OPERATORS, quiet: bool = False) -> ForestModel:
     """Train the model of `world`, with progress bars on stderr unless `quiet`."""
     from testbed.training import train_model
 
@@ -185,6 +185,7 @@ class MLOII(Estimator):
         self.forest_ = CompiledForest(model)
 
     def reset(self, goals: Sequence[str], context: Context) -> None:
+        """Start a trial; InputError unless `goals` (and their places, when known) are the model's."""
         if not hasattr(self, "forest_"):
             raise RuntimeError("mloii: prepare() was not called (no model loaded)")
         goals = list(goals)
@@ -209,5 +210,5 @@ class MLOII(Estimator):
 
 
 @hookimpl
-def register_estimators(register) -> None:
+def register_estimators(register: Callable[[str, Callable[..., Estimator]], None]) -> None:
     register("mloii", MLOII)

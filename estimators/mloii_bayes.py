@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
 
@@ -84,7 +84,7 @@ def check_goal_model(model: ForestModel, where: str) -> dict[str, float]:
 
 
 def train_bayes_model(*, trials: int, seed: int, n_estimators: int, operators: Sequence[str] | None = None,
-                      quiet: bool = False):
+                      quiet: bool = False) -> ForestModel:
     """Train the model in the training worlds, with progress bars on stderr unless `quiet`."""
     from testbed.model_cache import TrainingProgress
     from testbed.goal_training import DEFAULT_OPERATORS, train_goal_model
@@ -173,5 +173,5 @@ class MLOIIBayes(Estimator):
 
 
 @hookimpl
-def register_estimators(register) -> None:
+def register_estimators(register: Callable[[str, Callable[..., Estimator]], None]) -> None:
     register("mloii-bayes", MLOIIBayes)
