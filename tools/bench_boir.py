@@ -14,20 +14,22 @@ import argparse
 import math
 import statistics
 import time
+from typing import Sequence
 
 import numpy as np
 
 from estimators.boir import BOIR
 from testbed.estimator import Context
 from testbed.features import FeatureStage, Step
-from testbed.maps import maps_for
+from testbed.maps import WorldMaps, maps_for
 from testbed.world import load_world
 
 BUDGET_US = 50.0
 ORIGINAL_S = (0.5, 0.9)  # the original system: a planner query per goal per update
 
 
-def plain_python_step(goals, names, maps, t, pose, velocity) -> Step:
+def plain_python_step(goals: Sequence[tuple[float, float]], names: tuple[str, ...], maps: WorldMaps, t: float,
+                      pose: tuple[float, float, float], velocity: tuple[float, float, float]) -> Step:
     """The feature stage written with the math module, for comparison only."""
     x, y, yaw = pose
     vx, vy = velocity[0], velocity[1]
@@ -57,6 +59,7 @@ def interleaved_medians(variants: dict, arguments: list, repeat: int) -> dict[st
 
 
 def main() -> None:
+    """Time every variant and print the medians against the budget."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--updates", type=int, default=20000, help="timed updates per variant")
     args = parser.parse_args()

@@ -20,13 +20,14 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import testbed.maps as M  # noqa: E402
-from testbed.world import load_world, world_files  # noqa: E402
+from testbed.world import World, load_world, world_files  # noqa: E402
 from visibility import VisibilityGraph  # noqa: E402
 
 VARIANTS = {"32-nbr 0.05 m (shipped)": (3, 0.05), "8-nbr 0.05 m": (1, 0.05), "32-nbr 0.1 m": (3, 0.1)}
 
 
-def points(world, n=80, seed=0):
+def points(world: World, n: int = 80, seed: int = 0) -> np.ndarray:
+    """Up to `n` random points (k, 2) in the arena, 0.3 m or more clear of the robot-inflated obstacles."""
     clear = M.rasterise(world, 0.05, M.ROBOT_RADIUS + 0.3)
     rng = np.random.default_rng(seed)
     pts = np.c_[rng.uniform(world.arena_min[0], world.arena_max[0], 30 * n),
@@ -34,7 +35,9 @@ def points(world, n=80, seed=0):
     return pts[clear.free_at(pts)][:n]
 
 
-def build(world, reach, field_resolution):
+def build(world: World, reach: int, field_resolution: float) -> tuple[M.WorldMaps, float]:
+    """The maps of `world` built with neighbour reach `reach` (left set in testbed.maps) and `field_resolution`,
+    and the seconds taken."""
     M.NEIGHBOUR_REACH = reach
     M.move_masks.__defaults__ = (reach,)
     t = time.perf_counter()
@@ -43,6 +46,7 @@ def build(world, reach, field_resolution):
 
 
 def main() -> None:
+    """Print the table of build times, geodesic errors and load times, then the query timings."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--worlds", default=",".join(sorted(world_files())), help="comma-separated worlds to build")
     args = parser.parse_args()

@@ -19,13 +19,14 @@ import statistics
 import tempfile
 import time
 from pathlib import Path
+from typing import Any, Callable, Collection
 
 import numpy as np
 
 from testbed.training import DEFAULT_TRIALS
 
 
-def per_call(fn, args, repeat: int) -> float:
+def per_call(fn: Callable[[Any], object], args: Collection[Any], repeat: int) -> float:
     """Median seconds per call of fn over `args`, `repeat` passes."""
     times = []
     for _ in range(repeat):
@@ -37,6 +38,7 @@ def per_call(fn, args, repeat: int) -> float:
 
 
 def main() -> None:
+    """Train the forest, time both sides on one evaluation trial and print the ratios."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default="scenario1")
     parser.add_argument("--trials", type=int, default=DEFAULT_TRIALS)

@@ -67,6 +67,7 @@ def part_medians(est: MLOIIBayes, steps: list, goals: list, context: Context) ->
 
 
 def main() -> None:
+    """Time the updates of every world in rounds and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--passes", type=int, default=5, help="replays of each trial's steps")
     parser.add_argument("--rounds", type=int, default=5, help="repeats of the whole measurement")

@@ -12,9 +12,13 @@ import argparse
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable, TypeVar
+
+T = TypeVar("T")
 
 
-def best(fn, repeat: int):
+def best(fn: Callable[[], T], repeat: int) -> tuple[float, T]:
+    """The fastest of `repeat` calls of `fn` (s), and what the last call returned."""
     times, out = [], None
     for _ in range(repeat):
         start = time.perf_counter()
@@ -24,6 +28,7 @@ def best(fn, repeat: int):
 
 
 def main() -> None:
+    """Time every stage for each world, with the lidar and without, and print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--worlds", default="scenario1,scenario3")
     parser.add_argument("--repeat", type=int, default=3)

@@ -67,6 +67,7 @@ def latencies(world_name: str, names: list[str]) -> dict[str, float]:
 
 
 def main() -> None:
+    """Print the single-trial, per-update latency and compare-sweep figures."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-compare", action="store_true", help="Skip the full compare sweep.")
     parser.add_argument("--repeat", type=int, default=5, help="Runs of each trial; the best is reported.")

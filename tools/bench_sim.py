@@ -21,6 +21,7 @@ import dataclasses
 import math
 import time
 from contextlib import contextmanager
+from typing import Iterator
 
 import numpy as np
 import pybullet as p
@@ -29,14 +30,14 @@ import testbed.sim
 from testbed.lidar import BEAMS, RANGE_MAX, RANGE_MIN, LidarConfig
 from testbed.robot import OBSTACLE_GROUP
 from testbed.sim import CONTROL_DT, PHYSICS_DT, Simulation
-from testbed.world import parse_world
+from testbed.world import World, parse_world
 
 REFERENCE_DT = 1.0 / 240.0
 COMMAND_EVERY = 5
 """Ticks between commands (10 Hz, like a joystick)."""
 
 
-def bench_world():
+def bench_world() -> World:
     """A 60 m walled arena with a ring of boxes and cylinders for the lidar to see."""
     obstacles = []
     for i in range(12):
@@ -64,7 +65,7 @@ def script(t: float) -> tuple[float, float]:
     return v, w
 
 
-def drive(world, physics_dt: float, lidar: bool, duration: float) -> tuple[np.ndarray, float, float]:
+def drive(world: World, physics_dt: float, lidar: bool, duration: float) -> tuple[np.ndarray, float, float]:
     """Poses (N, 3) of one scripted drive, and its wall and CPU seconds (stepping only)."""
     with Simulation(world, seed=0, lidar=LidarConfig() if lidar else None, physics_dt=physics_dt) as sim:
         sim.reset((0.0, 0.0, 0.0))
@@ -99,7 +100,7 @@ def world_frame_cast(sim: Simulation) -> np.ndarray:
     return ranges
 
 
-def scan_costs(world, duration: float, repeat: int) -> tuple[float, float, float, int]:
+def scan_costs(world: World, duration: float, repeat: int) -> tuple[float, float, float, int]:
     """CPU microseconds per scan, world-frame rays vs sensor-frame rays (best of `repeat`
     alternating runs at every lidar tick of the drive), the largest range difference between
     the two (m) and the number of scans compared."""
@@ -140,7 +141,7 @@ class _MultibodyOnly:
 
 
 @contextmanager
-def multibody_plane():
+def multibody_plane() -> Iterator[None]:
     """Simulations built inside get the ground plane as a fixed multibody (the former build)."""
     testbed.sim.p = _MultibodyOnly()
     try:
@@ -149,7 +150,7 @@ def multibody_plane():
         testbed.sim.p = p
 
 
-def tick_costs(world, duration: float, repeat: int) -> tuple[float, float, bool]:
+def tick_costs(world: World, duration: float, repeat: int) -> tuple[float, float, bool]:
     """CPU microseconds per control tick without lidar (best of `repeat` alternating drives)
     with the ground plane as a fixed multibody and as a fixed rigid body, and whether the two
     drives gave bit-identical poses."""
@@ -178,6 +179,7 @@ def tick_costs(world, duration: float, repeat: int) -> tuple[float, float, bool]
 
 
 def main() -> None:
+    """Run every measurement and print it."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--repeat", type=int, default=3, help="timing runs per case (the best is kept)")

@@ -15,26 +15,28 @@ import numpy as np
 
 from testbed.robot import WHEEL_Y
 from testbed.sim import PHYSICS_DT, Simulation, settled_twist
-from testbed.world import parse_world
+from testbed.world import World, parse_world
 
 PAIRS = [(0.5, 0.0), (1.0, 0.0), (0.5, 0.5), (0.3, -1.0), (0.0, 1.0), (0.8, 0.4), (0.0, -2.0), (1.0, 1.0),
          (0.48, 0.25), (0.2, 0.6)]
 DRIVE_TIME, SETTLED_AFTER = 6.0, 3.0
 
 
-def open_ground():
+def open_ground() -> World:
     """A large world without walls or obstacles (the ground plane is unbounded)."""
     return parse_world({"name": "open", "arena": {"min": [-40, -40], "max": [40, 40], "walls": False},
                         "goals": {"a": [1, 0], "b": [0, 1]}, "start": {"pose": [0, 0, 0]}}, "open ground")
 
 
 def measure(track: float, physics_dt: float) -> np.ndarray:
+    """The settled twist (v, omega) of each of PAIRS, driven with the controller's track set to `track`."""
     with Simulation(open_ground(), lidar=None, physics_dt=physics_dt) as sim:
         sim.controller.track = track
         return np.array([settled_twist(sim, v, w, DRIVE_TIME, SETTLED_AFTER) for v, w in PAIRS])
 
 
 def main() -> None:
+    """Fit the effective track and print the errors left with it."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--physics-dt", type=float, default=PHYSICS_DT)
     args = ap.parse_args()

@@ -22,6 +22,7 @@ STOPPED = 0.05
 
 
 def drive(world: str, profile: str, seed: int) -> dict:
+    """One trial of `profile` in `world` (no lidar): duration, goal reached, per-tick speed and |yaw rate|."""
     from testbed.driving import simulate_trial
 
     trial = simulate_trial(world, profile, seed, lidar=False)
@@ -34,6 +35,7 @@ def drive(world: str, profile: str, seed: int) -> dict:
 
 
 def summarise(runs: list[dict]) -> dict:
+    """One profile's figures: speed, time stopped, |yaw rate|, durations per scenario and goals reached."""
     speed = np.concatenate([r["speed"] for r in runs])
     yaw = np.concatenate([r["yaw_rate"] for r in runs])
     durations = {w: np.array([r["duration"] for r in runs if r["world"] == w]) for w in SCENARIOS}
@@ -46,6 +48,7 @@ def summarise(runs: list[dict]) -> dict:
 
 
 def table(rows: dict[str, dict], markdown: bool) -> str:
+    """The human targets and the profiles' rows as aligned text, or as a markdown table."""
     head = ["operator", "median speed (m/s)", "stopped (%)", "median abs(yaw rate) (rad/s)",
             "p90 abs(yaw rate) (rad/s)", *(f"{w} (s)" for w in SCENARIOS), "goal reached"]
     lines = [[ "human (target)", HUMAN["speed"], HUMAN["stopped"], HUMAN["yaw_median"], HUMAN["yaw_p90"],
@@ -62,6 +65,7 @@ def table(rows: dict[str, dict], markdown: bool) -> str:
 
 
 def main() -> None:
+    """Drive every profile over scenario1-4 and print the table."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--profiles", default="p1,p2,p3,p4")

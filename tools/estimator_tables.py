@@ -32,6 +32,7 @@ def table(path: Path) -> str:
 
 
 def main() -> None:
+    """Print the table of each compare.json given on the command line."""
     if len(sys.argv) < 2:
         sys.exit(__doc__)
     for arg in sys.argv[1:]:

@@ -58,6 +58,7 @@ def drive(seed: int = 1) -> tuple[list, list[str]]:
 
 
 def main() -> None:
+    """Write the example log (to OUTPUT.csv when given)."""
     out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).parent.parent / "docs/examples/scenario1-example.csv"
     steps, labels = drive()
     write_feature_log(out, steps, labels, precision=6)

@@ -15,6 +15,7 @@ PROFILE_NOTES = {"p1": "steady", "p2": "corner-cutter", "p3": "wanderer", "p4": 
 
 
 def main() -> None:
+    """Draw every profile's paths over the world and save the figure."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--world", default="scenario3")
     parser.add_argument("--seeds", type=int, default=3)

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import itertools
 import sys
+from typing import Sequence
 
 import numpy as np
 
-from testbed.maps import build_maps
-from testbed.world import load_world, world_files
+from testbed.maps import WorldMaps, build_maps
+from testbed.world import World, load_world, world_files
 
 SPEED = 0.48
 HUMAN_SECONDS = {"scenario1": 21, "scenario2": 24, "scenario3": 78, "scenario4": 38}
@@ -32,7 +33,7 @@ def point_at(path: np.ndarray, distance: float) -> np.ndarray:
     return path[i] + np.clip(t, 0, 1) * (path[i + 1] - path[i])
 
 
-def sequence_length(maps, world, sequence) -> tuple[float, float]:
+def sequence_length(maps: WorldMaps, world: World, sequence: Sequence[str]) -> tuple[float, float]:
     """Geodesic and straight-line length of driving the goal sequence from the start."""
     here = np.array(world.start.pose[:2])
     geo = straight = 0.0
@@ -53,13 +54,14 @@ def sequence_length(maps, world, sequence) -> tuple[float, float]:
     return geo, straight
 
 
-def task_sequences(world) -> list[tuple[str, ...]]:
+def task_sequences(world: World) -> list[tuple[str, ...]]:
+    """The task's goal sequence, or for `random: N` every ordered N-tuple of distinct goals."""
     if world.task.goals:
         return [world.task.goals]
     return list(itertools.permutations(world.goals, world.task.random))
 
 
-def start_feasibility(maps, world, n: int = 2000, seed: int = 0) -> float:
+def start_feasibility(maps: WorldMaps, world: World, n: int = 2000, seed: int = 0) -> float:
     """Share of uniformly jittered start positions that are free and reach every goal."""
     rng = np.random.default_rng(seed)
     (x, y, _), (jx, jy, _) = world.start.pose, world.start.jitter
@@ -74,6 +76,7 @@ def start_feasibility(maps, world, n: int = 2000, seed: int = 0) -> float:
 
 
 def main() -> int:
+    """Print the table and any problems; the exit status, 1 when there are problems."""
     problems = []
     rows = []
     for name in sorted(world_files()):
