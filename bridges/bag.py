@@ -18,7 +18,7 @@ import numpy as np
 
 from testbed.files import atomic_path, note_input, output_folder, remove_temporaries
 from testbed.errors import InputError
-from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL, Trial, states_from_odometry, unit_quaternions
+from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL, Trial, in_range, states_from_odometry, unit_quaternions
 from testbed.world import World, finite_number, show_value
 
 if TYPE_CHECKING:
@@ -461,11 +461,19 @@ def _scans(bag: _Bag) -> tuple[np.ndarray | None, np.ndarray | None, dict | None
     return np.array(t, dtype=np.int64), (np.stack(ranges) if ranges else np.zeros((0, 0), np.float32)), geometry
 
 
-def _events(bag: _Bag, origin_ns: int = 0) -> tuple[tuple[float, float, float], ...]:
-    if not bag.has(INDICATION):
-        return ()
-    return tuple(((_stamp_ns(m.header) - origin_ns) / 1e9, float(m.point.x), float(m.point.y))
-                 for _, m in bag.messages(INDICATION, TYPES[INDICATION]))
+def _events(bag: _Bag, origin_ns: int = 0, skip_invalid: bool = False) -> tuple[tuple[float, float, float], ...]:
+    """(time, x, y) of the /intent/indication points, each finite and within MAX_MAGNITUDE; with
+    `skip_invalid` one that is not is left out (the bridge ignores such an indication)."""
+    events = []
+    for k, (_, m) in enumerate(bag.messages(INDICATION, TYPES[INDICATION]) if bag.has(INDICATION) else ()):
+        x, y = float(m.point.x), float(m.point.y)
+        if in_range(x) and in_range(y):
+            events.append(((_stamp_ns(m.header) - origin_ns) / 1e9, x, y))
+        elif not skip_invalid:
+            part, value = ("point.x", x) if not in_range(x) else ("point.y", y)
+            problem = "is not finite" if not math.isfinite(value) else f"is beyond ±{MAX_MAGNITUDE:g}"
+            raise InputError(f"{bag.path}: {INDICATION}: message {k} (counting from 0): {part} {problem} ({value:g})")
+    return tuple(events)
 
 
 def _metadata(bag: _Bag) -> dict[str, Any]:
@@ -617,7 +625,7 @@ def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> T
             except InputError as exc:
                 notes.append(f"{str(exc).removeprefix(f'{bag.path}: ')}: left out")
                 scan_ns = scans = lidar = None
-            events = _events(bag) if usable[INDICATION] else ()
+            events = _events(bag, skip_invalid=True) if usable[INDICATION] else ()
     if own:
         _check_goals(path, trial.world, trial.goals, world)
         return trial

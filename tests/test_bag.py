@@ -120,11 +120,11 @@ def test_overwrites_atomically(tmp_path):
 
 
 def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=True, stamped=True, repeat=None,
-                 commands=()):
+                 commands=(), indications=()):
     """A bag as stock `rosbag record` on a robot would write it: odometry at 20 Hz with
     wall-clock stamps (all 0 unless `stamped`: a driver that leaves them unset; message `repeat`
     written twice), no testbed metadata; `commands`: linear.x of /cmd_vel messages, one per
-    odometry message from the first."""
+    odometry message from the first; `indications`: (x, y) of /intent/indication points, likewise."""
     from rosbags.rosbag1 import Writer
 
     store = typestore()
@@ -134,6 +134,8 @@ def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=Tru
         odom = w.add_connection(topic, TYPES["/odom"], typestore=store)
         truth = w.add_connection("/intent/true_goal", TYPES["/intent/true_goal"], typestore=store)
         cmd_vel = w.add_connection("/cmd_vel", TYPES["/cmd_vel"], typestore=store) if commands else None
+        pointed = w.add_connection("/intent/indication", TYPES["/intent/indication"], typestore=store) \
+            if indications else None
         for i in range(40):
             t = base + i * 50_000_000
             stamp = t if stamped else 0
@@ -157,10 +159,21 @@ def _foreign_bag(path, topic="/husky/odometry", goals=("c", "a"), with_truth=Tru
                 w.write(cmd_vel, t + 2_000_000, store.serialize_ros1(T["geometry_msgs/msg/Twist"](
                     linear=T["geometry_msgs/msg/Vector3"](x=commands[i], y=0.0, z=0.0),
                     angular=T["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)), TYPES["/cmd_vel"]))
+            if i < len(indications):
+                w.write(pointed, t + 2_000_000, store.serialize_ros1(T["geometry_msgs/msg/PointStamped"](
+                    header=msg.header, point=T["geometry_msgs/msg/Point"](x=indications[i][0], y=indications[i][1],
+                                                                          z=0.0)), TYPES["/intent/indication"]))
             if with_truth and i in (5, 20):
                 w.write(truth, t + 3_000_000, store.serialize_ros1(T["std_msgs/msg/String"](
                     data=goals[0] if i == 5 else goals[1]), TYPES["/intent/true_goal"]))
     return path
+
+
+def test_an_indication_the_bridge_ignored_is_left_out_of_a_bag_recorded_elsewhere(tmp_path):
+    """The bridge ignores a goal-tool point that is not finite or beyond 1e9 m; scoring leaves it out."""
+    path = _foreign_bag(tmp_path / "session.bag", indications=((24.4, 12.7), (float("nan"), 1.0), (1.0, 3e300)))
+    trial = read_any_bag(path, world=load_world("scenario1"), odom_topic="/husky/odometry")
+    assert [(x, y) for _, x, y in trial.events] == [(24.4, 12.7)]
 
 
 def test_a_command_the_bridge_ignored_is_left_out_of_a_bag_recorded_elsewhere(tmp_path):
@@ -712,6 +725,19 @@ def test_commands_that_are_not_finite(tmp_path):
     for field, value in (("linear.x", float("nan")), ("angular.z", float("inf"))):
         path = _edited(good, tmp_path / f"{field}.bag", "/cmd_vel", at_7(field, value))
         _refused_by_replay_and_run(path, f"/cmd_vel: message 7 (counting from 0): {field} is not finite ({value})")
+
+def test_indications_that_are_not_finite_or_out_of_range(tmp_path):
+    """A testbed bag's goal-tool points were checked when recorded: one that is not finite or
+    beyond 1e9 m is refused, naming the message and the field, as a command is."""
+    good = write_trial_bag(make_trial(), tmp_path / "good.bag", scan=False)
+    for field, value, problem in (("x", float("nan"), "is not finite (nan)"), ("y", 3e300, "is beyond ±1e+09 (3e+300)")):
+        def edit(k, m):
+            setattr(m.point, field, value)
+            return m
+
+        path = _edited(good, tmp_path / f"{field}.bag", "/intent/indication", edit)
+        _refused_by_replay_and_run(path, f"/intent/indication: message 0 (counting from 0): point.{field} {problem}")
+
 
 def test_unknown_operator_profile(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--operator", "p9",
