@@ -24,7 +24,7 @@ import numpy as np
 from testbed.files import atomic_path, read_input
 from testbed.errors import InputError
 from testbed.features import Indication, Step
-from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL, in_range
+from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL
 
 FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
 # The values each feature can take (metres, radians) and how the error says it; a value outside
@@ -32,6 +32,9 @@ FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
 RANGES = {"distance": (0.0, math.inf, ">= 0 m"), "bearing": (-math.pi, math.pi, "in [-pi, pi] rad"),
           "angle": (0.0, math.pi, "in [0, pi] rad"), "path_length": (0.0, math.inf, ">= 0 m")}
 SLACK = 1e-3
+# Seconds since 1970 reach it in 2286; at 1e16 the float's spacing is 2 s, and the 1 s windows of
+# the features built from `t` would hold no step.
+MAX_TIME = 1e10
 MAX_LOG_BYTES = 1 << 30  # 1 GiB: days of steps at 10 Hz (a /dev/zero would fill the memory)
 # What a CSV number looks like: float() would also take "1_000" and digits of other scripts.
 NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)(e[+-]?\d+)?|[+-]?(inf|infinity|nan)", re.IGNORECASE | re.ASCII)
@@ -110,17 +113,17 @@ def _header(path: str, header: list[str]) -> tuple[tuple[str, ...], dict[str, in
     return tuple(goals), index
 
 
-def _number(path: str, row: int, column: str, text: str, allow_inf: bool = False, bounded: bool = True) -> float:
-    """The cell as a finite float (or +inf with `allow_inf`: an unreachable goal's path length),
-    within MAX_MAGNITUDE of zero when `bounded` (every column but the time)."""
+def _number(path: str, row: int, column: str, text: str, allow_inf: bool = False, limit: float = MAX_MAGNITUDE,
+            what: str = "no robot's value") -> float:
+    """The cell as a finite float (or +inf with `allow_inf`: an unreachable goal's path length)
+    within `limit` of zero (`what` a value beyond it is not)."""
     if not NUMBER.fullmatch(text):
         raise InputError(f"{path}: row {row}: column {column!r}: not a number ({text!r})")
     value = float(text)
     if math.isnan(value) or (math.isinf(value) and not (allow_inf and value > 0)):
         raise InputError(f"{path}: row {row}: column {column!r}: not a finite number ({text!r})")
-    if bounded and math.isfinite(value) and not in_range(value):
-        raise InputError(f"{path}: row {row}: column {column!r}: {text!r} is beyond ±{MAX_MAGNITUDE:g}, "
-                         "no robot's value")
+    if math.isfinite(value) and not abs(value) <= limit:
+        raise InputError(f"{path}: row {row}: column {column!r}: {text!r} is beyond ±{limit:g}, {what}")
     return value
 
 
@@ -151,7 +154,7 @@ def read_feature_log(path: str | Path) -> FeatureLog:
         if len(cells) != len(index):
             raise InputError(f"{name}: row {r}: {len(cells)} cells, the header has {len(index)}")
         cell = [c.strip() for c in cells]
-        t[i] = _number(name, r, "t", cell[index["t"]], bounded=False)  # e.g. seconds since 1970
+        t[i] = _number(name, r, "t", cell[index["t"]], limit=MAX_TIME, what="no clock's seconds")
         if i and t[i] <= t[i - 1]:
             raise InputError(f"{name}: row {r}: column 't': {cell[index['t']]} is not after the previous row's "
                              f"{previous_t} (rows must be in time order)")

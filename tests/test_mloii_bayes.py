@@ -102,15 +102,25 @@ def test_the_model_points_at_the_intended_goal(trained):
     assert min(accuracy) > 0.7
 
 
-def test_score_runs_it_on_a_feature_log_of_any_world(trained):
-    """A feature log without --world: the one model needs none (docs/feature-logs.md)."""
+def test_score_runs_it_on_a_feature_log_of_any_world(trained, tmp_path):
+    """A feature log without --world: the one model needs none (docs/feature-logs.md); its
+    times may be seconds since 1970."""
+    import csv
     from pathlib import Path
 
     log = Path(__file__).resolve().parent.parent / "docs/examples/scenario1-example.csv"
-    r = run_testbed("score", "--features", str(log), "-e", "mloii-bayes", "--model", str(trained.model_path_),
-                    "--json")
-    assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["estimators"]["mloii-bayes"]["accuracy"]["mean"] > 70.0
+    rows = list(csv.reader(log.open(newline="")))
+    for row in rows[1:]:
+        row[0] = repr(1.7e9 + float(row[0]))
+    with (tmp_path / "epoch.csv").open("w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    accuracy = []
+    for path in (log, tmp_path / "epoch.csv"):
+        r = run_testbed("score", "--features", str(path), "-e", "mloii-bayes", "--model", str(trained.model_path_),
+                        "--json")
+        assert r.returncode == 0, r.stderr
+        accuracy.append(json.loads(r.stdout)["estimators"]["mloii-bayes"]["accuracy"]["mean"])
+    assert accuracy[0] > 70.0 and accuracy[1] == pytest.approx(accuracy[0], abs=2.0)
 
 
 def test_the_filter_fit_scores_a_trial_as_the_estimator_does(trained):

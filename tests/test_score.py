@@ -121,6 +121,7 @@ def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
     (lambda rows: rows[4].__setitem__(8, "1e308"), "row 5: column 'a.distance': '1e308' is beyond ±1e+09, "
                                                    "no robot's value"),
     (lambda rows: rows[4].__setitem__(2, "-2e9"), "row 5: column 'x': '-2e9' is beyond ±1e+09"),
+    (lambda rows: rows[1].__setitem__(0, "-1e16"), "row 2: column 't': '-1e16' is beyond ±1e+10, no clock's seconds"),
     (lambda rows: rows.__setitem__(slice(None), [[c for c, h in zip(r, rows[0]) if not h.startswith(("b.", "c."))]
                                                  for r in rows]),
      "row 1: expected the columns of at least 2 goals (GOAL.distance, ...), got only a's"),
