@@ -71,6 +71,7 @@ class Joystick:
         self.angular = 0.0
 
     def move(self, linear: float, angular: float, dt: float) -> tuple[float, float]:
+        """Slew the axes `dt` seconds towards (linear, angular), each in [-1, 1]; the twist (v, w)."""
         step = self.config.max_rate * dt
         self.linear = _slew(self.linear, min(1.0, max(-1.0, linear)), step)
         self.angular = _slew(self.angular, min(1.0, max(-1.0, angular)), step)

@@ -25,6 +25,7 @@ class Observations:
 
     @property
     def t(self) -> np.ndarray:
+        """The steps' times (s)."""
         return np.array([s.t for s in self.steps])
 
     def digest(self) -> str:

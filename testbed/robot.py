@@ -94,6 +94,7 @@ class SkidSteerController:
         self.reset()
 
     def reset(self) -> None:
+        """Stand still, with no command received yet."""
         self.target = (0.0, 0.0)
         self.stamp = -math.inf
         self.twist = (0.0, 0.0)

@@ -15,6 +15,8 @@ import numpy as np
 from testbed.metrics import TrialScore, score_labelled, summarise
 
 if TYPE_CHECKING:
+    from testbed.estimator import Context, Estimator
+    from testbed.features import Step
     from testbed.world import World
 
 
@@ -189,7 +191,8 @@ def saved_bag(folder: str | Path, world: str, label: str) -> Path:
     return Path(folder) / f"{world}-{label}.bag"
 
 
-def run_estimator(name: str, estimator, steps, goals, context, timeout: float | None = None) -> EstimatorOutcome:
+def run_estimator(name: str, estimator: Estimator | Unavailable, steps: list[Step], goals: list[str], context: Context,
+                  timeout: float | None = None) -> EstimatorOutcome:
     """Run one estimator over one trial; what it raises or returns invalid, or a call of it
     longer than `timeout` seconds, becomes its error (`testbed.plugins.run_reset` /
     `run_update`, as every runner reports it), but for bad input found in `reset` (an
@@ -254,7 +257,7 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     )
 
 
-def pickled(obj) -> bytes:
+def pickled(obj: object) -> bytes:
     """`obj` pickled as joblib sends it to its workers: by cloudpickle when it is installed."""
     try:
         from cloudpickle import dumps

@@ -75,6 +75,7 @@ class PairedTest:
     effect_size: float | None = None  # Cohen's d_z (paired-t) or r = Z / sqrt(n) (wilcoxon)
 
     def as_dict(self) -> dict:
+        """The test's fields, as compare.json holds them."""
         return asdict(self)
 
     def statistic_text(self) -> str:
@@ -86,6 +87,7 @@ class PairedTest:
         return f"Z = {self.statistic:.3f}"
 
     def p_text(self) -> str:
+        """The p-value as the tables print it, with its stars: '-' without a test."""
         if self.p is None:
             return "-"
         if self.p < 0.001:
