@@ -14,7 +14,9 @@ EXAMPLE = "boir.switch_prob=0.1"
 
 
 def _typed(where: str, raw: str, default: Any) -> Any:
-    """`raw` as the default's type; InputError naming `where` if it is not one."""
+    """`raw` as the default's type; InputError naming `where` if it is not one. Numbers are
+    written as feature logs write them: Python's `1_000` and digits of other scripts are refused."""
+    plain = raw.isascii() and "_" not in raw
     if isinstance(default, bool):
         words = {"true": True, "1": True, "yes": True, "false": False, "0": False, "no": False}
         if raw.lower() not in words:
@@ -22,12 +24,12 @@ def _typed(where: str, raw: str, default: Any) -> Any:
         return words[raw.lower()]
     if isinstance(default, int):
         try:
-            return int(raw)
+            return int(raw if plain else "?")
         except ValueError:
             raise InputError(f"{where}: expected an integer, got {raw!r}") from None
     if isinstance(default, float):
         try:
-            value = float(raw)
+            value = float(raw if plain else "?")
         except ValueError:
             value = math.nan
         if not math.isfinite(value):

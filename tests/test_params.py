@@ -99,6 +99,10 @@ def test_a_factory_functions_parameters_are_its_own(typed_plugin):
     ("boir.switch_prob=abc", ["boir"], "--param boir.switch_prob: expected a finite number, got 'abc'"),
     ("boir.switch_prob=inf", ["boir"], "--param boir.switch_prob: expected a finite number, got 'inf'"),
     ("boir.airm_steps=2.5", ["boir"], "--param boir.airm_steps: expected an integer, got '2.5'"),
+    ("boir.switch_prob=1_0", ["boir"], "--param boir.switch_prob: expected a finite number, got '1_0'"),
+    ("boir.switch_prob=\uff10.\uff11", ["boir"], "--param boir.switch_prob: expected a finite number, got '\uff10.\uff11'"),
+    ("boir.airm_steps=1_0", ["boir"], "--param boir.airm_steps: expected an integer, got '1_0'"),
+    ("boir.airm_steps=\u0661", ["boir"], "--param boir.airm_steps: expected an integer, got '\u0661'"),
     ("boir.airm=maybe", ["boir"], "--param boir.airm: expected true or false, got 'maybe'"),
 ])
 def test_bad_values_name_the_option_and_the_problem(value, names, message):
