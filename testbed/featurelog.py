@@ -97,6 +97,8 @@ def _header(path: str, header: list[str]) -> tuple[tuple[str, ...], dict[str, in
         if not dot or not goal or feature not in FEATURES:
             raise InputError(f"{where}: column {name!r}: unknown column (expected t, label, "
                              f"GOAL.{{{','.join(FEATURES)}}} or {', '.join(PLAIN[2:])})")
+        if goal != goal.strip():  # labels are read stripped: 'a' would be no goal of 'a '
+            raise InputError(f"{where}: column {name!r}: goal name {goal!r} has spaces at its ends")
         if goal not in goals:
             goals.append(goal)
     required = ["t", "label"] + [f"{g}.{f}" for g in goals for f in FEATURES]

@@ -105,6 +105,8 @@ def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
     (lambda rows: rows[3].__setitem__(13, "nan"), "row 4: column 'b.distance': not a finite number ('nan')"),
     (lambda rows: rows[6].pop(), "row 7: 22 cells, the header has 23"),
     (lambda rows: rows[0].__setitem__(9, "a.heading"), "row 1: column 'a.heading': unknown column"),
+    (lambda rows: [rows[0].__setitem__(k, "a ." + rows[0][k][2:]) for k in range(8, 13)],
+     "row 1: column 'a .distance': goal name 'a ' has spaces at its ends"),
     (lambda rows: [r.pop(3) for r in rows], "row 1: column 'y': missing column"),
     (lambda rows: rows.__delitem__(slice(1, None)), "no data rows"),
     (lambda rows: rows[4].__setitem__(12, "-inf"), "row 5: column 'a.path_length': not a finite number ('-inf')"),
