@@ -1,1 +1,1 @@
-"""World files shipped with testbed (YAML), found with importlib.resources."""
+"""World files shipped with testbed (YAML), found beside the testbed package (testbed.world.packaged_world_files)."""
