@@ -298,6 +298,35 @@ def test_ctrl_c_at_a_terminal_prints_one_line(tmp_path):
                     group=True)
 
 
+SLOW_WORKER_START = """
+import os, sys, time
+if any("popen_loky_posix" in arg for arg in sys.orig_argv):  # a loky worker, before it imports anything
+    open(os.path.join(os.environ["TB_WORKER_MARKS"], f"worker-{os.getpid()}"), "w").close()
+    time.sleep(30)
+"""
+
+
+def test_ctrl_c_while_the_workers_start_prints_one_line(tmp_path):
+    """Ctrl-C at a terminal while the workers are still starting (importing, before joblib runs
+    their initializer): they were started with Ctrl-C ignored, so none prints a traceback."""
+    site, marks = tmp_path / "site", tmp_path / "marks"
+    site.mkdir()
+    marks.mkdir()
+    (site / "sitecustomize.py").write_text(SLOW_WORKER_START)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(site), os.environ.get("PYTHONPATH", "")]),
+           "TB_WORKER_MARKS": str(marks)}
+    proc = subprocess.Popen([*TESTBED, "run", "--world", "scenario1", "-e", "nearest", "--jobs", "2", "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=default_sigint, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while len(list(marks.iterdir())) < 2:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and err.strip() == "testbed: interrupted", err
+
+
 def test_run_save_bags_refuses_a_folder_in_the_way(tmp_path):
     """A folder where a trial's bag goes is bad input found before any trial runs (it used to
     fail that trial and leave the other workers' partial bags)."""
