@@ -59,14 +59,12 @@ class FeatureLog:
     events: tuple[tuple[Indication, ...], ...]
 
     def steps(self) -> Iterator[Step]:
-        """The rows as feature steps, in order, each with read-only copies of its row's features
-        (an estimator that unlocks and changes them leaves the log as it was read)."""
+        """The rows as feature steps, in order."""
+        f = self.features
         for i in range(len(self.t)):
-            row = [self.features[f][i].copy() for f in FEATURES]
-            for array in row:
-                array.setflags(write=False)
             yield Step(
-                float(self.t[i]), self.goals, *row,
+                float(self.t[i]), self.goals, f["distance"][i], f["bearing"][i], f["angle"][i],
+                f["approach_speed"][i], f["path_length"][i],
                 None if self.pose is None else tuple(map(float, self.pose[i])),
                 None if self.velocity is None else tuple(map(float, self.velocity[i])),
                 None, self.events[i],

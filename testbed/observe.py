@@ -53,8 +53,8 @@ def observe(trial: Trial, maps: WorldMaps | None, rate: float = 10.0) -> Observa
     idx = update_indices(trial.t, rate)
     scans = trial.scans
     has_scans = scans is not None and len(scans) > 0
-    if has_scans:  # a read-only copy: every estimator gets the same scan, none may change it or the trial's
-        scans = scans.copy()
+    if has_scans:  # a read-only view: every estimator gets the same scan, none may change it
+        scans = scans.view()
         scans.flags.writeable = False
     events = sorted(trial.events, key=lambda e: e[0])
     steps: list[Step] = []

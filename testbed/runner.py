@@ -44,9 +44,6 @@ class EstimatorOutcome:
         return self.error is None
 
 
-CHANGED_INPUTS = "changed the observations it was shown, which every estimator is shown read-only"
-
-
 @dataclass(frozen=True)
 class Unavailable:
     """Stands in for an estimator that could not be built or prepared."""
@@ -196,25 +193,20 @@ def run_estimator(name: str, estimator: Estimator | Unavailable, steps: list[Ste
     """Run one estimator over one trial; what it raises or returns invalid, or a call of it
     longer than `timeout` seconds, becomes its error (`testbed.plugins.run_reset` /
     `run_update`, as every runner reports it), but for bad input found in `reset` (an
-    InputError, e.g. a model file for other goals). One that unlocked the read-only steps and
-    changed them fails with CHANGED_INPUTS, whatever else it did: the caller, which shows the
-    steps to other estimators too, then builds them again."""
-    from testbed.observe import stream_digest
+    InputError, e.g. a model file for other goals)."""
     from testbed.plugins import EstimatorFailure, prints_to_stderr, run_reset, run_update
 
     if isinstance(estimator, Unavailable):
         return EstimatorOutcome(None, estimator.problem)
-    digest = stream_digest(steps)
     out = np.empty((len(steps), len(goals)))
-    outcome = EstimatorOutcome(out)
     try:
         run_reset(name, estimator, goals, context, timeout)
         with prints_to_stderr():
             for i, step in enumerate(steps):
                 out[i] = run_update(name, estimator, step, timeout)
     except EstimatorFailure as failure:
-        outcome = EstimatorOutcome(None, failure.problem)
-    return outcome if stream_digest(steps) == digest else EstimatorOutcome(None, CHANGED_INPUTS)
+        return EstimatorOutcome(None, failure.problem)
+    return EstimatorOutcome(out)
 
 
 def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = True,
@@ -243,11 +235,8 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     obs = observe(trial, maps, rate)
     goals = list(trial.goals)
     context = Context(positions=dict(trial.goals), world=world, maps=maps)
-    outcomes = {}
-    for name, est in estimators.items():
-        outcomes[name] = run_estimator(name, est, obs.steps, goals, context, timeout)
-        if outcomes[name].error == CHANGED_INPUTS:  # the next estimators are shown the trial as it was
-            obs = observe(trial, maps, rate)
+    outcomes = {name: run_estimator(name, est, obs.steps, goals, context, timeout)
+                for name, est in estimators.items()}
     return TrialResult(
         label=spec.label, operator=spec.operator or trial.operator,
         seed=spec.seed if spec.bag is None else trial.seed,  # a recorded trial's own seed

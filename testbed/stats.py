@@ -51,7 +51,7 @@ CONFIDENCE = 0.95
 # distribution (about n**3 / 4 additions: 0.4 s at 1000, once per n), beyond it the normal
 # approximation with the Cornish-Fisher term for the statistic's fourth cumulant. From 6 to 1000
 # that gives the exact cut at all n but 64, 837 and 880, one rank wider there, and at 1500, 2000,
-# 2500 and 3000 the exact one; the plain normal approximation is 2 ranks wider from n = 400 on.
+# 2500 and 3000 the exact one; the plain normal approximation is 1-3 ranks wider at n = 400-1000.
 EXACT_CI_UPTO = 1000
 
 

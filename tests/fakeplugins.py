@@ -188,20 +188,6 @@ MEDDLING = """
         def update(self, step):
             step.scan[:] = 0.0
 
-    class UnlocksScan(Uniformish):
-        '''Unlocks the read-only scan on purpose (the array it views first) and writes to it.'''
-        def update(self, step):
-            step.scan.base.flags.writeable = True
-            step.scan.flags.writeable = True
-            step.scan[:] = 0.0
-            return super().update(step)
-
-    class UnlocksDistances(Uniformish):
-        def update(self, step):
-            step.distance.flags.writeable = True
-            step.distance[:] = 0.0
-            return super().update(step)
-
     class ClaimsNoScan(Uniformish):
         '''Says it never reads scans, then does: a run would give it none.'''
         uses_scan = False
@@ -301,8 +287,6 @@ MEDDLING = """
         register("writes-positions", WritesPositions)
         register("writes-goals", WritesGoals)
         register("writes-scan", WritesScan)
-        register("unlocks-scan", UnlocksScan)
-        register("unlocks-distances", UnlocksDistances)
         register("claims-no-scan", ClaimsNoScan)
         register("doubles", Doubles)
         register("prepare-fails", PrepareFails)

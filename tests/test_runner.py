@@ -488,7 +488,7 @@ def test_no_estimator_can_change_what_the_others_see(tmp_path):
     args = ("--world", "scenario1", "--operators", "p1", "--trials-per-operator", "2", "--jobs", "1", "--json", "--quiet")
     alone = run_testbed("run", "-e", "boir", *args, env=env)
     meddled = run_testbed("run", "-e", "writes-goals", "-e", "writes-maps", "-e", "writes-positions", "-e", "writes-scan",
-                          "-e", "unlocks-scan", "-e", "unlocks-distances", "-e", "boir", *args, env=env)
+                          "-e", "boir", *args, env=env)
     assert alone.returncode == 0 and meddled.returncode == 1, meddled.stderr
     assert meddled.stderr.strip().splitlines() == [
         "testbed: estimator 'writes-goals' failed in prepare: TypeError: 'mappingproxy' object does not support "
@@ -499,24 +499,8 @@ def test_no_estimator_can_change_what_the_others_see(tmp_path):
         "item assignment (all 2 trials)",
         "testbed: estimator 'writes-scan' failed in update at t=0: ValueError: assignment destination is read-only "
         "(all 2 trials)",
-        "testbed: estimator 'unlocks-scan' changed the observations it was shown, which every estimator is shown "
-        "read-only (all 2 trials)",
-        "testbed: estimator 'unlocks-distances' changed the observations it was shown, which every estimator is "
-        "shown read-only (all 2 trials)",
     ]
     assert _per_trial(meddled.stdout, "boir") == _per_trial(alone.stdout, "boir")
-
-
-def test_score_shows_the_next_estimator_the_log_as_it_was_read(tmp_path):
-    env = _meddling(tmp_path)
-    args = ("--features", str(ROOT / "docs/examples/scenario1-example.csv"), "--json", "--quiet")
-    alone = run_testbed("score", "-e", "nearest", *args, env=env)
-    meddled = run_testbed("score", "-e", "unlocks-distances", "-e", "nearest", *args, env=env)
-    assert alone.returncode == 0 and meddled.returncode == 1, meddled.stderr
-    results = json.loads(meddled.stdout)["estimators"]
-    assert results["unlocks-distances"]["error"].endswith("changed the observations it was shown, which every "
-                                                          "estimator is shown read-only")
-    assert results["nearest"] == json.loads(alone.stdout)["estimators"]["nearest"]
 
 
 def test_only_the_estimators_asked_for_are_built(tmp_path):

@@ -32,8 +32,7 @@ def score_logs(logs: list, names: list[str], world: World | None = None, maps: W
     from testbed.estimator import Context
     from testbed.metrics import score_labelled, summarise
     from testbed.plugins import EstimatorFailure
-    from testbed.runner import (CHANGED_INPUTS, Unavailable, parameters_of, prepare_estimators, run_estimator,
-                                shippable, unshipped)
+    from testbed.runner import Unavailable, parameters_of, prepare_estimators, run_estimator, shippable, unshipped
 
     steps = [list(log.steps()) for log in logs]
     results: dict[str, dict] = {}
@@ -44,12 +43,10 @@ def score_logs(logs: list, names: list[str], world: World | None = None, maps: W
             continue
         sent = shippable({name: estimator}, in_process=True)  # each log runs a copy of its own
         trials = []
-        for i, log in enumerate(logs):
+        for log, log_steps in zip(logs, steps):
             positions = dict(world.goals) if world is not None else log.positions()
-            outcome = run_estimator(name, unshipped(sent)[name], steps[i], list(log.goals),
+            outcome = run_estimator(name, unshipped(sent)[name], log_steps, list(log.goals),
                                     Context(positions=positions, world=world, maps=maps), timeout)
-            if outcome.error == CHANGED_INPUTS:  # the next estimators are shown the log as it was
-                steps[i] = list(log.steps())
             if not outcome.ok:
                 results[name] = {"error": str(EstimatorFailure(name, outcome.error))}
                 break
