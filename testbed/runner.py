@@ -233,6 +233,7 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
         trial = read_any_bag(spec.bag, world=world, odom_topic=spec.odom_topic)
     maps = maps_for(world)
     obs = observe(trial, maps, rate)
+    digest = obs.digest()  # of the steps as the estimators are shown them
     goals = list(trial.goals)
     context = Context(positions=dict(trial.goals), world=world, maps=maps)
     outcomes = {name: run_estimator(name, est, obs.steps, goals, context, timeout)
@@ -240,7 +241,7 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     return TrialResult(
         label=spec.label, operator=spec.operator or trial.operator,
         seed=spec.seed if spec.bag is None else trial.seed,  # a recorded trial's own seed
-        goals=goals, t=obs.t, labels=obs.labels, digest=obs.digest(), outcomes=outcomes,
+        goals=goals, t=obs.t, labels=obs.labels, digest=digest, outcomes=outcomes,
         duration=trial.duration, bag=spec.bag, end=trial.meta.get("end"), notes=tuple(trial.meta.get("notes", ())),
         backups=int(trial.meta.get("backups", 0)),
     )
