@@ -128,6 +128,13 @@ MISBEHAVING = """
                 time.sleep(3600)
             return super().update(step)
 
+    class FailsLate(Uniformish):
+        '''Raises from t = 5 s on: a short log scores, a long one fails.'''
+        def update(self, step):
+            if step.t >= 5.0:
+                raise OverflowError("too late")
+            return super().update(step)
+
     class Spins(Uniformish):
         '''Loops for ever in reset, swallowing every Exception.'''
         def reset(self, goals, context):
@@ -140,6 +147,7 @@ MISBEHAVING = """
     @hookimpl
     def register_estimators(register):
         register("sleeps", Sleeps)
+        register("fails-late", FailsLate)
         register("spins", Spins)
         register("reset-raises", ResetRaises)
         register("homebound", Homebound)

@@ -373,7 +373,9 @@ def test_cli_lists_broken_plugins_and_scores_the_rest(plugin_dir):
     assert scored.returncode == 1
     assert "2 estimator(s) failed: explodes, tb_broken" in scored.stderr
     result = json.loads(scored.stdout)["estimators"]
-    assert result["explodes"]["error"].startswith("estimator 'explodes' failed in update at t=0.2: ZeroDivisionError")
+    assert result["explodes"]["n"] == 0
+    assert result["explodes"]["trials"][0]["error"].startswith("failed in update at t=0.2: ZeroDivisionError")
+    assert f"testbed: estimator 'explodes' failed in update at t=0.2: ZeroDivisionError" in scored.stderr
     assert "broken on purpose" in result["tb_broken"]["error"]
     assert 0 <= result["boir"]["accuracy"]["mean"] <= 100
 

@@ -193,7 +193,7 @@ def test_score_json_has_the_documented_shape(capsys):
     result = json.loads(out)["estimators"]
     assert list(result) == ["boir", "uniform"]
     boir = result["boir"]
-    assert set(boir) == {"accuracy", "log_loss", "trials"}
+    assert set(boir) == {"accuracy", "log_loss", "n", "trials"} and boir["n"] == 1
     assert boir["accuracy"]["sd"] is None and boir["log_loss"]["sd"] is None  # one trial
     assert boir["trials"] == [{"file": str(EXAMPLE), "accuracy": boir["accuracy"]["mean"],
                                "log_loss": boir["log_loss"]["mean"]}]
@@ -252,8 +252,8 @@ def test_an_indication_without_poses_fails_boir_only_and_says_what_would_place_i
     code, out, _ = cli(capsys, "score", "--features", str(path), "-e", "boir", "-e", "uniform", "--json")
     scores = json.loads(out)["estimators"]
     assert code == 1 and scores["uniform"]["accuracy"]["mean"] == 50.0
-    assert scores["boir"]["error"].endswith("nothing places the goals there: score the feature log with --world, "
-                                            "or give it pose columns (x, y, yaw)")
+    assert scores["boir"]["trials"][0]["error"].endswith("nothing places the goals there: score the feature log "
+                                                         "with --world, or give it pose columns (x, y, yaw)")
 
 
 def test_score_bad_input_is_one_line_and_exit_2(tmp_path):
@@ -332,9 +332,38 @@ def test_score_drops_an_estimator_that_runs_over_the_timeout(tmp_path, monkeypat
         plugins.clear_cache()
     assert code == 1
     result = json.loads(out)["estimators"]
-    assert result["sleeps"] == {"error": "estimator 'sleeps' ran over its 0.3 s time limit in update at t=1"}
+    none = {"mean": None, "sd": None}
+    assert result["sleeps"] == {"accuracy": none, "log_loss": none, "n": 0, "trials": [
+        {"file": str(EXAMPLE), "error": "ran over its 0.3 s time limit in update at t=1"}]}
     assert result["boir"]["accuracy"]["mean"] > 0
-    assert err == "testbed: 1 estimator(s) failed: sleeps\n"
+    assert err == (f"testbed: estimator 'sleeps' ran over its 0.3 s time limit in update at t=1 (log {EXAMPLE})\n"
+                   "testbed: 1 estimator(s) failed: sleeps\n")
+
+
+def test_score_drops_only_the_logs_an_estimator_fails_on(tmp_path, monkeypatch, capsys):
+    """As run drops only the trials an estimator fails in: its scores on the other logs stand."""
+    from fakeplugins import MISBEHAVING, install_plugin
+    from testbed import plugins
+
+    short = rewrite(EXAMPLE, tmp_path / "short.csv", lambda rows: rows.__delitem__(slice(41, None)))  # t < 4 s
+    install_plugin(tmp_path, monkeypatch, "tb_misbehaving", MISBEHAVING)
+    plugins.clear_cache()
+    try:
+        code, out, err = cli(capsys, "score", "--features", str(EXAMPLE), str(short), "-e", "fails-late",
+                             "-e", "uniform", "--json")
+        text_code, text, _ = cli(capsys, "score", "--features", str(EXAMPLE), str(short), "-e", "fails-late")
+    finally:
+        plugins.clear_cache()
+    assert code == text_code == 1
+    result = json.loads(out)["estimators"]["fails-late"]
+    assert result["n"] == 1 and result["accuracy"]["mean"] == pytest.approx(100 / 3) and result["accuracy"]["sd"] is None
+    assert result["trials"][0] == {"file": str(EXAMPLE), "error": "failed in update at t=5: OverflowError: too late"}
+    assert result["trials"][1]["file"] == str(short) and "error" not in result["trials"][1]
+    assert err == (f"testbed: estimator 'fails-late' failed in update at t=5: OverflowError: too late (log {EXAMPLE})\n"
+                   "testbed: 1 estimator(s) failed: fails-late\n")
+    assert [line.split(None, 1) for line in text.splitlines()[1:2]] == [
+        [str(EXAMPLE), "error: failed in update at t=5: OverflowError: too late"]]
+    assert "mean over 1 log: accuracy 33.33 %" in text
 
 
 def test_mloii_retrain_without_a_world_is_bad_input(capsys, tmp_path):

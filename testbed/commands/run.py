@@ -7,7 +7,7 @@ import os
 import re
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, Iterable
 
 import click
 
@@ -257,22 +257,26 @@ def report_left_out(left_out: list[str]) -> None:
 
 
 def report_failures(result: RunResult) -> None:
-    """One line per estimator and error: the same failure in several trials (the same
-    message but for its time) is listed once, as in its first trial; the other estimators'
-    results stand."""
-    runs: dict[tuple[str, str], list[tuple[str, str]]] = {}  # (trial, error) by (estimator, error less time)
-    for name, trial, error in result.failures():
-        runs.setdefault((name, re.sub(r" at t=[^:]*:", ":", error)), []).append((trial, error))
-    total = len(result.trials)
+    """One line per estimator and error (`report_grouped_failures`) over the run's trials."""
+    report_grouped_failures(result.failures(), len(result.trials), "trial")
+
+
+def report_grouped_failures(failures: Iterable[tuple[str, str, str]], total: int, unit: str) -> None:
+    """One line per estimator and error, from (estimator, trial or file, error): the same failure
+    in several of the `total` trials or files (`unit`; the same message but for its time) is
+    listed once, as in its first; the other estimators' results stand."""
+    runs: dict[tuple[str, str], list[tuple[str, str]]] = {}  # (where, error) by (estimator, error less time)
+    for name, where, error in failures:
+        runs.setdefault((name, re.sub(r" at t=[^:]*:", ":", error)), []).append((where, error))
     for (name, _), failed in runs.items():
-        where = [trial for trial, _ in failed]
+        where = [w for w, _ in failed]
         error = failed[0][1]
         if len(where) == 1:
-            which = f"trial {where[0]}"
+            which = f"{unit} {where[0]}"
         elif len(where) == total:
-            which = f"all {total} trials"
+            which = f"all {total} {unit}s"
         else:
-            which = f"{len(where)} of {total} trials, first {where[0]}"
+            which = f"{len(where)} of {total} {unit}s, first {where[0]}"
         click.echo(f"testbed: estimator {name!r} {error} ({which})", err=True)
 
 

@@ -23,11 +23,13 @@ def score_logs(logs: list, names: list[str], world: World | None = None, maps: W
                prepare_options: dict[str, Any] | None = None,
                params: dict[str, dict] | None = None, timeout: float | None = None) -> tuple[dict[str, dict], dict]:
     """Score every estimator (with its `params` if any) on every log: {name: {"accuracy",
-    "log_loss", "trials"} or {"error"}}, and each one's parameters (as `run` records them).
+    "log_loss", "n", "trials"} or {"error"}}, and each one's parameters (as `run` records them).
     With `timeout`, a call of an estimator longer than that many seconds is its error.
 
-    An estimator that cannot be built or fails on any log is reported by its error; the
-    others are scored as if it were not there. Unknown names raise InputError.
+    As in `run`, a log an estimator fails on carries its error in "trials" instead of scores,
+    and "n" counts the logs the means are over (None where there are none); one that
+    cannot be built is {"error"}. The others are scored as if it were not there. Unknown names
+    raise InputError.
     """
     from testbed.estimator import Context
     from testbed.metrics import score_labelled, summarise
@@ -42,20 +44,20 @@ def score_logs(logs: list, names: list[str], world: World | None = None, maps: W
             results[name] = {"error": str(EstimatorFailure(name, estimator.problem))}
             continue
         sent = shippable({name: estimator}, in_process=True)  # each log runs a copy of its own
-        trials = []
+        scored, rows = [], []
         for log, log_steps in zip(logs, steps):
             positions = dict(world.goals) if world is not None else log.positions()
             outcome = run_estimator(name, unshipped(sent)[name], log_steps, list(log.goals),
                                     Context(positions=positions, world=world, maps=maps), timeout)
-            if not outcome.ok:
-                results[name] = {"error": str(EstimatorFailure(name, outcome.error))}
-                break
-            trials.append((log.path, score_labelled(outcome.probabilities, log.labels)))
-        else:
-            summary = summarise(s for _, s in trials)
-            summary["trials"] = [{"file": f, "accuracy": 100.0 * s.accuracy, "log_loss": s.log_loss}
-                                 for f, s in trials]
-            results[name] = summary
+            if outcome.ok:
+                scored.append(score_labelled(outcome.probabilities, log.labels))
+                rows.append({"file": log.path, "accuracy": 100.0 * scored[-1].accuracy,
+                             "log_loss": scored[-1].log_loss})
+            else:
+                rows.append({"file": log.path, "error": outcome.error})
+        nothing = {"mean": None, "sd": None}
+        summary = summarise(scored) if scored else {"accuracy": nothing, "log_loss": dict(nothing)}
+        results[name] = {**summary, "n": len(scored), "trials": rows}
     return results, parameters_of(built, params)
 
 
@@ -96,7 +98,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
           param_values: tuple[str, ...], world: str | None, model_path: str | None, retrain: bool,
           timeout: float | None, as_json: bool, quiet: bool) -> None:
     """Score estimators on feature logs: accuracy and log-loss per file, mean and SD."""
-    from testbed.commands.run import report_left_out
+    from testbed.commands.run import report_grouped_failures, report_left_out
     from testbed.errors import InputError
     from testbed.estimator_params import parse_params
     from testbed.featurelog import read_feature_log
@@ -139,14 +141,18 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
                 continue
             width = max(len(t["file"]) for t in result["trials"])
             for t in result["trials"]:
-                click.echo(f"  {t['file']:<{width}}  accuracy {t['accuracy']:6.2f} %  log-loss {t['log_loss']:.4f}")
-            acc, loss = result["accuracy"], result["log_loss"]
-            n = len(result["trials"])
-            click.echo(f"  mean over {n} log{'s' if n > 1 else ''}: accuracy {acc['mean']:.2f} % "
-                       f"(SD {fmt(acc['sd'], 2)}), log-loss {loss['mean']:.4f} (SD {fmt(loss['sd'], 4)})")
+                scores = (f"error: {t['error']}" if "error" in t
+                          else f"accuracy {t['accuracy']:6.2f} %  log-loss {t['log_loss']:.4f}")
+                click.echo(f"  {t['file']:<{width}}  {scores}")
+            acc, loss, n = result["accuracy"], result["log_loss"], result["n"]
+            if n:
+                click.echo(f"  mean over {n} log{'s' if n > 1 else ''}: accuracy {acc['mean']:.2f} % "
+                           f"(SD {fmt(acc['sd'], 2)}), log-loss {loss['mean']:.4f} (SD {fmt(loss['sd'], 4)})")
         for line in params_note(params):
             click.echo(line)
-    failed = [n for n, r in results.items() if "error" in r]
+    report_grouped_failures(((name, t["file"], t["error"]) for name, r in results.items()
+                             for t in r.get("trials", ()) if "error" in t), len(logs), "log")
+    failed = [n for n, r in results.items() if "error" in r or r["n"] < len(logs)]
     if failed:
         click.echo(f"testbed: {len(failed)} estimator(s) failed: {', '.join(failed)}", err=True)
         sys.exit(1)
