@@ -372,6 +372,7 @@ def test_cli_lists_broken_plugins_and_scores_the_rest(plugin_dir):
                      "-e", "tb_broken", "--json", env_extra=env)
     assert scored.returncode == 1
     assert "2 estimator(s) failed: explodes, tb_broken" in scored.stderr
+    assert "testbed: estimator 'tb_broken' " in scored.stderr and "broken on purpose" in scored.stderr
     result = json.loads(scored.stdout)["estimators"]
     assert result["explodes"]["n"] == 0
     assert result["explodes"]["trials"][0]["error"].startswith("failed in update at t=0.2: ZeroDivisionError")

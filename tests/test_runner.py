@@ -125,6 +125,20 @@ def test_local_workers_leave_ctrl_c_to_the_parent():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
+def test_parallel_runs_from_a_thread_too():
+    """Only the main thread may set signal handlers: from another (a notebook's, a server's)
+    the workers start without Ctrl-C ignored for them, and run all the same."""
+    import threading
+
+    from testbed.parallel import ordered_map
+
+    out: list = []
+    thread = threading.Thread(target=lambda: out.extend(ordered_map(pow, [(2, k) for k in range(6)], n_jobs=2)))
+    thread.start()
+    thread.join(120)
+    assert out == [1, 2, 4, 8, 16, 32]
+
+
 def test_saved_bags_score_like_the_live_run(tmp_path):
     live = run_testbed("run", "--world", "scenario1", "--estimator", "boir", "--estimator", "nearest",
                        "--operators", "p1,p4", "--trials-per-operator", "1", "--seed", "5", "--jobs", "1",

@@ -323,21 +323,26 @@ def test_score_drops_an_estimator_that_runs_over_the_timeout(tmp_path, monkeypat
     from fakeplugins import MISBEHAVING, install_plugin
     from testbed import plugins
 
+    later = rewrite(EXAMPLE, tmp_path / "later.csv", lambda rows: rows.__delitem__(slice(1, 13)))  # from t = 1.2 s
     install_plugin(tmp_path, monkeypatch, "tb_misbehaving", MISBEHAVING)
     plugins.clear_cache()
     try:
-        code, out, err = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "sleeps", "-e", "boir",
+        code, out, err = cli(capsys, "score", "--features", str(EXAMPLE), str(later), "-e", "sleeps", "-e", "boir",
                              "--timeout", "0.3", "--json")
+        text_code, text, _ = cli(capsys, "score", "--features", str(EXAMPLE), "-e", "sleeps", "--timeout", "0.3")
     finally:
         plugins.clear_cache()
-    assert code == 1
+    assert code == text_code == 1
     result = json.loads(out)["estimators"]
     none = {"mean": None, "sd": None}
     assert result["sleeps"] == {"accuracy": none, "log_loss": none, "n": 0, "trials": [
-        {"file": str(EXAMPLE), "error": "ran over its 0.3 s time limit in update at t=1"}]}
+        {"file": str(EXAMPLE), "error": "ran over its 0.3 s time limit in update at t=1"},
+        {"file": str(later), "error": "ran over its 0.3 s time limit in update at t=1.2"}]}
     assert result["boir"]["accuracy"]["mean"] > 0
-    assert err == (f"testbed: estimator 'sleeps' ran over its 0.3 s time limit in update at t=1 (log {EXAMPLE})\n"
+    # the same failure at another time is one line
+    assert err == ("testbed: estimator 'sleeps' ran over its 0.3 s time limit in update at t=1 (all 2 logs)\n"
                    "testbed: 1 estimator(s) failed: sleeps\n")
+    assert text.splitlines() == ["sleeps", f"  {EXAMPLE}  error: ran over its 0.3 s time limit in update at t=1"]
 
 
 def test_score_drops_only_the_logs_an_estimator_fails_on(tmp_path, monkeypatch, capsys):

@@ -267,7 +267,7 @@ def report_grouped_failures(failures: Iterable[tuple[str, str, str]], total: int
     listed once, as in its first; the other estimators' results stand."""
     runs: dict[tuple[str, str], list[tuple[str, str]]] = {}  # (where, error) by (estimator, error less time)
     for name, where, error in failures:
-        runs.setdefault((name, re.sub(r" at t=[^:]*:", ":", error)), []).append((where, error))
+        runs.setdefault((name, re.sub(r" at t=[^: ]+", "", error, count=1)), []).append((where, error))
     for (name, _), failed in runs.items():
         where = [w for w, _ in failed]
         error = failed[0][1]

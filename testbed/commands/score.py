@@ -150,6 +150,9 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
                            f"(SD {fmt(acc['sd'], 2)}), log-loss {loss['mean']:.4f} (SD {fmt(loss['sd'], 4)})")
         for line in params_note(params):
             click.echo(line)
+    for result in results.values():
+        if "error" in result:  # it could not be built
+            click.echo(f"testbed: {result['error']}", err=True)
     report_grouped_failures(((name, t["file"], t["error"]) for name, r in results.items()
                              for t in r.get("trials", ()) if "error" in t), len(logs), "log")
     failed = [n for n, r in results.items() if "error" in r or r["n"] < len(logs)]
