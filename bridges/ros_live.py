@@ -127,8 +127,10 @@ class LiveBridge:
             last_ns = self.gate.last_update_ns()
             due = self.gate.admit(ns)
             if due == "restart":
-                rospy.logwarn("message time went backwards by %.3f s (from %.3f s to %.3f s): the estimators start "
-                              "afresh", (last_ns - ns) * 1e-9, last_ns * 1e-9, ns * 1e-9)
+                rospy.logwarn_throttle(5.0, "message time went backwards by %.3f s (from %.3f s to %.3f s): the "
+                                       "estimators start afresh (said at most every 5 s: two sources on one topic "
+                                       "restart them at every message)", (last_ns - ns) * 1e-9, last_ns * 1e-9,
+                                       ns * 1e-9)
                 self.intents.reset()
             if not due:
                 return

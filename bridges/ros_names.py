@@ -16,6 +16,35 @@ _INVALID = re.compile(r"[^A-Za-z0-9_]")
 _GRAPH_NAME = re.compile(r"[~/A-Za-z][A-Za-z0-9_/]*")
 
 
+_BASE_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+# A tf frame id as tf2 takes it: no leading "/" (tf2 refuses it), no spaces, no empty part.
+_FRAME_ID = re.compile(r"[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*")
+
+
+def check_remapping(arg: str) -> None:
+    """InputError naming `arg` unless it is a ROS remapping rospy can apply: NAME:=NAME with
+    both legal names, `__name:=` a base name, `__ns:=` a namespace (other `__` keys, such as
+    `__master` or `__ip`, are rospy's own and passed on)."""
+    key, _, value = arg.partition(":=")
+    if key == "__name":
+        if not _BASE_NAME.fullmatch(value):
+            raise InputError(f"{arg}: {value!r} is not a ROS node name (a letter first, then letters, digits and '_')")
+    elif key == "__ns":
+        if value != "/":
+            check_topic(arg, value.removesuffix("/"))
+    elif not key.startswith("__"):
+        for name in (key, value):
+            check_topic(arg, name)
+
+
+def check_frame(option: str, frame: str) -> str:
+    """`frame` if tf2 takes it as a frame id; else InputError naming `option`."""
+    if not _FRAME_ID.fullmatch(frame):
+        raise InputError(f"{option}: {frame!r} is not a tf frame id (letters, digits, '_', '.', '-' and '/' between "
+                         "parts, no leading '/': e.g. map or robot1/odom)")
+    return frame
+
+
 def check_topic(option: str, name: str) -> str:
     """`name` if it is a legal ROS topic name; else InputError naming `option`."""
     if not _GRAPH_NAME.fullmatch(name) or "//" in name or name.endswith("/") or name == "~":

@@ -110,6 +110,16 @@ def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     (["--world", WORLD, "--estimator", "min-angle", "--estimator", "min_angle"], "map to the same ROS topic"),
     (["--world", WORLD, "cmd_vel"], "cmd_vel: unexpected argument (ROS remappings look like NAME:=VALUE)"),
     (["--world", WORLD, "_rate:=5"], "_rate:=5: the bridge reads no private parameters; use its options"),
+    (["--world", WORLD, "cmd_vel:=bad name"], "cmd_vel:=bad name: 'bad name' is not a ROS topic name"),
+    (["--world", WORLD, ":=x"], ":=x: '' is not a ROS topic name"),
+    (["--no-sim", "--world", WORLD, "odom:="], "odom:=: '' is not a ROS topic name"),
+    (["--world", WORLD, "1bad:=x"], "1bad:=x: '1bad' is not a ROS topic name"),
+    (["--world", WORLD, "__ns:=1bad"], "__ns:=1bad: '1bad' is not a ROS topic name"),
+    (["--world", WORLD, "__name:=a/b"], "__name:=a/b: 'a/b' is not a ROS node name"),
+    (["--world", WORLD, "__name:="], "__name:=: '' is not a ROS node name"),
+    (["--no-sim", "--world", WORLD, "--goals-frame", ""], "--goals-frame: '' is not a tf frame id"),
+    (["--no-sim", "--world", WORLD, "--goals-frame", "/map"], "--goals-frame: '/map' is not a tf frame id"),
+    (["--no-sim", "--world", WORLD, "--goals-frame", "my frame"], "--goals-frame: 'my frame' is not a tf frame id"),
     (["--world", WORLD, "--rate", "100"], "--rate: expected a rate from 0.01 to 50 Hz, got 100"),
     (["--world", WORLD, "--rate", "0"], "--rate: expected a rate from 0.01 to 50 Hz, got 0"),
     (["--no-sim", "--world", WORLD, "--rate", "1e-300"], "--rate: expected a rate from 0.01 to 1000 Hz, got 1e-300"),
@@ -242,11 +252,13 @@ def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
         wait_until(lambda: "time went backwards by 52.900 s (from 102.900 s to 50.000 s): the estimators start "
                            "afresh" in bridge.output(), 5, "the restart warning")
         assert "is not the goals' frame" not in bridge.output()
+        pub.publish(odometry(rospy, 40.0, x0, y0, yaw, 0.0))  # again within 5 s: no second warning
         in_map = odometry(rospy, 51.0, x0, y0, yaw, 0.0)
         in_map.header.frame_id = "map"
         pub.publish(in_map)
         wait_until(lambda: "/robot/odom: header.frame_id 'map' is not the goals' frame 'odom'" in bridge.output(), 5,
                    "the frame warning")
+        assert "went backwards by 10.000 s" not in bridge.output()
         from geometry_msgs.msg import PoseStamped
 
         goal_pub = rospy.Publisher("/move_base_simple/goal", PoseStamped, queue_size=10)

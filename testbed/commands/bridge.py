@@ -69,11 +69,14 @@ def bridge(world_name: str | None, estimators: tuple[str, ...], param_values: tu
     except RosMissing as exc:
         click.echo(str(exc), err=True)
         sys.exit(2)
+    from bridges.ros_names import check_remapping
+
     for arg in ros_args:
         if ":=" not in arg:
             raise InputError(f"{arg}: unexpected argument (ROS remappings look like NAME:=VALUE)")
         if arg.startswith("_") and not arg.startswith("__"):  # rospy would set it on the master, unread
             raise InputError(f"{arg}: the bridge reads no private parameters; use its options (testbed bridge --help)")
+        check_remapping(arg)
     _positive("--master-timeout", master_timeout)
     if model_path is not None:  # now, not once the master answers
         from testbed.forest import require_model_file
@@ -132,11 +135,13 @@ def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose
     if odom_topic is not None and pose_topic is not None:
         raise InputError("--odom-topic and --pose-topic: give one or the other")
     from bridges.ros_live import LiveOptions, run_live_bridge
-    from bridges.ros_names import check_topic
+    from bridges.ros_names import check_frame, check_topic
 
     for option, topic in (("--odom-topic", odom_topic), ("--pose-topic", pose_topic)):
         if topic is not None:
             check_topic(option, topic)
+    if goals_frame is not None:
+        check_frame("--goals-frame", goals_frame)
 
     world = maps = None
     if world_name is not None:
