@@ -108,12 +108,12 @@ class LiveBridge:
         """The move_base_simple/goal subscriber: an explicit indication, echoed on intent/indication."""
         import rospy
 
-        from bridges.ros_messages import indication, indication_point
+        from bridges.ros_messages import IGNORED_GOAL, indication, indication_point
         from testbed.features import Indication
 
         point = indication(msg)
         if point is None:
-            rospy.logwarn_throttle(5.0, "move_base_simple/goal: a goal with NaN or inf ignored")
+            rospy.logwarn_throttle(5.0, IGNORED_GOAL)
             return
         self._check_frame("move_base_simple/goal", msg.header.frame_id)
         publish(self.indication_pub, indication_point(self._time_ns(msg.header), *point, self.frame))

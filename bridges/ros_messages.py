@@ -183,6 +183,9 @@ def pose_state(msg: PoseWithCovarianceStamped) -> tuple[float, float, float] | N
     return p.x, p.y, quaternion_yaw(q)
 
 
+IGNORED_GOAL = "move_base_simple/goal: a goal with NaN, inf or a value beyond ±1e9 ignored"
+
+
 def indication(msg: PoseStamped) -> tuple[float, float] | None:
     """The (x, y) an operator pointed at with RViz's goal tool, None if not finite or beyond
     MAX_MAGNITUDE."""

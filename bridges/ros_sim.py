@@ -59,14 +59,19 @@ class Inbox:
             self.command = command
 
     def on_indication(self, msg: Any) -> None:
-        """The move_base_simple/goal subscriber: an explicit indication (one with NaN or inf is ignored)."""
-        from bridges.ros_messages import indication
+        """The move_base_simple/goal subscriber: an explicit indication (one with NaN or inf is
+        ignored, with a warning)."""
+        import rospy
+
+        from bridges.ros_messages import IGNORED_GOAL, indication
         from testbed.features import Indication
 
         point = indication(msg)
-        if point is not None:
-            with self.lock:
-                self.events.append(Indication(*point))
+        if point is None:
+            rospy.logwarn_throttle(5.0, IGNORED_GOAL)
+            return
+        with self.lock:
+            self.events.append(Indication(*point))
 
     def take(self) -> tuple[tuple[float, float] | None, tuple[Any, ...]]:
         """The command (None: no new one) and the indications since the last take, which are cleared."""

@@ -531,6 +531,11 @@ class TestSimBridge:
         point = echoed.last()
         assert (point.point.x, point.point.y, point.header.frame_id) == (33.76, 12.60, "odom")
         assert round(point.header.stamp.to_sec() / 0.02, 6) == round(point.header.stamp.to_sec() / 0.02)
+        goal.pose.position.x = float("nan")
+        pub.publish(goal)
+        wait_until(lambda: "move_base_simple/goal: a goal with NaN, inf or a value beyond ±1e9 ignored"
+                           in sim_bridge.output(), 5, "the ignored-goal warning")
+        assert echoed.count() == 1
         probs.sub.unregister()
         echoed.sub.unregister()
         pub.unregister()
