@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -99,6 +100,27 @@ def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     assert done.stderr.strip() == f"testbed: error: {path}: document: invalid YAML (nested too deeply)"
 
 
+def test_remappings_and_frames_rospy_or_tf2_would_refuse():
+    """The checks behind the CLI's one-line errors (two cases above go through the CLI)."""
+    from bridges.ros_names import check_frame, check_remapping
+
+    for arg in ("cmd_vel:=/teleop/cmd_vel", "odom:=~odom", "__ns:=robot2", "__ns:=/robot2/", "__ns:=/",
+                "__name:=testbed_bridge2", "__master:=http://127.0.0.1:11311", "__ip:=127.0.0.1"):
+        check_remapping(arg)
+    for arg, message in ((":=x", ":=x: '' is not a ROS topic name"), ("odom:=", "odom:=: '' is not a ROS topic name"),
+                         ("1bad:=x", "1bad:=x: '1bad' is not a ROS topic name"),
+                         ("__ns:=1bad", "__ns:=1bad: '1bad' is not a ROS topic name"),
+                         ("__name:=a/b", "__name:=a/b: 'a/b' is not a ROS node name"),
+                         ("__name:=", "__name:=: '' is not a ROS node name")):
+        with pytest.raises(InputError, match="^" + re.escape(message)):
+            check_remapping(arg)
+    for frame in ("odom", "map", "robot1/odom", "base_link-2"):
+        assert check_frame("--goals-frame", frame) == frame
+    for frame in ("", "/map", "my frame", "a//b"):
+        with pytest.raises(InputError, match=re.escape(f"--goals-frame: {frame!r} is not a tf frame id")):
+            check_frame("--goals-frame", frame)
+
+
 @pytest.mark.parametrize("args, message", [
     (["--no-sim", "--world", WORLD, "--seed", "3"], "--seed: only without --no-sim"),
     (["--world", WORLD, "--pose-topic", "/amcl_pose"], "--pose-topic: only with --no-sim"),
@@ -111,15 +133,7 @@ def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     (["--world", WORLD, "cmd_vel"], "cmd_vel: unexpected argument (ROS remappings look like NAME:=VALUE)"),
     (["--world", WORLD, "_rate:=5"], "_rate:=5: the bridge reads no private parameters; use its options"),
     (["--world", WORLD, "cmd_vel:=bad name"], "cmd_vel:=bad name: 'bad name' is not a ROS topic name"),
-    (["--world", WORLD, ":=x"], ":=x: '' is not a ROS topic name"),
-    (["--no-sim", "--world", WORLD, "odom:="], "odom:=: '' is not a ROS topic name"),
-    (["--world", WORLD, "1bad:=x"], "1bad:=x: '1bad' is not a ROS topic name"),
-    (["--world", WORLD, "__ns:=1bad"], "__ns:=1bad: '1bad' is not a ROS topic name"),
-    (["--world", WORLD, "__name:=a/b"], "__name:=a/b: 'a/b' is not a ROS node name"),
-    (["--world", WORLD, "__name:="], "__name:=: '' is not a ROS node name"),
-    (["--no-sim", "--world", WORLD, "--goals-frame", ""], "--goals-frame: '' is not a tf frame id"),
     (["--no-sim", "--world", WORLD, "--goals-frame", "/map"], "--goals-frame: '/map' is not a tf frame id"),
-    (["--no-sim", "--world", WORLD, "--goals-frame", "my frame"], "--goals-frame: 'my frame' is not a tf frame id"),
     (["--world", WORLD, "--rate", "100"], "--rate: expected a rate from 0.01 to 50 Hz, got 100"),
     (["--world", WORLD, "--rate", "0"], "--rate: expected a rate from 0.01 to 50 Hz, got 0"),
     (["--no-sim", "--world", WORLD, "--rate", "1e-300"], "--rate: expected a rate from 0.01 to 1000 Hz, got 1e-300"),
