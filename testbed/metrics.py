@@ -99,8 +99,11 @@ def json_number(value: float) -> float | None:
 
 
 def summarise(scores: Iterable[TrialScore]) -> dict:
-    """Mean and SD over trials, accuracy in percent: {"accuracy": {"mean", "sd"}, "log_loss": ...}."""
+    """Mean and SD over trials, accuracy in percent: {"accuracy": {"mean", "sd"}, "log_loss": ...};
+    with no trials scored, every mean and SD is None."""
     scores = list(scores)
+    if not scores:
+        return {"accuracy": {"mean": None, "sd": None}, "log_loss": {"mean": None, "sd": None}}
     acc = mean_sd(100.0 * s.accuracy for s in scores)
     loss = mean_sd(s.log_loss for s in scores)
     return {

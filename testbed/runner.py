@@ -4,7 +4,6 @@ observation stream, and score the probabilities."""
 from __future__ import annotations
 
 import hashlib
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -114,9 +113,7 @@ class RunResult:
     def summary(self, name: str) -> dict:
         """{"accuracy": {"mean", "sd"}, "log_loss": {"mean", "sd"}, "n": trials scored, "trials": [...]}."""
         scored = [s for tr in self.trials if (s := tr.score(name)) is not None]
-        nothing = {"mean": math.nan, "sd": math.nan}
-        summary = summarise(scored) if scored else {"accuracy": nothing, "log_loss": dict(nothing)}
-        return {**summary, "n": len(scored), "trials": self.per_trial(name)}
+        return {**summarise(scored), "n": len(scored), "trials": self.per_trial(name)}
 
     def as_dict(self) -> dict:
         """The run as results.json has it: world, trials, each estimator's summary, the

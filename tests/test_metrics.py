@@ -67,3 +67,9 @@ def test_summarise_gives_percent_and_null_sd_for_one_trial():
     assert two["accuracy"]["mean"] == pytest.approx(75.0)
     assert two["accuracy"]["sd"] == pytest.approx(np.std([50.0, 100.0], ddof=1))
     assert two["log_loss"]["sd"] is not None
+
+
+def test_summarise_of_no_trials_is_null_means():
+    """An estimator that scored no trial (run) or log (score): every mean and SD is null."""
+    nothing = {"mean": None, "sd": None}
+    assert summarise([]) == {"accuracy": nothing, "log_loss": nothing}

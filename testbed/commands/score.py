@@ -55,9 +55,7 @@ def score_logs(logs: list, names: list[str], world: World | None = None, maps: W
                              "log_loss": scored[-1].log_loss})
             else:
                 rows.append({"file": log.path, "error": outcome.error})
-        nothing = {"mean": None, "sd": None}
-        summary = summarise(scored) if scored else {"accuracy": nothing, "log_loss": dict(nothing)}
-        results[name] = {**summary, "n": len(scored), "trials": rows}
+        results[name] = {**summarise(scored), "n": len(scored), "trials": rows}
     return results, parameters_of(built, params)
 
 
