@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from testbed.intent_filter import update as filter_update
 from testbed.estimator import Context, Estimator, check_number
 from testbed.features import Step
-from testbed.hookspecs import hookimpl
+from testbed.hookspecs import RegisterEstimator, hookimpl
 
 
 def softmax(logits: np.ndarray) -> np.ndarray:
@@ -102,7 +102,7 @@ class Dragan(Estimator):
 
 
 @hookimpl
-def register_estimators(register: Callable[[str, Callable[..., Estimator]], None]) -> None:
+def register_estimators(register: RegisterEstimator) -> None:
     register("uniform", Uniform)
     register("nearest", Nearest)
     register("min-angle", MinAngle)

@@ -29,13 +29,13 @@ testbed's contract above (k = 1 .. airm_steps, ending at airm_end).
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
 from testbed.estimator import Context, Estimator, check_flag, check_number
 from testbed.features import Indication, Step
-from testbed.hookspecs import hookimpl
+from testbed.hookspecs import RegisterEstimator, hookimpl
 from testbed.intent_filter import update as filter_update
 
 
@@ -135,5 +135,5 @@ class BOIR(Estimator):
 
 
 @hookimpl
-def register_estimators(register: Callable[[str, Callable[..., Estimator]], None]) -> None:
+def register_estimators(register: RegisterEstimator) -> None:
     register("boir", BOIR)

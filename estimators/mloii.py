@@ -16,14 +16,14 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
 from testbed.errors import InputError
 from testbed.estimator import Context, Estimator
 from testbed.features import Step
-from testbed.hookspecs import hookimpl
+from testbed.hookspecs import RegisterEstimator, hookimpl
 from testbed.model_cache import TrainingProgress, cache_dir, cached_or_trained, check_training_params
 from testbed.training import (DEFAULT_OPERATORS, DEFAULT_RATE, DEFAULT_TREES, DEFAULT_TRIALS, feature_names,
                               step_features)
@@ -210,5 +210,5 @@ class MLOII(Estimator):
 
 
 @hookimpl
-def register_estimators(register: Callable[[str, Callable[..., Estimator]], None]) -> None:
+def register_estimators(register: RegisterEstimator) -> None:
     register("mloii", MLOII)

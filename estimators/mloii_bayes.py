@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from testbed.errors import InputError
 from testbed.estimator import Context, Estimator
 from testbed.features import Step
 from testbed.goal_training import DEFAULT_TREES, DEFAULT_TRIALS, MAX_SWITCH_PROB
-from testbed.hookspecs import hookimpl
+from testbed.hookspecs import RegisterEstimator, hookimpl
 from testbed.intent_filter import update as filter_update
 
 if TYPE_CHECKING:
@@ -173,5 +173,5 @@ class MLOIIBayes(Estimator):
 
 
 @hookimpl
-def register_estimators(register: Callable[[str, Callable[..., Estimator]], None]) -> None:
+def register_estimators(register: RegisterEstimator) -> None:
     register("mloii-bayes", MLOIIBayes)

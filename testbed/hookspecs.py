@@ -6,17 +6,23 @@ adds; the registry records who added it. Each hook is documented in docs/plugins
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Callable
 
 import pluggy
 
+from testbed.estimator import Estimator
+
 PROJECT = "testbed"
 hookspec = pluggy.HookspecMarker(PROJECT)
 hookimpl = pluggy.HookimplMarker(PROJECT)
+# The callbacks the hooks are given: register(name, factory) and register(name, path).
+RegisterEstimator = Callable[[str, Callable[..., Estimator]], None]
+RegisterWorld = Callable[[str, str | Path], None]
 
 
 @hookspec
-def register_estimators(register: Callable) -> None:
+def register_estimators(register: RegisterEstimator) -> None:
     """Add estimators: call `register(name, factory)` for each one.
 
     `factory` is a `testbed.estimator.Estimator` subclass (or any callable taking the
@@ -25,5 +31,5 @@ def register_estimators(register: Callable) -> None:
 
 
 @hookspec
-def register_worlds(register: Callable) -> None:
+def register_worlds(register: RegisterWorld) -> None:
     """Add worlds: call `register(name, path)` with the path of each world's YAML file."""
