@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.files import staged_output, write_atomic
-from testbed.report import SUMMARY_PLOTS, bar_heights, fmt, params_note, save_png, to_json
+from testbed.report import SUMMARY_PLOTS, bar_heights, fmt, params_note, percent_ticks, save_png, to_json, wrapped
 from testbed.runner import RunResult
 from testbed.stats import PairedTest, paired_test
 
@@ -155,27 +155,34 @@ def plot_comparison(compared: list[Compared], out: Path) -> list[Path]:
     names = results[0].estimators if results else []
     width = 0.8 / max(len(names), 1)
     for metric, ylabel in SUMMARY_PLOTS.items():
-        fig, ax = plt.subplots(figsize=(max(2.2 * len(results) + 3, 8.0), 4.2))  # the title fits
+        width_in = max(2.2 * len(results) + 3, 8.0)
+        fig, ax = plt.subplots(figsize=(width_in, 4.2), layout="constrained")
         top = 0.0
         for k, name in enumerate(names):
-            means, sds = bar_heights([r.summary(name)[metric]["mean"] for r in results],
-                                     [r.summary(name)[metric]["sd"] for r in results])
+            summaries = [r.summary(name) for r in results]
+            means, sds = bar_heights([s[metric]["mean"] for s in summaries], [s[metric]["sd"] for s in summaries])
             xs = np.arange(len(results)) + (k - (len(names) - 1) / 2) * width
             ax.bar(xs, means, width, yerr=sds, capsize=3, label=name)
-            top = max(top, float(np.nanmax(means + sds, initial=0.0)))
+            top = max(top, float(np.nanmax(means + np.nan_to_num(sds), initial=0.0)))
+            for x, s, r in zip(xs, summaries, results):  # a bar over fewer trials, or none, says so
+                if s["n"] < len(r.trials):
+                    ax.annotate(f"n = {s['n']}", (x, 0), xytext=(0, 3), textcoords="offset points", rotation=90,
+                                ha="center", va="bottom", fontsize=7)
         shown = 0
         for i, c in enumerate(compared):
             marks = [t for t in c.tests if t.metric == metric and names[0] in (t.a, t.b) and t.p is not None]
             shown = max(shown, len(marks))
             text = "\n".join(f"{t.b if t.a == names[0] else t.a}: {t.stars}" for t in marks)
             ax.text(i, top * 1.03, text, ha="center", va="bottom", fontsize=7)
-        ax.set_xticks(np.arange(len(results)), [r.world for r in results])
+        slot_in = 0.75 * width_in / max(len(results), 1)
+        ax.set_xticks(np.arange(len(results)), [wrapped(r.world, slot_in) for r in results])
         ax.set_ylim(0, top * (1.12 + 0.075 * shown) if top > 0 else 1)
+        if metric == "accuracy":
+            percent_ticks(ax)
         ax.set_ylabel(ylabel)
         ax.set_title(f"{metric.replace('_', '-')} per scenario (M, SD); marks: each estimator vs {names[0]}")
-        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.0, 0.5))
+        fig.legend(fontsize=8, loc="outside right center")
         ax.grid(axis="y", alpha=0.3)
-        fig.tight_layout()
         path = out / f"compare-{metric}.png"
         save_png(fig, path)
         written.append(path)

@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import math
+import textwrap
 from pathlib import Path
 from typing import TYPE_CHECKING, Iterable, Sequence
 
@@ -25,11 +26,22 @@ def fmt(value: float | None, digits: int) -> str:
 
 def bar_heights(means: Iterable[float | None], sds: Iterable[float | None]) -> tuple[np.ndarray, np.ndarray]:
     """Bar heights and error bars to plot: no bar (NaN) where the mean is NaN, i.e. nothing was
-    scored, rather than a bar of 0 that would read as a perfect log-loss; an undefined SD (None
-    or NaN: a single trial) is drawn as 0."""
+    scored, rather than a bar of 0 that would read as a perfect log-loss; no error bar (NaN)
+    where the SD is undefined (a single trial), rather than one of 0."""
     heights = np.array([math.nan if v is None else v for v in means], dtype=float)
-    errors = np.nan_to_num(np.array([math.nan if v is None else v for v in sds], dtype=float))
+    errors = np.array([math.nan if v is None else v for v in sds], dtype=float)
     return heights, np.where(np.isnan(heights), np.nan, errors)
+
+
+def wrapped(text: str, width_in: float, fontsize: float = 10.0) -> str:
+    """`text` broken into lines that fit `width_in` inches at `fontsize` points (a long world
+    name in a title or under a bar group)."""
+    return textwrap.fill(text, max(int(width_in * 72 / (0.6 * fontsize)), 8))
+
+
+def percent_ticks(ax) -> None:
+    """Ticks of a percentage axis at 100 % at most, however much room above the bars holds."""
+    ax.set_yticks([t for t in ax.get_yticks() if 0 <= t <= 100])
 
 
 def params_note(set_params: dict[str, dict]) -> list[str]:
@@ -115,13 +127,13 @@ def _finite(obj):
     return obj
 
 
-def _bars(ax, names, means, sds, ylabel, title):
+def _bars(ax, names, means, sds, ylabel, title, width_in):
     xs = np.arange(len(names))
     heights, errors = bar_heights(means, sds)
     ax.bar(xs, heights, yerr=errors, capsize=4, color="#4c72b0", alpha=0.85)
     ax.set_xticks(xs, names, rotation=20)
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set_title(wrapped(title, width_in, 12))
     ax.grid(axis="y", alpha=0.3)
 
 
@@ -139,15 +151,18 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
     labels = [n if summaries[n]["n"] == len(result.trials) else f"{n} (n = {summaries[n]['n']})" for n in names]
     for metric, ylabel in SUMMARY_PLOTS.items():
         values = [summaries[n][metric] for n in names]
-        fig, ax = plt.subplots(figsize=(1.4 * len(names) + 2.5, 3.6))
+        width_in = 1.4 * len(names) + 2.5
+        fig, ax = plt.subplots(figsize=(width_in, 3.6), layout="constrained")
         _bars(ax, labels, [v["mean"] for v in values], [v["sd"] for v in values], ylabel,
-              f"{result.world}: {metric.replace('_', '-')} over {len(result.trials)} trials (M, SD)")
-        fig.tight_layout()
+              f"{result.world}: {metric.replace('_', '-')} over {len(result.trials)} trials (M, SD)", width_in - 1)
+        if metric == "accuracy":
+            percent_ticks(ax)
         path = out / f"{metric}.png"
         save_png(fig, path)
         written.append(path)
     for tr in result.trials:
-        fig, axes = plt.subplots(len(names), 1, figsize=(8, 1.9 * len(names) + 0.6), sharex=True, squeeze=False)
+        fig, axes = plt.subplots(len(names), 1, figsize=(9, 1.9 * len(names) + 0.6), sharex=True, squeeze=False,
+                                 layout="constrained")
         for ax, name in zip(axes[:, 0], names):
             p = tr.outcomes[name].probabilities
             if p is None:
@@ -162,13 +177,12 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
             ax.set_ylim(0, 1.08)
             ax.set_ylabel(name)
             ax.grid(alpha=0.3)
-        # the goal colours, also when the top estimator failed and drew nothing
+        # the goal colours, also when the top estimator failed and drew nothing; beside the
+        # panels, where it hides neither a curve nor the strip
         goal_lines = [Line2D([], [], color=f"C{j}", lw=1.4, label=g) for j, g in enumerate(tr.goals)]
-        axes[0, 0].legend(handles=goal_lines, loc="upper right", ncol=len(tr.goals), fontsize=8, title="goal",
-                          title_fontsize=8)
-        axes[0, 0].set_title(f"{result.world} {tr.label}: p(goal) over time (top strip: true goal colour)")
+        fig.legend(handles=goal_lines, loc="outside right upper", fontsize=8, title="goal", title_fontsize=8)
+        axes[0, 0].set_title(wrapped(f"{result.world} {tr.label}: p(goal) over time (top strip: true goal colour)", 7, 12))
         axes[-1, 0].set_xlabel("time (s)")
-        fig.tight_layout()
         path = out / f"trial-{tr.label}.png"
         save_png(fig, path)
         written.append(path)

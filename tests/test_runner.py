@@ -935,6 +935,66 @@ def test_figures_draw_no_bar_for_an_estimator_that_scored_nothing(tmp_path, monk
         assert heights[0] > 0 and math.isnan(heights[1])
 
 
+def _figures_drawn(monkeypatch, module, plot, *args) -> list:
+    """The figures `plot` draws (through `module.save_png`), rendered."""
+    figures = []
+    monkeypatch.setattr(module, "save_png", lambda fig, path: (fig.canvas.draw(), figures.append(fig)))
+    plot(*args)
+    return figures
+
+
+def _overlap(a, b) -> bool:
+    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
+
+
+def test_figures_keep_text_readable_and_say_what_they_leave_out(tmp_path, monkeypatch):
+    """The trial plot's goal legend hides no curve and not the true-goal strip; a long world
+    name neither runs off a title nor onto its neighbour under the bars; a bar over fewer
+    trials, or none, says how many; the accuracy axis stops at 100 %; a single trial's
+    undefined SD draws no error bar (which would read as an SD of 0)."""
+    import yaml
+
+    import testbed.compare
+    import testbed.report
+    from testbed.plugins import make_estimator
+
+    world = yaml.safe_load(Path("worlds/scenario4.yaml").read_text())
+    world["name"] = "warehouse-east-wing-evaluation-layout-with-five-goals-and-more"
+    path = tmp_path / "long.yaml"
+    path.write_text(yaml.safe_dump(world))
+    runs = []
+    for name in (str(path), str(path).replace("long", "long2")):
+        Path(name).write_text(path.read_text().replace("east-wing", "west-wing"))
+        ests = {"nearest": make_estimator("nearest"), "broken": Broken()}
+        runs.append(RunResult(name, list(ests), list(run_trials(protocol_specs(name, ["p1"], 1, seed=0), ests, jobs=1,
+                                                                        lidar=False))))
+    run = runs[0]
+    run.world = world["name"]
+    accuracy, _, trial = _figures_drawn(monkeypatch, testbed.report, testbed.report.plot_run, run, tmp_path)
+    for fig in (accuracy, trial):
+        title = fig.axes[0].title.get_window_extent()
+        assert fig.bbox.x0 <= title.x0 and title.x1 <= fig.bbox.x1
+    legend = trial.legends[0].get_window_extent()
+    assert not any(_overlap(legend, ax.get_window_extent()) for ax in trial.axes)
+    from matplotlib.container import ErrorbarContainer
+
+    errorbars = [c for c in accuracy.axes[0].containers if isinstance(c, ErrorbarContainer)]
+    assert errorbars and not any(len(seg) for c in errorbars for seg in c.lines[2][0].get_segments())  # one trial
+    for fig in _figures_drawn(monkeypatch, testbed.compare, testbed.compare.plot_comparison,
+                              testbed.compare.compare_results(runs), tmp_path):
+        ax = fig.axes[0]
+        ticks = [t.get_window_extent() for t in ax.get_xticklabels()]
+        assert not _overlap(ticks[0], ticks[1]) and fig.bbox.x0 <= ticks[0].x0
+        assert [t.get_text() for t in ax.texts if t.get_text().startswith("n =")] == ["n = 0", "n = 0"]
+    high = {"n": 1, "accuracy": {"mean": 95.0, "sd": 10.0}, "log_loss": {"mean": 0.1, "sd": 0.05}}
+    monkeypatch.setattr(RunResult, "summary", lambda self, name: high)  # bars that reach past 100 %
+    accuracy = _figures_drawn(monkeypatch, testbed.report, testbed.report.plot_run, run, tmp_path)[0]
+    compared = _figures_drawn(monkeypatch, testbed.compare, testbed.compare.plot_comparison,
+                              testbed.compare.compare_results(runs), tmp_path)[0]
+    for ax in (accuracy.axes[0], compared.axes[0]):
+        assert ax.get_ylim()[1] > 100 and max(ax.get_yticks()) == 100
+
+
 @pytest.mark.parametrize("args, option", [
     (["score", "--features", "", "-e", "boir"], "--features"),
     (["record", "--world", "scenario1", "--out", ""], "--out"),
