@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
 
 import numpy as np
 
+from bridges.bag_header import stock_bag_header
 from testbed.files import atomic_path, note_input, output_folder, remove_temporaries
 from testbed.errors import InputError
 from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL, Trial, in_range, states_from_odometry, unit_quaternions
@@ -130,6 +131,7 @@ def write_trial_bag(trial: Trial, path: str | Path, scan: bool = True) -> Path:
     try:
         with atomic_path(path, suffix=PARTIAL) as tmp:
             _write(trial, tmp, scan)
+            stock_bag_header(tmp)
     except OSError as exc:
         raise InputError(f"{path}: cannot write the bag ({exc.strerror or exc})") from None
     return path

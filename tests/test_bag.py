@@ -785,6 +785,30 @@ def test_stock_rosbag_reads_our_bag(tmp_path):
                       "/testbed/trial": 1, "/intent/indication": 1}
 
 
+def test_stock_rosbag_reindex_keeps_our_bag(tmp_path):
+    """The bag header record is stock size (4104 bytes with its length fields), so `rosbag
+    reindex`, which rewrites it in place, leaves every message; on a bag cut short (a copy
+    interrupted) it recovers the chunks before the cut, as bags.md says."""
+    trial = make_trial(n=1000)  # two chunks
+    path = write_trial_bag(trial, tmp_path / "a.bag")
+    data = path.read_bytes()
+    (header_len,) = struct.unpack_from("<I", data, 13)
+    (data_len,) = struct.unpack_from("<I", data, 17 + header_len)
+    assert header_len + data_len == 4096
+    rosbag = shutil.which("rosbag") or "/usr/bin/rosbag"
+    cut = tmp_path / "cut.bag"
+    cut.write_bytes(data[:len(data) * 3 // 4])
+    for bag in (path, cut):
+        subprocess.run([rosbag, "reindex", str(bag)], capture_output=True, check=True)
+    back = read_trial_bag(path)
+    for name in ARRAYS:
+        assert np.array_equal(getattr(trial, name), getattr(back, name)), name
+    shorter = read_trial_bag(cut)
+    n = len(shorter.t)
+    assert n > 0 and np.array_equal(shorter.pose, trial.pose[:n])
+    assert len(shorter.scan_t) < len(trial.scan_t)  # the cut chunk's scans are gone
+
+
 def test_unwritable_output_folder(tmp_path):
     if os.geteuid() == 0:
         target = tmp_path / "file"
