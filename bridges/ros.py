@@ -43,15 +43,11 @@ class RosMissing(Exception):
 
 
 def install_hint(problem: str) -> str:
-    """How to install ROS 1 from Debian/Ubuntu packages and make a venv see it."""
-    return (
-        f"testbed bridge needs ROS 1 (rospy): {problem}\n"
-        "Install ROS 1 from Debian/Ubuntu packages:\n"
-        f"  sudo apt-get install {ROS_PACKAGES}\n"
-        "and run testbed from Debian's python3 or a venv that sees its packages:\n"
-        "  python3 -m venv --system-site-packages .venv && .venv/bin/pip install -e .\n"
-        "(see docs/ros.md)"
-    )
+    """One line: what is missing, and how to install ROS 1 from Debian/Ubuntu packages and make
+    a venv see it (Debian's own python3: another interpreter does not see its packages)."""
+    return (f"the bridge needs ROS 1 (rospy): {problem}; install it with 'sudo apt-get install {ROS_PACKAGES}' "
+            "and run testbed from /usr/bin/python3 or a venv made with "
+            "'/usr/bin/python3 -m venv --system-site-packages' (docs/ros.md)")
 
 
 def require_ros() -> None:

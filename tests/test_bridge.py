@@ -88,6 +88,17 @@ def test_goals_file_errors_name_the_field(document, problem):
     assert str(info.value).startswith(f"g.yaml: {problem}")
 
 
+def test_without_rospy_the_bridge_says_how_to_install_ros_in_one_line(tmp_path):
+    """As on a machine without ROS: rospy does not import (a stand-in module that fails)."""
+    (tmp_path / "rospy.py").write_text("raise ImportError(\"No module named 'rospy'\")\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-m", "testbed", "bridge", "--world", "scenario1"], capture_output=True,
+                          text=True, env=env, timeout=60)
+    assert done.returncode == 2 and len(done.stderr.splitlines()) == 1, done.stderr
+    assert done.stderr.startswith("testbed: error: the bridge needs ROS 1 (rospy): cannot import rospy (No module named")
+    assert "sudo apt-get install ros-core python3-rospy" in done.stderr and "/usr/bin/python3 -m venv" in done.stderr
+
+
 def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     path = tmp_path / "goals.yaml"
     path.write_text("goals:\n  a: [0, 0]\n  b: [1, oops]\n")

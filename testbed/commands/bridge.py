@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
 
 import click
 
@@ -68,8 +67,7 @@ def bridge(world_name: str | None, estimators: tuple[str, ...], param_values: tu
     try:
         require_ros()
     except RosMissing as exc:
-        click.echo(str(exc), err=True)
-        sys.exit(2)
+        raise InputError(str(exc)) from None
     from bridges.ros_names import check_remapping
 
     for arg in ros_args:
