@@ -296,11 +296,11 @@ def test_foreign_bag_whose_odometry_spans_over_a_day(tmp_path):
     robot = _foreign_bag(tmp_path / "robot.bag")
     path = _edited(robot, tmp_path / "day.bag", "/husky/odometry", later(25 * 3600))
     proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(path), "--world", "scenario1",
-                           "--odom-topic", "/husky/odometry", "-e", "nearest", "--quiet"], capture_output=True,
-                          text=True, timeout=120)
-    assert proc.returncode == 2 and proc.stderr == (
+                           "--odom-topic", "/husky/odometry", "-e", "nearest"], capture_output=True,
+                          text=True, timeout=120)  # with the progress bar, cleared before the error
+    assert proc.returncode == 2 and proc.stderr.splitlines()[-1] == (
         f"testbed: error: {path}: /husky/odometry: message 39 (counting from 0): header.stamp 90001.9 s after "
-        "message 0's; the odometry may span at most 86400 s (24 h)\n"), proc.stderr
+        "message 0's; the odometry may span at most 86400 s (24 h)"), proc.stderr
     gap = read_any_bag(_edited(robot, tmp_path / "gap.bag", "/husky/odometry", later(24 * 3600 - 2)),
                        world=load_world("scenario1"), odom_topic="/husky/odometry")
     assert gap.duration == 24 * 3600 - 0.05

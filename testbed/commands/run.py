@@ -178,8 +178,9 @@ def run_world(world_name: str, names: list[str], specs: list[TrialSpec], *, rate
                                             quiet=quiet)
             result = RunResult(world=world.name, estimators=names, parameters=parameters_of(estimators, params),
                                set_params=params or {})
-            bar = progress_bar(len(specs), f"{world.name} trials", quiet)
-            with cluster.trials():
+            # the bar is cleared on the way out, also when a trial's bag is bad input, whose line
+            # would otherwise continue the bar's
+            with progress_bar(len(specs), f"{world.name} trials", quiet) as bar, cluster.trials():
                 for trial in run_trials(specs, estimators, rate=rate, jobs=jobs, save_bags=save_bags,
                                         backend=backend, timeout=timeout, progress=lambda _: bar.update(1)):
                     result.trials.append(trial)
@@ -189,7 +190,6 @@ def run_world(world_name: str, names: list[str], specs: list[TrialSpec], *, rate
     finally:  # a worker killed mid-write (another trial failed, Ctrl-C) leaves its temporary bag
         for path in bags:
             remove_partial_bags(path)
-    bar.close()
     return result
 
 
