@@ -135,7 +135,9 @@ def _params_check(built: dict, estimators: dict[str, Any]) -> Check:
 
 def _clone_check(estimator, params: dict | None, error: str) -> Check:
     """scikit-learn's clone: the class built from `get_params()` (`params`, or the `error` it
-    raised) reports the same parameters."""
+    raised) reports the same parameters, and `sklearn.base.clone` itself takes the estimator."""
+    from sklearn.base import clone as sklearn_clone
+
     from testbed.estimator import clone
 
     if params is None:
@@ -145,6 +147,9 @@ def _clone_check(estimator, params: dict | None, error: str) -> Check:
         return Check("clone", False, error)
     if repr(again) != repr(params):
         return Check("clone", False, f"{type(estimator).__name__}(**{params!r}) reports {again!r}")
+    copy, error = _plugin_call(lambda: sklearn_clone(estimator))
+    if copy is None:
+        return Check("clone", False, f"sklearn.base.clone: {error}")
     return Check("clone", True)
 
 

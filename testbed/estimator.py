@@ -91,8 +91,9 @@ class Estimator:
     # estimator that never reads scans says False.
     uses_scan: bool = True
 
-    def get_params(self) -> dict[str, Any]:
-        """The constructor parameters and their current values (as scikit-learn does)."""
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        """The constructor parameters and their current values, as scikit-learn's `get_params`
+        (whose `deep` this takes and has no use for: no parameter is an estimator)."""
         params = {}
         for name in constructor_params(type(self)):
             try:

@@ -212,6 +212,11 @@ MEDDLING = """
         def __init__(self, tau=1.0):
             self.tau = 2 * tau
 
+    class NoDeep(Uniformish):
+        '''Its own get_params, without scikit-learn's `deep`: sklearn.base.clone cannot call it.'''
+        def get_params(self):
+            return {}
+
     class PrepareFails(Uniformish):
         '''Cannot prepare (a model it cannot find).'''
         def prepare(self, world, **options):
@@ -302,6 +307,7 @@ MEDDLING = """
         register("writes-scan", WritesScan)
         register("claims-no-scan", ClaimsNoScan)
         register("doubles", Doubles)
+        register("no-deep", NoDeep)
         register("prepare-fails", PrepareFails)
         register("counted", Counted)
         register("crashes", Crashes)

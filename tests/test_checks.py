@@ -55,6 +55,7 @@ def test_state_kept_across_trials_fails_the_reset_check_only(env):
     ("writes-scan", "runs", "failed in update at t=0: ValueError: assignment destination is read-only"),
     ("claims-no-scan", "runs", "failed in update at t=0: TypeError: "),
     ("doubles", "clone", "Doubles(**{'tau': 2.0}) reports {'tau': 4.0}"),
+    ("no-deep", "clone", "sklearn.base.clone: TypeError: NoDeep.get_params() got an unexpected keyword argument 'deep'"),
     ("prepare-fails", "prepare", "failed in prepare: RuntimeError: no model here"),
     ("exits", "runs", "failed in update at t=0: SystemExit: 3"),
     ("reset-refuses-input", "runs", "InputError in reset: estimator 'reset-refuses-input': model.npz: trained for "

@@ -265,3 +265,13 @@ def test_set_params_and_clone_as_scikit_learn_has_them():
     assert boir.get_params()["switch_prob"] == 0.1  # nothing set when one name is wrong
     copy = clone(boir)
     assert type(copy) is type(boir) and copy is not boir and copy.get_params() == boir.get_params()
+
+
+@pytest.mark.parametrize("name", ["boir", "mloii", "mloii-bayes", "nearest", "min-angle", "dragan", "uniform"])
+def test_scikit_learns_own_clone_takes_every_built_in(name):
+    from sklearn.base import clone
+
+    estimator = plugins.make_estimator(name)
+    copy = clone(estimator)  # calls get_params(deep=False)
+    assert type(copy) is type(estimator) and copy is not estimator
+    assert repr(copy.get_params(deep=True)) == repr(estimator.get_params())
