@@ -196,7 +196,8 @@ def _write(trial: Trial, path: Path, scan: bool) -> None:
         names = list(trial.goals)
         for i, tick in enumerate(ticks):
             t_ns = int(tick) * dt_ns
-            h = Header(seq=i, stamp=stamp(t_ns), frame_id=ODOM_FRAME)
+            t_stamp = stamp(t_ns)
+            h = Header(seq=i, stamp=t_stamp, frame_id=ODOM_FRAME)
             q = Quaternion(x=float(quat[i, 0]), y=float(quat[i, 1]), z=float(quat[i, 2]), w=float(quat[i, 3]))
             x, y = float(trial.pose[i, 0]), float(trial.pose[i, 1])
             put(ODOM, t_ns, Odometry(
@@ -210,7 +211,7 @@ def _write(trial: Trial, path: Path, scan: bool) -> None:
                                        transform=Transform(translation=Vector3(x=x, y=y, z=0.0), rotation=q))]
             if mount is not None:
                 frames.append(TransformStamped(
-                    header=Header(seq=i, stamp=h.stamp, frame_id=BASE_FRAME), child_frame_id=LASER_FRAME,
+                    header=Header(seq=i, stamp=t_stamp, frame_id=BASE_FRAME), child_frame_id=LASER_FRAME,
                     transform=Transform(translation=Vector3(x=mount[0], y=mount[1], z=mount[2]),
                                         rotation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))))
             put(TF, t_ns, TFMessage(transforms=frames))
@@ -231,6 +232,7 @@ def _write_scans(trial: Trial, put, Header, stamp, LaserScan) -> None:
     lidar = trial.meta.get("lidar")
     if not lidar:
         raise ValueError("the trial has scans but no LaserScan geometry in meta['lidar']")
+    assert trial.scans is not None and trial.scan_t is not None  # written only for a trial with scans
     for k, t_scan in enumerate(trial.scan_t):
         t_ns = ns(t_scan)
         put(SCAN, t_ns, LaserScan(
@@ -368,8 +370,8 @@ def _odometry(bag: _Bag, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray
         twist.append((tw.linear.x, tw.linear.y, tw.angular.z))
     if not stamps:
         raise InputError(f"{bag.path}: {topic}: no odometry messages")
-    for part, values in (("position", xy), ("orientation", quat), ("twist", twist)):
-        values = np.array(values)
+    for part, rows in (("position", xy), ("orientation", quat), ("twist", twist)):
+        values = np.array(rows)
         limit = math.inf if part == "orientation" else MAX_MAGNITUDE  # the unit check below is its range
         bad = np.flatnonzero(~(np.abs(values) <= limit).all(axis=1))  # NaN fails too
         if bad.size:
@@ -431,11 +433,11 @@ def _labels(at_ns: np.ndarray, times: np.ndarray, goals: np.ndarray) -> np.ndarr
 def _commands(bag: _Bag, skip_invalid: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Bag times (ns) and (linear.x, angular.z) of the /cmd_vel messages, each finite; with
     `skip_invalid` one that is not is left out (the bridge ignored it when it was sent)."""
-    t, cmd = [], []
+    sent, twists = [], []
     for t_ns, m in bag.messages(CMD_VEL, TYPES[CMD_VEL]):
-        t.append(t_ns)
-        cmd.append((m.linear.x, m.angular.z))
-    t, cmd = np.array(t, dtype=np.int64), np.array(cmd, dtype=float).reshape(-1, 2)
+        sent.append(t_ns)
+        twists.append((m.linear.x, m.angular.z))
+    t, cmd = np.array(sent, dtype=np.int64), np.array(twists, dtype=float).reshape(-1, 2)
     if skip_invalid:
         finite = np.isfinite(cmd).all(axis=1)
         return t[finite], cmd[finite]
@@ -510,7 +512,8 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
          "an object of goal name -> [x, y], at least one goal"),
         ("operator", lambda v: isinstance(v, str), "a string"),
         ("seed", _count, "an integer >= 0"),
-        ("control_dt", lambda v: finite_number(v) and MIN_CONTROL_DT <= v <= MAX_CONTROL_DT,
+        # (finite_number: a numbers.Real, which typeshed gives only < and <=, though every real number compares)
+        ("control_dt", lambda v: finite_number(v) and MIN_CONTROL_DT <= v <= MAX_CONTROL_DT,  # type: ignore[operator]
          f"a positive number of seconds from {MIN_CONTROL_DT:g} to {MAX_CONTROL_DT:g}"),
         ("version", lambda v: isinstance(v, str), "a string"),
         ("trial_index", _count, "an integer >= 0"),

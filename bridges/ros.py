@@ -64,7 +64,7 @@ class _TimeoutTransport(xmlrpc.client.Transport):
         super().__init__()
         self.timeout = timeout
 
-    def make_connection(self, host):  # type: ignore[override]
+    def make_connection(self, host):
         connection = super().make_connection(host)
         connection.timeout = self.timeout
         return connection
@@ -80,7 +80,8 @@ def wait_for_master(uri: str, timeout: float) -> None:
         remaining = deadline - time.monotonic()
         try:
             proxy = xmlrpc.client.ServerProxy(uri, transport=_TimeoutTransport(max(0.1, min(remaining, 1.0))))
-            code, _, _ = proxy.getPid(f"/{NODE_NAME}")
+            reply: Any = proxy.getPid(f"/{NODE_NAME}")  # the master's [code, status message, pid]
+            code, _, _ = reply
             if code == 1:
                 return
             problem = f"getPid returned code {code}"

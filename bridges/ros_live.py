@@ -125,13 +125,14 @@ class LiveBridge:
         with self.lock:
             self.events.append(Indication(*point))
 
-    def _observe(self, ns: int, pose: Sequence[float], velocity: Sequence[float]) -> None:
+    def _observe(self, ns: int, pose: tuple[float, float, float], velocity: tuple[float, float, float]) -> None:
         import rospy
 
         with self.lock:
             last_ns = self.gate.last_update_ns()
             due = self.gate.admit(ns)
             if due == "restart":
+                assert last_ns is not None  # time went back from an earlier update
                 rospy.logwarn_throttle(5.0, "message time went backwards by %.3f s (from %.3f s to %.3f s): the "
                                        "estimators start afresh (said at most every 5 s: two sources on one topic "
                                        "restart them at every message)", (last_ns - ns) * 1e-9, last_ns * 1e-9,
@@ -140,7 +141,7 @@ class LiveBridge:
             if not due:
                 return
             events, self.events = tuple(self.events), []
-            step = self.stage.step(ns * 1e-9, tuple(pose), tuple(velocity), events=events)
+            step = self.stage.step(ns * 1e-9, pose, velocity, events=events)
             self.intents.update(step)
             self.updates += 1
 

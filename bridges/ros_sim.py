@@ -117,6 +117,7 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
         dt_ns = int(round(simulation.CONTROL_DT * 1e9))
         gate = update_gate(options.rate)
         lidar = sim.lidar
+        assert lidar is not None  # Simulation's default LidarConfig
         with ros_node(ros_args, master_timeout=options.master_timeout, sim_time=True) as stop:
             rospy.loginfo("testbed bridge: world %s, goals %s, %.3g x real time, estimators at %.3g Hz",
                           world.name, ", ".join(world.goals), options.speed, options.rate)

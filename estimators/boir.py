@@ -30,7 +30,7 @@ testbed's contract above (k = 1 .. airm_steps, ending at airm_end).
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -40,7 +40,7 @@ from testbed.hookspecs import RegisterEstimator, hookimpl
 from testbed.intent_filter import update as filter_update
 
 
-def goal_positions(step: Step, context_positions: dict | None) -> np.ndarray:
+def goal_positions(step: Step, context_positions: Mapping[str, tuple[float, float]] | None) -> np.ndarray:
     """(n, 2) goal positions: from the context, else from the robot pose, distance and bearing."""
     if context_positions is not None:
         return np.array([context_positions[g] for g in step.goals], dtype=float)

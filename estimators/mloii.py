@@ -16,7 +16,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
@@ -72,14 +72,15 @@ class TrainedGoals:
             return cls(where, None, world)
         if not isinstance(goals, dict):
             raise InputError(f"{where}: metadata.world.goals: expected each goal's position, {{name: [x, y]}}")
-        positions = {}
+        positions: dict[str, tuple[float, float]] = {}
         for goal, xy in goals.items():
             if not isinstance(xy, list) or len(xy) != 2:
                 raise InputError(f"{where}: metadata.world.goals.{goal}: expected [x, y]")
-            positions[goal] = tuple(metadata_number(where, f"metadata.world.goals.{goal}", v) for v in xy)
+            x, y = (metadata_number(where, f"metadata.world.goals.{goal}", v) for v in xy)
+            positions[goal] = (x, y)
         return cls(where, positions, world)
 
-    def check(self, goals: dict[str, tuple[float, float]], place: str) -> None:
+    def check(self, goals: Mapping[str, tuple[float, float]], place: str) -> None:
         """InputError unless every goal of `goals` (from `place`) is within GOAL_TOLERANCE
         (testbed.world) of where the model was trained for it, whatever world that was."""
         if self.positions is None:
@@ -155,6 +156,7 @@ class MLOII(Estimator):
             model = load_model(path)
             check(model)
         else:
+            assert world is not None  # no model file, or --retrain: both refused above without a world
             path = Path(model_path) if model_path is not None else cache_path(
                 world, trials=self.trials, seed=self.seed, n_estimators=self.n_estimators)
             model = cached_or_trained(

@@ -213,6 +213,7 @@ def run_child(name: str, folder: str, world_name: str, timeout: str) -> None:
     if error is not None:
         Path(folder, "error.txt").write_text(error)
     else:
+        assert out is not None  # a run without an error has its probabilities
         np.save(Path(folder, "answer.npy"), out)
 
 
@@ -234,8 +235,8 @@ def check_estimator(name: str, params: dict[str, Any] | None = None, world_name:
         add(Check("builds", False, failure.problem))
         return report
     add(Check("builds", True))
-    built, error = _plugin_call(estimator.get_params)
-    add(_clone_check(estimator, built, error))
+    built, built_error = _plugin_call(estimator.get_params)
+    add(_clone_check(estimator, built, built_error))
     try:
         run_prepare(name, estimator, world, quiet=quiet)
     except (EstimatorFailure, InputError) as failure:
@@ -263,6 +264,7 @@ def check_estimator(name: str, params: dict[str, Any] | None = None, world_name:
     if error is not None:
         add(Check("runs", False, f"{error} (second trial: every goal in turn, from another start)"))
         return report
+    assert first is not None and second is not None  # runs without an error have their probabilities
     add(Check("runs", True, f"{len(trials)} trials, {updates} updates"))
     report.update_us = 1e6 * mean_update
     add(_params_check(built, {"prepare": estimator, "a trial": one}) if built is not None
@@ -271,11 +273,17 @@ def check_estimator(name: str, params: dict[str, Any] | None = None, world_name:
         return report
 
     again, error, _ = _run(name, unshipped(sent)[name], trials[0], timeout)
-    found = error or _same(first, again)
+    if error:
+        found = error
+    else:
+        assert again is not None
+        found = _same(first, again)
     if found and not error:
         found += " (a random draw without a seed of its own, or state the copies share: a class or module attribute?)"
     elif not found:
-        elsewhere, found = _in_another_process(name, sent[name], world_name, timeout)
+        blob = sent[name]
+        assert isinstance(blob, bytes)  # the copies are shippable's pickles
+        elsewhere, found = _in_another_process(name, blob, world_name, timeout)
         differ = "" if elsewhere is None else _same(first, elsewhere)
         if differ:
             found = (f"in another process {differ} (hash() of a string differs between processes: iterate over "
@@ -287,7 +295,11 @@ def check_estimator(name: str, params: dict[str, Any] | None = None, world_name:
     one = unshipped(sent)[name]
     _run(name, one, trials[0], timeout)
     carried, error, _ = _run(name, one, trials[1], timeout)
-    found = error or _same(second, carried)
+    if error:
+        found = error
+    else:
+        assert carried is not None
+        found = _same(second, carried)
     add(Check("reset", not found,
               found and f"{found} (state kept from the trial before? set it all in reset)"))
     return report

@@ -126,7 +126,7 @@ def _draw_field(fig, ax, maps: WorldMaps, goal: str) -> None:
     image = ax.imshow(values, origin="lower", extent=extent, cmap="viridis_r", interpolation="bilinear", zorder=0.5)
     centres = g.centre(*np.indices(g.shape))
     step = _nice_step(float(values.max()) if values.count() else 1.0)
-    levels = np.arange(step, float(values.max()) + step, step) if values.count() else []
+    levels: np.ndarray | list[float] = np.arange(step, float(values.max()) + step, step) if values.count() else []
     if len(levels):
         contours = ax.contour(centres[..., 0], centres[..., 1], values, levels=levels, colors="white",
                               linewidths=0.7, alpha=0.9, zorder=0.6)

@@ -58,7 +58,7 @@ class Intent:
     sequence: tuple[int, ...]
     switch: str | float
     goal_xy: np.ndarray
-    maps: object
+    maps: WorldMaps
     position: int = 0
     reference: float = 0.0
 
@@ -235,14 +235,15 @@ def plan_trial(
     rng_start, rng_task, _ = seed_streams(seed)
     sequence = tuple(goal_sequence) if goal_sequence is not None else intent_sequence(world, rng_task)
     if start_pose is not None:
-        start = tuple(float(v) for v in start_pose)
+        x, y, yaw = (float(v) for v in start_pose)
+        start = (x, y, yaw)
         check_start_pose(world, maps, start, sequence)
     else:
         # A start within reach of the first goal would end a one-goal trial before it began
         # (the start jitter of some worlds covers a goal): drawn again.
         first = world.goals.get(sequence[0]) if sequence else None  # unknown goals are refused later
         for _ in range(simulation.START_DRAWS):
-            start = tuple(float(v) for v in simulation.sample_start(world, rng_start, maps))
+            start = simulation.sample_start(world, rng_start, maps)
             if first is None or math.dist(start[:2], first) >= REACH_RADIUS:
                 break
         else:
@@ -363,7 +364,8 @@ def replay_trial(world: World, trial: Trial) -> ReplayResult:
     identical = bool(np.array_equal(raw[:, :2], trial.pose[:, :2]) and np.array_equal(quat, rec_quat)
                      and np.array_equal(twist, rec_twist))
     d_yaw = np.abs(wrap(pose[:, 2] - trial.pose[:, 2]))
-    scan_error = _scan_deviation(np.array(scans, dtype=np.float32), trial.scans) if lidar else 0.0
+    scan_error = (_scan_deviation(np.array(scans, dtype=np.float32), trial.scans)
+                  if lidar and trial.scans is not None else 0.0)  # recorded_lidar: None without scans
     return ReplayResult(
         ticks=len(ticks), commands=len(commands),
         position_error=float(np.max(np.hypot(*(raw[:, :2] - trial.pose[:, :2]).T), initial=0.0)),
@@ -409,4 +411,5 @@ def lidar_geometry(sim: Simulation) -> dict:
     """The LaserScan geometry, rate and noise of the simulation's lidar, for the bag."""
     from testbed.sim import CONTROL_DT
 
+    assert sim.lidar is not None  # asked only of a simulation with a lidar
     return sim.lidar.geometry(sim.scan_every * CONTROL_DT)

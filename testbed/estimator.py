@@ -46,7 +46,7 @@ class Context:
             object.__setattr__(self, "positions", MappingProxyType(dict(self.positions)))
 
 
-def constructor_params(cls: type) -> dict[str, Any]:
+def constructor_params(cls: type[Any]) -> dict[str, Any]:
     """The keyword parameters of `cls.__init__` with their defaults (`inspect._empty` if none)."""
     signature = inspect.signature(cls.__init__)
     return {
@@ -66,8 +66,9 @@ def check_number(name: str, value: Any, low: float, high: float = math.inf, *,
     """InputError unless parameter `name` is a finite number that fits a float (an integer with
     `integer`) from `low` (above it with `above`) to `high`."""
     kind = numbers.Integral if integer else numbers.Real
+    # (typeshed's numbers.Real has only < and <=, though every real number compares with > too)
     if (isinstance(value, kind) and finite_number(value)
-            and (value > low if above else value >= low) and value <= high):
+            and (value > low if above else value >= low) and value <= high):  # type: ignore[operator]
         return
     what = "an integer" if integer else "a number"
     if high == math.inf:

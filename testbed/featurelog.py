@@ -65,8 +65,8 @@ class FeatureLog:
             yield Step(
                 float(self.t[i]), self.goals, f["distance"][i], f["bearing"][i], f["angle"][i],
                 f["approach_speed"][i], f["path_length"][i],
-                None if self.pose is None else tuple(map(float, self.pose[i])),
-                None if self.velocity is None else tuple(map(float, self.velocity[i])),
+                None if self.pose is None else _triple(self.pose[i]),
+                None if self.velocity is None else _triple(self.velocity[i]),
                 None, self.events[i],
             )
 
@@ -195,6 +195,12 @@ def _indication(path: str, row: int, cell: list[str], index: dict[str, int]) -> 
     return (Indication(x, y),)
 
 
+def _triple(row: np.ndarray) -> tuple[float, float, float]:
+    """A pose (x, y, yaw) or velocity (vx, vy, omega) row as Python floats."""
+    a, b, c = map(float, row)
+    return a, b, c
+
+
 def _format(value: float, precision: int | None) -> str:
     return repr(float(value)) if precision is None else f"{value:.{precision}g}"
 
@@ -229,7 +235,7 @@ def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[
         raise ValueError("need at least 2 goals (the reader refuses a log with fewer)")
     with_pose = all(s.pose is not None for s in steps)
     with_velocity = all(s.velocity is not None for s in steps)
-    with_omega = with_velocity and all(math.isfinite(s.velocity[2]) for s in steps)
+    with_omega = with_velocity and all(s.velocity is not None and math.isfinite(s.velocity[2]) for s in steps)
     with_events = any(s.events for s in steps)
     header = ["t", "label"] + (list(POSE) if with_pose else []) + (list(VELOCITY) if with_velocity else [])
     header += [OMEGA] if with_omega else []
@@ -242,9 +248,9 @@ def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[
         if not unknown and label not in goals:
             raise ValueError(f"label {label!r} is not a goal name (goals: {', '.join(goals)})")
         row = [t, "" if unknown else label]
-        row += [_format(v, precision) for v in step.pose] if with_pose else []
-        row += [_format(v, precision) for v in step.velocity[:2]] if with_velocity else []
-        row += [_format(step.velocity[2], precision)] if with_omega else []
+        row += [_format(v, precision) for v in step.pose] if with_pose and step.pose is not None else []
+        row += [_format(v, precision) for v in step.velocity[:2]] if with_velocity and step.velocity is not None else []
+        row += [_format(step.velocity[2], precision)] if with_omega and step.velocity is not None else []
         for k in range(len(goals)):
             row += [_format(getattr(step, f)[k], precision) for f in FEATURES]
         if with_events:

@@ -238,6 +238,7 @@ def validate_model(model: ForestModel, where: str) -> None:
             raise fail(f"metadata.{field}", "expected a non-empty list of names")
         if len(set(names)) != len(names):
             raise fail(f"metadata.{field}", "names repeat")
+    assert isinstance(classes, list) and isinstance(features, list)  # checked just above
     if not _is_count(meta.get("n_features"), len(features)):
         raise fail("metadata.n_features", f"expected {len(features)} (the named features), "
                    f"got {show_value(meta.get('n_features'))}")

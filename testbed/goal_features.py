@@ -43,7 +43,7 @@ floats it cost about half of an update (see docs/benchmarks.md).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
@@ -215,7 +215,7 @@ def compile_rows() -> None:
 class GoalFeatures:
     """Turns the steps of one trial into per-goal feature rows; `reset` before each trial."""
 
-    def reset(self, goals: Sequence[str], positions: dict[str, tuple[float, float]] | None = None,
+    def reset(self, goals: Sequence[str], positions: Mapping[str, tuple[float, float]] | None = None,
               maps: WorldMaps | None = None) -> None:
         """Start a trial over `goals`; `positions` and `maps` as the estimator's context gives them."""
         if maps is not None:

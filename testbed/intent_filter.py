@@ -15,7 +15,7 @@ from typing import Sequence
 import numpy as np
 
 
-def _floats(values: Sequence[float] | np.ndarray) -> Sequence[float]:
+def _floats(values: Sequence[float] | np.ndarray) -> list[float]:
     """Python floats to compute with: an array's as a list; a list is used as it is."""
     if isinstance(values, np.ndarray):
         return values.tolist()

@@ -108,7 +108,7 @@ class Lidar:
         if self.walls is None:
             ray_to, reach, wall = self.ray_to, RANGE_MAX, None
         else:
-            wall = self._wall_distances()
+            wall = self._wall_distances(self.walls)
             reach = np.minimum(wall, RANGE_MAX)
             ray_to = self.ray_from + reach[:, None] * self.directions
         hits = p.rayTestBatch(self.ray_from, ray_to, parentObjectUniqueId=self.body, parentLinkIndex=-1,
@@ -120,10 +120,10 @@ class Lidar:
         ranges[ranges < RANGE_MIN] = -np.inf
         return ranges
 
-    def _wall_distances(self) -> np.ndarray:
-        """Distance along each beam to the arena's inner wall faces (inf where the beam passes
-        over or under the wall there), from the base's current pose."""
-        x0, y0, x1, y1, height = self.walls
+    def _wall_distances(self, walls: tuple[float, float, float, float, float]) -> np.ndarray:
+        """Distance along each beam to the arena's inner wall faces `walls` (inf where the beam
+        passes over or under the wall there), from the base's current pose."""
+        x0, y0, x1, y1, height = walls
         position, orientation = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
         r = p.getMatrixFromQuaternion(orientation)  # row-major 3x3
         sx, sy, sz = self.ray_from[0]

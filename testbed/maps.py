@@ -60,7 +60,7 @@ class OccupancyGrid:
     @property
     def shape(self) -> tuple[int, int]:
         """(rows, cols) of the grid."""
-        return self.occupied.shape  # type: ignore[return-value]
+        return self.occupied.shape
 
     def cell_of(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Row and column indices of the cells containing points `xy` (..., 2); may be outside."""
@@ -293,13 +293,15 @@ class WorldMaps:
         """The goal names, in goal order."""
         return list(self.goals)
 
-    def check_goals(self, names: Sequence[str], positions: dict[str, Sequence[float]] | None = None) -> None:
+    def check_goals(self, names: Sequence[str], positions: Mapping[str, Sequence[float]] | None = None) -> None:
         """InputError unless `names` are these maps' goals in their order (and `positions`, when
         given, theirs): every per-goal array of the maps is in that order."""
         if list(names) != self.goal_names:
             raise InputError(f"goals {', '.join(names)} are not the goals of world {self.world!r}'s maps "
                              f"({', '.join(self.goal_names)}, in this order)")
-        for g in names if positions is not None else ():
+        if positions is None:
+            return
+        for g in names:
             if math.dist(map(float, positions[g]), self.goals[g]) > 1e-6:
                 raise InputError(f"goal {g}: {list(positions[g])} is not where world {self.world!r}'s maps have it "
                                  f"({list(self.goals[g])})")
@@ -316,6 +318,7 @@ class WorldMaps:
 
     def __post_init__(self) -> None:
         # goal-last copy of the fields: one point's four neighbours are 4 contiguous vectors
+        self._by_cell: np.ndarray
         object.__setattr__(self, "_by_cell", np.ascontiguousarray(np.moveaxis(self.values, 0, -1)))
         # One WorldMaps serves the simulator and every estimator (maps_for caches it): read-only,
         # so that no estimator can change what the others, or the next trials, see.
@@ -406,17 +409,18 @@ class WorldMaps:
         reached = self.reached[g]
         if not reached.any():
             return np.empty((0, 2), dtype=np.int64)
-        r, c = self.nav.cell_of(start)
-        r, c = int(np.clip(r, 0, rows - 1)), int(np.clip(c, 0, cols - 1))
+        row, col = self.nav.cell_of(start)
+        r, c = int(np.clip(row, 0, rows - 1)), int(np.clip(col, 0, cols - 1))
         if not reached[r, c]:
             idx = ndimage.distance_transform_edt(~reached, return_distances=False, return_indices=True)
             r, c = int(idx[0][r, c]), int(idx[1][r, c])
         # Steepest descent as a pointer walk in plain floats: per cell, the moves that stay in
         # free cells are the set bits of one integer; the first cheapest neighbour is taken
         # (np.argmin's tie rule), so the cells are exactly those of the per-cell numpy version.
-        offsets, cost, bits = self._walk_tables()
-        bits = memoryview(bits)
-        values = memoryview(np.ascontiguousarray(self.values[g]).reshape(-1))
+        # (numpy's stubs give ndarray the buffer protocol only from Python 3.12 on)
+        offsets, cost, bit_sets = self._walk_tables()
+        bits = memoryview(bit_sets)  # type: ignore[arg-type]
+        values = memoryview(np.ascontiguousarray(self.values[g]).reshape(-1))  # type: ignore[arg-type]
         gx, gy = self.goals[self.goal_names[g]]
         gx, gy = float(gx), float(gy)
         after = self._next_cells(g)
@@ -507,8 +511,8 @@ def _shortcut(grid: OccupancyGrid, points: np.ndarray) -> np.ndarray:
         j = next((j for j in range(len(thin) - 1, i + 1, -1) if grid.line_of_sight(thin[i], thin[j])), i + 1)
         out.append(thin[j])
         i = j
-    out = np.array(out)
-    return out[np.r_[True, np.any(np.diff(out, axis=0) != 0, axis=1)]]
+    path = np.array(out)
+    return path[np.r_[True, np.any(np.diff(path, axis=0) != 0, axis=1)]]
 
 
 def build_maps(world: World, *, resolution: float = DEFAULT_RESOLUTION,

@@ -16,6 +16,8 @@ from testbed.estimator import Estimator, check_number
 from testbed.protocol import MAX_TREES, MAX_TRIALS
 
 if TYPE_CHECKING:
+    from tqdm import tqdm
+
     from testbed.forest import ForestModel
 
 
@@ -105,7 +107,7 @@ class TrainingProgress:
     def __init__(self, quiet: bool, title: str):
         self.quiet = quiet
         self.title = title
-        self.bars: dict[str, object] = {}
+        self.bars: dict[str, tqdm] = {}
 
     def __call__(self, stage: str, done: int, total: int) -> None:
         if self.quiet:

@@ -51,9 +51,8 @@ def observe(trial: Trial, maps: WorldMaps | None, rate: float = 10.0) -> Observa
     """Run the shared feature stage over a trial at `rate` Hz."""
     stage = FeatureStage(trial.goals, maps)
     idx = update_indices(trial.t, rate)
-    scans = trial.scans
-    has_scans = scans is not None and len(scans) > 0
-    if has_scans:  # a read-only view: every estimator gets the same scan, none may change it
+    scans = trial.scans if trial.scans is not None and len(trial.scans) > 0 else None
+    if scans is not None:  # a read-only view: every estimator gets the same scan, none may change it
         scans = scans.view()
         scans.flags.writeable = False
     events = sorted(trial.events, key=lambda e: e[0])
@@ -62,7 +61,8 @@ def observe(trial: Trial, maps: WorldMaps | None, rate: float = 10.0) -> Observa
     for i in idx:
         t = float(trial.t[i])
         scan = None
-        if has_scans:
+        if scans is not None:
+            assert trial.scan_t is not None  # a trial's scans come with their times
             k = int(np.searchsorted(trial.scan_t, t, side="right")) - 1
             scan = scans[k] if k >= 0 else None
         fired: list[Indication] = []  # the events since the last step, each given once

@@ -246,6 +246,7 @@ class SyntheticOperator:
         return None
 
     def _plan(self, pose: tuple[float, float, float], via: np.ndarray | None = None) -> None:
+        assert self.goal is not None  # planned only once set_goal has set it
         start = pose[:2] if via is None else via
         route = np.array(self.maps.route(self.goal_names[self.goal], start[0], start[1]), dtype=float)
         if len(route) > 2:

@@ -309,11 +309,11 @@ def estimator_infos() -> dict[str, EstimatorInfo]:
             entry.name, entry.source.distribution, entry.source.version, entry.source.entry_point,
             _summary(entry.factory), {k: jsonable(v) for k, v in params.items()}, status,
         )
-    for failure in registry().errors:
-        key = failure.name if failure.name not in infos else f"{failure.name} ({failure.source.distribution})"
+    for broken in registry().errors:
+        key = broken.name if broken.name not in infos else f"{broken.name} ({broken.source.distribution})"
         infos[key] = EstimatorInfo(
-            failure.name, failure.source.distribution, failure.source.version,
-            failure.source.entry_point, "", {}, f"error: {failure.error}",
+            broken.name, broken.source.distribution, broken.source.version,
+            broken.source.entry_point, "", {}, f"error: {broken.error}",
         )
     return infos
 

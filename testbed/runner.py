@@ -7,7 +7,7 @@ import hashlib
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -82,7 +82,11 @@ class TrialResult:
         failed here or no step is labelled."""
         if name not in self._scores:
             outcome = self.outcomes[name]
-            self._scores[name] = score_labelled(outcome.probabilities, self.labels) if outcome.ok else None
+            if outcome.ok:
+                assert outcome.probabilities is not None  # an outcome without an error has them
+                self._scores[name] = score_labelled(outcome.probabilities, self.labels)
+            else:
+                self._scores[name] = None
         return self._scores[name]
 
 
@@ -99,8 +103,8 @@ class RunResult:
 
     def failures(self) -> list[tuple[str, str, str]]:
         """(estimator, trial, error) for every failed estimator run."""
-        return [(n, tr.label, tr.outcomes[n].error) for tr in self.trials for n in self.estimators
-                if not tr.outcomes[n].ok]
+        return [(n, tr.label, error) for tr in self.trials for n in self.estimators
+                if (error := tr.outcomes[n].error) is not None]
 
     def per_trial(self, name: str) -> list[dict]:
         """Estimator `name`'s score in every trial (trial, operator, seed, bag, accuracy %,
@@ -193,7 +197,7 @@ def protocol_specs(world: str, operators: Iterable[str], trials_per_operator: in
     ]
 
 
-def bag_specs(world: str, paths: Iterable[Path], odom_topic: str = "/odom") -> list[TrialSpec]:
+def bag_specs(world: str, paths: Iterable[str | Path], odom_topic: str = "/odom") -> list[TrialSpec]:
     """One trial per recorded bag, labelled by the file's name, its odometry read from `odom_topic`."""
     return [TrialSpec(world=world, label=Path(p).stem, bag=str(p), odom_topic=odom_topic) for p in paths]
 
@@ -287,8 +291,8 @@ def shippable(estimators: dict, *, in_process: bool = False) -> dict[str, bytes 
     for name, est in estimators.items():
         try:
             with prints_to_stderr():
-                out[name] = pickled(est)
-                loads(out[name])  # a __setstate__ that always fails is told here, once, to run with --jobs 1
+                out[name] = blob = pickled(est)
+                loads(blob)  # a __setstate__ that always fails is told here, once, to run with --jobs 1
         except STOPS:
             raise
         except BaseException as exc:  # noqa: BLE001 - whatever (un)pickling raises, the estimator stays here
@@ -353,6 +357,7 @@ def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, 
     if lidar is None:
         lidar = bool(save_bags) or reads_scans(estimators)
     n_jobs = max(1, min(jobs, len(specs)))  # no more workers than trials
+    trial: Callable[..., TrialResult]
     trial, sent = execute_trial, estimators
     if len(specs) > 1:  # every trial runs its own copies, here or in a worker
         trial, sent = execute_shipped_trial, shippable(estimators, in_process=n_jobs == 1)
@@ -397,7 +402,7 @@ def prepare_estimators(names: list[str], world: World | None, *, params: dict[st
     from testbed.plugins import EstimatorFailure, check_model_options, make_estimator, run_prepare
 
     check_model_file(model_path, retrain)
-    built = {}
+    built: dict[str, Estimator | Unavailable] = {}
     for name in names:  # every one built (and its parameters checked) before any prepares
         try:
             built[name] = make_estimator(name, **(params or {}).get(name, {}))
@@ -422,7 +427,8 @@ def parameters_of(estimators: dict, params: dict[str, dict] | None = None) -> di
 
     given = params or {}
     with prints_to_stderr():
-        reported = {name: {} if isinstance(est, Unavailable) else est.get_params() for name, est in estimators.items()}
+        reported: dict[str, dict[str, Any]] = {
+            name: {} if isinstance(est, Unavailable) else est.get_params() for name, est in estimators.items()}
     return {name: {k: jsonable(v) for k, v in {**reported[name], **given.get(name, {})}.items()}
             for name in estimators}
 

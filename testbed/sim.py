@@ -191,6 +191,7 @@ class Simulation:
         if self.lidar is None:
             raise RuntimeError("this Simulation has no lidar (lidar=None)")
         if self._scan is None:
+            assert self._exact is not None  # cast at every lidar tick, from reset() on
             self._scan = self.lidar.noisy(self._exact, self._noise)
             self._scan.flags.writeable = False
         return self._scan

@@ -133,7 +133,7 @@ def jittered_start(world: World, maps: WorldMaps, goal: int, rng: np.random.Gene
     from testbed.sim import sample_start
 
     for _ in range(100):
-        start = tuple(float(v) for v in sample_start(world, rng, maps))
+        start = sample_start(world, rng, maps)
         if maps.path_lengths(start[0], start[1])[goal] >= MIN_START_PATH:
             return start
     raise InputError(f"world {maps.world}: no start in its start jitter is {MIN_START_PATH} m or more "
@@ -247,7 +247,7 @@ def fit(data: TrainingData, n_goals: int, *, n_estimators: int = DEFAULT_TREES, 
     random_accuracy = float(forest.score(X_test, y_test))
 
     # By trial: every trial wholly on one side, test trials drawn per goal so both sides see every goal.
-    test_trials = []
+    test_trials: list[np.integer] = []
     for c in range(n_goals):
         trials_c = np.unique(groups[y == c])
         n_test = int(round(TEST_FRACTION * len(trials_c)))

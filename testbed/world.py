@@ -10,7 +10,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping, TypeGuard
 
 import yaml
 
@@ -198,7 +198,7 @@ def misplaced_goal(expected: Mapping[str, tuple[float, float]],
     return None
 
 
-def finite_number(value: Any) -> bool:
+def finite_number(value: Any) -> TypeGuard[numbers.Real]:
     """A real number (not a bool) that converts to a finite float (huge ints do not)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         return False
@@ -276,7 +276,7 @@ def show_value(value: Any, limit: int = 60) -> str:
                 return
             is_map = isinstance(v, dict)
             emit("{" if is_map else "[")
-            for i, item in enumerate(v.items() if is_map else v):
+            for i, item in enumerate(v.items() if isinstance(v, dict) else v):
                 if i:
                     emit(", ")
                 if budget[0] <= 0:

@@ -11,7 +11,7 @@ class PathOption(click.Path):
     """click.Path that refuses an empty value, which would silently mean the current folder."""
 
     def convert(self, value: str | os.PathLike[str], param: click.Parameter | None,
-                ctx: click.Context | None) -> str | os.PathLike[str]:
+                ctx: click.Context | None) -> str | bytes | os.PathLike[str]:
         """Fail on '', else convert as click.Path does."""
         if value == "":
             self.fail("expected a path, got ''", param, ctx)

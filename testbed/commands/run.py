@@ -170,7 +170,7 @@ def run_world(world_name: str, names: list[str], specs: list[TrialSpec], *, rate
 
     world = world or load_world(world_name)
     bags = [saved_bag(save_bags, world.name, s.label) for s in specs if s.bag is None] if save_bags else []
-    if bags:
+    if save_bags and bags:
         check_output_names(save_bags, [path.name for path in bags])
     try:
         with _backend(backend, scheduler) as cluster:  # a scheduler that cannot be reached is told first
@@ -279,14 +279,14 @@ def report_grouped_failures(failures: Iterable[tuple[str, str, str]], total: int
     for name, where, error in failures:
         runs.setdefault((name, re.sub(r" at t=[^: ]+", "", error, count=1)), []).append((where, error))
     for (name, _), failed in runs.items():
-        where = [w for w, _ in failed]
+        places = [w for w, _ in failed]
         error = failed[0][1]
-        if len(where) == 1:
-            which = f"{unit} {where[0]}"
-        elif len(where) == total:
+        if len(places) == 1:
+            which = f"{unit} {places[0]}"
+        elif len(places) == total:
             which = f"all {total} {unit}s"
         else:
-            which = f"{len(where)} of {total} {unit}s, first {where[0]}"
+            which = f"{len(places)} of {total} {unit}s, first {places[0]}"
         click.echo(f"testbed: estimator {name!r} {error} ({which})", err=True)
 
 
@@ -368,20 +368,28 @@ def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
     world = load_world(world_name) if world_name else None
     if recorded:
-        paths = [bag_file] if bag_file else recorded_bags(bags_dir)
+        if bag_file:
+            paths: list[str] | list[Path] = [bag_file]
+        else:
+            assert bags_dir is not None  # recorded, and not --bag: --bags
+            paths = recorded_bags(bags_dir)
         if world is None:  # testbed bags name their world; a foreign bag is refused, asking for --world
             from bridges.bag import bags_world
 
             world = bags_world(paths)
             world_name = world.name
+        assert world_name is not None  # --world's, or the bags' world's
         specs = bag_specs(world_name, paths, odom_topic)
     else:
+        assert world_name is not None  # required above for simulated trials
         specs = protocol_specs(world_name, ops, trials_per_operator, seed)
+    assert world is not None  # loaded from --world, or the bags' world
     maps_for(world)  # a world no trial can be driven in is refused before any folder is made
     if recorded:
         from bridges.bag import check_recorded_bag
 
         for spec in specs:  # before any estimator trains
+            assert spec.bag is not None  # bag_specs gives each spec its bag
             check_recorded_bag(spec.bag, world, spec.odom_topic)
     else:
         check_drivable(world)

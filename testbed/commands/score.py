@@ -51,7 +51,10 @@ def score_logs(logs: list, names: list[str], world: World | None = None, maps: W
             outcome = run_estimator(name, unshipped(sent)[name], log_steps, list(log.goals),
                                     Context(positions=positions, world=world, maps=maps), timeout)
             if outcome.ok:
-                scored.append(score_labelled(outcome.probabilities, log.labels))
+                assert outcome.probabilities is not None  # an outcome without an error has them
+                score = score_labelled(outcome.probabilities, log.labels)
+                assert score is not None  # read_feature_log refuses a log without a labelled row
+                scored.append(score)
                 rows.append({"file": log.path, "accuracy": 100.0 * scored[-1].accuracy,
                              "log_loss": scored[-1].log_loss})
             else:
