@@ -196,6 +196,14 @@ def test_a_world_option_that_is_no_name_or_path(name, shown):
     assert str(err.value) == f"--world: expected a world name or file path, got {shown}"
 
 
+@pytest.mark.parametrize("command", ["run", "compare", "record", "show", "train"])
+def test_an_empty_world_option_is_one_line_in_every_command(command):
+    """run took '' for no --world at all, and failed with a traceback further on."""
+    extra = {"run": ["-e", "boir"], "compare": ["-e", "boir"], "record": ["--out", "x"], "show": ["--out", "x.png"]}
+    result = _cli(command, "--world", "", *extra.get(command, []))
+    assert result.returncode == 2 and result.stderr == "testbed: error: --world: expected a world name or file path, got ''\n"
+
+
 def test_missing_file_is_an_input_error(tmp_path):
     with pytest.raises(InputError) as err:
         load_world_file(tmp_path / "absent.yaml")

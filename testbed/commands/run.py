@@ -366,7 +366,7 @@ def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple
         raise InputError("--odom-topic: for recorded trials only (--bag, --bags); simulated ones have no topics")
     if world_name is None and not recorded:
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
-    world = load_world(world_name) if world_name else None
+    world = load_world(world_name) if world_name is not None else None
     if recorded:
         if bag_file:
             paths: list[str] | list[Path] = [bag_file]
