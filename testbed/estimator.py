@@ -15,12 +15,12 @@ import math
 import numbers
 from dataclasses import dataclass
 from pathlib import Path
-from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.readonly import ReadOnlyDict
 from testbed.world import World, finite_number, shown
 
 if TYPE_CHECKING:
@@ -42,8 +42,8 @@ class Context:
     maps: WorldMaps | None = None
 
     def __post_init__(self) -> None:
-        if self.positions is not None and not isinstance(self.positions, MappingProxyType):
-            object.__setattr__(self, "positions", MappingProxyType(dict(self.positions)))
+        if self.positions is not None and not isinstance(self.positions, ReadOnlyDict):
+            object.__setattr__(self, "positions", ReadOnlyDict(self.positions))
 
 
 def constructor_params(cls: type[Any]) -> dict[str, Any]:

@@ -26,13 +26,13 @@ import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from testbed.files import atomic_path, cache_folder
 from testbed.errors import InputError
+from testbed.readonly import ReadOnlyDict
 from testbed.world import Box, Cylinder, World
 
 # The Husky's footprint is 0.99 m x 0.67 m. The robot drives forward through gaps, so the
@@ -322,13 +322,13 @@ class WorldMaps:
         object.__setattr__(self, "_by_cell", np.ascontiguousarray(np.moveaxis(self.values, 0, -1)))
         # One WorldMaps serves the simulator and every estimator (maps_for caches it): read-only,
         # so that no estimator can change what the others, or the next trials, see.
-        object.__setattr__(self, "goals", MappingProxyType(dict(self.goals)))
+        object.__setattr__(self, "goals", ReadOnlyDict(self.goals))
         for array in (self.values, self.reached, self.grid.occupied, self.nav.occupied, self._by_cell):
             array.flags.writeable = False
 
     def __getstate__(self) -> dict[str, Any]:
-        # A mapping proxy does not pickle; the derived arrays (leading _) are made again.
-        return {**{k: v for k, v in self.__dict__.items() if not k.startswith("_")}, "goals": dict(self.goals)}
+        # the derived arrays (leading _) are made again
+        return {k: v for k, v in self.__dict__.items() if not k.startswith("_")}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)

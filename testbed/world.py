@@ -9,12 +9,12 @@ import numbers
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Mapping, TypeGuard
 
 import yaml
 
 from testbed.errors import InputError
+from testbed.readonly import ReadOnlyDict
 from testbed.trial import MAX_MAGNITUDE, in_range
 
 if TYPE_CHECKING:
@@ -106,14 +106,7 @@ class World:
 
     def __post_init__(self) -> None:
         # Read-only: one World is handed to every estimator's prepare and context, and trains models.
-        object.__setattr__(self, "goals", MappingProxyType(dict(self.goals)))
-
-    def __getstate__(self) -> dict[str, Any]:
-        return {**self.__dict__, "goals": dict(self.goals)}  # a mapping proxy does not pickle
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self.__post_init__()
+        object.__setattr__(self, "goals", ReadOnlyDict(self.goals))
 
     @property
     def goal_names(self) -> list[str]:

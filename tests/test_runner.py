@@ -519,14 +519,14 @@ def test_no_estimator_can_change_what_the_others_see(tmp_path):
                           "writes-positions", "-e", "writes-scan", "-e", "boir", *args, env=env)
     assert alone.returncode == 0 and meddled.returncode == 1, meddled.stderr
     assert meddled.stderr.strip().splitlines() == [
-        "testbed: estimator 'writes-goals' failed in prepare: TypeError: 'mappingproxy' object does not support "
-        "item assignment (all 2 trials)",
+        "testbed: estimator 'writes-goals' failed in prepare: TypeError: 'ReadOnlyDict' object cannot be changed "
+        "(all 2 trials)",
         "testbed: estimator 'writes-maps' failed in reset: ValueError: assignment destination is read-only "
         "(all 2 trials)",
-        "testbed: estimator 'writes-maps-goals' failed in reset: AttributeError: 'mappingproxy' object has no "
-        "attribute 'clear' (all 2 trials)",
-        "testbed: estimator 'writes-positions' failed in reset: TypeError: 'mappingproxy' object does not support "
-        "item assignment (all 2 trials)",
+        "testbed: estimator 'writes-maps-goals' failed in reset: TypeError: 'ReadOnlyDict' object cannot be "
+        "changed (all 2 trials)",
+        "testbed: estimator 'writes-positions' failed in reset: TypeError: 'ReadOnlyDict' object cannot be changed "
+        "(all 2 trials)",
         "testbed: estimator 'writes-scan' failed in update at t=0: ValueError: assignment destination is read-only "
         "(all 2 trials)",
     ]

@@ -41,6 +41,38 @@ def test_every_packaged_world_loads():
         assert len(world.goals) >= 2 and world.digest
 
 
+def test_goals_are_a_read_only_dict_that_still_serialises():
+    """What every estimator is handed cannot be changed, and is still a dict: JSON, pickle,
+    deep copies and dataclasses.asdict take the world, its maps, a context and a reset BOIR
+    (a mapping proxy refused every one)."""
+    import dataclasses
+    import json
+    import pickle
+
+    from testbed.estimator import Context
+    from testbed.maps import maps_for
+    from testbed.plugins import make_estimator
+
+    world = load_world("scenario1")
+    maps = maps_for(world)
+    context = Context(positions=world.goals, world=world, maps=maps)
+    boir = make_estimator("boir")
+    boir.reset(world.goal_names, context)
+    for goals in (world.goals, maps.goals, context.positions):
+        assert isinstance(goals, dict) and json.loads(json.dumps(goals)) == {"a": [24.44, 12.73], "b": [29.08, 12.85],
+                                                                           "c": [33.76, 12.6]}
+        with pytest.raises(TypeError, match="'ReadOnlyDict' object cannot be changed"):
+            goals["d"] = (0.0, 0.0)
+        with pytest.raises(TypeError):
+            goals.clear()
+        assert dict(goals) == goals and type(goals.copy()) is dict
+    for thing in (world, maps, context, boir):
+        for again in (pickle.loads(pickle.dumps(thing)), copy.deepcopy(thing)):
+            assert type(again) is type(thing)
+    assert pickle.loads(pickle.dumps(world)) == world and type(pickle.loads(pickle.dumps(world)).goals).__name__ == "ReadOnlyDict"
+    assert dataclasses.asdict(world)["goals"] == world.goals
+
+
 def test_scenario_coordinates_are_the_original_ones():
     s2 = load_world("scenario2")
     assert s2.goals == {"a": (4.60, -13.30), "b": (6.87, -9.14), "c": (4.70, -4.81)}
