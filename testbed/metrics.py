@@ -21,6 +21,8 @@ SUM_TOLERANCE = 1e-6  # how far from 1 a distribution may sum (estimator outputs
 
 def _check(probs: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Probabilities (finite, in [0, 1], each row summing to 1) and integer goal indices."""
+    if np.iscomplexobj(probs):  # converting would drop the imaginary parts, with a warning only
+        raise ValueError("probs must be real numbers, got complex ones")
     probs = np.asarray(probs, dtype=float)
     labels = np.asarray(labels)
     if probs.ndim != 2 or labels.shape != (probs.shape[0],) or probs.shape[0] == 0:

@@ -106,3 +106,14 @@ def test_step_arrays_are_read_only_so_estimators_cannot_change_each_others_input
 def test_a_pose_or_velocity_that_is_not_finite_is_refused(pose, velocity):
     with pytest.raises(ValueError, match="must be finite"):
         FeatureStage(GOALS).step(0.0, pose, velocity)
+
+
+@pytest.mark.parametrize("rate", [0.0, -1.0, float("nan"), float("inf"), 2e9])
+def test_an_update_rate_without_a_grid_is_bad_input(rate):
+    """inf and rates over 1e9 Hz (a period under the grid's 1 ns) were a ZeroDivisionError."""
+    from testbed.errors import InputError
+    from testbed.observe import update_indices
+
+    with pytest.raises(InputError, match=r"--rate: expected a positive rate in Hz, at most 1e9, got "):
+        update_indices(np.arange(5) * 0.02, rate)
+    assert list(update_indices(np.arange(5) * 1e-9, 1e9)) == [0, 1, 2, 3, 4]  # one sample per 1 ns

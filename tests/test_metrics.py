@@ -46,6 +46,7 @@ def test_mean_sd_uses_the_sample_sd_and_nan_for_one_trial():
     (np.array([[1.5, -0.5, 0.0]]), np.array([0]), "finite and in"),
     (PROBS, LABELS + 0.7, "integer goal indices, got float64"),
     (PROBS, np.array([True, False, True, False]), "integer goal indices, got bool"),
+    (np.array([[0.5 + 1j, 0.5, 0.0]]), np.array([0]), "real numbers, got complex ones"),  # was read as 0.5
 ])
 def test_what_is_not_a_distribution_over_goal_indices_is_refused(probs, labels, message):
     for metric in (accuracy, log_loss):
