@@ -127,6 +127,7 @@ def write_trial_bag(trial: Trial, path: str | Path, scan: bool = True) -> Path:
     leaves a partial bag under the final name. Without `scan` the bag has no /scan and its
     metadata's `lidar` is null. Returns the path."""
     path = Path(path)
+    _check_writable(trial, path)
     output_folder(path.parent)
     try:
         with atomic_path(path, suffix=PARTIAL) as tmp:
@@ -135,6 +136,23 @@ def write_trial_bag(trial: Trial, path: str | Path, scan: bool = True) -> Path:
     except OSError as exc:
         raise InputError(f"{path}: cannot write the bag ({exc.strerror or exc})") from None
     return path
+
+
+def _check_writable(trial: Trial, path: Path) -> None:
+    """InputError unless the trial is one a testbed bag can hold, as a simulated trial is: its
+    times ticks of its control_dt (the bag's stamps are written as ticks, so other times would
+    move) and commands to re-drive it (every reader of testbed bags asks for them). A trial read
+    from a bag recorded elsewhere is neither."""
+    dt = trial.control_dt
+    t = np.asarray(trial.t, dtype=float)
+    why = ""
+    if not (math.isfinite(dt) and dt > 0) or (len(t) and np.abs(np.round(t / dt) * dt - t).max() > 1e-6):
+        why = f"its times are not ticks of its control_dt ({dt:g} s)"
+    elif len(trial.cmd_t) == 0:
+        why = "it has no commands to re-drive it by"
+    if why:
+        raise InputError(f"{path}: cannot write this trial as a testbed bag: {why}, as a simulated trial has (a bag "
+                         "recorded elsewhere is scored as it is, with testbed run --bag)")
 
 
 def remove_partial_bags(path: str | Path) -> None:

@@ -282,6 +282,26 @@ def test_foreign_bag_whose_odometry_time_goes_back_is_refused_where_it_does(tmp_
     assert np.all(np.diff(jitter.t) > 0)
 
 
+def test_a_trial_a_testbed_bag_cannot_hold_is_not_written(tmp_path):
+    """Stamps are written as control ticks: a trial read from a bag recorded elsewhere with
+    jittered stamps had its times moved (by up to 2.1 ms, into a bag its own reader refused),
+    and a single-message one (control_dt 0) was a ZeroDivisionError. One without commands was
+    written, and no reader took the bag back."""
+    world = load_world("scenario1")
+    robot = _foreign_bag(tmp_path / "robot.bag")
+    jitter = _edited(robot, tmp_path / "jitter.bag", "/husky/odometry",
+                     lambda k, m: (setattr(m.header.stamp, "nanosec", m.header.stamp.nanosec + 1_300_000) or m)
+                     if k == 7 else m)
+    off_grid = read_any_bag(jitter, world=world, odom_topic="/husky/odometry")
+    for trial, why in ((off_grid, r"its times are not ticks of its control_dt \(0.05 s\)"),
+                       (dataclasses.replace(make_trial(), control_dt=0.0), r"its times are not ticks of its control_dt"),
+                       (read_any_bag(robot, world=world, odom_topic="/husky/odometry"),
+                        "it has no commands to re-drive it by")):
+        with pytest.raises(InputError, match=r"a.bag: cannot write this trial as a testbed bag: " + why):
+            write_trial_bag(trial, tmp_path / "a.bag")
+    assert not (tmp_path / "a.bag").exists()
+
+
 def test_foreign_bag_whose_odometry_spans_over_a_day(tmp_path):
     """One stamp 63 years on made run --bag allocate its update grid over the span (149 GiB):
     the odometry may span 24 h (here 25 h, a grid small enough that the test cannot exhaust the
