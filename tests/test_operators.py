@@ -1,6 +1,9 @@
 """Synthetic operators: seeded, distinct, following the world's task, driving like the joystick allows."""
 
 import math
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -339,3 +342,12 @@ def test_back_ups_from_an_obstacle_are_counted_and_the_run_says_so(tmp_path):
     assert r.stderr.splitlines() == [
         "testbed: unseen4: in 2 of 5 trials the operator backed up from an obstacle it was pressed against 2 or more "
         "times (p2-04 18x, p2-02 2x); see docs/operators.md"]
+
+
+@pytest.mark.parametrize("args, message", [(["--seeds", "0"], "--seeds and --jobs take 1 or more"),
+                                           (["--profiles", "p9"], "unknown profile 'p9' (profiles: p1, p2, p3, p4)")])
+def test_the_calibration_tool_refuses_what_it_cannot_drive(args, message):
+    """--seeds 0 was a traceback (nothing to summarise), an unknown profile one from deep inside."""
+    done = subprocess.run([sys.executable, "tools/calibrate_operators.py", *args], capture_output=True, text=True,
+                          timeout=60, cwd=Path(__file__).parent.parent)
+    assert done.returncode == 2 and done.stderr.splitlines()[-1] == f"calibrate_operators.py: error: {message}"

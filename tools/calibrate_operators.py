@@ -74,7 +74,13 @@ def main() -> None:
     args = parser.parse_args()
     from joblib import Parallel, delayed
 
+    from testbed.operators import PROFILES
+
     profiles = args.profiles.split(",")
+    unknown = [p for p in profiles if p not in PROFILES]
+    if args.seeds < 1 or args.jobs < 1 or unknown:
+        parser.error(f"unknown profile {unknown[0]!r} (profiles: {', '.join(PROFILES)})" if unknown
+                     else "--seeds and --jobs take 1 or more")
     jobs = [(w, p, s) for p in profiles for w in SCENARIOS for s in range(args.seeds)]
     start = time.perf_counter()
     runs = Parallel(n_jobs=args.jobs)(delayed(drive)(*j) for j in jobs)
