@@ -15,6 +15,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
+import numpy as np
+
 from bridges.ros import IntentTopics, RateGate, check_first_reset, make_estimators, master_ready, ros_node
 
 REANCHOR_S = 0.25
@@ -135,7 +137,7 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
             inbox.topic = cmd_sub.resolved_name
             goal_sub = rospy.Subscriber("move_base_simple/goal", PoseStamped, inbox.on_indication, queue_size=10)
             rospy.loginfo("driven by %s (Twist); indications from %s", cmd_sub.resolved_name, goal_sub.resolved_name)
-            scan = sim.scan()
+            scan = _as_recorded(sim.scan())
             events: tuple[Any, ...] = ()
             anchor_wall, anchor_tick = time.monotonic(), sim.tick
             while not stop.is_set():
@@ -152,7 +154,7 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
                 odom_pub.publish(m.odometry(ns, pose, sim.body_twist))
                 tf_pub.publish(m.transforms(ns, pose, lidar.offset))
                 if sim.scan_due():
-                    scan = sim.scan()
+                    scan = _as_recorded(sim.scan())
                     scan_pub.publish(m.laser_scan(
                         ns, scan, angle_min=lidar.angle_min, angle_increment=lidar.angle_increment,
                         range_min=lidar.range_min, range_max=lidar.range_max,
@@ -170,3 +172,10 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
                           sim.time, inbox.ignored)
     finally:
         sim.close()
+
+
+def _as_recorded(scan: np.ndarray) -> np.ndarray:
+    """A scan as a trial records it and `run` hands it to estimators: float32, read-only."""
+    recorded = scan.astype(np.float32)
+    recorded.flags.writeable = False
+    return recorded

@@ -200,6 +200,13 @@ MEDDLING = """
         def update(self, step):
             step.scan[:] = 0.0
 
+    class WantsFloat32Scans(Uniformish):
+        '''Reads scans, and refuses any but the 720 float32 ranges plugins.md promises.'''
+        def update(self, step):
+            if step.scan is not None and (step.scan.dtype != np.float32 or step.scan.shape != (720,)):
+                raise TypeError(f"scan of {step.scan.dtype} {step.scan.shape}")
+            return super().update(step)
+
     class ClaimsNoScan(Uniformish):
         '''Says it never reads scans, then does: a run would give it none.'''
         uses_scan = False
@@ -306,6 +313,7 @@ MEDDLING = """
         register("writes-goals", WritesGoals)
         register("writes-scan", WritesScan)
         register("claims-no-scan", ClaimsNoScan)
+        register("wants-float32-scans", WantsFloat32Scans)
         register("doubles", Doubles)
         register("no-deep", NoDeep)
         register("prepare-fails", PrepareFails)

@@ -349,6 +349,24 @@ def test_bad_input_an_estimators_reset_finds_is_refused_before_the_node_starts(r
         "testbed: error: estimator 'reset-refuses-input': model.npz: trained for other goals"]
 
 
+def test_sim_bridge_hands_estimators_the_scans_a_run_does(ros_master, ros_node, tmp_path):
+    """720 float32 ranges, as plugins.md says and as `run` gives them (it handed the
+    simulator's float64 ones, so a live estimator saw other values than offline)."""
+    from std_msgs.msg import Float64MultiArray
+
+    from fakeplugins import MEDDLING, fake_distribution
+
+    fake_distribution(tmp_path / "site", "meddling-plugin", {"tb_meddling": MEDDLING})
+    probs = Recorder(ros_node, f"/intent/{ros_name('wants-float32-scans')}/probabilities", Float64MultiArray)
+    bridge = Bridge(ros_master, "--world", WORLD, "-e", "wants-float32-scans",
+                    env=dict(ros_master.env, PYTHONPATH=str(tmp_path / "site")))
+    try:
+        wait_until(lambda: probs.count() >= 15 or bridge.proc.poll() is not None, STARTUP_S, "probabilities")
+        assert bridge.proc.poll() is None and "failed" not in bridge.output(), bridge.output()
+    finally:
+        assert bridge.stop() == 0, bridge.output()
+
+
 def test_no_sim_estimators_take_their_parameters(ros_master, ros_node):
     """--param reaches the node's estimators: nearest with c = 0 has a flat likelihood, so its
     belief stays uniform while the default one follows the robot."""
