@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.files import staged_output, write_atomic
-from testbed.report import SUMMARY_PLOTS, bar_heights, fmt, params_note, percent_ticks, save_png, to_json, wrapped
+from testbed.report import SUMMARY_PLOTS, bar_heights, fmt, params_note, percent_ticks, save_png, to_json, trials_text, wrapped
 from testbed.runner import RunResult
 from testbed.stats import PairedTest, paired_test
 
@@ -85,7 +85,7 @@ def markdown_table(compared: list[Compared]) -> str:
     ]
     for c in compared:
         r = c.result
-        lines.append(f"| **{r.world}** ({len(r.trials)} trials) | | | | | | |")
+        lines.append(f"| **{r.world}** ({trials_text(len(r.trials))}) | | | | | | |")
         scored = {n: r.scored_trials(n) for n in r.estimators}
         for n in r.estimators:
             s = r.summary(n)

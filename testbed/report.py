@@ -44,6 +44,11 @@ def percent_ticks(ax) -> None:
     ax.set_yticks([t for t in ax.get_yticks() if 0 <= t <= 100])
 
 
+def trials_text(n: int) -> str:
+    """"1 trial", "20 trials"."""
+    return f"{n} trial{'' if n == 1 else 's'}"
+
+
 def params_note(set_params: dict[str, dict]) -> list[str]:
     """The line under a table that says which parameters `--param` set (none: no line)."""
     if not any(set_params.values()):
@@ -67,7 +72,7 @@ def run_table(result: RunResult) -> str:
     widths = [max(len(r[i]) for r in (header, *rows)) for i in range(3)]
     line = "  ".join("{:<%d}" % w for w in widths)
     n = len(result.trials)
-    out = [f"{result.world}: {n} trial{'' if n == 1 else 's'}", line.format(*header), line.format(*("-" * w for w in widths))]
+    out = [f"{result.world}: {trials_text(n)}", line.format(*header), line.format(*("-" * w for w in widths))]
     out += [line.format(*r) for r in rows]
     return "\n".join(out + params_note(result.set_params))
 
@@ -154,7 +159,7 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
         width_in = 1.4 * len(names) + 2.5
         fig, ax = plt.subplots(figsize=(width_in, 3.6), layout="constrained")
         _bars(ax, labels, [v["mean"] for v in values], [v["sd"] for v in values], ylabel,
-              f"{result.world}: {metric.replace('_', '-')} over {len(result.trials)} trials (M, SD)", width_in - 1)
+              f"{result.world}: {metric.replace('_', '-')} over {trials_text(len(result.trials))} (M, SD)", width_in - 1)
         if metric == "accuracy":
             percent_ticks(ax)
         path = out / f"{metric}.png"

@@ -986,6 +986,9 @@ def test_figures_keep_text_readable_and_say_what_they_leave_out(tmp_path, monkey
         ticks = [t.get_window_extent() for t in ax.get_xticklabels()]
         assert not _overlap(ticks[0], ticks[1]) and fig.bbox.x0 <= ticks[0].x0
         assert [t.get_text() for t in ax.texts if t.get_text().startswith("n =")] == ["n = 0", "n = 0"]
+    table = testbed.compare.markdown_table(testbed.compare.compare_results(runs))
+    assert "(1 trial) |" in table and "trials)" not in table  # was "(1 trials)"
+    assert "over 1 trial (M, SD)" in accuracy.axes[0].get_title().replace("\n", " ")
     high = {"n": 1, "accuracy": {"mean": 95.0, "sd": 10.0}, "log_loss": {"mean": 0.1, "sd": 0.05}}
     monkeypatch.setattr(RunResult, "summary", lambda self, name: high)  # bars that reach past 100 %
     accuracy = _figures_drawn(monkeypatch, testbed.report, testbed.report.plot_run, run, tmp_path)[0]
