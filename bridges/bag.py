@@ -337,6 +337,13 @@ def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
+def _stamp_or_record_ns(header, record_ns: int, unset_offset_ns: int | None) -> int:
+    """The header stamp; with `unset_offset_ns` (a bag recorded elsewhere), a stamp left unset
+    (0) is the record time moved onto the stamps' clock, as the bridge takes the receive time."""
+    stamp = _stamp_ns(header)
+    return record_ns + unset_offset_ns if stamp == 0 and unset_offset_ns is not None else stamp
+
+
 def _require_odometry(bag: _Bag, topic: str) -> None:
     if not bag.has(topic):
         raise InputError(f"{bag.path}: no odometry: topic {topic} is not in the bag "
@@ -467,13 +474,14 @@ def _commands(bag: _Bag, skip_invalid: bool = False) -> tuple[np.ndarray, np.nda
     return t, cmd
 
 
-def _scans(bag: _Bag) -> tuple[np.ndarray | None, np.ndarray | None, dict | None]:
-    """Header stamps (ns), ranges (K, beams) and the LaserScan geometry of the first scan."""
+def _scans(bag: _Bag, unset_offset_ns: int | None = None) -> tuple[np.ndarray | None, np.ndarray | None, dict | None]:
+    """Header stamps (ns; unset ones as `_stamp_or_record_ns` places them), ranges (K, beams)
+    and the LaserScan geometry of the first scan."""
     if not bag.has(SCAN):
         return None, None, None
     t, ranges, geometry = [], [], None
-    for _, m in bag.messages(SCAN, TYPES[SCAN]):
-        t.append(_stamp_ns(m.header))
+    for record_ns, m in bag.messages(SCAN, TYPES[SCAN]):
+        t.append(_stamp_or_record_ns(m.header, record_ns, unset_offset_ns))
         ranges.append(np.asarray(m.ranges, dtype=np.float32))
         if geometry is None:
             geometry = {k: float(getattr(m, k)) for k in
@@ -483,14 +491,16 @@ def _scans(bag: _Bag) -> tuple[np.ndarray | None, np.ndarray | None, dict | None
     return np.array(t, dtype=np.int64), (np.stack(ranges) if ranges else np.zeros((0, 0), np.float32)), geometry
 
 
-def _events(bag: _Bag, origin_ns: int = 0, skip_invalid: bool = False) -> tuple[tuple[float, float, float], ...]:
+def _events(bag: _Bag, origin_ns: int = 0, skip_invalid: bool = False,
+            unset_offset_ns: int | None = None) -> tuple[tuple[float, float, float], ...]:
     """(time, x, y) of the /intent/indication points, each finite and within MAX_MAGNITUDE; with
-    `skip_invalid` one that is not is left out (the bridge ignores such an indication)."""
+    `skip_invalid` one that is not is left out (the bridge ignores such an indication). Unset
+    stamps as `_stamp_or_record_ns` places them."""
     events = []
-    for k, (_, m) in enumerate(bag.messages(INDICATION, TYPES[INDICATION]) if bag.has(INDICATION) else ()):
+    for k, (record_ns, m) in enumerate(bag.messages(INDICATION, TYPES[INDICATION]) if bag.has(INDICATION) else ()):
         x, y = float(m.point.x), float(m.point.y)
         if in_range(x) and in_range(y):
-            events.append(((_stamp_ns(m.header) - origin_ns) / 1e9, x, y))
+            events.append(((_stamp_or_record_ns(m.header, record_ns, unset_offset_ns) - origin_ns) / 1e9, x, y))
         elif not skip_invalid:
             part, value = ("point.x", x) if not in_range(x) else ("point.y", y)
             problem = "is not finite" if not math.isfinite(value) else f"is beyond ±{MAX_MAGNITUDE:g}"
@@ -636,6 +646,7 @@ def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> T
         else:
             names = list(world.goals)
             times, goals = _goal_changes(bag, names)
+            unset = int(stamps[0]) - int(received[0])  # record time -> the odometry stamps' clock
             notes = [f"{TRIAL}: recorded on another clock than its {ODOM} stamps (re-recorded without rosbag play "
                      "--clock?): read as a bag recorded elsewhere"] if bag.has(TRIAL) and odom_topic == ODOM else []
             wrong = {topic: bag.wrong_type(topic, TYPES[topic]) for topic in (CMD_VEL, SCAN, INDICATION)}
@@ -644,11 +655,11 @@ def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> T
             cmd_ns, cmd = (_commands(bag, skip_invalid=True) if usable[CMD_VEL]
                            else (np.zeros(0, np.int64), np.zeros((0, 2))))
             try:
-                scan_ns, scans, lidar = _scans(bag) if usable[SCAN] else (None, None, None)
+                scan_ns, scans, lidar = _scans(bag, unset) if usable[SCAN] else (None, None, None)
             except InputError as exc:
                 notes.append(f"{str(exc).removeprefix(f'{bag.path}: ')}: left out")
                 scan_ns = scans = lidar = None
-            events = _events(bag, skip_invalid=True) if usable[INDICATION] else ()
+            events = _events(bag, skip_invalid=True, unset_offset_ns=unset) if usable[INDICATION] else ()
     if own:
         _check_goals(path, trial.world, trial.goals, world)
         return trial

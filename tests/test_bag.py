@@ -176,6 +176,26 @@ def test_an_indication_the_bridge_ignored_is_left_out_of_a_bag_recorded_elsewher
     assert [(x, y) for _, x, y in trial.events] == [(24.4, 12.7)]
 
 
+def test_unset_stamps_of_indications_recorded_elsewhere_take_their_record_times(tmp_path):
+    """A driver or a goal tool that leaves header.stamp at 0: the message took the time 0 on the
+    odometry's wall clock, 1.7e9 s before the trial, so the indication fired at the first step
+    (and a scan's, read the same way, made every step get the last scan). Like the bridge with a
+    receive time, scoring takes the
+    record time, on the odometry stamps' clock (each message here is recorded 1 ms before the
+    odometry message of its stamp, and odometry 3 ms after its stamp)."""
+    def unset(k, m):
+        m.header.stamp.sec, m.header.stamp.nanosec = 0, 0
+        return m
+
+    world = load_world("scenario1")
+    session = _foreign_bag(tmp_path / "session.bag", indications=((24.4, 12.7), (24.5, 12.6)))
+    kept = read_any_bag(session, world=world, odom_topic="/husky/odometry")
+    edited = read_any_bag(_edited(session, tmp_path / "unset.bag", "/intent/indication", unset), world=world,
+                          odom_topic="/husky/odometry")
+    assert [t for t, _, _ in kept.events] == pytest.approx([0.0, 0.05], abs=1e-6)
+    assert [t for t, _, _ in edited.events] == pytest.approx([-0.001, 0.049], abs=1e-6)
+
+
 def test_a_command_the_bridge_ignored_is_left_out_of_a_bag_recorded_elsewhere(tmp_path):
     """The bridge ignores a NaN /cmd_vel, and `rosbag record` keeps it: scoring leaves it out."""
     path = _foreign_bag(tmp_path / "session.bag", commands=(0.5, float("nan"), 0.4, float("inf")))
