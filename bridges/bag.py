@@ -351,13 +351,13 @@ def _require_odometry(bag: _Bag, topic: str) -> None:
 
 
 def check_recorded_bag(path: str | Path, world: World, odom_topic: str = ODOM) -> None:
-    """InputError unless `path` opens as a bag that has `odom_topic` and, when `read_any_bag`
-    would read it as a testbed bag (not re-recorded on another clock), has `world`'s goals:
-    the index, and for a testbed bag its metadata and odometry, so a command checks it before
-    any model is trained."""
+    """InputError unless `path` opens as a bag whose odometry on `odom_topic` reads (`_odometry`:
+    finite, unit quaternions, stamps in order and within 24 h) and, when `read_any_bag` would
+    read it as a testbed bag (not re-recorded on another clock), has `world`'s goals: the
+    index, the odometry and a testbed bag's metadata, so a command checks them before any
+    model is trained."""
     with _Bag(path) as bag:
-        _require_odometry(bag, odom_topic)
-        if _read_as_own(bag, odom_topic):
+        if _read_as_own(bag, odom_topic, _odometry(bag, odom_topic)):
             meta = _metadata(bag)
             _check_goals(path, meta["world"], meta["goals"], world)
 

@@ -234,6 +234,11 @@ MEDDLING = """
         def __init__(self):
             open(os.environ["TB_BUILT"], "a").close()
 
+    class PrepareMarks(Uniformish):
+        '''Its prepare (where a learned estimator trains) leaves a file behind, to tell whether it ran.'''
+        def prepare(self, world, **options):
+            open(os.environ["TB_PREPARED"], "a").close()
+
     class Crashes(Uniformish):
         '''Segfaults in a process it runs in other than the one that prepared it.'''
         def prepare(self, world, **options):
@@ -314,6 +319,7 @@ MEDDLING = """
         register("writes-scan", WritesScan)
         register("claims-no-scan", ClaimsNoScan)
         register("wants-float32-scans", WantsFloat32Scans)
+        register("prepare-marks", PrepareMarks)
         register("doubles", Doubles)
         register("no-deep", NoDeep)
         register("prepare-fails", PrepareFails)

@@ -322,6 +322,25 @@ def test_a_trial_a_testbed_bag_cannot_hold_is_not_written(tmp_path):
     assert not (tmp_path / "a.bag").exists()
 
 
+def test_a_bag_recorded_elsewhere_with_bad_odometry_is_refused_before_any_estimator_prepares(tmp_path):
+    """Its odometry was read only once the estimators were prepared, so MLOII trained a model
+    for a new world first (minutes), then the bag was refused. An estimator whose prepare
+    leaves a file shows which comes first."""
+    from fakeplugins import MEDDLING, fake_distribution
+
+    fake_distribution(tmp_path / "site", "meddling-plugin", {"tb_meddling": MEDDLING})
+    robot = _foreign_bag(tmp_path / "robot.bag")
+    path = _edited(robot, tmp_path / "nan.bag", "/husky/odometry",
+                   lambda k, m: (setattr(m.pose.pose.position, "x", float("nan")) or m) if k == 3 else m)
+    proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(path), "--world", "scenario1",
+                           "--odom-topic", "/husky/odometry", "-e", "prepare-marks", "--quiet"], capture_output=True,
+                          text=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(tmp_path / "site"),
+                                                           TB_PREPARED=str(tmp_path / "prepared")))
+    assert proc.returncode == 2 and proc.stderr == (
+        f"testbed: error: {path}: /husky/odometry: message 3 (counting from 0): the position is not finite\n")
+    assert not (tmp_path / "prepared").exists()
+
+
 def test_foreign_bag_whose_odometry_spans_over_a_day(tmp_path):
     """One stamp 63 years on made run --bag allocate its update grid over the span (149 GiB):
     the odometry may span 24 h (here 25 h, a grid small enough that the test cannot exhaust the
