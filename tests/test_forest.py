@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import subprocess
+import sys
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -368,3 +372,28 @@ def test_trees_that_are_a_single_leaf(tmp_path):
     expected = forest.predict_proba(rows)
     assert np.abs(compiled.predict_proba(rows) - expected).max() <= 1e-12
     assert max(np.abs(compiled.predict_proba_row(r) - e).max() for r, e in zip(rows, expected)) <= 1e-12
+
+
+def test_a_damaged_compiled_code_cache_is_compiled_again(tmp_path):
+    """numba's cache files cut short or overwritten: the first call raised UnpicklingError or
+    EOFError in every later run (MLOII and mloii-bayes failed in prepare) until the user found
+    and deleted them; they are a cache miss, and are written again."""
+    (tmp_path / "toy.py").write_text("from testbed.jit import compiled\n\n\n@compiled\ndef add(x):\n    return x + 1\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"),
+               PYTHONPATH=os.pathsep.join([str(tmp_path), str(Path(__file__).parent.parent)]))
+
+    def call() -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", "import toy; print(toy.add(41))"], capture_output=True, text=True,
+                              env=env, timeout=120)
+
+    assert call().stdout == "42\n"
+    files = sorted(p for p in (tmp_path / "cache").rglob("*") if p.suffix in (".nbi", ".nbc"))
+    assert {p.suffix for p in files} == {".nbi", ".nbc"}
+    for damage in (lambda data: data[:len(data) // 2], lambda data: b""):
+        for path in files:
+            if path.suffix == ".nbc":
+                path.write_bytes(damage(path.read_bytes()))
+        again = call()
+        assert again.returncode == 0 and again.stdout == "42\n", again.stderr
+    files[0].write_bytes(b"garbage")  # the index too
+    assert call().stdout == "42\n" and call().stdout == "42\n"
