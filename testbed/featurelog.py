@@ -127,18 +127,38 @@ def _number(path: str, row: int, column: str, text: str, allow_inf: bool = False
     return value
 
 
+def _records(name: str, data: bytes) -> list[tuple[int, list[str]]]:
+    """The CSV records of `data`, each with the line of the file it starts on (a quoted cell
+    may span lines); InputError naming the line of text that is not UTF-8 or of a record that
+    does not parse."""
+    try:  # utf-8-sig: a spreadsheet's byte-order mark
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise InputError(f"{name}: row {line}: not UTF-8 text (byte 0x{data[exc.start]:02x}); save the log as "
+                         "UTF-8") from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    records: list[tuple[int, list[str]]] = []
+    while True:
+        start = reader.line_num + 1
+        try:
+            cells = next(reader)
+        except StopIteration:
+            return records
+        except csv.Error as exc:
+            raise InputError(f"{name}: row {start}: cannot read the row ({exc}: a quote not closed?)") from None
+        records.append((start, cells))
+
+
 def read_feature_log(path: str | Path) -> FeatureLog:
     """Read and validate one feature log."""
     name = str(path)
     data = read_input(path, "feature log", MAX_LOG_BYTES)
-    try:  # utf-8-sig: a spreadsheet's byte-order mark
-        rows = list(csv.reader(io.StringIO(data.decode("utf-8-sig"), newline="")))
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise InputError(f"{name}: cannot read feature log ({exc.__class__.__name__}: {exc})") from None
+    rows = _records(name, data)
     if not rows:
         raise InputError(f"{name}: row 1: empty file (no header)")
-    goals, index = _header(name, [c.strip() for c in rows[0]])
-    body = [(r, cells) for r, cells in enumerate(rows[1:], start=2) if any(c.strip() for c in cells)]
+    goals, index = _header(name, [c.strip() for c in rows[0][1]])
+    body = [(r, cells) for r, cells in rows[1:] if any(c.strip() for c in cells)]
     if not body:
         raise InputError(f"{name}: no data rows")
     goal_index = {g: k for k, g in enumerate(goals)}

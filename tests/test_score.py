@@ -135,6 +135,33 @@ def test_bad_logs_name_file_row_and_column(tmp_path, edit, message):
     assert str(caught.value).startswith(f"{path}: {message}")
 
 
+def test_rows_are_lines_of_the_file_also_where_the_csv_reader_fails(tmp_path):
+    """A stray quote, text that is not UTF-8, and a quoted cell over two lines: each error names
+    the line of the file (they named none, a byte offset, or counted records, not lines)."""
+    lines = EXAMPLE.read_bytes().split(b"\n")
+    cases = {
+        "quote": (lines[:6] + [b'"' + lines[6]] + lines[7:] * 20, "row 7: cannot read the row (field larger than "
+                                                                    "field limit (131072): a quote not closed?)"),
+        "latin1": (lines[:2] + [lines[2] + b",caf\xe9"] + lines[3:], "row 3: not UTF-8 text (byte 0xe9); save the log"),
+    }
+    for name, (content, message) in cases.items():
+        path = tmp_path / f"{name}.csv"
+        path.write_bytes(b"\n".join(content))
+        with pytest.raises(InputError) as caught:
+            read_feature_log(path)
+        assert str(caught.value).startswith(f"{path}: {message}"), caught.value
+    header = lines[0].split(b",")
+    label = header.index(b"label")
+    cells = [line.split(b",") for line in lines[1:13]]
+    cells[3][label] = b'"' + cells[3][label] + b'\n"'  # row 5's label over lines 5 and 6
+    cells[11][header.index(b"a.distance")] = b"abc"  # on line 14 of the file
+    path = tmp_path / "multiline.csv"
+    path.write_bytes(b"\n".join([lines[0], *(b",".join(c) for c in cells)]) + b"\n")
+    with pytest.raises(InputError) as caught:
+        read_feature_log(path)
+    assert str(caught.value) == f"{path}: row 14: column 'a.distance': not a number ('abc')"
+
+
 def test_logs_written_with_few_digits_read_back_at_the_ends_of_their_ranges(tmp_path):
     """-pi written with 4 digits is -3.142, past -pi: the reader's range check lets rounding by."""
     stage = FeatureStage({"a": (-3.0, 0.0), "b": (3.0, 0.0)})
