@@ -594,12 +594,15 @@ def _save(path: Path, key: str, maps: WorldMaps) -> None:
                 grid_geometry=np.array([*maps.grid.origin, maps.grid.resolution]),
                 nav_geometry=np.array([*maps.nav.origin, maps.nav.resolution]),
             )
-    except OSError:
+    except (OSError, InputError):  # not writable, or a device, pipe or socket in the way: not cached
         pass
 
 
 def _load(path: Path, key: str, world: World) -> WorldMaps | None:
-    """Read a cache file; None when it is missing, corrupt or for other parameters."""
+    """Read a cache file; None when it is missing, corrupt, for other parameters, or no
+    regular file (a pipe there would block the open)."""
+    if not path.is_file():
+        return None
     try:
         with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as data:  # np.load's own handle can leak
             if str(data["key"]) != key:

@@ -23,6 +23,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from testbed.errors import InputError
 from testbed.files import write_atomic
 from testbed.bullet import p, pybullet_data, quiet_fd
 
@@ -143,16 +144,17 @@ def husky_urdf() -> Path:
     for folder in (cache_folder(), Path(tempfile.gettempdir())):
         path = folder / name
         try:
-            if path.read_text(encoding="utf-8") == text:
+            if path.is_file() and path.read_text(encoding="utf-8") == text:  # (a pipe there would block)
                 return path
         except (OSError, UnicodeDecodeError):
             pass  # missing, unreadable or damaged: (re)written below
         try:
             write_atomic(path, text)
             return path
-        except OSError:
+        except (OSError, InputError):  # not writable, or a device, pipe or socket in the way
             continue
-    raise RuntimeError(f"cannot write {name} to the user cache or the temporary folder")
+    raise InputError(f"cannot write {name}, the simulated Husky's URDF, to the user cache ({cache_folder()}) or the "
+                     f"temporary folder ({tempfile.gettempdir()}): make one of them writable")
 
 
 def _rotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:

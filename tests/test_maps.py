@@ -301,6 +301,57 @@ def test_cache_round_trip_and_corrupt_file_recomputed(tmp_path, monkeypatch):
     assert np.array_equal(maps_for(world).values, built.values) and calls == [1]  # rewritten file is good
 
 
+def test_a_pipe_in_place_of_a_cache_file_is_passed_by(tmp_path, monkeypatch):
+    """The maps and the Husky URDF are rebuilt (the URDF written to the temporary folder) where
+    a named pipe holds their cache file's name: opening it blocked the command for ever."""
+    import os
+    import threading
+
+    from testbed.robot import husky_urdf
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr("tempfile.tempdir", None)  # TMPDIR read again
+    maps_module.clear_memory_cache()
+    world = _world()
+    built = maps_for(world)
+    urdf = husky_urdf()
+    assert urdf.parent == tmp_path / "cache" / "testbed"
+    (cached,) = (tmp_path / "cache" / "testbed" / "maps").glob("*.npz")
+    for path in (cached, urdf):
+        path.unlink()
+        os.mkfifo(path)
+    maps_module.clear_memory_cache()
+    found: list = []
+    worker = threading.Thread(target=lambda: found.extend([maps_for(world), husky_urdf()]), daemon=True)
+    worker.start()
+    worker.join(60)
+    blocked = worker.is_alive()
+    for path in (cached, urdf):  # let an open that waits for a writer go on, so that the thread ends
+        try:
+            os.close(os.open(path, os.O_WRONLY | os.O_NONBLOCK))
+        except OSError:  # no reader waiting
+            pass
+    assert not blocked, "blocked on a pipe"
+    assert np.array_equal(found[0].values, built.values) and found[1] == tmp_path / "tmp" / urdf.name
+
+
+def test_a_husky_urdf_that_can_be_written_nowhere_is_bad_input(tmp_path, monkeypatch):
+    """Neither the cache nor the temporary folder writable: one line naming both (it was a
+    RuntimeError, a traceback from every command)."""
+    import testbed.robot
+    from testbed.errors import InputError
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
+    monkeypatch.setattr(testbed.robot.tempfile, "gettempdir", lambda: str(blocker))
+    with pytest.raises(InputError, match=r"cannot write husky-sphere-wheels-\w+\.urdf, the simulated Husky's URDF, "
+                                         r"to the user cache \(.*\) or the temporary folder \(.*a-file\): make one"):
+        testbed.robot.husky_urdf()
+
+
 def test_cache_key_changes_with_the_world_and_parameters():
     world = _world()
     moved = _world(dict(LAYOUT, goals={"a": [1.5, 5.5], "b": [13.0, 8.5], "c": [7.0, 1.2]}))
