@@ -65,6 +65,8 @@ def test_goals_are_a_read_only_dict_that_still_serialises():
             goals["d"] = (0.0, 0.0)
         with pytest.raises(TypeError):
             goals.clear()
+        with pytest.raises(TypeError):  # dict.__init__ again would add the items
+            goals.__init__({"z": (0.0, 0.0)})
         assert dict(goals) == goals and type(goals.copy()) is dict
     for thing in (world, maps, context, boir):
         for again in (pickle.loads(pickle.dumps(thing)), copy.deepcopy(thing)):
