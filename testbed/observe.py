@@ -40,11 +40,13 @@ def update_indices(t: np.ndarray, rate: float) -> np.ndarray:
         raise InputError(f"--rate: expected a positive rate in Hz, at most 1e9, got {rate}")
     if t.size == 0:
         return np.zeros(0, dtype=int)
-    # Integer nanoseconds keep the grid exact, whatever the sample rate of the source.
+    # Integer nanoseconds keep the grid exact, whatever the sample rate of the source. A sample
+    # is taken when a grid time falls at or after it and before the next sample (for the last,
+    # at or before its own time): the grid itself is never built, so any rate costs O(samples).
     ns = np.round((t - t[0]) * 1e9).astype(np.int64)
     period = int(round(1e9 / rate))
-    grid = np.arange(0, int(ns[-1]) + 1, period, dtype=np.int64)
-    return np.unique(np.searchsorted(ns, grid, side="right") - 1)
+    first_tick = -(-ns // period) * period  # the first grid time at or after each sample
+    return np.flatnonzero(first_tick < np.append(ns[1:], ns[-1] + 1))
 
 
 def observe(trial: Trial, maps: WorldMaps | None, rate: float = 10.0) -> Observations:

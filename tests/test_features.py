@@ -117,3 +117,26 @@ def test_an_update_rate_without_a_grid_is_bad_input(rate):
     with pytest.raises(InputError, match=r"--rate: expected a positive rate in Hz, at most 1e9, got "):
         update_indices(np.arange(5) * 0.02, rate)
     assert list(update_indices(np.arange(5) * 1e-9, 1e9)) == [0, 1, 2, 3, 4]  # one sample per 1 ns
+
+
+def _grid_indices(t: np.ndarray, rate: float) -> np.ndarray:
+    """The definition, built on the whole grid: the latest sample at or before each multiple of 1/rate."""
+    ns = np.round((t - t[0]) * 1e9).astype(np.int64)
+    grid = np.arange(0, int(ns[-1]) + 1, int(round(1e9 / rate)), dtype=np.int64)
+    return np.unique(np.searchsorted(ns, grid, side="right") - 1)
+
+
+def test_update_indices_are_the_latest_sample_at_each_grid_time_without_building_the_grid():
+    """Random sample times (repeats, gaps, jitter) and rates: the same indices as the grid gives;
+    a rate of 1e9 Hz over a 23 s trial needed a 170 GiB grid."""
+    from testbed.observe import update_indices
+
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        steps = rng.choice([0.0, 0.02, 0.05, 0.1, 0.33, 1.7], size=int(rng.integers(1, 60)))
+        t = 3.0 + np.cumsum(np.r_[0.0, steps[1:]]) + rng.normal(0, 1e-4, len(steps)) * (rng.random() < 0.5)
+        t = np.maximum.accumulate(t)
+        for rate in (0.5, 3.0, 10.0, 50.0, 1000.0):
+            assert np.array_equal(update_indices(t, rate), _grid_indices(t, rate)), (t, rate)
+    t = np.arange(1142) * 0.02
+    assert np.array_equal(update_indices(t, 1e9), np.arange(1142))
