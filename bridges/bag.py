@@ -146,12 +146,14 @@ def _check_writable(trial: Trial, path: Path) -> None:
     dt = trial.control_dt
     t = np.asarray(trial.t, dtype=float)
     why = ""
-    if not (math.isfinite(dt) and dt > 0) or (len(t) and np.abs(np.round(t / dt) * dt - t).max() > 1e-6):
+    if not MIN_CONTROL_DT <= dt <= MAX_CONTROL_DT:
+        why = f"its control_dt ({dt:g} s) is not from {MIN_CONTROL_DT:g} to {MAX_CONTROL_DT:g} s"
+    elif len(t) and np.abs(np.round(t / dt) * dt - t).max() > 1e-6:
         why = f"its times are not ticks of its control_dt ({dt:g} s)"
     elif len(trial.cmd_t) == 0:
-        why = "it has no commands to re-drive it by"
+        why = "it has no commands (nothing to re-drive it by)"
     if why:
-        raise InputError(f"{path}: cannot write this trial as a testbed bag: {why}, as a simulated trial has (a bag "
+        raise InputError(f"{path}: cannot write this trial as a testbed bag: {why}; a simulated trial's are (a bag "
                          "recorded elsewhere is scored as it is, with testbed run --bag)")
 
 
@@ -684,7 +686,7 @@ def recorded_world(name: str, digest: str, bag: str | Path, world_name: str | No
     InputError naming the bag when that is not known here or its digest is not the recorded one."""
     from testbed.world import load_world, world_files
 
-    if world_name:
+    if world_name is not None:
         world = load_world(world_name)
     else:
         try:

@@ -313,10 +313,13 @@ def test_a_trial_a_testbed_bag_cannot_hold_is_not_written(tmp_path):
                      lambda k, m: (setattr(m.header.stamp, "nanosec", m.header.stamp.nanosec + 1_300_000) or m)
                      if k == 7 else m)
     off_grid = read_any_bag(jitter, world=world, odom_topic="/husky/odometry")
+    slow = make_trial()
     for trial, why in ((off_grid, r"its times are not ticks of its control_dt \(0.05 s\)"),
-                       (dataclasses.replace(make_trial(), control_dt=0.0), r"its times are not ticks of its control_dt"),
+                       (dataclasses.replace(slow, control_dt=0.0), r"its control_dt \(0 s\) is not from 0.0001 to 1 s"),
+                       (dataclasses.replace(slow, control_dt=1.5, t=slow.t * 75),  # which the reader refuses
+                        r"its control_dt \(1.5 s\) is not from 0.0001 to 1 s"),
                        (read_any_bag(robot, world=world, odom_topic="/husky/odometry"),
-                        "it has no commands to re-drive it by")):
+                        r"it has no commands \(nothing to re-drive it by\)")):
         with pytest.raises(InputError, match=r"a.bag: cannot write this trial as a testbed bag: " + why):
             write_trial_bag(trial, tmp_path / "a.bag")
     assert not (tmp_path / "a.bag").exists()

@@ -76,6 +76,12 @@ def test_replay_check_is_bit_identical(recorded):
             f"max yaw-rate deviation 0 rad/s, max range deviation 0 m over {scans} scans (bit-identical)") in proc.stdout
 
 
+def test_replay_refuses_an_empty_world_option(recorded):
+    """--world '' was taken for no --world, and the bag replayed in its recorded world."""
+    proc = run_cli("replay", recorded[0] / "scenario1-p1-s7-000.bag", "--world", "")
+    assert proc.returncode == 2 and proc.stderr == "testbed: error: --world: expected a world name or file path, got ''\n"
+
+
 def test_replay_check_fails_on_a_changed_scan(recorded, tmp_path):
     """The scans are re-taken too: one range changed in the bag, or the noise its metadata
     records, is NOT bit-identical though the odometry is."""
