@@ -145,7 +145,8 @@ def require_model_file(path: str | Path) -> None:
     """InputError unless `path` is a file (what `load_model` checks first, for a command that
     wants to know before slower work)."""
     if not is_file(Path(path)):
-        raise InputError(f"{path}: no such model file")
+        what = "no such model file" if not Path(path).exists() else "not a model file (a folder, device or pipe)"
+        raise InputError(f"{path}: {what}")
 
 
 def load_model(path: str | Path) -> ForestModel:
