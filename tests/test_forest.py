@@ -325,6 +325,11 @@ def test_random_bytes_and_missing_file_are_refused(tmp_path):
         load_model(path)
     with pytest.raises(InputError, match="no such model file"):
         load_model(tmp_path / "absent.npz")
+    from testbed.forest import require_model_file
+
+    for special in (tmp_path, Path("/dev/zero")):  # it said "no such model file"
+        with pytest.raises(InputError, match=r": not a model file \(a folder, device or pipe\)$"):
+            require_model_file(special)
     with pytest.raises(InputError, match=r"x{300}\.npz: cannot read \(File name too long\)"):
         load_model(tmp_path / ("x" * 300 + ".npz"))  # Path.is_file raises for it
     text = tmp_path / "text.npz"
