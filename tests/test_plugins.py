@@ -390,7 +390,7 @@ def test_cli_lists_broken_plugins_and_scores_the_rest(plugin_dir):
     result = json.loads(scored.stdout)["estimators"]
     assert result["explodes"]["n"] == 0
     assert result["explodes"]["trials"][0]["error"].startswith("failed in update at t=0.2: ZeroDivisionError")
-    assert f"testbed: estimator 'explodes' failed in update at t=0.2: ZeroDivisionError" in scored.stderr
+    assert "testbed: estimator 'explodes' failed in update at t=0.2: ZeroDivisionError" in scored.stderr
     assert "broken on purpose" in result["tb_broken"]["error"]
     assert 0 <= result["boir"]["accuracy"]["mean"] <= 100
 
