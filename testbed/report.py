@@ -185,7 +185,8 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
         # the goal colours, also when the top estimator failed and drew nothing; beside the
         # panels, where it hides neither a curve nor the strip
         goal_lines = [Line2D([], [], color=f"C{j}", lw=1.4, label=g) for j, g in enumerate(tr.goals)]
-        fig.legend(handles=goal_lines, loc="outside right upper", fontsize=8, title="goal", title_fontsize=8)
+        fig.legend(handles=goal_lines, loc="outside right upper", fontsize=8, title="goal", title_fontsize=8,
+                   ncol=math.ceil(len(goal_lines) / 8))  # columns of 8: the height of one panel
         axes[0, 0].set_title(wrapped(f"{result.world} {tr.label}: p(goal) over time (top strip: true goal colour)", 7, 12))
         axes[-1, 0].set_xlabel("time (s)")
         path = out / f"trial-{tr.label}.png"
