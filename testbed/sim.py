@@ -102,7 +102,7 @@ class Simulation:
         self._wheels = (0.0, 0.0)
         for _ in range(int(round(SETTLE_TIME / self.physics_dt))):
             self._physics_step()
-        self.tick = 0
+        self._tick = 0
         self._noise_rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(LIDAR_STREAM,)))
         self._read_state()
         self._take_scan()
@@ -120,12 +120,12 @@ class Simulation:
         if wheels != self._wheels:
             self.robot.drive_wheels(*wheels)
             self._wheels = wheels
-        k = self.tick
+        k = self._tick
         for _ in range(round((k + 1) * self._steps_per_tick) - round(k * self._steps_per_tick)):
             self._physics_step()
-        self.tick = k + 1
+        self._tick = k + 1
         self._read_state()
-        if self.scan_every and self.tick % self.scan_every == 0:
+        if self.scan_every and self._tick % self.scan_every == 0:
             self._take_scan()
 
     def close(self) -> None:
@@ -144,9 +144,16 @@ class Simulation:
     # ---------------------------------------------------------------- state
 
     @property
+    def tick(self) -> int:
+        """Control ticks since the last reset."""
+        self._check_open()
+        return self._tick
+
+    @property
     def time(self) -> float:
         """Simulation time (s): tick * CONTROL_DT."""
-        return self.tick * CONTROL_DT
+        self._check_open()
+        return self._tick * CONTROL_DT
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -171,7 +178,7 @@ class Simulation:
     def scan_due(self) -> bool:
         """True when a new scan was taken at this tick (every `scan_every` ticks)."""
         self._check_open()
-        return self._scan_tick == self.tick
+        return self._scan_tick == self._tick
 
     @property
     def scan_tick(self) -> int:
@@ -216,7 +223,7 @@ class Simulation:
     def _take_scan(self) -> None:
         """Cast the rays of this lidar tick and draw its noise; scan() adds it when first asked."""
         if self.lidar is not None:
-            self._exact, self._scan, self._scan_tick = self.lidar.cast(), None, self.tick
+            self._exact, self._scan, self._scan_tick = self.lidar.cast(), None, self._tick
             self._noise = self.lidar.draw_noise(self._noise_rng)
 
 

@@ -212,7 +212,8 @@ def test_a_closed_simulation_refuses_use_and_leaves_the_next_one_alone():
         assert b.client == client  # the pool hands a's emptied client on
         start = b.pose
         uses = [lambda: a.command(0.5, 0.0), a.step, lambda: a.reset((0.0, 0.0, 0.0)), lambda: a.pose,
-                lambda: a.velocity, lambda: a.body_twist, a.scan, a.scan_due, lambda: a.scan_tick]
+                lambda: a.velocity, lambda: a.body_twist, a.scan, a.scan_due, lambda: a.scan_tick,
+                lambda: a.tick, lambda: a.time]  # the last two read the old values
         for use in uses:
             with pytest.raises(RuntimeError, match="Simulation is closed"):
                 use()
