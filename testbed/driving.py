@@ -123,6 +123,9 @@ class Recorder:
         unknown = [g for g in sequence if g not in world.goals]
         if unknown or not sequence:
             raise InputError(f"goal_sequence: unknown goal(s) {unknown or 'none given'} (goals are {', '.join(names)})")
+        repeated = [a for a, b in zip(sequence, sequence[1:]) if a == b]
+        if repeated:  # as a world's task.goals: the second would be reached at the start
+            raise InputError(f"goal_sequence: goal {repeated[0]} twice in a row")
         self.world, self.sim, self.start, self.sequence, self.lidar = world, sim, start, sequence, lidar
         self.goal_xy = world.goal_array
         self.intent = Intent(tuple(names.index(g) for g in sequence), world.task.switch, self.goal_xy, maps)
@@ -196,6 +199,8 @@ def check_start_pose(world: World, maps: WorldMaps, start: tuple[float, float, f
     `maps.check_world` asks of the world's start."""
     from testbed.maps import check_free
 
+    if not all(math.isfinite(v) for v in start):
+        raise InputError(f"start_pose: expected finite numbers (x, y, yaw), got {list(start)}")
     xy = [start[0], start[1]]
     (x0, y0), (x1, y1) = world.arena_min, world.arena_max
     if not (x0 <= xy[0] < x1 and y0 <= xy[1] < y1):  # as the world's own start: upper edges outside

@@ -134,6 +134,9 @@ def test_overrides_and_max_time(scenario1):
     ({"start_pose": (50.0, 50.0, 0.0)}, r"start_pose: \[50.0, 50.0\] lies outside the arena \[20.0, 2.0\]..\[38"),
     ({"start_pose": (35.5, 6.5, 0.0)}, r"start_pose: \[35.5, 6.5\] lies inside an obstacle or within 0.45 m"),
     ({"start_pose": (20.2, 10.0, 0.0)}, r"start_pose: \[20.2, 10.0\] lies inside .* of an obstacle or wall$"),
+    ({"start_pose": (25.0, 8.0, float("nan"))},  # a ValueError from deep in the simulation
+     r"start_pose: expected finite numbers \(x, y, yaw\), got \[25.0, 8.0, nan\]$"),
+    ({"goal_sequence": ("a", "a")}, r"goal_sequence: goal a twice in a row$"),  # accepted, as worlds.md forbids
     ({"max_time": -5.0}, r"max_time: expected a finite number of seconds > 0, got -5.0$"),
     ({"max_time": 0}, "max_time: .* got 0$"),
     ({"max_time": float("inf")}, "max_time: .* got inf$"),
