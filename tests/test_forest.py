@@ -402,3 +402,36 @@ def test_a_damaged_compiled_code_cache_is_compiled_again(tmp_path):
         assert again.returncode == 0 and again.stdout == "42\n", again.stderr
     files[0].write_bytes(b"garbage")  # the index too
     assert call().stdout == "42\n" and call().stdout == "42\n"
+    for path in files:  # a pipe in place of the index, a folder in place of the data: opening a pipe blocked
+        path.unlink()
+    os.mkfifo(files[0])
+    files[1].mkdir()
+    assert call().stdout == "42\n"
+
+
+def test_a_cache_that_cannot_be_rewritten_is_turned_off_not_raised():
+    """Where the damaged index cannot be emptied, or a save cannot replace a file (a shared
+    folder of another user's files), the function runs compiled in memory: numba's save read
+    the damaged index again, or raised PermissionError, and MLOII failed in prepare."""
+    from testbed.jit import _tolerate_damaged_cache
+
+    class Cache:
+        disabled = False
+
+        def load_overload(self, sig, context):
+            raise EOFError("Ran out of input")
+
+        def save_overload(self, sig, data):
+            raise PermissionError(1, "Operation not permitted")
+
+        def flush(self):
+            raise PermissionError(13, "Permission denied")
+
+        def disable(self):
+            self.disabled = True
+
+    cache = Cache()
+    _tolerate_damaged_cache(cache)
+    assert cache.load_overload("sig", None) is None and cache.disabled
+    cache.disabled = False
+    assert cache.save_overload("sig", "data") is None and cache.disabled
