@@ -11,6 +11,7 @@ is row 1) and column. A log needs at least one labelled row.
 
 from __future__ import annotations
 
+import codecs
 import csv
 import io
 import math
@@ -134,9 +135,9 @@ def _records(name: str, data: bytes) -> list[tuple[int, list[str]]]:
     try:  # utf-8-sig: a spreadsheet's byte-order mark
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        line = data[:exc.start].count(b"\n") + 1
-        raise InputError(f"{name}: row {line}: not UTF-8 text (byte 0x{data[exc.start]:02x}); save the log as "
-                         "UTF-8") from None
+        at = exc.start + (len(codecs.BOM_UTF8) if data.startswith(codecs.BOM_UTF8) else 0)  # counted after the mark
+        line = data[:at].count(b"\n") + 1
+        raise InputError(f"{name}: row {line}: not UTF-8 text (byte 0x{data[at]:02x}); save the log as UTF-8") from None
     reader = csv.reader(io.StringIO(text, newline=""))
     records: list[tuple[int, list[str]]] = []
     while True:

@@ -143,6 +143,8 @@ def test_rows_are_lines_of_the_file_also_where_the_csv_reader_fails(tmp_path):
         "quote": (lines[:6] + [b'"' + lines[6]] + lines[7:] * 20, "row 7: cannot read the row (field larger than "
                                                                     "field limit (131072): a quote not closed?)"),
         "latin1": (lines[:2] + [lines[2] + b",caf\xe9"] + lines[3:], "row 3: not UTF-8 text (byte 0xe9); save the log"),
+        "bom": ([b"\xef\xbb\xbf" + lines[0], b"\xff" + lines[1]] + lines[2:],  # the mark was counted out
+                "row 2: not UTF-8 text (byte 0xff); save the log"),
     }
     for name, (content, message) in cases.items():
         path = tmp_path / f"{name}.csv"
