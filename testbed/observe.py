@@ -36,8 +36,8 @@ class Observations:
 def update_indices(t: np.ndarray, rate: float) -> np.ndarray:
     """Indices of the samples at which estimators update: the latest sample at or before each
     multiple of 1/rate from the first sample on."""
-    if not 0 < rate <= 1e9:  # a period of at least 1 ns, the grid's unit
-        raise InputError(f"--rate: expected a positive rate in Hz, at most 1e9, got {rate}")
+    if not 1e-9 <= rate <= 1e9:  # a period of at least the grid's 1 ns, and one that fits its int64
+        raise InputError(f"--rate: expected a rate from 1e-9 to 1e9 Hz, got {rate}")
     if t.size == 0:
         return np.zeros(0, dtype=int)
     # Integer nanoseconds keep the grid exact, whatever the sample rate of the source. A sample

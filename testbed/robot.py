@@ -154,7 +154,8 @@ def husky_urdf() -> Path:
         except (OSError, InputError):  # not writable, or a device, pipe or socket in the way
             continue
     raise InputError(f"cannot write {name}, the simulated Husky's URDF, to the user cache ({cache_folder()}) or the "
-                     f"temporary folder ({tempfile.gettempdir()}): make one of them writable")
+                     f"temporary folder ({tempfile.gettempdir()}): make one of them writable, or move what is in the way "
+                     "of the file there")
 
 
 def _rotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:

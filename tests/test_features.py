@@ -108,13 +108,14 @@ def test_a_pose_or_velocity_that_is_not_finite_is_refused(pose, velocity):
         FeatureStage(GOALS).step(0.0, pose, velocity)
 
 
-@pytest.mark.parametrize("rate", [0.0, -1.0, float("nan"), float("inf"), 2e9])
+@pytest.mark.parametrize("rate", [0.0, -1.0, float("nan"), float("inf"), 2e9, 1e-11])
 def test_an_update_rate_without_a_grid_is_bad_input(rate):
-    """inf and rates over 1e9 Hz (a period under the grid's 1 ns) were a ZeroDivisionError."""
+    """inf and rates over 1e9 Hz (a period under the grid's 1 ns) were a ZeroDivisionError, and
+    1e-11 Hz (a period beyond int64) an OverflowError."""
     from testbed.errors import InputError
     from testbed.observe import update_indices
 
-    with pytest.raises(InputError, match=r"--rate: expected a positive rate in Hz, at most 1e9, got "):
+    with pytest.raises(InputError, match=r"--rate: expected a rate from 1e-9 to 1e9 Hz, got "):
         update_indices(np.arange(5) * 0.02, rate)
     assert list(update_indices(np.arange(5) * 1e-9, 1e9)) == [0, 1, 2, 3, 4]  # one sample per 1 ns
 
