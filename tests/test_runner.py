@@ -907,15 +907,20 @@ def test_a_doorway_too_narrow_for_the_robot_ends_trials_at_the_time_limit_and_ru
     assert "testbed: door: 1 of 1 trials ended at the time limit before the operator reached its goal (p1-00)" in r.stderr
 
 
+def _figures_drawn(monkeypatch, module, plot, *args) -> list:
+    """The figures `plot` draws (through `module.save_png`), rendered."""
+    figures = []
+    monkeypatch.setattr(module, "save_png", lambda fig, path: (fig.canvas.draw(), figures.append(fig)))
+    plot(*args)
+    return figures
+
+
 def _bar_heights_drawn(monkeypatch, module, plot, *args) -> list[list[float]]:
     """The bar heights of each figure `plot` draws (through `module.save_png`), per axes' bars."""
     import matplotlib.patches
 
-    figures = []
-    monkeypatch.setattr(module, "save_png", lambda fig, path: figures.append(fig))
-    plot(*args)
     return [[p.get_height() for p in fig.axes[0].patches if isinstance(p, matplotlib.patches.Rectangle)]
-            for fig in figures]
+            for fig in _figures_drawn(monkeypatch, module, plot, *args)]
 
 
 def test_figures_draw_no_bar_for_an_estimator_that_scored_nothing(tmp_path, monkeypatch):
@@ -933,14 +938,6 @@ def test_figures_draw_no_bar_for_an_estimator_that_scored_nothing(tmp_path, monk
     compared = testbed.compare.compare_results([run])
     for heights in _bar_heights_drawn(monkeypatch, testbed.compare, testbed.compare.plot_comparison, compared, tmp_path):
         assert heights[0] > 0 and math.isnan(heights[1])
-
-
-def _figures_drawn(monkeypatch, module, plot, *args) -> list:
-    """The figures `plot` draws (through `module.save_png`), rendered."""
-    figures = []
-    monkeypatch.setattr(module, "save_png", lambda fig, path: (fig.canvas.draw(), figures.append(fig)))
-    plot(*args)
-    return figures
 
 
 def _overlap(a, b) -> bool:
