@@ -73,7 +73,10 @@ def check_goal_model(model: ForestModel, where: str) -> dict[str, float]:
         raise InputError(f"{where}: metadata.filter: expected an object with {', '.join(FILTER_KEYS)}")
     values = {key: metadata_number(where, f"metadata.filter.{key}", params.get(key), minimum=0.0)
               for key in FILTER_KEYS}
-    # switch_prob 0 lets a belief underflow to 0 for good, and the update then divides by zero
+    # Training fits both > 0; a path weight of 0 would weigh an unreachable goal's infinite path
+    # length as 0 * inf.
+    if not values["path_weight"] > 0.0:
+        raise InputError(f"{where}: metadata.filter.path_weight: expected a number > 0, got {params['path_weight']!r}")
     if not 0.0 < values["switch_prob"] <= MAX_SWITCH_PROB:
         raise InputError(f"{where}: metadata.filter.switch_prob: expected a number in (0, {MAX_SWITCH_PROB}], "
                          f"got {params['switch_prob']!r}")

@@ -41,17 +41,28 @@ def update(belief: Sequence[float] | np.ndarray, log_likelihood: Sequence[float]
            switch_prob: float) -> np.ndarray:
     """One filter step: normalised (T belief) * exp(log_likelihood), computed without underflow.
 
-    When every goal has zero likelihood (e.g. all unreachable) the prediction is returned.
+    A log-likelihood of +inf makes its goals certain (shared by the prediction); when every goal
+    has -inf (e.g. all unreachable) the prediction is returned. When the prediction gives 0 to
+    every goal the likelihood allows (with D = 0 a belief can reach 0 for good), the likelihood
+    alone is. A NaN log-likelihood is a ValueError.
     """
     predicted = predict(belief, switch_prob)
     log_l = _floats(log_likelihood)
     if len(log_l) != len(predicted):
         raise ValueError(f"{len(log_l)} likelihoods for a belief over {len(predicted)} goals "
                          "(a step of another trial than the one reset?)")
+    for k, value in enumerate(log_l):
+        if value != value:
+            raise ValueError(f"log-likelihood of goal {k} is NaN (log-likelihoods: {log_l})")
     top = max(log_l)
-    if not math.isfinite(top):
-        total = sum(predicted)
-        return np.array([v / total for v in predicted])
-    weighted = [v * math.exp(l - top) for v, l in zip(predicted, log_l)]
+    if top == math.inf:
+        likelihood = [1.0 if value == top else 0.0 for value in log_l]
+    elif top == -math.inf:
+        likelihood = [1.0] * len(log_l)
+    else:
+        likelihood = [math.exp(value - top) for value in log_l]
+    weighted = [v * w for v, w in zip(predicted, likelihood)]
     total = sum(weighted)
+    if not total > 0.0:
+        weighted, total = likelihood, sum(likelihood)
     return np.array([v / total for v in weighted])

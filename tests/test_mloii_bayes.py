@@ -183,6 +183,7 @@ def tampered(trained, tmp_path, **changes) -> str:
     ({"estimator": "mloii"}, "metadata.estimator: expected 'mloii-bayes'"),
     ({"filter.switch_prob": 0.9}, "metadata.filter.switch_prob: expected a number in (0, 0.5], got 0.9"),
     ({"filter.switch_prob": 0}, "metadata.filter.switch_prob: expected a number in (0, 0.5], got 0"),
+    ({"filter.path_weight": 0}, "metadata.filter.path_weight: expected a number > 0, got 0"),
     ({"filter.score_clip": 0}, "metadata.filter.score_clip: expected a number in [1e-15, 0.5), got 0"),
     ({"filter.score_clip": 1e-20}, "metadata.filter.score_clip: expected a number in [1e-15, 0.5), got 1e-20"),
     ({"filter.alpha": "x"}, "metadata.filter.alpha: expected a finite number"),

@@ -1,0 +1,42 @@
+"""The recursive filter the Bayesian estimators share (testbed/intent_filter.py)."""
+
+import math
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from testbed.cli import cli
+from testbed.intent_filter import update
+
+EXAMPLE = "docs/examples/scenario1-example.csv"
+
+
+def test_a_goal_the_belief_ruled_out_is_found_again_from_the_likelihood_alone():
+    """With D = 0 a belief can reach 0 for good; a likelihood for that goal alone then made a
+    total of 0 and a ZeroDivisionError."""
+    belief = update([1.0, 0.0], [0.0, -800.0], 0.0)
+    assert belief.tolist() == [1.0, 0.0]
+    after = update(belief, [-800.0, 0.0], 0.0)
+    assert after.tolist() == [0.0, 1.0]  # exp(-800) underflows to 0
+
+
+def test_an_infinite_log_likelihood_makes_its_goals_certain():
+    np.testing.assert_array_equal(update([0.2, 0.3, 0.5], [math.inf, 0.0, math.inf], 0.0), [0.2 / 0.7, 0.0, 0.5 / 0.7])
+    np.testing.assert_array_equal(update([0.2, 0.3, 0.5], [-math.inf] * 3, 0.0), [0.2, 0.3, 0.5])
+
+
+@pytest.mark.parametrize("log_l", [[math.nan, -1.0], [-1.0, math.nan], [math.nan, -math.inf], [-math.inf, math.nan]])
+def test_a_nan_log_likelihood_is_refused_whatever_its_place(log_l):
+    """NaN first gave [0.5, 0.5] (max kept it, so 'no information'), later gave [nan, nan]."""
+    with pytest.raises(ValueError, match=r"log-likelihood of goal [01] is NaN"):
+        update([0.5, 0.5], log_l, 0.2)
+
+
+@pytest.mark.parametrize("args", [["-e", "nearest", "--param", "nearest.switch_prob=0", "--param", "nearest.c=1000"],
+                                  ["-e", "boir", "--param", "boir.switch_prob=0", "--param", "boir.airm_belief=1",
+                                   "--param", "boir.w_path=0.0001"]])
+def test_no_switching_is_a_model_the_filter_runs(args):
+    """switch_prob 0, which check_params accepts, failed mid-run with a ZeroDivisionError."""
+    result = CliRunner().invoke(cli, ["score", "--features", EXAMPLE, *args])
+    assert result.exit_code == 0, result.output
