@@ -65,6 +65,7 @@ FEATURES = (
 N_FEATURES = len(FEATURES)
 NO_GOAL = 1e3
 WINDOWS = (0.5, 1.0, 3.0)
+HISTORY = 64  # the rows of history a trial starts with
 
 
 NO_DIRECTION = np.empty((0, 2))  # the path gradients without maps or a pose
@@ -224,23 +225,30 @@ class GoalFeatures:
         self.maps = maps
         self.positions = None if positions is None else [tuple(map(float, positions[g])) for g in goals]
         self.between: np.ndarray | None = None
-        # Per recorded step: time, heading (NaN without a pose), path lengths, path angles and
-        # the running sum of path_cos; grown as the trial goes on.
+        # Per recorded step (the first and the last few seconds': `_make_room`): time, heading
+        # (NaN without a pose), path lengths, path angles and the running sum of path_cos.
         self.k = 0
-        self.times = np.empty(64)
-        self.yaws = np.empty(64)
-        self.lengths, self.angles, self.cos_sums = np.empty((64, n)), np.empty((64, n)), np.empty((64, n))
+        self.times = np.empty(HISTORY)
+        self.yaws = np.empty(HISTORY)
+        self.lengths, self.angles, self.cos_sums = (np.empty((HISTORY, n)) for _ in range(3))
         self.closest = np.full(n, math.inf)
         self.first_scale = np.empty(n)
         self.last_pose: tuple[float, float, float] | None = None
 
-    def _grow(self) -> None:
-        """Double the history arrays' room."""
+    def _make_room(self) -> None:
+        """Room for one more step in the full history arrays: drop the steps no window can reach
+        any more (all but the first and those from the last one at least 3 s back), so a long
+        run keeps a few seconds of history; double the arrays when that would drop few steps."""
+        k = self.k
+        start = int(np.searchsorted(self.times[:k], self.times[k - 1] - WINDOWS[-1] + 1e-9, side="right")) - 1
+        keep = np.r_[0, np.arange(max(start, 1), k)]
+        size = max(HISTORY, 2 * len(keep))
         for name in ("times", "yaws", "lengths", "angles", "cos_sums"):
             old = getattr(self, name)
-            new = np.empty((2 * len(old),) + old.shape[1:])
-            new[:len(old)] = old
+            new = np.empty((size,) + old.shape[1:])
+            new[:len(keep)] = old[keep]
             setattr(self, name, new)
+        self.k = len(keep)
 
     def _goal_paths(self, step: Step) -> np.ndarray:
         """G[h, g], the path length from goal h to goal g (NO_GOAL added for h == g), once the
@@ -275,7 +283,7 @@ class GoalFeatures:
             raise ValueError(f"a step over {len(step.path_length)} goals for features reset over {self.n} "
                              "(a step of another trial than the one reset?)")
         if self.k == len(self.times):
-            self._grow()
+            self._make_room()
         pose, velocity = step.pose, step.velocity
         gradient, yaw = NO_DIRECTION, math.nan
         if pose is not None:

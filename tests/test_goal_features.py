@@ -99,6 +99,39 @@ def test_a_long_trial_keeps_its_history():
     assert column(last, "closest") == pytest.approx([100.0 - 0.5 * t, 10.0])
 
 
+class Unbounded(GoalFeatures):
+    """The history as it was: every step kept, the arrays doubled when full."""
+
+    def _make_room(self) -> None:
+        for name in ("times", "yaws", "lengths", "angles", "cos_sums"):
+            old = getattr(self, name)
+            new = np.empty((2 * len(old),) + old.shape[1:])
+            new[:len(old)] = old
+            setattr(self, name, new)
+
+
+def test_a_long_run_keeps_a_few_seconds_of_history_and_the_same_rows():
+    """The history grew with every step (71 MB and 82 ms stalls after 8 hours of a bridge at
+    10 Hz); it now keeps the first step and the last 3 s, and every row is bit-identical."""
+    world = load_world("scenario1")
+    maps = maps_for(world)
+    goals = dict(world.goals)
+    rng = np.random.default_rng(3)
+    stage = FeatureStage(goals, maps)
+    bounded, unbounded = GoalFeatures(), Unbounded()
+    for features in (bounded, unbounded):
+        features.reset(list(goals), goals, maps)
+    t, x, y, yaw, longest = 0.0, 25.0, 9.0, 0.0, 0
+    for k in range(4000):
+        t += rng.choice([0.02, 0.1, 0.3, 4.0], p=[0.5, 0.4, 0.09, 0.01])  # gaps beyond the 3 s window too
+        yaw += rng.normal(0.0, 0.2)
+        x, y = float(np.clip(x + 0.05 * math.cos(yaw), 21.0, 37.0)), float(np.clip(y + 0.05 * math.sin(yaw), 3.0, 16.0))
+        step = stage.step(t, (x, y, yaw), (0.4 * math.cos(yaw), 0.4 * math.sin(yaw), 0.1))
+        assert np.array_equal(bounded.rows(step), unbounded.rows(step)), k
+        longest = max(longest, len(bounded.times))
+    assert len(unbounded.times) >= 4000 and longest <= 2 * (1 + 3.0 / 0.02 + 1)
+
+
 def test_a_step_over_other_goals_is_refused():
     """The compiled row does not check its indices: a step of another trial must not get in."""
     stage = FeatureStage({"a": (1.0, 0.0), "b": (0.0, 1.0), "c": (2.0, 2.0)})
