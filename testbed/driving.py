@@ -278,7 +278,7 @@ def simulate_trial(world: World | str | os.PathLike, operator: str | Profile, se
         raise InputError(f"max_time: expected a finite number of seconds > 0, got {max_time!r}")
     if isinstance(world, (str, os.PathLike)):
         world = load_world(os.fspath(world))
-    profile = get_profile(operator) if isinstance(operator, str) else operator
+    profile = get_profile(operator, "operator") if isinstance(operator, str) else operator
     maps, start, sequence = plan_trial(world, seed, start_pose, goal_sequence)
     _, _, rng_operator = seed_streams(seed)
     dt = simulation.CONTROL_DT

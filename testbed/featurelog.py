@@ -5,8 +5,8 @@ row is fed to the estimators but not scored), for each goal G `G.distance`, `G.b
 `G.angle`, `G.approach_speed`, `G.path_length`; optional `x`, `y`, `yaw` (together), `vx`, `vy`
 (together), `omega` (with vx, vy) and `indication_x`, `indication_y` (together; both empty on
 rows without an explicit indication). Goal names and their order come from the header.
-Reading is strict: any problem is an InputError naming file, row (a line of the file, the header
-is row 1) and column. A log needs at least one labelled row.
+Reading is strict: any problem is an InputError naming file, row (a line of the file; the header
+is the first non-blank line) and column. A log needs at least one labelled row.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 
 from testbed.files import atomic_path, read_input
 from testbed.errors import InputError
-from testbed.features import Indication, Step
+from testbed.features import MAX_TIME, Indication, Step
 from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL
 
 FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
@@ -33,9 +33,6 @@ FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
 RANGES = {"distance": (0.0, math.inf, ">= 0 m"), "bearing": (-math.pi, math.pi, "in [-pi, pi] rad"),
           "angle": (0.0, math.pi, "in [0, pi] rad"), "path_length": (0.0, math.inf, ">= 0 m")}
 SLACK = 1e-3
-# Seconds since 1970 reach it in 2286; at 1e16 the float's spacing is 2 s, and the 1 s windows of
-# the features built from `t` would hold no step.
-MAX_TIME = 1e10
 MAX_LOG_BYTES = 1 << 30  # 1 GiB: days of steps at 10 Hz (a /dev/zero would fill the memory)
 # What a CSV number looks like: float() would also take "1_000" and digits of other scripts.
 NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)(e[+-]?\d+)?|[+-]?(inf|infinity|nan)", re.IGNORECASE | re.ASCII)
@@ -82,8 +79,8 @@ class FeatureLog:
         return {g: (float(gx[k]), float(gy[k])) for k, g in enumerate(self.goals)}
 
 
-def _header(path: str, header: list[str]) -> tuple[tuple[str, ...], dict[str, int]]:
-    where = f"{path}: row 1"
+def _header(path: str, row: int, header: list[str]) -> tuple[tuple[str, ...], dict[str, int]]:
+    where = f"{path}: row {row}"
     index: dict[str, int] = {}
     goals: list[str] = []
     for i, name in enumerate(header):
@@ -155,11 +152,11 @@ def read_feature_log(path: str | Path) -> FeatureLog:
     """Read and validate one feature log."""
     name = str(path)
     data = read_input(path, "feature log", MAX_LOG_BYTES)
-    rows = _records(name, data)
+    rows = [(r, cells) for r, cells in _records(name, data) if any(c.strip() for c in cells)]
     if not rows:
         raise InputError(f"{name}: row 1: empty file (no header)")
-    goals, index = _header(name, [c.strip() for c in rows[0][1]])
-    body = [(r, cells) for r, cells in rows[1:] if any(c.strip() for c in cells)]
+    goals, index = _header(name, rows[0][0], [c.strip() for c in rows[0][1]])
+    body = rows[1:]
     if not body:
         raise InputError(f"{name}: no data rows")
     goal_index = {g: k for k, g in enumerate(goals)}

@@ -19,6 +19,9 @@ if TYPE_CHECKING:
     from testbed.maps import WorldMaps
 
 TWO_PI = 2.0 * math.pi
+# Seconds since 1970 reach it in 2286; at 1e16 the float's spacing is 2 s, and the 1 s windows of
+# the features built from `t` would hold no step.
+MAX_TIME = 1e10
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +66,8 @@ class FeatureStage:
             maps.check_goals(self.goals, goals)
         self.maps = maps
         xy = np.array([goals[g] for g in self.goals], dtype=float)
+        if not np.isfinite(xy).all():
+            raise ValueError(f"goal positions must be finite, got {dict(zip(self.goals, xy.tolist()))}")
         self._gx = xy[:, 0].copy()
         self._gy = xy[:, 1].copy()
 
@@ -79,10 +84,13 @@ class FeatureStage:
         vx, vy = velocity[0], velocity[1]
         if not all(map(math.isfinite, (x, y, yaw, vx, vy))):
             raise ValueError(f"pose {tuple(pose)} and velocity {tuple(velocity)} must be finite")
+        if not abs(t) <= MAX_TIME:
+            raise ValueError(f"t = {t!r} s: expected a finite time within ±{MAX_TIME:g} s")
         dx = self._gx - x
         dy = self._gy - y
         distance = np.hypot(dx, dy)
         bearing = (np.arctan2(dy, dx) - (yaw - math.pi)) % TWO_PI - math.pi
+        bearing[bearing >= math.pi] -= TWO_PI  # % gives 2 pi for tiny negative numbers
         # At a goal dx = dy = 0, so the projection is 0 whatever the floor on the divisor.
         approach = (dx * vx + dy * vy) / np.maximum(distance, 1e-12)
         path_length = distance if self.maps is None else self.maps.path_lengths(x, y)

@@ -102,7 +102,8 @@ def get_profile(name: str, option: str = "--operator") -> Profile:
 
 def wrap(angle: float) -> float:
     """An angle (or an array of them) in [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+    wrapped = (angle + math.pi) % (2.0 * math.pi) - math.pi
+    return wrapped - 2.0 * math.pi * (wrapped >= math.pi)  # % gives 2 pi for tiny negative numbers
 
 
 CUT_MARGIN = 0.15

@@ -29,6 +29,19 @@ def test_bearing_is_relative_to_yaw_and_wrapped():
     assert step.bearing[2] == pytest.approx(math.atan2(-4.0, -3.0) + math.pi)
 
 
+def test_a_goal_straight_behind_has_bearing_minus_pi_not_pi():
+    """% 2 pi of a tiny negative number is 2 pi: the bearing came out as +pi, outside [-pi, pi),
+    and the MLOII bearing feature flipped sign for the same geometry."""
+    pose = (2.13, 4.59, math.atan2(4.59, 2.13))  # the origin, goal a, straight behind
+    step = FeatureStage({"a": (0.0, 0.0), "b": (9.0, 9.0)}).step(0.0, pose, (0.0, 0.0, 0.0))
+    assert step.bearing[0] == -math.pi and step.angle[0] == math.pi
+    from testbed.operators import wrap
+
+    below = math.nextafter(-math.pi, -4.0)  # the operators' wrap gave +pi for it
+    assert wrap(below) == -math.pi and wrap(math.pi) == -math.pi and wrap(0.5) == 0.5
+    np.testing.assert_array_equal(wrap(np.array([below, math.pi, 0.5])), [-math.pi, -math.pi, 0.5])
+
+
 def test_approach_speed_is_world_velocity_projected_towards_each_goal():
     step = FeatureStage(GOALS).step(0.0, (0.0, 0.0, 1.0), (2.0, 0.0, 0.3))
     np.testing.assert_allclose(step.approach_speed, [2.0, 0.0, -2.0 * 3.0 / 5.0], atol=1e-12)
@@ -106,6 +119,18 @@ def test_step_arrays_are_read_only_so_estimators_cannot_change_each_others_input
 def test_a_pose_or_velocity_that_is_not_finite_is_refused(pose, velocity):
     with pytest.raises(ValueError, match="must be finite"):
         FeatureStage(GOALS).step(0.0, pose, velocity)
+
+
+@pytest.mark.parametrize("t", [math.nan, math.inf, -math.inf, 1e16])
+def test_a_time_that_is_not_finite_or_beyond_any_clock_is_refused(t):
+    """mloii-bayes divided by zero inside its compiled row kernel on such times."""
+    with pytest.raises(ValueError, match=r"expected a finite time within ±1e\+10 s"):
+        FeatureStage(GOALS).step(t, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def test_goal_positions_that_are_not_finite_are_refused():
+    with pytest.raises(ValueError, match="goal positions must be finite"):
+        FeatureStage({"a": (math.nan, 0.0), "b": (1.0, 1.0)})
 
 
 @pytest.mark.parametrize("rate", [0.0, -1.0, float("nan"), float("inf"), 2e9, 1e-11])

@@ -39,6 +39,12 @@ def test_unknown_profile():
         get_profile("zz")
 
 
+def test_simulate_trial_names_its_argument_for_an_unknown_profile():
+    with pytest.raises(InputError) as caught:
+        simulate_trial("scenario1", "zz", seed=0)
+    assert str(caught.value) == "operator: unknown operator profile 'zz' (known: p1, p2, p3, p4)"
+
+
 @pytest.mark.parametrize("args", [["run", "--world", "scenario1", "--operators", "p1,zz"],
                                   ["compare", "--operators", "zz"],
                                   ["train", "--world", "scenario1", "--operators", "zz"]])

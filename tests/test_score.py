@@ -98,6 +98,18 @@ def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
     assert log.goals == example.goals and np.array_equal(log.t, example.t)
 
 
+def test_blank_lines_before_the_header_are_skipped_and_rows_keep_their_line_numbers(tmp_path):
+    """A blank first line read as a header of no columns ("column 't': missing column")."""
+    path = tmp_path / "blank.csv"
+    lines = EXAMPLE.read_text().splitlines(keepends=True)
+    path.write_text("\n ,\n" + "".join(lines))
+    log, example = read_feature_log(path), read_feature_log(EXAMPLE)
+    assert log.goals == example.goals and np.array_equal(log.t, example.t)
+    path.write_text("\n\n" + lines[0].replace("a.angle", "a.heading") + "".join(lines[1:]))
+    with pytest.raises(InputError, match=r"blank.csv: row 3: column 'a.heading': unknown column"):
+        read_feature_log(path)
+
+
 @pytest.mark.parametrize("edit, message", [
     (lambda rows: [r.pop(10) for r in rows], "row 1: column 'a.angle': missing column"),
     (lambda rows: rows[4].__setitem__(1, "z"), "row 5: column 'label': 'z' is no goal (goals: a, b, c)"),
