@@ -23,9 +23,10 @@ if TYPE_CHECKING:
 @dataclass(frozen=True)
 class TrialSpec:
     """One trial to run: trial `index` of `operator` in `world` under evaluation seed
-    `base_seed` (--seed), or the trial in `bag`."""
+    `base_seed` (--seed), or the trial in `bag`. The world travels loaded, so every trial of a
+    run has the same one, whatever becomes of its file meanwhile."""
 
-    world: str
+    world: World
     label: str
     operator: str = ""
     bag: str | None = None
@@ -188,8 +189,17 @@ def protocol_trial(world: World, operator: str, base_seed: int, index: int, lida
     return trial
 
 
-def protocol_specs(world: str, operators: Iterable[str], trials_per_operator: int, seed: int) -> list[TrialSpec]:
-    """The published protocol: every operator drives `trials_per_operator` trials."""
+def _loaded(world: World | str) -> World:
+    from testbed.world import World, load_world
+
+    return world if isinstance(world, World) else load_world(world)
+
+
+def protocol_specs(world: World | str, operators: Iterable[str], trials_per_operator: int,
+                   seed: int) -> list[TrialSpec]:
+    """The published protocol: every operator drives `trials_per_operator` trials in `world`
+    (a World, or a name or path to load once)."""
+    world = _loaded(world)
     return [
         TrialSpec(world=world, label=f"{op}-{k:02d}", operator=op, index=k, base_seed=seed)
         for op in operators
@@ -197,8 +207,9 @@ def protocol_specs(world: str, operators: Iterable[str], trials_per_operator: in
     ]
 
 
-def bag_specs(world: str, paths: Iterable[str | Path], odom_topic: str = "/odom") -> list[TrialSpec]:
+def bag_specs(world: World | str, paths: Iterable[str | Path], odom_topic: str = "/odom") -> list[TrialSpec]:
     """One trial per recorded bag, labelled by the file's name, its odometry read from `odom_topic`."""
+    world = _loaded(world)
     return [TrialSpec(world=world, label=Path(p).stem, bag=str(p), odom_topic=odom_topic) for p in paths]
 
 
@@ -235,9 +246,8 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
     from testbed.estimator import Context
     from testbed.maps import maps_for
     from testbed.observe import observe
-    from testbed.world import load_world
 
-    world = load_world(spec.world)
+    world = spec.world
     if spec.bag is None:
         trial = protocol_trial(world, spec.operator, spec.base_seed, spec.index, lidar=lidar)
         if save_bags:

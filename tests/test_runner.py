@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -52,6 +53,22 @@ def test_every_estimator_sees_the_identical_stream():
     d1, d2 = stream_digest(spies["spy1"].seen), stream_digest(spies["spy2"].seen)
     assert d1 == d2 == result.digest
     assert len(spies["spy1"].seen) == len(result.t) > 50
+
+
+def test_every_trial_of_a_run_has_the_world_loaded_once(tmp_path):
+    """Each trial read its world file again: an edit during a run mixed two worlds under the
+    first one's digest, and a file gone (or a pipe, read once) failed the later trials."""
+    from testbed.plugins import make_estimator
+    from testbed.world import load_world, packaged_world_files
+
+    path = tmp_path / "mine.yaml"
+    shutil.copy(packaged_world_files()["scenario1"], path)
+    specs = protocol_specs(str(path), ["p1"], 2, seed=3)
+    assert specs[0].world is specs[1].world and specs[0].world.digest == load_world(path).digest
+    path.unlink()
+    results = run_trials(specs, {"nearest": make_estimator("nearest")})
+    assert [r.label for r in results] == ["p1-00", "p1-01"]
+    assert all(r.outcomes["nearest"].error is None for r in results)
 
 
 class Blind(Spy):
@@ -220,6 +237,8 @@ def test_out_folder_has_results_csvs_and_plots(tmp_path):
          "--timeout: expected a positive number of seconds up to 1e+06, got 0"),
         (["--world", "scenario1", "--estimator", "boir", "--timeout", "1e12"],
          "--timeout: expected a positive number of seconds up to 1e+06, got 1e+12"),
+        (["--world", "scenario1", "--estimator", "boir", "--timeout", "1000000.4"],
+         "--timeout: expected a positive number of seconds up to 1e+06, got 1000000.4"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(args, needle):
@@ -938,6 +957,34 @@ def test_figures_draw_no_bar_for_an_estimator_that_scored_nothing(tmp_path, monk
     compared = testbed.compare.compare_results([run])
     for heights in _bar_heights_drawn(monkeypatch, testbed.compare, testbed.compare.plot_comparison, compared, tmp_path):
         assert heights[0] > 0 and math.isnan(heights[1])
+
+
+@pytest.mark.parametrize("n", [3, 12, 20, 50])
+def test_trial_plots_tell_the_goals_that_matter_apart(n):
+    """Colours came from the ten-colour cycle (g07 and g17 of 20 goals alike, the true goal's
+    strip ambiguous), and the legend of 50 goals squeezed the panels."""
+    from types import SimpleNamespace
+
+    from matplotlib.colors import to_hex
+
+    from testbed.report import OTHER_GOALS, goal_colours
+
+    rng = np.random.default_rng(0)
+    p = rng.dirichlet(np.full(n, 0.05), size=30)
+    labels = np.array([-1] * 5 + [n - 1] * 10 + [n // 2] * 15)
+    trial = SimpleNamespace(goals=[f"g{k}" for k in range(n)], labels=labels,
+                            outcomes={"x": SimpleNamespace(probabilities=p), "failed": SimpleNamespace(probabilities=None)})
+    colours, shown, title = goal_colours(trial, ["x", "failed"])
+    coloured = [to_hex(colours[k]) for k in shown]
+    assert len(set(coloured)) == len(coloured) and to_hex(OTHER_GOALS) not in coloured
+    if n <= 20:
+        assert shown == list(range(n)) and title == "goal"
+    else:
+        assert len(shown) == 18 and {n - 1, n // 2} <= set(shown) and title == f"goal (18 of {n};\nthe rest grey)"
+        peaks = p.max(axis=0)
+        greyed = [k for k in range(n) if k not in shown]
+        assert all(colours[k] == OTHER_GOALS for k in greyed)
+        assert max(peaks[greyed]) <= min(peaks[k] for k in shown if k not in (n - 1, n // 2))
 
 
 def _overlap(a, b) -> bool:

@@ -64,7 +64,7 @@ def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: 
     results = []
     with output_folders(out_dir):
         for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):
-            specs = protocol_specs(ref, ops, trials_per_operator, seed)
+            specs = protocol_specs(world, ops, trials_per_operator, seed)
             result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
                                model_path=model_path, retrain=retrain, quiet=quiet, world=world, params=params,
                                timeout=timeout)

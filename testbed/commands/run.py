@@ -378,12 +378,10 @@ def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple
 
             world = bags_world(paths)
             world_name = world.name
-        assert world_name is not None  # --world's, or the bags' world's
-        specs = bag_specs(world_name, paths, odom_topic)
+        specs = bag_specs(world, paths, odom_topic)
     else:
-        assert world_name is not None  # required above for simulated trials
-        specs = protocol_specs(world_name, ops, trials_per_operator, seed)
-    assert world is not None  # loaded from --world, or the bags' world
+        assert world is not None  # --world is required above for simulated trials
+        specs = protocol_specs(world, ops, trials_per_operator, seed)
     maps_for(world)  # a world no trial can be driven in is refused before any folder is made
     if recorded:
         from bridges.bag import check_recorded_bag
