@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Iterable, Sequence
 import numpy as np
 
 from testbed.files import staged_output, write_atomic
-from testbed.runner import RunResult
+from testbed.runner import RunResult, TrialResult
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -166,6 +166,7 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
         save_png(fig, path)
         written.append(path)
     for tr in result.trials:
+        colours, shown, legend_title = goal_colours(tr, names)
         fig, axes = plt.subplots(len(names), 1, figsize=(9, 1.9 * len(names) + 0.6), sharex=True, squeeze=False,
                                  layout="constrained")
         for ax, name in zip(axes[:, 0], names):
@@ -174,18 +175,18 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
                 ax.text(0.5, 0.5, f"failed: {tr.outcomes[name].error}", ha="center", transform=ax.transAxes, fontsize=8)
             else:
                 for j, g in enumerate(tr.goals):
-                    ax.plot(tr.t, p[:, j], label=g, lw=1.4)
+                    ax.plot(tr.t, p[:, j], label=g, lw=1.4 if colours[j] != OTHER_GOALS else 0.8, color=colours[j])
             known = tr.labels >= 0
             if known.any():
-                ax.scatter(tr.t[known], np.full(known.sum(), 1.04), c=[f"C{k}" for k in tr.labels[known]], s=4,
+                ax.scatter(tr.t[known], np.full(known.sum(), 1.04), c=[colours[k] for k in tr.labels[known]], s=4,
                            marker="s", clip_on=False)
             ax.set_ylim(0, 1.08)
             ax.set_ylabel(name)
             ax.grid(alpha=0.3)
         # the goal colours, also when the top estimator failed and drew nothing; beside the
         # panels, where it hides neither a curve nor the strip
-        goal_lines = [Line2D([], [], color=f"C{j}", lw=1.4, label=g) for j, g in enumerate(tr.goals)]
-        fig.legend(handles=goal_lines, loc="outside right upper", fontsize=8, title="goal", title_fontsize=8,
+        goal_lines = [Line2D([], [], color=colours[j], lw=1.4, label=tr.goals[j]) for j in shown]
+        fig.legend(handles=goal_lines, loc="outside right upper", fontsize=8, title=legend_title, title_fontsize=8,
                    ncol=math.ceil(len(goal_lines) / 8))  # columns of 8: the height of one panel
         axes[0, 0].set_title(wrapped(f"{result.world} {tr.label}: p(goal) over time (top strip: true goal colour)", 7, 12))
         axes[-1, 0].set_xlabel("time (s)")
@@ -193,6 +194,36 @@ def plot_run(result: RunResult, out: Path) -> list[Path]:
         save_png(fig, path)
         written.append(path)
     return written
+
+
+OTHER_GOALS = "#d4d4d4"  # beyond 20 goals, those that mattered least
+
+
+def goal_colours(trial: TrialResult, names: Sequence[str]) -> tuple[list, list[int], str]:
+    """A trial plot's colour per goal, the goals its legend names, and the legend's title.
+    Up to ten goals matplotlib's ten colours (C0-C9), up to 20 tab20's; with more, tab20's
+    18 that are not grey go to the goals that mattered most (the true goals first, then by the
+    highest probability in any panel) and the rest are grey."""
+    import matplotlib
+
+    n = len(trial.goals)
+    if n <= 10:
+        return [f"C{k}" for k in range(n)], list(range(n)), "goal"
+    tab20 = list(matplotlib.colormaps["tab20"].colors)
+    if n <= len(tab20):
+        return tab20[:n], list(range(n)), "goal"
+    del tab20[14:16]  # its greys
+    peak = np.zeros(n)
+    for name in names:
+        p = trial.outcomes[name].probabilities
+        if p is not None and len(p):
+            peak = np.maximum(peak, p.max(axis=0))
+    peak[trial.labels[trial.labels >= 0]] = np.inf  # true goals first
+    shown = sorted(np.argsort(-peak, kind="stable")[:len(tab20)].tolist())
+    colours: list = [OTHER_GOALS] * n
+    for colour, k in zip(tab20, shown):
+        colours[k] = colour
+    return colours, shown, f"goal ({len(shown)} of {n};\nthe rest grey)"
 
 
 def save_png(fig: Figure, path: Path) -> None:
