@@ -408,8 +408,9 @@ def _scan_deviation(replayed: np.ndarray, recorded: np.ndarray) -> float:
     where one sees a hit and the other a miss (or the shapes differ)."""
     if replayed.shape != recorded.shape:
         return math.inf
-    same = (replayed == recorded) | (np.isnan(replayed) & np.isnan(recorded))
-    return float(np.max(np.where(same, 0.0, np.abs(replayed.astype(float) - recorded)), initial=0.0))
+    same = (replayed == recorded) | (np.isnan(replayed) & np.isnan(recorded))  # inf == inf: both misses
+    differ = ~same
+    return float(np.max(np.abs(replayed[differ].astype(float) - recorded[differ]), initial=0.0))
 
 
 def lidar_geometry(sim: Simulation) -> dict:

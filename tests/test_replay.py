@@ -392,3 +392,18 @@ def test_stock_rosbag_reads_a_recorded_bag(recorded):
     assert [(int(k), names[trial.true_goal[k]]) for k in changes] == [g for g in goals if g[0] in changes]
     assert all(names[trial.true_goal[k]] == g for k, g in goals)
     assert max(np.diff([k for k, _ in goals] + [n])) <= 50
+
+
+def test_scan_deviation_of_beams_that_hit_nothing_warns_of_nothing():
+    """Misses (inf) in both scans made inf - inf: a RuntimeWarning on stderr of replay --check
+    in any arena where a beam can travel its full range."""
+    import warnings
+
+    from testbed.driving import _scan_deviation
+
+    inf = np.inf
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _scan_deviation(np.array([[inf, 1.0, 2.0]]), np.array([[inf, 1.5, 2.0]])) == 0.5
+        assert _scan_deviation(np.array([[inf, 1.0]]), np.array([[3.0, 1.0]])) == inf
+        assert _scan_deviation(np.array([[inf, np.nan]]), np.array([[inf, np.nan]])) == 0.0
