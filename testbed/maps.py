@@ -33,7 +33,7 @@ import numpy as np
 from testbed.files import atomic_path, cache_folder
 from testbed.errors import InputError
 from testbed.readonly import ReadOnlyDict
-from testbed.world import Box, Cylinder, World
+from testbed.world import Box, Cylinder, UrdfObstacle, World, file_sha256
 
 # The Husky's footprint is 0.99 m x 0.67 m. The robot drives forward through gaps, so the
 # inflation uses its half-width (0.335 m) plus a 0.115 m margin rather than the 0.60 m
@@ -531,11 +531,15 @@ _MEMORY: dict[str, WorldMaps] = {}
 
 
 def cache_key(world: World, resolution: float, field_resolution: float, radius: float) -> str:
-    """The maps' cache name: the world's name and a digest of the world, its goal order and the
-    map parameters."""
-    # The digest does not see the goals' order (it hashes the sorted document); the fields do.
-    params = (f"v{FORMAT_VERSION}|{world.digest}|{','.join(world.goals)}|{resolution!r}|{field_resolution!r}|"
-              f"{radius!r}|{NEIGHBOUR_REACH}")
+    """The maps' cache name: the world's name and a digest of what the maps are made of (the
+    arena, its walls, the obstacles, a URDF by its file's contents, the goals in their order)
+    and the map parameters. A world's description, start and task are not in it, so editing
+    them keeps the maps."""
+    obstacles = [repr(("urdf", file_sha256(o.path), o.pose, o.scale)) if isinstance(o, UrdfObstacle) else repr(o)
+                 for o in world.obstacles]
+    params = "|".join([f"v{FORMAT_VERSION}", repr((world.arena_min, world.arena_max, world.walls)), *obstacles,
+                       repr(list(world.goals.items())), repr(resolution), repr(field_resolution), repr(radius),
+                       str(NEIGHBOUR_REACH)])
     return f"{world.name}-{hashlib.sha256(params.encode()).hexdigest()[:16]}"
 
 

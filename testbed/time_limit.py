@@ -24,7 +24,7 @@ def check_timeout(seconds: float | None) -> None:
     if seconds is None:
         return
     if not (math.isfinite(seconds) and 0 < seconds <= MAX_SECONDS):
-        raise ValueError(f"expected a positive number of seconds up to {MAX_SECONDS:g}, got {seconds:g}")
+        raise ValueError(f"expected a positive number of seconds up to {MAX_SECONDS:g}, got {seconds:.10g}")
     if not hasattr(signal, "setitimer"):
         raise ValueError("this platform has no SIGALRM timer")
     if threading.current_thread() is not threading.main_thread():

@@ -29,6 +29,7 @@ NAME_RULE = "up to 64 letters, digits, '-', '_' or '.', not starting with '.' or
 # The maps (0.05 m cells) take about 2 KB of memory per cell to build: an 80 m x 80 m arena
 # (2.6 million cells) 5.5 GB, the largest packaged world (22 m x 18 m) 0.34 GB.
 MAX_ARENA_SIDE = 80.0
+MIN_ARENA_SIDE = 1.0  # the Husky is 0.99 m x 0.67 m; a single row of cells has no gradient for the operators
 # An obstacle's sizes, radius and height (m) and a URDF's scale: far beyond any room, and small
 # enough for the drawing and the physics (a radius of 1e20 m held `testbed show` for ever).
 MAX_OBSTACLE_SIZE = 1000.0
@@ -314,8 +315,11 @@ def parse_world(document: Any, source: str) -> World:
     if not (amax[0] > amin[0] and amax[1] > amin[1]):
         raise f.fail("arena", f"max {list(amax)} must exceed min {list(amin)} in x and y")
     size = (amax[0] - amin[0], amax[1] - amin[1])
+    if min(size) < MIN_ARENA_SIDE:
+        raise f.fail("arena", f"{size[0]:.10g} m x {size[1]:.10g} m is smaller than the {MIN_ARENA_SIDE:g} m per side "
+                              "an arena needs (the Husky is 0.99 m long)")
     if max(size) > MAX_ARENA_SIDE:
-        raise f.fail("arena", f"{size[0]:g} m x {size[1]:g} m is larger than the {MAX_ARENA_SIDE:g} m per side "
+        raise f.fail("arena", f"{size[0]:.10g} m x {size[1]:.10g} m is larger than the {MAX_ARENA_SIDE:g} m per side "
                               "an arena may have")
     walls = arena.get("walls", True)
     if not isinstance(walls, bool):
@@ -338,7 +342,7 @@ def parse_world(document: Any, source: str) -> World:
         raise f.fail("start.jitter", f"expected non-negative ranges, got {list(jitter)}")
     size = (amax[0] - amin[0], amax[1] - amin[1])
     if jitter[0] > size[0] or jitter[1] > size[1]:  # wider draws would all land outside the arena
-        raise f.fail("start.jitter", f"expected dx, dy up to the arena's {size[0]:g} m x {size[1]:g} m, "
+        raise f.fail("start.jitter", f"expected dx, dy up to the arena's {size[0]:.10g} m x {size[1]:.10g} m, "
                                      f"got {list(jitter[:2])}")
 
     task = _parse_task(f, doc.get("task", {"random": 1}), goals)
@@ -347,7 +351,7 @@ def parse_world(document: Any, source: str) -> World:
     # are in the document; where the file was found (which depends on how the world's path was
     # typed, or where it is installed) is not.
     text = yaml.safe_dump(document, sort_keys=True) + "".join(
-        f"\nurdf {_file_sha256(o.path)}" for o in obstacles if isinstance(o, UrdfObstacle))
+        f"\nurdf {file_sha256(o.path)}" for o in obstacles if isinstance(o, UrdfObstacle))
     return World(
         name=name,
         description=description.strip(),
@@ -374,7 +378,7 @@ def urdf_file(path: str) -> Path | None:
     return None
 
 
-def _file_sha256(path: str) -> str:
+def file_sha256(path: str) -> str:
     """The SHA-256 of a URDF file (see `urdf_file`); "missing" when there is none (loading it
     will then say so)."""
     found = urdf_file(path)

@@ -361,6 +361,26 @@ def test_cache_key_changes_with_the_world_and_parameters():
     assert key != maps_module.cache_key(world, 0.05, 0.05, 0.5)
 
 
+def test_the_maps_key_is_what_the_maps_are_made_of(tmp_path):
+    """It was the whole document's digest: a new description rebuilt the maps (40-50 s and
+    179 MB more on disk for a 40 m world of 50 goals)."""
+    world = _world()
+    key = maps_module.cache_key(world, 0.05, 0.05, ROBOT_RADIUS)
+    edited = _world(dict(LAYOUT, description="another note", start={"pose": [7.0, 9.0, 1.0]}, task={"goals": ["b"]}))
+    assert edited.digest != world.digest and maps_module.cache_key(edited, 0.05, 0.05, ROBOT_RADIUS) == key
+    for change in ({"arena": {"min": [0, 0], "max": [14, 10], "walls": False}},
+                   {"obstacles": LAYOUT["obstacles"][:-1]},
+                   {"goals": dict(reversed(list(LAYOUT["goals"].items())))}):
+        assert maps_module.cache_key(_world(dict(LAYOUT, **change)), 0.05, 0.05, ROBOT_RADIUS) != key, change
+    urdf = tmp_path / "block.urdf"
+    box = '<collision><geometry><box size="1 1 1"/></geometry></collision>'
+    urdf.write_text(f'<robot name="b"><link name="base">{box}</link></robot>')
+    doc = dict(LAYOUT, obstacles=[{"type": "urdf", "path": str(urdf), "pose": [7, 5, 0.0]}])
+    first = maps_module.cache_key(_world(doc), 0.05, 0.05, ROBOT_RADIUS)
+    urdf.write_text(f'<robot name="b"><link name="base">{box.replace("1 1 1", "2 2 1")}</link></robot>')
+    assert maps_module.cache_key(_world(doc), 0.05, 0.05, ROBOT_RADIUS) != first
+
+
 def test_the_same_goals_in_another_order_get_their_own_maps(tmp_path, monkeypatch):
     """The world digest hashes the sorted document, so it is blind to the goals' order; the
     maps' per-goal fields are in that order, so the cache must not hand one order's maps to

@@ -107,6 +107,16 @@ def test_an_arena_of_80_m_per_side_loads():
     assert parse_world(doc, "x").arena_max == (40.0, 40.0)
 
 
+def test_an_arena_narrower_than_the_robot_is_refused():
+    """A 5 cm strip (one row of map cells) passed, and `run` failed with numpy's traceback."""
+    doc = _with(("arena",), {"min": [0.0, 0.0], "max": [10.0, 0.05], "walls": False})
+    with pytest.raises(InputError, match=r"x: arena: 10 m x 0.05 m is smaller than the 1 m per side an arena needs"):
+        parse_world(doc, "x")
+    corridor = {"name": "corridor", "arena": {"min": [0.0, 0.0], "max": [10.0, 1.0], "walls": False},
+                "goals": {"a": [1.0, 0.5], "b": [9.0, 0.5]}, "start": {"pose": [5.0, 0.5, 0.0]}}
+    assert parse_world(corridor, "x").arena_max == (10.0, 1.0)
+
+
 def test_default_task_is_one_random_goal():
     doc = copy.deepcopy(VALID)
     del doc["task"]
@@ -120,6 +130,7 @@ BAD = [
     (("goals", "a"), [50, 2], "goals.a: [50.0, 2.0] lies outside the arena"),
     (("arena", "max"), [-1, 8], "arena: max [-1.0, 8.0] must exceed min"),
     (("arena", "max"), [80.5, 8], "arena: 80.5 m x 8 m is larger than the 80 m per side an arena may have"),
+    (("arena", "max"), [80.00001, 8], "arena: 80.00001 m x 8 m is larger than the 80 m per side"),
     (("arena", "min"), [-1.0e300, 0], "arena: 1e+300 m x 8 m is larger than the 80 m per side"),
     (("arena", "walls"), "yes please", 'arena.walls: expected true or false, got "yes please"'),
     (("start", "pose"), [1, 1], "start.pose: expected [x, y, yaw] numbers, got [1, 1]"),
