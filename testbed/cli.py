@@ -50,8 +50,32 @@ cli.add_command(drive)
 QUIET_CHILD_WARNINGS = "ignore::UserWarning:joblib.externals.loky.backend.resource_tracker"
 
 
+# SIGTERM (kill, a job scheduler) and SIGHUP (the terminal closed, ssh dropped) stop a command
+# as Ctrl-C does: every clean-up runs, then one line and 128 + the signal's number.
+TERMINATING = {signal.SIGTERM: "terminated", signal.SIGHUP: "hung up"}
+
+
 def _terminate(signum, frame) -> None:
-    raise Terminated()
+    raise Terminated(signum)
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether `exc` came of an interruption: a compiled extension interrupted while it
+    initialises raises ImportError from the KeyboardInterrupt or Terminated."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, (KeyboardInterrupt, Terminated, click.exceptions.Abort)):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__  # type: ignore[assignment]
+    return False
+
+
+def _stopped_by(exc: BaseException) -> Terminated | None:
+    """The Terminated (or None for a Ctrl-C) behind an interruption `exc`."""
+    while exc is not None and not isinstance(exc, Terminated):
+        exc = exc.__cause__ or exc.__context__  # type: ignore[assignment]
+    return exc
 
 
 def _command_path(argv: list[str] | None) -> str:
@@ -63,20 +87,21 @@ def _command_path(argv: list[str] | None) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: bad input, or a file that cannot be written, prints one line and exits 2,
-    never a traceback; Ctrl-C exits 130 and SIGTERM 143, leaving no half-written file."""
+    never a traceback; Ctrl-C exits 130, SIGTERM 143 and SIGHUP 129, leaving no half-written file."""
     filters = os.environ.get("PYTHONWARNINGS", "")
     if QUIET_CHILD_WARNINGS not in filters:  # the child processes read it when they start
         os.environ["PYTHONWARNINGS"] = ",".join(filter(None, (filters, QUIET_CHILD_WARNINGS)))
     # loky turns on the fault handler in its workers unless this is set (empty: off): a worker
     # that crashes is the parent's one-line error, not a stack dump before it
     os.environ.setdefault("PYTHONFAULTHANDLER", "")
-    signal.signal(signal.SIGTERM, _terminate)
+    for signum in TERMINATING:
+        if signal.getsignal(signum) is not signal.SIG_IGN:  # `nohup testbed ...` keeps ignoring SIGHUP
+            signal.signal(signum, _terminate)
     try:
         with inputs_protected():  # no output of a command may replace a file it reads
             cli.main(args=argv, prog_name="testbed", standalone_mode=False)
-    except Terminated:
-        click.echo("testbed: terminated", err=True)
-        sys.exit(128 + signal.SIGTERM)
+    except Terminated as exc:
+        _exit_stopped(exc)
     except InputError as exc:
         click.echo(f"testbed: error: {exc}", err=True)
         sys.exit(2)
@@ -103,7 +128,22 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(exc.exit_code)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
+    except Exception as exc:
+        if not _interrupted(exc):
+            raise
+        _exit_stopped(_stopped_by(exc))
     finally:
-        if argv is None:  # this process is the command, and it is done: a Ctrl-C during the
-            signal.signal(signal.SIGINT, signal.SIG_IGN)  # shutdown (loky's workers) has nothing left to stop
+        if argv is None:  # this process is the command, and it is done: a signal during the
+            for signum in (signal.SIGINT, *TERMINATING):  # shutdown (loky's workers) has nothing left to stop
+                signal.signal(signum, signal.SIG_IGN)
     sys.exit(0)
+
+
+def _exit_stopped(terminated: Terminated | None) -> None:
+    """One line and 128 + the signal: SIGINT (`terminated` None) or the Terminated's signal."""
+    if terminated is None:
+        signum = signal.SIGINT
+    else:
+        signum = terminated.args[0] if terminated.args else signal.SIGTERM
+    click.echo(f"testbed: {TERMINATING.get(signum, 'interrupted')}", err=True)
+    sys.exit(128 + signum)

@@ -16,7 +16,8 @@ class RunFailed(Exception):
 
 
 class Terminated(BaseException):
-    """SIGTERM, raised in the main thread so that every clean-up runs as it does for Ctrl-C."""
+    """SIGTERM or SIGHUP (its number the argument), raised in the main thread so that every
+    clean-up runs as it does for Ctrl-C."""
 
 
 STOPS = (KeyboardInterrupt, Terminated)

@@ -3,6 +3,7 @@ and one writer at a time for a shared file."""
 
 from __future__ import annotations
 
+import errno
 import glob
 import os
 import secrets
@@ -111,7 +112,9 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
-        if exc.filename is None:  # a write into an open file (e.g. disk full) names no file: name the target
+        # a write into an open file (e.g. disk full) names no file, opening the temporary names
+        # that hidden stand-in: name the target
+        if exc.filename is None or str(exc.filename) == str(tmp):
             raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
         raise
     except BaseException:
@@ -165,7 +168,7 @@ def output_folders(*folders: str | Path | None) -> Iterator[None]:
             made += missing
         yield
     except BaseException:
-        for path in made:
+        for path in sorted(made, key=lambda p: len(p.parts), reverse=True):  # deepest first, across the folders
             try:
                 path.rmdir()
             except OSError:  # not empty (a bag the run completed stays), or gone
@@ -185,12 +188,12 @@ def output_file(path: str | Path) -> Path:
     return path
 
 
-INTERRUPTS = (signal.SIGINT, signal.SIGTERM)
+INTERRUPTS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
 @contextmanager
 def interrupts_deferred() -> Iterator[None]:
-    """Hold off Ctrl-C (SIGINT) and SIGTERM for the block and deliver them afterwards: for steps
+    """Hold off Ctrl-C (SIGINT), SIGTERM and SIGHUP for the block and deliver them afterwards: for steps
     that must not stop halfway. Outside the main thread the block just runs."""
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -218,6 +221,9 @@ def check_output_names(folder: str | Path, names: Iterable[str]) -> None:
         _refuse_input(path)
 
 
+STAGE_MARKER = ".testbed-stage"
+
+
 @contextmanager
 def staged_output(folder: str | Path) -> Iterator[Path]:
     """A hidden staging folder in `folder` for the block to write a set of files into. When the
@@ -225,9 +231,14 @@ def staged_output(folder: str | Path) -> Iterator[Path]:
     SIGTERM are held off for those renames); when it fails or is interrupted `folder` is left as it was."""
     out = output_folder(folder)
     stage = Path(tempfile.mkdtemp(prefix=".testbed-staging-", dir=out))
+    marker = stage / STAGE_MARKER  # gone if the folder is removed, and made again by a write (atomic_path makes folders)
+    marker.touch()
     try:
         yield stage
-        names = sorted(p.name for p in stage.iterdir())
+        if not marker.exists():
+            raise OSError(errno.ENOENT, "the output folder was removed or replaced while the results were written; "
+                                        "nothing was kept", str(out))
+        names = sorted(p.name for p in stage.iterdir() if p.name != STAGE_MARKER)
         check_output_names(out, names)
         with interrupts_deferred():
             for name in names:

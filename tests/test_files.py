@@ -257,3 +257,79 @@ def test_show_leaves_no_folder_it_made_when_the_picture_cannot_be_written(tmp_pa
     last = done.stderr.splitlines()[-1]
     assert done.returncode == 2 and last == "testbed: error: --out: cannot write new/sub/x.png (File too large)", last
     assert not (tmp_path / "new").exists()
+
+
+def test_an_error_opening_the_temporary_names_the_output_file(tmp_path):
+    """A folder made read-only while a model trained said '.m.npz.2198.58cd1a25.tmp: Permission
+    denied', a name the user never gave."""
+    target = tmp_path / "m.npz"
+    with pytest.raises(OSError) as failed:
+        with atomic_path(target) as tmp:
+            raise PermissionError(errno.EACCES, "Permission denied", str(tmp))
+    assert failed.value.filename == str(target) and failed.value.errno == errno.EACCES
+
+
+def test_an_output_folder_removed_while_the_results_are_written_is_an_error_not_a_success(tmp_path):
+    """Its writes made the folder again (atomic_path makes folders), and the command said it
+    wrote 11 files, exit 0, with six of them there."""
+    import shutil
+
+    from testbed.files import write_atomic
+
+    out = tmp_path / "out"
+    with pytest.raises(OSError) as failed:
+        with staged_output(out) as stage:
+            write_atomic(stage / "results.json", "{}")
+            shutil.rmtree(out)
+            write_atomic(stage / "accuracy.png", b"png")
+    assert failed.value.errno == errno.ENOENT and failed.value.filename == str(out)
+    assert "removed or replaced while the results were written" in failed.value.strerror
+    assert not list(out.iterdir())
+
+
+def test_folders_a_failed_command_made_go_deepest_first_across_its_folders(tmp_path):
+    """--out nf/out --save-bags nf/bags: nf, listed before nf/bags, was still in use when its
+    turn came, and stayed behind empty."""
+    from testbed.files import output_folders
+
+    with pytest.raises(KeyboardInterrupt):
+        with output_folders(tmp_path / "nf" / "out", tmp_path / "nf" / "bags"):
+            raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_import_interrupted_by_ctrl_c_is_an_interruption_not_a_traceback(monkeypatch, capsys):
+    """A compiled extension interrupted while it initialises raises ImportError from the
+    KeyboardInterrupt: 48 lines of traceback and exit 1."""
+    import testbed.cli
+
+    def interrupted_import(**kwargs):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(testbed.cli.cli, "main", interrupted_import)
+    with pytest.raises(SystemExit) as stopped:
+        testbed.cli.main(["worlds"])
+    assert stopped.value.code == 130 and capsys.readouterr().err == "testbed: interrupted\n"
+
+
+def test_signals_during_the_shutdown_are_ignored_and_nohup_is_kept():
+    """SIGTERM while loky's workers were joined after the table printed a 14-line traceback,
+    exit 0; SIGHUP was not handled at all (its default killed the command mid-write), and a
+    command started under nohup must keep ignoring it."""
+    import subprocess
+    import sys
+
+    script = ("import signal, sys\n"
+              "signal.signal(signal.SIGHUP, signal.SIG_IGN)  # as nohup starts it\n"
+              "sys.argv = ['testbed', 'worlds']\n"
+              "from testbed.cli import main\n"
+              "def check(signum, frame): print('handled', signum)\n"
+              "import testbed.cli; testbed.cli._terminate = check\n"
+              "try:\n    main()\nexcept SystemExit:\n    pass\n"
+              "print([signal.getsignal(s) is signal.SIG_IGN for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)])\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1] == "[True, True, True]"

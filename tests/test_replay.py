@@ -263,7 +263,8 @@ def _interrupt_when(args: list[str], folder: Path, ready, sig: int = signal.SIGI
     _, err = proc.communicate(timeout=60)
     # 128 + sig, or killed by the signal when it lands in code rosbags compiles with exec()
     # (CPython 3.11 then re-raises the signal at exit, which a shell also reports as 128 + sig)
-    said = "testbed: interrupted" if sig == signal.SIGINT else "testbed: terminated"
+    said = {signal.SIGINT: "testbed: interrupted", signal.SIGTERM: "testbed: terminated",
+            signal.SIGHUP: "testbed: hung up"}[sig]
     assert proc.returncode in (128 + sig, -sig) and err.strip() == said, err  # one line, no traceback
     left = sorted(p.name for p in folder.iterdir())
     assert not any(n.endswith(".partial") for n in left), left
@@ -285,6 +286,19 @@ def test_sigterm_leaves_no_partial_bag(tmp_path):
     _interrupt_when(["record", "--world", "scenario3", "--operator", "p1", "--trials", "50", "--seed", "1",
                      "--out", str(tmp_path), "--quiet"], tmp_path,
                     lambda names: any(n.endswith(".partial") for n in names), signal.SIGTERM)
+
+
+def test_a_closed_terminal_leaves_no_partial_results(tmp_path):
+    """SIGHUP (the terminal closed, ssh dropped) killed the command by its default action,
+    leaving a staging folder with half the results in --out for good."""
+    bags = tmp_path / "bags"
+    assert run_cli("record", "--world", "scenario1", "--trials", "2", "--out", bags, "--quiet").returncode == 0
+    out = tmp_path / "out"
+    out.mkdir()
+    _interrupt_when(["run", "--bags", str(bags), "-e", "boir", "-e", "nearest", "--jobs", "1", "--out", str(out),
+                     "--quiet"], out, lambda names: any(n.startswith(".testbed-staging-") for n in names),
+                    signal.SIGHUP, group=True)
+    assert list(out.iterdir()) == []
 
 
 def test_run_save_bags_ctrl_c_leaves_no_partial_bag(tmp_path):
