@@ -209,7 +209,7 @@ def goal_colours(trial: TrialResult, names: Sequence[str]) -> tuple[list, list[i
     n = len(trial.goals)
     if n <= 10:
         return [f"C{k}" for k in range(n)], list(range(n)), "goal"
-    tab20 = list(matplotlib.colormaps["tab20"].colors)
+    tab20 = [matplotlib.colormaps["tab20"](k) for k in range(20)]  # a ListedColormap: its 20 colours
     if n <= len(tab20):
         return tab20[:n], list(range(n)), "goal"
     del tab20[14:16]  # its greys
