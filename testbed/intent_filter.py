@@ -42,9 +42,10 @@ def update(belief: Sequence[float] | np.ndarray, log_likelihood: Sequence[float]
     """One filter step: normalised (T belief) * exp(log_likelihood), computed without underflow.
 
     A log-likelihood of +inf makes its goals certain (shared by the prediction); when every goal
-    has -inf (e.g. all unreachable) the prediction is returned. When the prediction gives 0 to
-    every goal the likelihood allows (with D = 0 a belief can reach 0 for good), the likelihood
-    alone is. A NaN log-likelihood is a ValueError.
+    has -inf (e.g. all unreachable) the prediction is returned. Where the products underflow,
+    they are taken in logarithms; when the prediction gives 0 to every goal the likelihood allows
+    (with D = 0 a belief can reach 0 for good), the likelihood alone is returned. A NaN
+    log-likelihood is a ValueError.
     """
     predicted = predict(belief, switch_prob)
     log_l = _floats(log_likelihood)
@@ -64,5 +65,17 @@ def update(belief: Sequence[float] | np.ndarray, log_likelihood: Sequence[float]
     weighted = [v * w for v, w in zip(predicted, likelihood)]
     total = sum(weighted)
     if not total > 0.0:
-        weighted, total = likelihood, sum(likelihood)
+        weighted = _weighted_in_logs(predicted, log_l) if math.isfinite(top) else likelihood
+        total = sum(weighted)
+        if not total > 0.0:
+            weighted, total = likelihood, sum(likelihood)
     return np.array([v / total for v in weighted])
+
+
+def _weighted_in_logs(predicted: list[float], log_l: list[float]) -> list[float]:
+    """prediction * likelihood, scaled by its largest term, from log(prediction) + log-likelihood:
+    the products of a small prediction and a small likelihood underflow to 0 where their
+    logarithms do not. All 0 when no goal has both."""
+    logs = [math.log(v) + value if v > 0.0 else -math.inf for v, value in zip(predicted, log_l)]
+    top = max(logs)
+    return [0.0] * len(logs) if top == -math.inf else [math.exp(value - top) for value in logs]

@@ -12,13 +12,15 @@ from testbed.intent_filter import update
 EXAMPLE = "docs/examples/scenario1-example.csv"
 
 
-def test_a_goal_the_belief_ruled_out_is_found_again_from_the_likelihood_alone():
-    """With D = 0 a belief can reach 0 for good; a likelihood for that goal alone then made a
-    total of 0 and a ZeroDivisionError."""
-    belief = update([1.0, 0.0], [0.0, -800.0], 0.0)
-    assert belief.tolist() == [1.0, 0.0]
-    after = update(belief, [-800.0, 0.0], 0.0)
-    assert after.tolist() == [0.0, 1.0]  # exp(-800) underflows to 0
+def test_products_that_underflow_are_taken_in_logarithms():
+    """With D = 0 a belief can reach 0 for good; a likelihood favouring that goal by more than
+    e^745 then made every product 0: a ZeroDivisionError."""
+    assert update([1.0, 0.0], [-800.0, 0.0], 0.0).tolist() == [1.0, 0.0]
+    assert update([0.5, 0.5, 0.0], [-800.0, -800.0, 0.0], 0.0).tolist() == [0.5, 0.5, 0.0]
+
+
+def test_a_goal_only_the_likelihood_allows_takes_the_whole_belief():
+    assert update([1.0, 0.0], [-math.inf, 0.0], 0.0).tolist() == [0.0, 1.0]
 
 
 def test_an_infinite_log_likelihood_makes_its_goals_certain():
