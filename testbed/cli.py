@@ -73,9 +73,11 @@ def _interrupted(exc: BaseException) -> bool:
 
 def _stopped_by(exc: BaseException) -> Terminated | None:
     """The Terminated (or None for a Ctrl-C) behind an interruption `exc`."""
-    while exc is not None and not isinstance(exc, Terminated):
+    seen: set[int] = set()
+    while exc is not None and not isinstance(exc, Terminated) and id(exc) not in seen:
+        seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__  # type: ignore[assignment]
-    return exc
+    return exc if isinstance(exc, Terminated) else None
 
 
 def _command_path(argv: list[str] | None) -> str:

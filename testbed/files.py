@@ -227,8 +227,8 @@ STAGE_MARKER = ".testbed-stage"
 @contextmanager
 def staged_output(folder: str | Path) -> Iterator[Path]:
     """A hidden staging folder in `folder` for the block to write a set of files into. When the
-    block ends cleanly the files replace their namesakes in `folder` all together (Ctrl-C and
-    SIGTERM are held off for those renames); when it fails or is interrupted `folder` is left as it was."""
+    block ends cleanly the files replace their namesakes in `folder` all together (Ctrl-C,
+    SIGTERM and SIGHUP are held off for those renames); when it fails or is interrupted `folder` is left as it was."""
     out = output_folder(folder)
     stage = Path(tempfile.mkdtemp(prefix=".testbed-staging-", dir=out))
     marker = stage / STAGE_MARKER  # gone if the folder is removed, and made again by a write (atomic_path makes folders)

@@ -315,19 +315,15 @@ def test_an_import_interrupted_by_ctrl_c_is_an_interruption_not_a_traceback(monk
     assert stopped.value.code == 130 and capsys.readouterr().err == "testbed: interrupted\n"
 
 
-def test_signals_during_the_shutdown_are_ignored_and_nohup_is_kept():
+def test_signals_during_the_shutdown_are_ignored():
     """SIGTERM while loky's workers were joined after the table printed a 14-line traceback,
-    exit 0; SIGHUP was not handled at all (its default killed the command mid-write), and a
-    command started under nohup must keep ignoring it."""
+    exit 0 (only Ctrl-C was ignored once the command was done)."""
     import subprocess
     import sys
 
     script = ("import signal, sys\n"
-              "signal.signal(signal.SIGHUP, signal.SIG_IGN)  # as nohup starts it\n"
               "sys.argv = ['testbed', 'worlds']\n"
               "from testbed.cli import main\n"
-              "def check(signum, frame): print('handled', signum)\n"
-              "import testbed.cli; testbed.cli._terminate = check\n"
               "try:\n    main()\nexcept SystemExit:\n    pass\n"
               "print([signal.getsignal(s) is signal.SIG_IGN for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)])\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)

@@ -301,6 +301,32 @@ def test_a_closed_terminal_leaves_no_partial_results(tmp_path):
     assert list(out.iterdir()) == []
 
 
+def test_a_closed_terminal_stops_parallel_workers_in_one_line(tmp_path):
+    """SIGHUP to the group killed loky's resource tracker, and the parent printed some 40 lines
+    of warnings and tracebacks relaunching it after 'testbed: hung up'."""
+    _interrupt_when(["run", "--world", "scenario1", "-e", "nearest", "--jobs", "2", "--save-bags", str(tmp_path),
+                     "--quiet"], tmp_path, lambda names: any(n.endswith(".bag") for n in names), signal.SIGHUP,
+                    group=True)
+
+
+def test_under_nohup_a_closed_terminal_does_not_stop_the_command(tmp_path):
+    """nohup starts a command with SIGHUP ignored; testbed must not put its own handler there."""
+    def as_nohup() -> None:
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    proc = subprocess.Popen([*TESTBED, "record", "--world", "scenario3", "--operator", "p1", "--trials", "2",
+                             "--out", str(tmp_path), "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, preexec_fn=as_nohup, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not any(p.name.endswith(".partial") for p in tmp_path.iterdir()):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.005)
+    os.killpg(proc.pid, signal.SIGHUP)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scenario3-p1-s0-000.bag", "scenario3-p1-s0-001.bag"]
+
+
 def test_run_save_bags_ctrl_c_leaves_no_partial_bag(tmp_path):
     """SIGINT to `testbed run --save-bags --jobs 2` alone (not its workers): joblib kills the
     workers mid-write, without their cleanup; still no .partial is left, completed bags stay."""
