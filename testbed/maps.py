@@ -16,8 +16,8 @@
   that follows the field downhill.
 
 The cache lives in memory and under `platformdirs.user_cache_dir("testbed")/maps` (this
-honours XDG_CACHE_HOME), keyed by the world digest, the goal order, the map parameters and
-FORMAT_VERSION. Files are written atomically; an unreadable or mismatching file is rebuilt, never fatal.
+honours XDG_CACHE_HOME), keyed by what the maps are made of (`maps_digest`), the map
+parameters and FORMAT_VERSION. Files are written atomically; an unreadable or mismatching file is rebuilt, never fatal.
 """
 
 from __future__ import annotations
@@ -281,7 +281,7 @@ class WorldMaps:
     """The occupancy grid and the per-goal geodesic fields of one world."""
 
     world: str
-    digest: str
+    digest: str  # `maps_digest`: of what the maps are made of, shared by worlds that differ in no more
     grid: OccupancyGrid
     nav: OccupancyGrid
     values: np.ndarray
@@ -522,7 +522,8 @@ def build_maps(world: World, *, resolution: float = DEFAULT_RESOLUTION,
     grid = rasterise(world, resolution, radius, shapes)
     nav = grid if field_resolution == resolution else rasterise(world, field_resolution, radius, shapes)
     values, reached = geodesic_values(nav, world.goal_array)
-    return WorldMaps(world.name, world.digest, grid, nav, values, reached, dict(world.goals))
+    digest = maps_digest(world, resolution, field_resolution, radius)
+    return WorldMaps(world.name, digest, grid, nav, values, reached, dict(world.goals))
 
 
 # --------------------------------------------------------------------------- caching
@@ -530,17 +531,21 @@ def build_maps(world: World, *, resolution: float = DEFAULT_RESOLUTION,
 _MEMORY: dict[str, WorldMaps] = {}
 
 
-def cache_key(world: World, resolution: float, field_resolution: float, radius: float) -> str:
-    """The maps' cache name: the world's name and a digest of what the maps are made of (the
-    arena, its walls, the obstacles, a URDF by its file's contents, the goals in their order)
-    and the map parameters. A world's description, start and task are not in it, so editing
-    them keeps the maps."""
+def maps_digest(world: World, resolution: float, field_resolution: float, radius: float) -> str:
+    """A digest of what the maps are made of (the arena, its walls, the obstacles, a URDF by its
+    file's contents, the goals in their order) and the map parameters. A world's description,
+    start and task are not in it, so editing them keeps the maps."""
     obstacles = [repr(("urdf", file_sha256(o.path), o.pose, o.scale)) if isinstance(o, UrdfObstacle) else repr(o)
                  for o in world.obstacles]
     params = "|".join([f"v{FORMAT_VERSION}", repr((world.arena_min, world.arena_max, world.walls)), *obstacles,
                        repr(list(world.goals.items())), repr(resolution), repr(field_resolution), repr(radius),
                        str(NEIGHBOUR_REACH)])
-    return f"{world.name}-{hashlib.sha256(params.encode()).hexdigest()[:16]}"
+    return hashlib.sha256(params.encode()).hexdigest()[:16]
+
+
+def cache_key(world: World, resolution: float, field_resolution: float, radius: float) -> str:
+    """The maps' cache name: the world's name and `maps_digest`."""
+    return f"{world.name}-{maps_digest(world, resolution, field_resolution, radius)}"
 
 
 def maps_for(world: World, *, resolution: float = DEFAULT_RESOLUTION,
@@ -620,4 +625,4 @@ def _load(path: Path, key: str, world: World) -> WorldMaps | None:
     n = len(world.goals)
     if values.shape != (n, *nav.shape) or reached.shape != values.shape or not np.isfinite(values).all():
         return None
-    return WorldMaps(world.name, world.digest, grid, nav, values, reached, dict(world.goals))
+    return WorldMaps(world.name, key.rpartition("-")[2], grid, nav, values, reached, dict(world.goals))

@@ -26,7 +26,7 @@ class TrialSpec:
     `base_seed` (--seed), or the trial in `bag`. The world travels loaded, so every trial of a
     run has the same one, whatever becomes of its file meanwhile."""
 
-    world: World
+    world: World = field(hash=False)  # (a World, with its goals' dict, has no hash)
     label: str
     operator: str = ""
     bag: str | None = None

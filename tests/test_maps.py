@@ -368,6 +368,7 @@ def test_the_maps_key_is_what_the_maps_are_made_of(tmp_path):
     key = maps_module.cache_key(world, 0.05, 0.05, ROBOT_RADIUS)
     edited = _world(dict(LAYOUT, description="another note", start={"pose": [7.0, 9.0, 1.0]}, task={"goals": ["b"]}))
     assert edited.digest != world.digest and maps_module.cache_key(edited, 0.05, 0.05, ROBOT_RADIUS) == key
+    assert maps_for(edited, check=False).digest == maps_for(world, check=False).digest == key.rpartition("-")[2]
     for change in ({"arena": {"min": [0, 0], "max": [14, 10], "walls": False}},
                    {"obstacles": LAYOUT["obstacles"][:-1]},
                    {"goals": dict(reversed(list(LAYOUT["goals"].items())))}):

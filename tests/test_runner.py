@@ -65,6 +65,7 @@ def test_every_trial_of_a_run_has_the_world_loaded_once(tmp_path):
     shutil.copy(packaged_world_files()["scenario1"], path)
     specs = protocol_specs(str(path), ["p1"], 2, seed=3)
     assert specs[0].world is specs[1].world and specs[0].world.digest == load_world(path).digest
+    assert hash(specs[0]) != hash(specs[1])  # specs were hashable when their world was its name
     path.unlink()
     results = run_trials(specs, {"nearest": make_estimator("nearest")})
     assert [r.label for r in results] == ["p1-00", "p1-01"]
