@@ -17,8 +17,9 @@ Fitting: a binary random forest on every row (`make_goal_forest`). The filter (s
 `estimators.mloii_bayes`) has four parameters: the weight `alpha` of the forest's log-odds,
 `path_weight` per metre of path length, `angle_weight` per radian of angle and the switching
 probability `switch_prob` (at most MAX_SWITCH_PROB). They are fitted by minimising the
-filter's log-loss on out-of-fold scores: the trials are split in two by index parity, a forest
-fitted on each half scores the other, and Nelder-Mead searches the four parameters. The model
+filter's log-loss on out-of-fold scores: the trials are split in two by index parity (so, as
+the operators take the trials in turn, into two pairs of operators), a forest fitted on each
+half scores the other, and Nelder-Mead searches the four parameters. The model
 is then the forest fitted on every trial. Nothing from the evaluation worlds is used.
 """
 
