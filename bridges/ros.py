@@ -148,7 +148,9 @@ def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) 
         watchdog[0].start()
         stop.set()
 
-    handlers = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    stops = [signal.SIGINT, signal.SIGTERM] + ([signal.SIGHUP] if signal.getsignal(signal.SIGHUP) is not signal.SIG_IGN
+                                                else [])  # a closed terminal, unless started under nohup
+    handlers = {sig: signal.signal(sig, on_signal) for sig in stops}
     reasons: list[str] = []  # why rospy shut down, the first one first
     try:
         rospy.init_node(NODE_NAME, argv=["testbed", *ros_args], disable_signals=True)

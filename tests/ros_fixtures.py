@@ -152,16 +152,16 @@ class Bridge:
     def output(self) -> str:
         return self.out.read_text(errors="replace")
 
-    def stop(self, timeout: float = 15.0) -> int:
-        """SIGINT, then the exit code (the process is killed if it does not stop in time)."""
+    def stop(self, timeout: float = 15.0, sig: int = signal.SIGINT) -> int:
+        """`sig`, then the exit code (the process is killed if it does not stop in time)."""
         if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
+            self.proc.send_signal(sig)
         try:
             return self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
-            raise AssertionError(f"bridge ignored SIGINT for {timeout} s:\n{self.output()[-3000:]}") from None
+            raise AssertionError(f"bridge ignored signal {sig} for {timeout} s:\n{self.output()[-3000:]}") from None
 
 
 def wait_until(predicate, timeout: float, what: str, poll: float = 0.05):

@@ -649,8 +649,10 @@ class TestSimBridge:
         assert sim_bridge.proc.poll() is None and ros_master.param("/use_sim_time") is True
 
 
-def test_sim_sigint_shuts_down_cleanly(tmp_path):
-    """On a master of its own, so that the module's shared bridge runs whatever the test order."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGHUP], ids=["SIGINT", "SIGHUP"])
+def test_sim_sigint_shuts_down_cleanly(tmp_path, sig):
+    """On a master of its own, so that the module's shared bridge runs whatever the test order.
+    A closed terminal (SIGHUP) stops it as Ctrl-C does."""
     with running_master(tmp_path) as (master, _):
         bridge = Bridge(master, "--world", WORLD, "--estimator", "boir")
         wait_until(lambda: "/intent/boir/probabilities" in master.published_topics() or bridge.proc.poll() is not None,
@@ -658,7 +660,7 @@ def test_sim_sigint_shuts_down_cleanly(tmp_path):
         time.sleep(1.0)  # into its loop, stepping and publishing
         assert bridge.proc.poll() is None, bridge.output()[-3000:]
         assert master.param("/use_sim_time") is True
-        assert bridge.stop() == 0, bridge.output()[-3000:]
+        assert bridge.stop(sig=sig) == 0, bridge.output()[-3000:]
         assert not master.node_registered("/testbed_bridge")
         assert master.param("/use_sim_time") is None  # restored: it was not set before
         assert "Traceback" not in bridge.output()
