@@ -10,9 +10,13 @@ arithmetic is done with Python floats (numpy's per-call overhead would cost more
 from __future__ import annotations
 
 import math
+import sys
 from typing import Sequence
 
 import numpy as np
+
+
+TINY = sys.float_info.min  # the smallest normal float: below it a product has lost precision or underflowed
 
 
 def _floats(values: Sequence[float] | np.ndarray) -> list[float]:
@@ -63,12 +67,12 @@ def update(belief: Sequence[float] | np.ndarray, log_likelihood: Sequence[float]
     else:
         likelihood = [math.exp(value - top) for value in log_l]
     weighted = [v * w for v, w in zip(predicted, likelihood)]
+    if math.isfinite(top) and any(p < TINY and v > 0.0 and value > -math.inf
+                                  for p, v, value in zip(weighted, predicted, log_l)):
+        weighted = _weighted_in_logs(predicted, log_l)  # a product of two possible values underflowed
     total = sum(weighted)
     if not total > 0.0:
-        weighted = _weighted_in_logs(predicted, log_l) if math.isfinite(top) else likelihood
-        total = sum(weighted)
-        if not total > 0.0:
-            weighted, total = likelihood, sum(likelihood)
+        weighted, total = likelihood, sum(likelihood)
     return np.array([v / total for v in weighted])
 
 

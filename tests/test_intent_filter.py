@@ -19,6 +19,19 @@ def test_products_that_underflow_are_taken_in_logarithms():
     assert update([0.5, 0.5, 0.0], [-800.0, -800.0, 0.0], 0.0).tolist() == [0.5, 0.5, 0.0]
 
 
+def test_products_that_underflow_beside_others_that_do_not_are_taken_in_logarithms_too():
+    """Only where every product underflowed were logarithms taken: a goal whose exact posterior
+    is a normal float got 0, and with D = 0 three steps picked the wrong goal for good."""
+    np.testing.assert_allclose(update([1e-300, 1.0], [0.0, -750.0], 0.0), [1.0, math.exp(-750.0 - math.log(1e-300))],
+                               rtol=1e-12)
+    belief = [0.5, 0.5]
+    for log_l in ([-700.0, 0.0], [0.0, -746.0], [-800.0, 0.0]):
+        belief = update(belief, log_l, 0.0)
+        if log_l[1] == -746.0:
+            np.testing.assert_allclose(belief, [1.0, math.exp(-46.0)], rtol=1e-12)  # it gave [1, 0]
+    assert belief.tolist() == [0.0, 1.0]  # e^-754 : 1; it gave [1, 0]
+
+
 def test_a_goal_only_the_likelihood_allows_takes_the_whole_belief():
     assert update([1.0, 0.0], [-math.inf, 0.0], 0.0).tolist() == [0.0, 1.0]
 
