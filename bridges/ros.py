@@ -22,6 +22,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.files import silence_closed_terminal
 
 NODE_NAME = "testbed_bridge"
 OWN_SHUTDOWN = "testbed bridge stopping"  # the reason the bridge gives rospy when it stops itself
@@ -140,6 +141,8 @@ def ros_node(ros_args: Sequence[str], *, master_timeout: float, sim_time: bool) 
         os._exit(128 + signum)
 
     def on_signal(signum: int, _frame: Any) -> None:
+        if signum == signal.SIGHUP:  # a closed terminal: rospy's log lines there would fail with EIO
+            silence_closed_terminal()
         if watchdog:
             give_up(signum, "asked to stop again")
         why = f"the bridge had not stopped {STOP_GRACE:g} s after it was asked to (does the ROS master answer?)"

@@ -22,7 +22,7 @@ from testbed.commands.show import show
 from testbed.commands.train import train
 from testbed.commands.worlds import worlds
 from testbed.errors import InputError, RunFailed, Terminated
-from testbed.files import inputs_protected
+from testbed.files import inputs_protected, silence_closed_terminal
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -56,6 +56,8 @@ TERMINATING = {signal.SIGTERM: "terminated", signal.SIGHUP: "hung up"}
 
 
 def _terminate(signum, frame) -> None:
+    if signum == signal.SIGHUP:  # the terminal is gone: what is still said there would fail
+        silence_closed_terminal()
     raise Terminated(signum)
 
 

@@ -188,6 +188,23 @@ def output_file(path: str | Path) -> Path:
     return path
 
 
+def silence_closed_terminal() -> None:
+    """After SIGHUP: point standard output and error at /dev/null where they are a terminal (a
+    character device), which has gone and fails every write with EIO; files and pipes stay."""
+    import stat
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        for fd in (1, 2):
+            try:
+                if stat.S_ISCHR(os.fstat(fd).st_mode):
+                    os.dup2(devnull, fd)
+            except OSError:  # closed already
+                continue
+    finally:
+        os.close(devnull)
+
+
 INTERRUPTS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 

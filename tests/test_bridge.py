@@ -666,6 +666,28 @@ def test_sim_sigint_shuts_down_cleanly(tmp_path, sig):
         assert "Traceback" not in bridge.output()
 
 
+def test_a_terminal_that_really_closes_stops_the_bridge_cleanly(tmp_path):
+    """rospy's log lines to a hung-up terminal raise EIO: the bridge exited 1 with a traceback."""
+    import pty
+
+    with running_master(tmp_path) as (master, _):
+        pid, fd = pty.fork()
+        if pid == 0:  # the child, in a session of its own whose terminal is the pty
+            os.execve(sys.executable, [sys.executable, "-m", "testbed", "bridge", "--world", WORLD, "--estimator",
+                                       "boir"], master.env)
+        os.set_blocking(fd, False)
+        try:
+            wait_until(lambda: "/intent/boir/probabilities" in master.published_topics(), STARTUP_S,
+                       "the bridge's intent topics")
+            time.sleep(1.0)  # into its loop, logging to the terminal
+        finally:
+            os.close(fd)  # the terminal closes: the kernel hangs up its session
+        _, status = os.waitpid(pid, 0)
+        assert os.waitstatus_to_exitcode(status) == 0
+        assert not master.node_registered("/testbed_bridge")
+        assert master.param("/use_sim_time") is None  # restored: it was not set before
+
+
 def test_speed_scales_real_time_and_ros_remappings_apply(ros_master, ros_node):
     from rosgraph_msgs.msg import Clock
 

@@ -1,6 +1,7 @@
 """`testbed record` and `testbed replay`: recorded bags, byte-identical re-recording, bit-identical
 replay, atomic output under Ctrl-C, and stock rosbag reading what we wrote."""
 
+import contextlib
 import os
 import shutil
 import signal
@@ -307,6 +308,30 @@ def test_a_closed_terminal_stops_parallel_workers_in_one_line(tmp_path):
     _interrupt_when(["run", "--world", "scenario1", "-e", "nearest", "--jobs", "2", "--save-bags", str(tmp_path),
                      "--quiet"], tmp_path, lambda names: any(n.endswith(".bag") for n in names), signal.SIGHUP,
                     group=True)
+
+
+def test_a_terminal_that_really_closes_ends_the_command_with_129(tmp_path):
+    """A hung-up terminal fails every write with EIO: "testbed: hung up" itself raised, exit 1
+    (the SIGHUP tests above keep their stderr on a pipe)."""
+    import pty
+
+    pid, fd = pty.fork()
+    if pid == 0:  # the child, in a session of its own whose terminal is the pty
+        os.execv(TESTBED[0], [*TESTBED, "run", "--world", "scenario1", "-e", "nearest", "--jobs", "2",
+                              "--operators", "p1,p2", "--trials-per-operator", "3", "--save-bags", str(tmp_path)])
+    os.set_blocking(fd, False)
+    deadline = time.monotonic() + 120
+    try:
+        while not any(p.suffix == ".bag" for p in tmp_path.iterdir()):
+            assert time.monotonic() < deadline
+            with contextlib.suppress(BlockingIOError, OSError):
+                os.read(fd, 65536)
+            time.sleep(0.01)
+    finally:
+        os.close(fd)  # the terminal closes: the kernel hangs up its session
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 128 + signal.SIGHUP
+    assert not any(p.name.endswith(".partial") for p in tmp_path.iterdir())
 
 
 def test_under_nohup_a_closed_terminal_does_not_stop_the_command(tmp_path):
