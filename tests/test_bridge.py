@@ -445,6 +445,9 @@ def test_no_sim_a_message_stamped_0_takes_its_receive_time_on_the_ros_clock(ros_
         wait_until(lambda: connected(goal_pub, echoed.sub, clock) or bridge.proc.poll() is not None, STARTUP_S,
                    "the bridge")
         assert bridge.proc.poll() is None, bridge.output()
+        for _ in range(10):  # the clock first: a goal overtaking the first /clock takes the wall clock
+            clock.publish(Clock(clock=rospy.Time.from_sec(123.0)))
+            time.sleep(0.05)
         deadline = time.monotonic() + 10
         while echoed.count() == 0 and time.monotonic() < deadline:
             clock.publish(Clock(clock=rospy.Time.from_sec(123.0)))
