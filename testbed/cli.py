@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+from typing import Iterator
 
 import click
 
@@ -61,25 +62,24 @@ def _terminate(signum, frame) -> None:
     raise Terminated(signum)
 
 
+def _causes(exc: BaseException | None) -> Iterator[BaseException]:
+    """`exc` and the exceptions it was raised from or during, each once (a chain may loop)."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        yield exc
+        exc = exc.__cause__ or exc.__context__
+
+
 def _interrupted(exc: BaseException) -> bool:
     """Whether `exc` came of an interruption: a compiled extension interrupted while it
     initialises raises ImportError from the KeyboardInterrupt or Terminated."""
-    seen: set[int] = set()
-    while exc is not None and id(exc) not in seen:
-        if isinstance(exc, (KeyboardInterrupt, Terminated, click.exceptions.Abort)):
-            return True
-        seen.add(id(exc))
-        exc = exc.__cause__ or exc.__context__  # type: ignore[assignment]
-    return False
+    return any(isinstance(e, (KeyboardInterrupt, Terminated, click.exceptions.Abort)) for e in _causes(exc))
 
 
 def _stopped_by(exc: BaseException) -> Terminated | None:
     """The Terminated (or None for a Ctrl-C) behind an interruption `exc`."""
-    seen: set[int] = set()
-    while exc is not None and not isinstance(exc, Terminated) and id(exc) not in seen:
-        seen.add(id(exc))
-        exc = exc.__cause__ or exc.__context__  # type: ignore[assignment]
-    return exc if isinstance(exc, Terminated) else None
+    return next((e for e in _causes(exc) if isinstance(e, Terminated)), None)
 
 
 def _command_path(argv: list[str] | None) -> str:
