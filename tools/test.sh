@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The README's test command: installs what the tests need (Debian's ROS 1 packages, a venv
-# that sees them, the package with its test extras), then runs the whole suite.
+# that sees them, the package with its test extras), then runs the whole suite on every core
+# (pytest-xdist; pass -n 0 to run it in one process).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -24,7 +25,7 @@ fi
 "$VENV/bin/python" -m pip install -q -e '.[test,dask]'
 
 set +e
-"$VENV/bin/python" -m pytest -q "$@"
+"$VENV/bin/python" -m pytest -q -n auto "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then
