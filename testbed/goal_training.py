@@ -17,9 +17,10 @@ Fitting: a binary random forest on every row (`make_goal_forest`). The filter (s
 `estimators.mloii_bayes`) has four parameters: the weight `alpha` of the forest's log-odds,
 `path_weight` per metre of path length, `angle_weight` per radian of angle and the switching
 probability `switch_prob` (at most MAX_SWITCH_PROB). They are fitted by minimising the
-filter's log-loss on out-of-fold scores: the trials are split in two by index parity (so, as
-the operators take the trials in turn, into two pairs of operators), a forest fitted on each
-half scores the other, and Nelder-Mead searches the four parameters. The model
+filter's log-loss on out-of-fold scores: the trials are split in two by operator
+(`out_of_fold_halves`: p1 and p3 against p2 and p4 by default), a forest fitted on each half
+scores the other, so every score is for drivers that forest never saw, and Nelder-Mead searches
+the four parameters. The model
 is then the forest fitted on every trial. Nothing from the evaluation worlds is used.
 """
 
@@ -102,6 +103,15 @@ def plan_goal_training(trials: int, operators: Sequence[str], seed: int,
             start = jittered_start(world, maps, goals.index(sequence[0]), rng)
             plan.append(GoalTrial(world.name, k, s, operators[k % len(operators)], start, sequence, switch))
     return plan
+
+
+def out_of_fold_halves(plan: Sequence[GoalTrial]) -> list[list[int]]:
+    """The plan's trial positions in the filter fit's two halves: by operator, those at even and
+    at odd places in order of first appearance (p1 and p3, p2 and p4 for p1-p4), so that each
+    half's forest scores drivers it never saw; with a single operator, by trial index parity."""
+    operators = list(dict.fromkeys(t.operator for t in plan))
+    side = [operators.index(t.operator) % 2 if len(operators) > 1 else t.index % 2 for t in plan]
+    return [[i for i, s in enumerate(side) if s == half] for half in (0, 1)]
 
 
 def trial_rows(trial: Trial, maps: WorldMaps, rate: float) -> tuple[np.ndarray, np.ndarray]:
@@ -248,18 +258,19 @@ def train_goal_model(*, trials: int = DEFAULT_TRIALS, operators: Sequence[str] =
 
     started = time.perf_counter()
     plan = plan_goal_training(trials, list(operators), seed, worlds)
+    halves = out_of_fold_halves(plan)
+    if not all(halves):
+        raise InputError(f"--trials: {trials} per world by one operator leaves no held-out trials to fit the filter on; "
+                         "use at least 2, or two operators")
     data = generate(plan, rate=rate, n_jobs=n_jobs,
                     progress=(lambda done, total: progress("drive", done, total)) if progress else None)
     drive_seconds = time.perf_counter() - started
     # Fitting progress in halves of the data: one per half's forest, two for the final one.
     if progress:
         progress("fit", 0, 4)
-    halves = [[i for i in range(len(data)) if i % 2 == k] for k in (0, 1)]
     scores: list[np.ndarray] = [np.empty(0)] * len(data)
     for k, held_out in enumerate(halves):
         fitted_on = halves[1 - k]
-        if not fitted_on or not held_out:
-            raise InputError(f"--trials: {trials} per world leaves no held-out trials to fit the filter on; use at least 2")
         X, y = flatten([data[i] for i in fitted_on])
         forest = make_goal_forest(n_estimators, seed, n_jobs).fit(X, y)
         for i in held_out:
