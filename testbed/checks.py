@@ -96,7 +96,7 @@ def _trial(world: World, index: int, scans: bool) -> tuple[list, list[str], Any]
     else:
         goals = list(world.goals)
         tour = tuple(goals[1:] + goals[:1])
-        start = uniform_start(maps, goals.index(tour[0]), np.random.default_rng(SEEDS[1]))
+        start = uniform_start(world, maps, goals.index(tour[0]), np.random.default_rng(SEEDS[1]))
         trial = simulate_trial(world, OPERATOR, SEEDS[1], start_pose=start, goal_sequence=tour, indications=True,
                                lidar=scans)
     return observe(trial, maps, RATE).steps, list(trial.goals), Context(positions=trial.goals, world=world, maps=maps)

@@ -72,6 +72,15 @@ def test_fit_measures_both_test_accuracies():
             assert low <= summary[key] <= high, (key, summary[key])
 
 
+def test_training_that_misses_a_goal_says_so_without_naming_an_option():
+    """`fit` runs for `train --trials` and for an estimator's `trials` parameter alike: the
+    message names neither (it said `--trials:` in `run --param mloii.trials=1`)."""
+    plan = [training.TrainingTrial(i, i, "p1", "a", (0.0, 0.0, 0.0)) for i in range(2)]
+    data = training.TrainingData(np.zeros((20, 9)), np.zeros(20, dtype=int), np.repeat([0, 1], 10), 0.0, plan)
+    with pytest.raises(InputError, match=r"^the 2 training trials reached only 1 of 3 goals; use more trials$"):
+        training.fit(data, 3, n_estimators=2)
+
+
 def test_the_model_points_at_the_intended_goal(trained):
     """On evaluation trials it never saw, far above chance (1/3): a model whose classes or labels
     were off by one goal would score near 0."""
@@ -322,7 +331,7 @@ def test_fixed_start_worlds_draw_starts_over_free_reachable_space(world):
     again = plan_training(world, maps, 12, ["p1", "p2"], seed=3)
     assert again == plan
     rng = np.random.default_rng(0)
-    assert uniform_start(maps, 0, rng) != uniform_start(maps, 0, rng)
+    assert uniform_start(world, maps, 0, rng) != uniform_start(world, maps, 0, rng)
 
 
 def test_train_and_score_commands(cache_home, tmp_path):
@@ -388,5 +397,16 @@ def test_a_start_jitter_that_never_leaves_a_goal_is_refused():
     world = parse_world({"name": "cramped", "arena": {"min": [0, 0], "max": [10, 8]},
                          "goals": {"a": [2.0, 2.0], "b": [8.0, 6.0]},
                          "start": {"pose": [2.5, 2.5, 0.0], "jitter": [0.3, 0.3, 0.0]}}, "cramped.yaml")
-    with pytest.raises(InputError, match="no start in its start jitter is 2.5 m or more from goal a"):
+    with pytest.raises(InputError, match=r"^cramped\.yaml: start\.jitter: no start in it is 2\.5 m or more from goal a"):
+        plan_training(world, maps_for(world), 2, ["p1"], 0)
+
+
+def test_a_world_with_no_start_far_enough_from_a_goal_is_named_by_its_file():
+    """A fixed-start world draws training starts over its free space; the error named the
+    world's `name:` (`world tiny:`), not the file the user gave."""
+    from testbed.world import parse_world
+
+    world = parse_world({"name": "tiny", "arena": {"min": [0, 0], "max": [2, 2]},
+                         "goals": {"a": [0.5, 0.5], "b": [1.5, 1.5]}, "start": {"pose": [1.0, 1.0, 0.0]}}, "my-room.yaml")
+    with pytest.raises(InputError, match=r"^my-room\.yaml: no free start 2\.5 m or more from goal [ab]$"):
         plan_training(world, maps_for(world), 2, ["p1"], 0)
