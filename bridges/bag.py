@@ -19,7 +19,8 @@ import numpy as np
 from bridges.bag_header import stock_bag_header
 from testbed.files import atomic_path, note_input, output_folder, remove_temporaries
 from testbed.errors import InputError
-from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL, Trial, in_range, states_from_odometry, unit_quaternions
+from testbed.trial import (BASE_FRAME, LASER_FRAME, MAX_MAGNITUDE, ODOM_FRAME, UNKNOWN_GOAL, Trial, in_range,
+                           states_from_odometry, unit_quaternions)
 from testbed.world import World, finite_number, show_value
 
 if TYPE_CHECKING:
@@ -43,9 +44,6 @@ TYPES = {
     INDICATION: "geometry_msgs/msg/PointStamped",
     TRIAL: "std_msgs/msg/String",
 }
-ODOM_FRAME = "odom"
-BASE_FRAME = "base_link"
-LASER_FRAME = "base_laser"
 TRUE_GOAL_PERIOD = 1.0  # s: /intent/true_goal is repeated at 1 Hz besides every change
 FORMAT = 1  # version of the /testbed/trial JSON layout
 # Bag times start here, not at 0: stock `rosbag play` refuses a time of 0 (ros::TIME_MIN is

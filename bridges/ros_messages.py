@@ -20,11 +20,7 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from bridges.ros_names import goals_label
-from testbed.trial import in_range, unit_quaternions
-
-ODOM_FRAME = "odom"
-BASE_FRAME = "base_link"
-LASER_FRAME = "base_laser"
+from testbed.trial import BASE_FRAME, LASER_FRAME, ODOM_FRAME, in_range, unit_quaternions
 
 
 def ros_time(ns: int) -> rospy.Time:

@@ -36,6 +36,7 @@ import numpy as np
 
 from testbed.estimator import Context, Estimator, check_flag, check_number
 from testbed.features import Indication, Step
+from testbed.features import goal_positions as positions_from_pose
 from testbed.hookspecs import RegisterEstimator, hookimpl
 from testbed.intent_filter import update as filter_update
 
@@ -47,9 +48,7 @@ def goal_positions(step: Step, context_positions: Mapping[str, tuple[float, floa
     if step.pose is None:
         raise ValueError("an indication is a point in the world, and nothing places the goals there: score the "
                          "feature log with --world, or give it pose columns (x, y, yaw)")
-    x, y, yaw = step.pose
-    heading = yaw + step.bearing
-    return np.column_stack([x + step.distance * np.cos(heading), y + step.distance * np.sin(heading)])
+    return positions_from_pose(step.pose, step.distance, step.bearing)
 
 
 class BOIR(Estimator):

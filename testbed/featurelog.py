@@ -24,7 +24,7 @@ import numpy as np
 
 from testbed.files import atomic_path, read_input
 from testbed.errors import InputError
-from testbed.features import MAX_TIME, Indication, Step
+from testbed.features import MAX_TIME, Indication, Step, goal_positions
 from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL
 
 FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
@@ -72,11 +72,8 @@ class FeatureLog:
         """Goal positions implied by the first row's pose, distance and bearing (None without pose)."""
         if self.pose is None:
             return None
-        x, y, yaw = self.pose[0]
-        heading = yaw + self.features["bearing"][0]
-        d = self.features["distance"][0]
-        gx, gy = x + d * np.cos(heading), y + d * np.sin(heading)
-        return {g: (float(gx[k]), float(gy[k])) for k, g in enumerate(self.goals)}
+        xy = goal_positions(self.pose[0], self.features["distance"][0], self.features["bearing"][0])
+        return {g: (float(gx), float(gy)) for g, (gx, gy) in zip(self.goals, xy)}
 
 
 def _header(path: str, row: int, header: list[str]) -> tuple[tuple[str, ...], dict[str, int]]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Iterable
+from typing import TYPE_CHECKING, Iterable, Sequence
 
 import numpy as np
 
@@ -55,6 +55,14 @@ def world_velocity(yaw: float, v: float, omega: float) -> tuple[float, float, fl
     return (v * math.cos(yaw), v * math.sin(yaw), omega)
 
 
+def goal_positions(pose: Sequence[float] | np.ndarray, distance: np.ndarray, bearing: np.ndarray) -> np.ndarray:
+    """(n, 2) goal positions implied by a robot pose (x, y, yaw) and the goals' distances and
+    bearings: what a feature log or an API caller without the world has of them."""
+    x, y, yaw = pose
+    heading = yaw + bearing
+    return np.column_stack([x + distance * np.cos(heading), y + distance * np.sin(heading)])
+
+
 class FeatureStage:
     """Per-goal features from the robot's pose and velocity, for a fixed ordered set of goals."""
 
@@ -74,8 +82,8 @@ class FeatureStage:
     def step(
         self,
         t: float,
-        pose: tuple[float, float, float],
-        velocity: tuple[float, float, float],
+        pose: Sequence[float] | np.ndarray,
+        velocity: Sequence[float] | np.ndarray,
         scan: np.ndarray | None = None,
         events: Iterable[Indication] = (),
     ) -> Step:

@@ -11,7 +11,8 @@ and radians:
   (+ closing in). Without maps the path is the straight line, so these are cos(angle), angle
   and approach_speed.
 - `progress_0.5s`, `progress_1s`, `progress_3s`: path length to g covered over the last 0.5, 1
-  and 3 s, per second (from the first step while the trial is younger than the window);
+  and 3 s, divided by that window (from the first step, still divided by the whole window,
+  while the trial is younger than it);
   `progress`: covered since the first step; `progress_fraction`: that over max(1 m, the first
   step's path length).
 - `closest`: the smallest distance to g so far; `reached`: 1 once it is below
@@ -32,9 +33,10 @@ and radians:
   `rel_path_length`: path length minus the smallest one; `rel_angle`: the angle minus the
   smallest angle of the other goals (0 with one goal).
 
-Without a pose (a feature log without pose columns) the goal positions, the heading and the
-speed are unknown: `path_*` fall back to the straight-line values, `speed` reads 0, and
-`via`, `beyond` read NO_GOAL; without maps or a pose `steer` reads 0.
+Without a pose (a feature log without pose columns) the heading and the speed are unknown:
+`path_*` fall back to the straight-line values and `speed` reads 0; `via`, `via_path_length`
+and `beyond` read NO_GOAL unless the context gives the goal positions (`score --world`), and
+without maps or a pose `steer` reads 0.
 
 The row is computed by one numba-compiled function over the trial's history arrays: in Python
 floats it cost about half of an update (see docs/benchmarks.md).
@@ -48,6 +50,7 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 import numpy as np
 
 from testbed.driving import REACH_RADIUS
+from testbed.features import goal_positions
 from testbed.jit import compiled
 
 if TYPE_CHECKING:
@@ -256,9 +259,7 @@ class GoalFeatures:
         if self.between is None:
             xy = self.positions
             if xy is None and step.pose is not None:
-                x, y, yaw = step.pose
-                xy = [(x + r * math.cos(yaw + b), y + r * math.sin(yaw + b))
-                      for r, b in zip(step.distance.tolist(), step.bearing.tolist())]
+                xy = goal_positions(step.pose, step.distance, step.bearing).tolist()
             if xy is None:
                 return NO_PATHS
             if self.maps is not None:

@@ -20,6 +20,7 @@ import numpy as np
 from testbed.bullet import p
 
 from testbed.robot import BASE_LINK_HEIGHT, OBSTACLE_GROUP
+from testbed.trial import LASER_FRAME
 
 BEAMS = 720
 ANGLE_MIN = -0.75 * math.pi
@@ -27,7 +28,6 @@ ANGLE_INCREMENT = 1.5 * math.pi / BEAMS
 ANGLE_MAX = ANGLE_MIN + (BEAMS - 1) * ANGLE_INCREMENT
 RANGE_MIN = 0.1
 RANGE_MAX = 30.0
-LASER_FRAME = "base_laser"
 LASER_OFFSET = (0.2206, 0.0, 0.5 - BASE_LINK_HEIGHT)
 """base_link -> base_laser translation (m), no rotation: on the top plate's front, 0.5 m above
 the ground (the chassis top is at 0.405 m, so no beam touches the robot)."""
@@ -50,7 +50,7 @@ class LidarConfig:
 
 
 class Lidar:
-    """The lidar of a robot in one physics client: LaserScan geometry and `scan()`."""
+    """The lidar of a robot in one physics client: LaserScan geometry, `cast()` and its noise."""
 
     offset = LASER_OFFSET
     angle_min = ANGLE_MIN

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.featurelog import FEATURES
 from testbed.features import FeatureStage, Indication, Step
 
 if TYPE_CHECKING:
@@ -82,7 +83,7 @@ def stream_digest(steps: list[Step]) -> str:
     h = hashlib.sha256()
     for s in steps:
         h.update(np.float64(s.t).tobytes())
-        for name in ("distance", "bearing", "angle", "approach_speed", "path_length"):
+        for name in FEATURES:
             h.update(np.ascontiguousarray(getattr(s, name), dtype=np.float64).tobytes())
         for part in (s.pose, s.velocity, s.scan):  # a marker byte keeps absent parts apart
             h.update(b"\0" if part is None else b"\1" + np.ascontiguousarray(part, dtype=np.float64).tobytes())

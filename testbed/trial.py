@@ -20,6 +20,11 @@ QUATERNION_NORM_TOLERANCE = 0.01
 # No robot's position (m), speed (m/s, rad/s) or feature comes near this: a larger value is
 # garbage, and the products and squares the features and estimators take of it could overflow.
 MAX_MAGNITUDE = 1e9
+# The tf frames of a trial's odometry (ODOM_FRAME -> BASE_FRAME) and lidar (BASE_FRAME ->
+# LASER_FRAME), in bags and on the bridge's topics alike.
+ODOM_FRAME = "odom"
+BASE_FRAME = "base_link"
+LASER_FRAME = "base_laser"
 
 
 def in_range(value: float) -> bool:
