@@ -308,8 +308,8 @@ class RateGate:
         self.early_ns = period_ns // 10 if early_ns is None else early_ns
 
     def last_update_ns(self) -> int | None:
-        """The grid time of the last update (its message time to within `early_ns`), None
-        before the first."""
+        """The grid time of the last update (its message time to within `early_ns`); before
+        the first, None, or one period before `next_ns` for a gate made with one."""
         return None if self.next_ns is None else self.next_ns - self.period_ns
 
     def admit(self, ns: int) -> bool | str:

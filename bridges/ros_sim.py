@@ -85,7 +85,8 @@ class Inbox:
 
 def update_gate(rate: float) -> RateGate:
     """When the estimators update: on multiples of the period from sim time 0, as the runner's,
-    and never early (sim time is exact, where a robot's stamps jitter)."""
+    and never early (sim time is exact, where a robot's stamps jitter). The first is one period
+    in, where the runner's is at 0: the bridge publishes no state before its first step."""
     period_ns = int(round(1e9 / rate))
     return RateGate(period_ns, next_ns=period_ns, early_ns=0)
 

@@ -26,10 +26,9 @@ def _rate(rate: float, upper: float) -> float:
     return rate
 
 
-def _positive(option: str, value: float, upper: float | None = None) -> float:
-    if not (math.isfinite(value) and value > 0) or (upper is not None and value > upper):
-        bound = f" up to {upper:g}" if upper is not None else ""
-        raise InputError(f"{option}: expected a positive number{bound}, got {value:g}")
+def _positive(option: str, value: float) -> float:
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{option}: expected a positive number, got {value:g}")
     return value
 
 
