@@ -74,7 +74,7 @@ def check_number(name: str, value: Any, low: float, high: float = math.inf, *,
     if high == math.inf:
         bounds = f"{'>' if above else '>='} {low:g}"
     else:
-        bounds = f"in {'(' if above else '['}{low:g}, {high:g}]"
+        bounds = f"in {'(' if above else '['}{low:.10g}, {high:.10g}]"
     raise InputError(f"parameter {name}: expected {what} {bounds}, got {shown(value)}")
 
 

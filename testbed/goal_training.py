@@ -88,7 +88,7 @@ def plan_goal_training(trials: int, operators: Sequence[str], seed: int,
     from testbed.training import check_plan, jittered_start
     from testbed.world import load_world
 
-    check_plan(trials, operators)
+    check_plan(trials, operators, seed)
     plan = []
     for name in worlds:
         world = load_world(name)

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 from testbed.errors import InputError
 from testbed.estimator import Estimator, check_number
-from testbed.protocol import MAX_TREES, MAX_TRIALS
+from testbed.protocol import MAX_SEED, MAX_TREES, MAX_TRIALS
 
 if TYPE_CHECKING:
     from tqdm import tqdm
@@ -127,5 +127,5 @@ class TrainingProgress:
 def check_training_params(estimator: Estimator) -> None:
     """Check the training parameters of a learned estimator: trials, seed and n_estimators."""
     check_number("trials", estimator.trials, 1, MAX_TRIALS, integer=True)
-    check_number("seed", estimator.seed, 0, integer=True)
+    check_number("seed", estimator.seed, 0, MAX_SEED, integer=True)
     check_number("n_estimators", estimator.n_estimators, 1, MAX_TREES, integer=True)

@@ -9,3 +9,6 @@ PROTOCOL_TRIALS_PER_OPERATOR = 5
 # trials, and the trees of a learned estimator's forest.
 MAX_TRIALS = 100_000
 MAX_TREES = 10_000
+# A training seed is the forest's random_state, which scikit-learn takes up to 2**32 - 1
+# (evaluation seeds are hashed, so any size serves them).
+MAX_SEED = 2**32 - 1

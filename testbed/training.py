@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 
 from testbed.errors import InputError
-from testbed.protocol import PROTOCOL_OPERATORS
+from testbed.protocol import MAX_SEED, PROTOCOL_OPERATORS
 
 if TYPE_CHECKING:
     from sklearn.ensemble import RandomForestClassifier
@@ -116,12 +116,15 @@ def uniform_start(world: World, maps: WorldMaps, goal: int, rng: np.random.Gener
     raise InputError(f"{where}: could not draw a free start pose")
 
 
-def check_plan(trials: int, operators: Sequence[str]) -> None:
-    """A training plan needs at least one trial and known operator profiles (InputError)."""
+def check_plan(trials: int, operators: Sequence[str], seed: int) -> None:
+    """A training plan needs at least one trial, known operator profiles and a seed the forest
+    takes (InputError)."""
     from testbed.operators import get_profile
 
     if trials < 1:
         raise InputError(f"--trials: expected at least 1, got {trials}")
+    if not 0 <= seed <= MAX_SEED:
+        raise InputError(f"--seed: expected 0 to {MAX_SEED}, got {seed}")
     if not operators:
         raise InputError("--operators: expected at least one operator profile")
     for op in operators:
@@ -145,7 +148,7 @@ def plan_training(world: World, maps: WorldMaps, trials: int, operators: Sequenc
                   seed: int) -> list[TrainingTrial]:
     """The training trials: operators in turn, goals in shuffled rounds (each goal equally often
     up to one round), start poses as the module docstring says."""
-    check_plan(trials, operators)
+    check_plan(trials, operators, seed)
     goals = list(world.goals)
     order_rng = np.random.default_rng(training_seed(seed, -1))
     rounds = [order_rng.permutation(len(goals)) for _ in range(-(-trials // len(goals)))]

@@ -353,6 +353,11 @@ def test_train_bad_options():
     assert isinstance(result.exception, InputError) and "--trials" in str(result.exception)
     result = runner.invoke(cli, ["train", "--world", "scenario1", "--operators", "p9"])
     assert isinstance(result.exception, InputError) and "p9" in str(result.exception)
+    # The forest's random_state takes up to 2**32 - 1: a larger seed failed after the trials were driven.
+    result = runner.invoke(cli, ["train", "--world", "scenario1", "--seed", str(2**32)])
+    assert result.exit_code == 2 and "--seed" in result.output and "4294967295" in result.output
+    with pytest.raises(InputError, match=r"^--seed: expected 0 to 4294967295, got 4294967296$"):
+        training.check_plan(1, ["p1"], 2**32)
 
 
 def test_an_unwritable_model_file_is_refused_before_training(tmp_path):

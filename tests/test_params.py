@@ -152,7 +152,8 @@ def test_a_broken_plugins_estimator_cannot_take_parameters(tmp_path, monkeypatch
     ("mloii", {"trials": 10**8}, "parameter trials: expected an integer in [1, 100000], got 100000000"),
     ("mloii", {"n_estimators": 2.0}, "parameter n_estimators: expected an integer in [1, 10000], got 2.0"),
     ("mloii-bayes", {"n_estimators": 10**8}, "parameter n_estimators: expected an integer in [1, 10000], got 100000000"),
-    ("mloii-bayes", {"seed": -1}, "parameter seed: expected an integer >= 0, got -1"),
+    ("mloii-bayes", {"seed": -1}, "parameter seed: expected an integer in [0, 4294967295], got -1"),
+    ("mloii", {"seed": 2**32}, "parameter seed: expected an integer in [0, 4294967295], got 4294967296"),
     ("boir", {"airm_steps": 10**400}, "parameter airm_steps: expected an integer >= 1, got an integer too large for a float"),
     ("nearest", {"c": 10**400}, "parameter c: expected a number >= 0, got an integer too large for a float"),
 ])

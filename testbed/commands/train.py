@@ -8,7 +8,7 @@ import click
 from testbed.commands.command import Command
 from testbed.commands.completion import complete_operators, complete_world
 from testbed.commands.paths import PathOption
-from testbed.protocol import PROTOCOL_OPERATORS
+from testbed.protocol import MAX_SEED, PROTOCOL_OPERATORS
 
 
 @click.command(cls=Command)
@@ -22,7 +22,7 @@ from testbed.protocol import PROTOCOL_OPERATORS
 @click.option("--operators", default=",".join(PROTOCOL_OPERATORS), show_default=True,
               help="Comma-separated operator profiles, driving in turn.",
               shell_complete=complete_operators)
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+@click.option("--seed", type=click.IntRange(0, MAX_SEED), default=0, show_default=True,
               help="Training seed (its own namespace: never an evaluation trial's seed).")
 @click.option("--out", "out", type=PathOption(dir_okay=False), default=None,
               help="Model file to write [default: the cache, where `run` and `score` find it if --operators is the default].")
