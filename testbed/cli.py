@@ -113,9 +113,10 @@ def main(argv: list[str] | None = None) -> None:
         click.echo(f"testbed: error: {exc}", err=True)
         sys.exit(1)
     except OSError as exc:
-        if exc.filename is None:
+        where = exc.filename or _failed_stdout(exc)
+        if where is None:
             raise
-        click.echo(f"testbed: error: {exc.filename}: {exc.strerror or exc}", err=True)  # e.g. disk full
+        click.echo(f"testbed: error: {where}: {exc.strerror or exc}", err=True)  # e.g. disk full
         sys.exit(2)
     except click.exceptions.Abort:
         click.echo("testbed: interrupted", err=True)
@@ -141,6 +142,21 @@ def main(argv: list[str] | None = None) -> None:
             for signum in (signal.SIGINT, *TERMINATING):  # shutdown (loky's workers) has nothing left to stop
                 signal.signal(signum, signal.SIG_IGN)
     sys.exit(0)
+
+
+def _failed_stdout(exc: OSError) -> str | None:
+    """"standard output" when `exc` came from a command's output line (click.echo) to it, e.g.
+    on a full disk: the one OSError that names no file."""
+    tb = exc.__traceback__
+    while tb is not None:
+        frame = tb.tb_frame
+        if frame.f_code.co_name == "echo" and frame.f_globals.get("__name__") == "click.utils":
+            try:
+                return "standard output" if frame.f_locals["file"].fileno() == 1 else None
+            except (KeyError, AttributeError, OSError, ValueError):  # io.UnsupportedOperation is a ValueError
+                return None
+        tb = tb.tb_next
+    return None
 
 
 def _exit_stopped(terminated: Terminated | None) -> None:

@@ -2,6 +2,8 @@
 
 import errno
 import signal
+import subprocess
+import sys
 
 import pytest
 
@@ -329,3 +331,12 @@ def test_signals_during_the_shutdown_are_ignored():
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert done.stdout.splitlines()[-1] == "[True, True, True]"
+
+
+@pytest.mark.parametrize("args", [("worlds", "--json"), ("estimators",)])
+def test_output_to_a_full_disk_is_one_line_naming_standard_output(args):
+    """A write to standard output names no file: it was a 24-line traceback and exit 1."""
+    with open("/dev/full", "w") as full:
+        done = subprocess.run([sys.executable, "-m", "testbed", *args], stdout=full, stderr=subprocess.PIPE,
+                              text=True, timeout=60)
+    assert (done.returncode, done.stderr) == (2, "testbed: error: standard output: No space left on device\n")
