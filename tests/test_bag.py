@@ -925,3 +925,18 @@ def test_record_quiet_hides_the_bar_not_the_bags_it_wrote(tmp_path):
                            str(tmp_path), "--quiet"], capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stderr == ""
     assert proc.stdout == f"{tmp_path / 'scenario1-p1-s0-000.bag'}  21.4 s  goals b->a  (reached)\n"
+
+
+def test_a_bags_folder_holding_one_recording_twice_is_refused(tmp_path):
+    """A link or a copy of a bag in a --bags folder counted as one more trial (n 3, SD 0.00)."""
+    bags = tmp_path / "bags"
+    bags.mkdir()
+    write_trial_bag(make_trial(), bags / "a.bag")
+    for second, make in (("b-link.bag", lambda p: p.symlink_to("a.bag")),
+                         ("b-copy.bag", lambda p: p.write_bytes((bags / "a.bag").read_bytes()))):
+        make(bags / second)
+        done = subprocess.run([sys.executable, "-m", "testbed", "run", "-e", "uniform", "--bags", str(bags), "--quiet"],
+                              capture_output=True, text=True, timeout=120)
+        assert (done.returncode, done.stderr) == (2, f"testbed: error: {bags / second}: the same recording as a.bag "
+                                                     "(each bag is one trial)\n")
+        (bags / second).unlink()

@@ -292,15 +292,24 @@ def report_grouped_failures(failures: Iterable[tuple[str, str, str]], total: int
 
 def recorded_bags(folder: str) -> list[Path]:
     """The .bag files of a --bags folder, sorted; InputError when there is no such folder, none
-    is in it, or a folder there is named like one."""
+    is in it, a folder there is named like one, or two are one recording (a link or a copy: it
+    would count as two trials)."""
+    import hashlib
+
     if not Path(folder).is_dir():
         raise InputError(f"{folder}: no such folder")
     paths = sorted(Path(folder).glob("*.bag"))
     if not paths:
         raise InputError(f"{folder}: no .bag files in this folder")
+    seen: dict[str, Path] = {}
     for path in paths:
         if not path.is_file():
             raise InputError(f"{path}: not a file")
+        with open(path, "rb") as f:
+            digest = hashlib.file_digest(f, "sha256").hexdigest()
+        if digest in seen:
+            raise InputError(f"{path}: the same recording as {seen[digest].name} (each bag is one trial)")
+        seen[digest] = path
     return paths
 
 
