@@ -940,3 +940,10 @@ def test_a_bags_folder_holding_one_recording_twice_is_refused(tmp_path):
         assert (done.returncode, done.stderr) == (2, f"testbed: error: {bags / second}: the same recording as a.bag "
                                                      "(each bag is one trial)\n")
         (bags / second).unlink()
+
+
+def test_replay_of_an_empty_path_says_so():
+    """`replay ""` read the current folder: ".: is a folder, not a bag file"."""
+    done = subprocess.run([sys.executable, "-m", "testbed", "replay", ""], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr.startswith("testbed: error: Invalid value for 'BAG': expected a path, got ''"), done.stderr

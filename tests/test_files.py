@@ -340,3 +340,18 @@ def test_output_to_a_full_disk_is_one_line_naming_standard_output(args):
         done = subprocess.run([sys.executable, "-m", "testbed", *args], stdout=full, stderr=subprocess.PIPE,
                               text=True, timeout=60)
     assert (done.returncode, done.stderr) == (2, "testbed: error: standard output: No space left on device\n")
+
+
+def test_output_options_ask_for_write_permission_only():
+    """A write-only drop folder (mode 333) or file was refused as "not readable" by click.Path's
+    default check (seen as a non-root user; root passes every access check, so this reads the
+    options' types, which the CLI applies as they are)."""
+    from testbed.cli import cli
+    from testbed.commands.paths import PathOption
+
+    outputs = {(name, p.name) for name, command in cli.commands.items() for p in command.params
+               if isinstance(p.type, PathOption) and p.name in ("out", "out_dir", "save_bags")}
+    assert len(outputs) == 7, outputs
+    for name, option in outputs:
+        param = next(p for p in cli.commands[name].params if p.name == option)
+        assert isinstance(param.type, PathOption) and param.type.readable is False, (name, option)

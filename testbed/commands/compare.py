@@ -25,7 +25,7 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
               shell_complete=complete_estimator_or_all)
 @param_option
 @trial_options
-@click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
+@click.option("--out", "out_dir", type=PathOption(readable=False, file_okay=False), default=None,
               help="Write compare.md, compare.json, compare-trials.csv and the two figures here.")
 def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: tuple[str, ...], operators: str,
             trials_per_operator: int, seed: int, rate: float, timeout: float | None, jobs: int | None, backend: str,

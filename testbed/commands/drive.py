@@ -77,7 +77,7 @@ def free_bag_path(out: Path, world: str, seed: int) -> Path:
 
 @click.command(cls=Command)
 @click.option("--world", "world_name", required=True, help="World name or YAML file.", shell_complete=complete_world)
-@click.option("--out", "out_dir", default=None, type=PathOption(file_okay=False),
+@click.option("--out", "out_dir", default=None, type=PathOption(readable=False, file_okay=False),
               help="Record the trial as a bag in this folder.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Seed of the start pose, task and lidar noise.")

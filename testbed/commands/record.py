@@ -21,7 +21,7 @@ def bag_name(world: str, operator: str, seed: int, index: int) -> str:
 @click.option("--trials", type=int, default=1, show_default=True, help="Number of trials.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
               help="Base seed; trial i is seeded as `testbed run` seeds it, from (seed, operator, i).")
-@click.option("--out", "out_dir", required=True, type=PathOption(file_okay=False), help="Output folder.")
+@click.option("--out", "out_dir", required=True, type=PathOption(readable=False, file_okay=False), help="Output folder.")
 @click.option("--no-scan", is_flag=True, help="Do not simulate or record the lidar.")
 @click.option("--quiet", is_flag=True, help="No progress bar (each bag's line is still printed).")
 def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str, no_scan: bool, quiet: bool) -> None:

@@ -8,11 +8,12 @@ import click
 
 from testbed.commands.command import Command
 from testbed.commands.completion import complete_world
+from testbed.commands.paths import PathOption
 from testbed.errors import InputError
 
 
 @click.command(cls=Command)
-@click.argument("bag", type=click.Path(dir_okay=False))
+@click.argument("bag", type=PathOption(dir_okay=False))
 @click.option("--world", "world_name", default=None, help="World name or file (default: the one the bag names).",
               shell_complete=complete_world)
 @click.option("--check", is_flag=True, help="Exit 1 unless the replay is bit-identical to the recording.")

@@ -338,11 +338,11 @@ def _given(ctx: click.Context, param: str) -> bool:
 @trial_options
 @click.option("--bags", "bags_dir", type=PathOption(file_okay=False), default=None,
               help="Score the trials recorded earlier in this folder instead of simulating.")
-@click.option("--save-bags", type=PathOption(file_okay=False), default=None, help="Keep the simulated trials as bags here.")
+@click.option("--save-bags", type=PathOption(readable=False, file_okay=False), default=None, help="Keep the simulated trials as bags here.")
 @click.option("--bag", "bag_file", type=PathOption(dir_okay=False), default=None,
               help="Score one bag: a testbed one, or one recorded elsewhere (goals from --world).")
 @click.option("--odom-topic", default="/odom", show_default=True, help="Odometry topic of --bag or --bags.")
-@click.option("--out", "out_dir", type=PathOption(file_okay=False), default=None,
+@click.option("--out", "out_dir", type=PathOption(readable=False, file_okay=False), default=None,
               help="Write results.json, per-trial CSVs and plots here.")
 def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple[str, ...], operators: str,
         trials_per_operator: int, seed: int, rate: float, timeout: float | None, jobs: int | None, backend: str,

@@ -14,7 +14,7 @@ from testbed.commands.paths import PathOption
 @click.command(cls=Command)
 @click.option("--world", "world_name", required=True, metavar="NAME_OR_PATH",
               help="A packaged world name or a path to a YAML world file.", shell_complete=complete_world)
-@click.option("--out", required=True, type=PathOption(dir_okay=False), help="PNG file to write.")
+@click.option("--out", required=True, type=PathOption(readable=False, dir_okay=False), help="PNG file to write.")
 @click.option("--field", "field_goal", metavar="GOAL", default=None,
               help="Colour the map by the geodesic distance to this goal, with contours.")
 @click.option("--routes/--no-routes", default=False, help="Draw the route from the start to every goal.")

@@ -24,7 +24,7 @@ from testbed.protocol import MAX_SEED, PROTOCOL_OPERATORS
               shell_complete=complete_operators)
 @click.option("--seed", type=click.IntRange(0, MAX_SEED), default=0, show_default=True,
               help="Training seed (its own namespace: never an evaluation trial's seed).")
-@click.option("--out", "out", type=PathOption(dir_okay=False), default=None,
+@click.option("--out", "out", type=PathOption(readable=False, dir_okay=False), default=None,
               help="Model file to write [default: the cache, where `run` and `score` find it if --operators is the default].")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def train(estimator: str, world_name: str | None, trials: int | None, operators: str, seed: int, out: str | None,
