@@ -340,11 +340,22 @@ def test_train_and_score_commands(cache_home, tmp_path):
     result = runner.invoke(cli, ["train", "--world", "scenario1", "--trials", str(TRIALS), "--out", str(out), "--quiet"])
     assert result.exit_code == 0, result.output
     assert f"model {out}" in result.output and "random 70/30 split" in result.output and "split by trial" in result.output
+    assert "note:" not in result.stderr  # a model named with --out is used with --model anyway
     result = runner.invoke(cli, ["score", "--features", str(EXAMPLE_LOG), "--world", "scenario1",
                                  "--estimator", "mloii", "--model", str(out), "--json"])
     assert result.exit_code == 0, result.output
     scores = json.loads(result.output)["estimators"]["mloii"]
     assert scores["accuracy"]["mean"] > 70.0 and scores["log_loss"]["mean"] >= 0.0
+
+
+def test_train_into_the_cache_with_other_operators_says_how_to_use_the_model(cache_home):
+    """The cache key holds the operators, which no estimator parameter sets: `run` trained a
+    model of its own, and nothing said so."""
+    result = CliRunner().invoke(cli, ["train", "--world", "scenario1", "--trials", "3", "--operators", "p1,p2,p3",
+                                      "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert result.stderr == ("note: run and score use this model only when given it with --model: the estimators "
+                             "train with p1,p2,p3,p4\n")
 
 
 def test_train_bad_options():

@@ -44,6 +44,7 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
     if estimator == "mloii-bayes":
         description = _train_goal_model(world_name, trials, names, seed, out, quiet)
         click.echo(f"trained mloii-bayes in {time.perf_counter() - started:.1f} s: {description}")
+        _note_operators(names, out)
         return
     from estimators.mloii import cache_path, describe, train_world_model
     from testbed.forest import save_model
@@ -65,6 +66,15 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
                f"{t['rows_balanced']} balanced steps ({t['rows_train']} train / {t['rows_test']} test) "
                f"in {time.perf_counter() - started:.1f} s")
     click.echo(describe(model, path))
+    _note_operators(names, out)
+
+
+def _note_operators(operators: list[str], out: str | None) -> None:
+    """Other operators than the estimators train with key a cached model no run asks for: say
+    how to use it."""
+    if out is None and tuple(operators) != PROTOCOL_OPERATORS:
+        click.echo(f"note: run and score use this model only when given it with --model: the estimators train with "
+                   f"{','.join(PROTOCOL_OPERATORS)}", err=True)
 
 
 def _train_goal_model(world_name: str | None, trials: int | None, operators: list[str], seed: int,
