@@ -115,8 +115,9 @@ def train_world_model(world: World, *, trials: int, seed: int, n_estimators: int
     """Train the model of `world`, with progress bars on stderr unless `quiet`."""
     from testbed.training import train_model
 
-    return train_model(world, trials=trials, operators=operators, seed=seed, n_estimators=n_estimators,
-                       progress=TrainingProgress(quiet, f"mloii {world.name}"))
+    with TrainingProgress(quiet, f"mloii {world.name}") as progress:
+        return train_model(world, trials=trials, operators=operators, seed=seed, n_estimators=n_estimators,
+                           progress=progress)
 
 
 class MLOII(Estimator):

@@ -92,8 +92,9 @@ def train_bayes_model(*, trials: int, seed: int, n_estimators: int, operators: S
     from testbed.model_cache import TrainingProgress
     from testbed.goal_training import DEFAULT_OPERATORS, train_goal_model
 
-    return train_goal_model(trials=trials, seed=seed, n_estimators=n_estimators,
-                            operators=operators or DEFAULT_OPERATORS, progress=TrainingProgress(quiet, "mloii-bayes"))
+    with TrainingProgress(quiet, "mloii-bayes") as progress:
+        return train_goal_model(trials=trials, seed=seed, n_estimators=n_estimators,
+                                operators=operators or DEFAULT_OPERATORS, progress=progress)
 
 
 class MLOIIBayes(Estimator):

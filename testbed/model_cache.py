@@ -102,7 +102,8 @@ def cached_or_trained(path: Path, title: str, train: Callable[[], Any], describe
 
 class TrainingProgress:
     """tqdm bars on stderr for a training run's stages ("drive": trials, "fit": fits), each
-    closed when its count reaches its total; nothing when quiet."""
+    closed when its count reaches its total, and any left when the `with` block ends (an error
+    line then starts a line of its own); nothing when quiet."""
 
     def __init__(self, quiet: bool, title: str):
         self.quiet = quiet
@@ -122,6 +123,13 @@ class TrainingProgress:
         bar.update(done - bar.n)
         if done >= total:
             bar.close()
+
+    def __enter__(self) -> TrainingProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for bar in self.bars.values():
+            bar.close()  # a second close does nothing
 
 
 def check_training_params(estimator: Estimator) -> None:

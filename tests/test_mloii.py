@@ -81,6 +81,14 @@ def test_training_that_misses_a_goal_says_so_without_naming_an_option():
         training.fit(data, 3, n_estimators=2)
 
 
+def test_a_training_that_fails_clears_its_bar_before_the_error_line(cache_home, tmp_path):
+    """The fit's bar was left open: the error line ran on after "? fit/s]" on the bar's line."""
+    done = run_testbed("train", "--world", "scenario1", "--trials", "1", "--out", str(tmp_path / "m.npz"), timeout=120)
+    assert done.returncode == 2
+    assert "\ntestbed: error: the 1 training trials reached only 1 of 3 goals; use more trials\n" in done.stderr
+    assert "]testbed" not in done.stderr  # (text mode reads tqdm's carriage returns as line ends)
+
+
 def test_the_model_points_at_the_intended_goal(trained):
     """On evaluation trials it never saw, far above chance (1/3): a model whose classes or labels
     were off by one goal would score near 0."""
