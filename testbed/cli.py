@@ -91,7 +91,9 @@ def _command_path(argv: list[str] | None) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: bad input, or a file that cannot be written, prints one line and exits 2,
-    never a traceback; Ctrl-C exits 130, SIGTERM 143 and SIGHUP 129, leaving no half-written file."""
+    never a traceback; Ctrl-C exits 130, SIGTERM 143 and SIGHUP 129, leaving no half-written file.
+    Called with `argv` (from Python), it leaves the signal handlers and the environment as they were."""
+    saved = _process_state() if argv is not None else None
     filters = os.environ.get("PYTHONWARNINGS", "")
     if QUIET_CHILD_WARNINGS not in filters:  # the child processes read it when they start
         os.environ["PYTHONWARNINGS"] = ",".join(filter(None, (filters, QUIET_CHILD_WARNINGS)))
@@ -138,10 +140,30 @@ def main(argv: list[str] | None = None) -> None:
             raise
         _exit_stopped(_stopped_by(exc))
     finally:
-        if argv is None:  # this process is the command, and it is done: a signal during the
+        if saved is not None:
+            _restore(saved)
+        else:  # this process is the command, and it is done: a signal during the
             for signum in (signal.SIGINT, *TERMINATING):  # shutdown (loky's workers) has nothing left to stop
                 signal.signal(signum, signal.SIG_IGN)
     sys.exit(0)
+
+
+def _process_state() -> tuple[dict, dict]:
+    """What `main` changes in the process: the terminating signals' handlers and two variables."""
+    return ({signum: signal.getsignal(signum) for signum in TERMINATING},
+            {name: os.environ.get(name) for name in ("PYTHONWARNINGS", "PYTHONFAULTHANDLER")})
+
+
+def _restore(state: tuple[dict, dict]) -> None:
+    handlers, variables = state
+    for signum, handler in handlers.items():
+        if handler is not None:  # None: set outside Python, which Python cannot set again
+            signal.signal(signum, handler)
+    for name, value in variables.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
 
 
 def _failed_stdout(exc: OSError) -> str | None:

@@ -355,3 +355,20 @@ def test_output_options_ask_for_write_permission_only():
     for name, option in outputs:
         param = next(p for p in cli.commands[name].params if p.name == option)
         assert isinstance(param.type, PathOption) and param.type.readable is False, (name, option)
+
+
+def test_main_called_from_python_leaves_the_process_as_it_was(monkeypatch, capsys):
+    """main(argv) installed its SIGTERM/SIGHUP handlers and variables for good: a SIGTERM to the
+    caller (a test session) later became a Terminated in whatever it was doing."""
+    import os
+
+    from testbed.cli import main
+
+    monkeypatch.delenv("PYTHONFAULTHANDLER", raising=False)
+    monkeypatch.setenv("PYTHONWARNINGS", "default")
+    before = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGHUP)}
+    with pytest.raises(SystemExit) as done:
+        main(["worlds"])
+    assert done.value.code == 0 and "scenario1" in capsys.readouterr().out
+    assert {s: signal.getsignal(s) for s in before} == before
+    assert os.environ["PYTHONWARNINGS"] == "default" and "PYTHONFAULTHANDLER" not in os.environ
