@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 from typing import Iterator
 
 import pytest
+
+# A suite started in the background of a non-interactive shell inherits SIGINT ignored: give it
+# Python's usual Ctrl-C, which the tests of Ctrl-C handling (in this process) count on.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _cache_home_in(home: Path) -> Iterator[Path]:
@@ -23,8 +29,15 @@ def _cache_home_in(home: Path) -> Iterator[Path]:
 @pytest.fixture(scope="session", autouse=True)
 def fresh_cache(tmp_path_factory):
     """The whole session (subprocesses too) caches maps and models in a folder of its own, as on
-    a fresh machine: what this machine has cached must not decide a test."""
-    yield from _cache_home_in(tmp_path_factory.mktemp("xdg-session"))
+    a fresh machine: what this machine has cached must not decide a test. pytest-xdist's workers
+    share it (their temporary folders have this run's folder as parent), so a session model is
+    trained once, by the first worker that asks; the others wait on the cache's lock."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        home = tmp_path_factory.getbasetemp().parent / "xdg-session"
+        home.mkdir(exist_ok=True)
+    else:
+        home = tmp_path_factory.mktemp("xdg-session")
+    yield from _cache_home_in(home)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +53,7 @@ TOY_BAYES_TRIALS, TOY_BAYES_TREES = 3, 4
 @pytest.fixture(scope="session")
 def toy_bayes_model(fresh_cache) -> Path:
     """The small mloii-bayes model, trained once into the session's cache (where the
-    subprocesses that ask for one with the same options find it too)."""
+    subprocesses and the other xdist workers that ask for one with the same options find it too)."""
     from estimators.mloii_bayes import MLOIIBayes
 
     from testbed.world import load_world

@@ -4,6 +4,7 @@ operator names, through click's protocol, as bash asks for it."""
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -15,11 +16,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def completions(line: str, cwd: Path | None = None, **env: str) -> list[str]:
-    """What bash is offered for the last word of `line` (a trailing space: a new, empty word)."""
+    """What bash is offered for the last word of `line` (a trailing space: a new, empty word),
+    in `cwd` or an empty folder (world files in the folder are offered too)."""
     words = line.split(" ")
     env = {**os.environ, **env, "COMP_WORDS": line, "COMP_CWORD": str(len(words) - 1),
            "_TESTBED_COMPLETE": "bash_complete"}
-    r = run_testbed(env=env, cwd=cwd)
+    with tempfile.TemporaryDirectory() as empty:
+        r = run_testbed(env=env, cwd=cwd or empty)
     assert r.returncode == 0 and r.stderr == "", r.stderr
     return [item for item in r.stdout.splitlines() if item]
 

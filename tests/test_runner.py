@@ -16,7 +16,7 @@ import pytest
 from testbed.estimator import Estimator
 from testbed.observe import stream_digest
 from testbed.runner import RunResult, TrialSpec, execute_trial, protocol_specs, run_trials
-from testbed_cli import run_testbed
+from testbed_cli import default_sigint, run_testbed
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -783,7 +783,8 @@ def test_a_command_that_is_done_ignores_ctrl_c_while_python_shuts_down():
              "sys.argv = ['testbed', '--version']\n"
              "main({})\n")
     for argv, ignored in (("", "True"), ("['--version']", "False")):
-        done = subprocess.run([sys.executable, "-c", probe.format(argv)], capture_output=True, text=True)
+        done = subprocess.run([sys.executable, "-c", probe.format(argv)], capture_output=True, text=True,
+                              preexec_fn=default_sigint)
         assert done.returncode == 0 and done.stdout.splitlines()[-1] == ignored, done.stdout + done.stderr
 
 
