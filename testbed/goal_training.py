@@ -178,7 +178,10 @@ def log_odds(scores: np.ndarray) -> np.ndarray:
 
 def filtered_log_loss(params: dict[str, float], groups: list[dict[str, np.ndarray]]) -> float:
     """Mean over trials of the filter's mean -log10 p(intended goal), every trial of a group
-    (same goal count, padded to the same length) filtered at once."""
+    (same goal count, padded to the same length) filtered at once: the online filter
+    (`intent_filter.update`) in arrays, without its branches for infinite log-likelihoods (every
+    goal of the training worlds is reachable) and underflowing products; the tests check that
+    the two agree on a trial."""
     losses = []
     for g in groups:
         z, P, A, labels, valid = g["z"], g["P"], g["A"], g["labels"], g["valid"]
