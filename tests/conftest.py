@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import os
 import signal
+import warnings
 from pathlib import Path
+from types import ModuleType
 from typing import Iterator
 
 import pytest
@@ -73,3 +75,16 @@ def toy_mloii_model(fresh_cache, tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("toy-mloii") / "scenario1.npz"
     MLOII(trials=8).prepare(load_world("scenario1"), model_path=path, retrain=True, quiet=True)
     return path
+
+
+@pytest.fixture
+def stock_rosbag() -> ModuleType:
+    """Debian's python3-rosbag (installed by tools/test.sh). Its bag.py has a '\\d' in a plain
+    string, a DeprecationWarning when a fresh machine compiles it on the first import."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            import rosbag
+        except ImportError:
+            pytest.skip("Debian's python3-rosbag is not installed")
+    return rosbag

@@ -822,19 +822,15 @@ def test_metadata_json_is_complete(tmp_path):
     assert meta["goals"]["a"] == [24.44, 12.73]
 
 
-def test_stock_rosbag_reads_our_bag(tmp_path):
+def test_stock_rosbag_reads_our_bag(tmp_path, stock_rosbag):
     """Debian's python3-rosbag (installed by tools/test.sh): `rosbag info` and read_messages."""
-    try:
-        import rosbag
-    except ImportError:
-        pytest.skip("Debian's python3-rosbag is not installed")
     trial = make_trial()
     path = write_trial_bag(trial, tmp_path / "a.bag")
     info = subprocess.run([shutil.which("rosbag") or "/usr/bin/rosbag", "info", str(path)], capture_output=True, text=True, check=True).stdout
     assert "tf2_msgs/TFMessage" in info and "/testbed/trial" in info
     counts: dict[str, int] = {}
     types: dict[str, str] = {}
-    with rosbag.Bag(str(path)) as bag:
+    with stock_rosbag.Bag(str(path)) as bag:
         for topic, msg, t in bag.read_messages():
             counts[topic] = counts.get(topic, 0) + 1
             types[topic] = msg._type

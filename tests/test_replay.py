@@ -420,11 +420,7 @@ def test_record_refuses_a_folder_in_the_way_before_the_first_trial(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["scenario1-p1-s0-001.bag"]
 
 
-def test_stock_rosbag_reads_a_recorded_bag(recorded):
-    try:
-        import rosbag
-    except ImportError:
-        pytest.skip("Debian's python3-rosbag is not installed")
+def test_stock_rosbag_reads_a_recorded_bag(recorded, stock_rosbag):
     path = recorded[0] / "scenario1-p1-s7-000.bag"
     trial = read_trial_bag(path)
     info = subprocess.run([shutil.which("rosbag") or "/usr/bin/rosbag", "info", str(path)], capture_output=True,
@@ -434,7 +430,7 @@ def test_stock_rosbag_reads_a_recorded_bag(recorded):
         assert line in info
     counts: dict[str, int] = {}
     goals = []
-    with rosbag.Bag(str(path)) as bag:
+    with stock_rosbag.Bag(str(path)) as bag:
         types = {topic: info.msg_type for topic, info in bag.get_type_and_topic_info().topics.items()}
         for topic, msg, t in bag.read_messages():
             counts[topic] = counts.get(topic, 0) + 1
