@@ -653,6 +653,15 @@ def test_a_server_that_is_no_dask_scheduler_is_one_line(tmp_path):
     assert "Traceback" not in r.stderr and not (tmp_path / "out").exists()
 
 
+def test_every_world_option_reads_the_same_in_help():
+    from testbed.cli import cli
+
+    worlds = [(name, param) for name, command in cli.commands.items() for param in command.params
+              if "--world" in getattr(param, "opts", ())]
+    assert len(worlds) >= 10
+    assert {name: param.metavar for name, param in worlds} == {name: "NAME_OR_PATH" for name, _ in worlds}
+
+
 def test_every_command_refuses_a_repeated_option():
     from testbed.cli import cli
     from testbed.commands.command import Command

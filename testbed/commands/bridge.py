@@ -33,7 +33,8 @@ def _positive(option: str, value: float) -> float:
 
 
 @click.command(cls=Command, context_settings={"help_option_names": ["-h", "--help"]})
-@click.option("--world", "world_name", default=None, help="World name or YAML path.", shell_complete=complete_world)
+@click.option("--world", "world_name", default=None, help="World name or YAML path.",
+              metavar="NAME_OR_PATH", shell_complete=complete_world)
 @click.option("--estimator", "-e", "estimators", multiple=True, help="Estimator to run (repeatable; default: boir).",
               shell_complete=complete_estimator)
 @param_option

@@ -17,7 +17,7 @@ from testbed.commands.run import check_timeout_option, param_option, timeout_opt
 @param_option
 @click.option("--world", "world_name", default="scenario1", show_default=True,
               help="The world whose simulated trials the estimator runs on (name or YAML file).",
-              shell_complete=complete_world)
+              metavar="NAME_OR_PATH", shell_complete=complete_world)
 @timeout_option
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
 @click.option("--quiet", is_flag=True, help="No progress bars (of a model's training).")

@@ -19,7 +19,7 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
 
 @click.command(cls=Command)
 @click.option("--world", "worlds", multiple=True, help="World (repeatable; default: scenario1-4).",
-              shell_complete=complete_world)
+              metavar="NAME_OR_PATH", shell_complete=complete_world)
 @click.option("--estimator", "-e", "estimators", multiple=True,
               help="Estimator (repeatable, or 'all'; default: mloii and boir).",
               shell_complete=complete_estimator_or_all)

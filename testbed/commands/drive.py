@@ -76,7 +76,8 @@ def free_bag_path(out: Path, world: str, seed: int) -> Path:
 
 
 @click.command(cls=Command)
-@click.option("--world", "world_name", required=True, help="World name or YAML file.", shell_complete=complete_world)
+@click.option("--world", "world_name", required=True, help="World name or YAML file.",
+              metavar="NAME_OR_PATH", shell_complete=complete_world)
 @click.option("--out", "out_dir", default=None, type=PathOption(readable=False, file_okay=False),
               help="Record the trial as a bag in this folder.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,

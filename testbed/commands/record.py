@@ -15,7 +15,8 @@ def bag_name(world: str, operator: str, seed: int, index: int) -> str:
 
 
 @click.command(cls=Command)
-@click.option("--world", "world_name", required=True, help="World name or YAML file.", shell_complete=complete_world)
+@click.option("--world", "world_name", required=True, help="World name or YAML file.",
+              metavar="NAME_OR_PATH", shell_complete=complete_world)
 @click.option("--operator", default="p1", show_default=True, help="Synthetic operator profile (p1..p4).",
               shell_complete=complete_operator)
 @click.option("--trials", type=int, default=1, show_default=True, help="Number of trials.")

@@ -15,7 +15,7 @@ from testbed.errors import InputError
 @click.command(cls=Command)
 @click.argument("bag", type=PathOption(dir_okay=False))
 @click.option("--world", "world_name", default=None, help="World name or file (default: the one the bag names).",
-              shell_complete=complete_world)
+              metavar="NAME_OR_PATH", shell_complete=complete_world)
 @click.option("--check", is_flag=True, help="Exit 1 unless the replay is bit-identical to the recording.")
 def replay(bag: str, world_name: str | None, check: bool) -> None:
     """Re-drive the robot with BAG's /cmd_vel and report the largest deviation from its /odom and /scan."""

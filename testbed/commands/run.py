@@ -330,7 +330,7 @@ def _given(ctx: click.Context, param: str) -> bool:
 
 @click.command(cls=Command)
 @click.option("--world", "world_name", default=None, help="World name or path to a YAML world file.",
-              shell_complete=complete_world)
+              metavar="NAME_OR_PATH", shell_complete=complete_world)
 @click.option("--estimator", "-e", "estimators", multiple=True,
               help="Estimator name (repeatable), or 'all' [default: all].",
               shell_complete=complete_estimator_or_all)

@@ -89,7 +89,7 @@ def check_log_goals(log: FeatureLog, world: World) -> None:
               shell_complete=complete_estimator_or_all)
 @param_option
 @click.option("--world", default=None, help="The logs' world: goal positions, maps and learned models.",
-              shell_complete=complete_world)
+              metavar="NAME_OR_PATH", shell_complete=complete_world)
 @click.option("--model", "model_path", type=PathOption(dir_okay=False), default=None,
               help="Use this model file for learned estimators (e.g. from `testbed train --out`).")
 @click.option("--retrain", is_flag=True, help="Retrain learned estimators' models (into --model if given).")

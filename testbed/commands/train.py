@@ -16,7 +16,7 @@ from testbed.protocol import MAX_SEED, PROTOCOL_OPERATORS
               help="Which model to train.")
 @click.option("--world", "world_name", default=None,
               help="The world to train for (name or YAML file); mloii only: mloii-bayes trains in the training worlds.",
-              shell_complete=complete_world)
+              metavar="NAME_OR_PATH", shell_complete=complete_world)
 @click.option("--trials", type=int, default=None,
               help="Training trials to drive (mloii-bayes: per training world) [default: the estimator's].")
 @click.option("--operators", default=",".join(PROTOCOL_OPERATORS), show_default=True,
