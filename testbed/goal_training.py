@@ -108,9 +108,10 @@ def plan_goal_training(trials: int, operators: Sequence[str], seed: int,
 def out_of_fold_halves(plan: Sequence[GoalTrial]) -> list[list[int]]:
     """The plan's trial positions in the filter fit's two halves: by operator, those at even and
     at odd places in order of first appearance (p1 and p3, p2 and p4 for p1-p4), so that each
-    half's forest scores drivers it never saw; with a single operator, by trial index parity."""
+    half's forest scores drivers it never saw; with a single operator (as with one trial per
+    world, which the first operator drives), alternately in plan order."""
     operators = list(dict.fromkeys(t.operator for t in plan))
-    side = [operators.index(t.operator) % 2 if len(operators) > 1 else t.index % 2 for t in plan]
+    side = [operators.index(t.operator) % 2 if len(operators) > 1 else i % 2 for i, t in enumerate(plan)]
     return [[i for i, s in enumerate(side) if s == half] for half in (0, 1)]
 
 
@@ -263,8 +264,8 @@ def train_goal_model(*, trials: int = DEFAULT_TRIALS, operators: Sequence[str] =
     plan = plan_goal_training(trials, list(operators), seed, worlds)
     halves = out_of_fold_halves(plan)
     if not all(halves):
-        raise InputError(f"--trials: {trials} per world by one operator leaves no held-out trials to fit the filter on; "
-                         "use at least 2, or two operators")
+        raise InputError("the filter is fitted on half of the training trials as scored by a forest fitted on the "
+                         "other half, and one trial cannot be split; use more trials or training worlds")
     data = generate(plan, rate=rate, n_jobs=n_jobs,
                     progress=(lambda done, total: progress("drive", done, total)) if progress else None)
     drive_seconds = time.perf_counter() - started

@@ -81,15 +81,18 @@ def test_training_seeds_never_meet_evaluation_seeds():
                                                (5, ["p1", "p2"]), (3, ["p2", "p2", "p4"])])
 def test_the_filter_is_fitted_on_scores_for_drivers_the_half_forest_never_saw(trials, operators):
     """The out-of-fold halves split the operators whatever the trial count (index parity put
-    p1-p3 in both halves with 3 trials per world); one operator splits by trial."""
+    p1-p3 in both halves with 3 trials per world); one operator, as with one trial per world,
+    alternately; only a single trial cannot be split."""
     plan = goal_training.plan_goal_training(trials, operators, seed=0)
     halves = [{plan[i].operator for i in half} for half in goal_training.out_of_fold_halves(plan)]
     assert halves[0] and halves[1] and not halves[0] & halves[1]
     assert halves[0] | halves[1] == {t.operator for t in plan}
     alone = goal_training.plan_goal_training(2, ["p1"], seed=0)
     assert [[alone[i].index for i in half] for half in goal_training.out_of_fold_halves(alone)] == [[0, 0, 0], [1, 1, 1]]
-    with pytest.raises(InputError, match="^--trials: 1 per world by one operator leaves no held-out trials"):
-        goal_training.train_goal_model(trials=1, operators=["p1"], n_estimators=2)
+    single = goal_training.plan_goal_training(1, ["p1", "p2", "p3", "p4"], seed=0)
+    assert {t.operator for t in single} == {"p1"} and goal_training.out_of_fold_halves(single) == [[0, 2], [1]]
+    with pytest.raises(InputError, match="^the filter is fitted on half .* one trial cannot be split; use more trials"):
+        goal_training.train_goal_model(trials=1, operators=["p1"], worlds=["training1"], n_estimators=2)
 
 
 def test_update_is_the_filter_formula(trained):
