@@ -333,13 +333,18 @@ def test_signals_during_the_shutdown_are_ignored():
     assert done.stdout.splitlines()[-1] == "[True, True, True]"
 
 
-@pytest.mark.parametrize("args", [("worlds", "--json"), ("estimators",)])
-def test_output_to_a_full_disk_is_one_line_naming_standard_output(args):
-    """A write to standard output names no file: it was a 24-line traceback and exit 1."""
+@pytest.mark.parametrize("args", [("worlds", "--json"), ("estimators",),
+                                  ("record", "--world", "scenario1", "--trials", "1", "--no-scan", "--quiet", "--out")])
+def test_output_to_a_full_disk_is_one_line_naming_standard_output(args, tmp_path):
+    """A write to standard output names no file: it was a 24-line traceback and exit 1 (record's
+    line went through tqdm.write, after the bag was written whole)."""
+    args = (*args, str(tmp_path / "bags")) if args[-1] == "--out" else args
     with open("/dev/full", "w") as full:
         done = subprocess.run([sys.executable, "-m", "testbed", *args], stdout=full, stderr=subprocess.PIPE,
                               text=True, timeout=60)
     assert (done.returncode, done.stderr) == (2, "testbed: error: standard output: No space left on device\n")
+    if args[0] == "record":
+        assert [p.name for p in (tmp_path / "bags").iterdir()] == ["scenario1-p1-s0-000.bag"]
 
 
 def test_output_options_ask_for_write_permission_only():

@@ -52,4 +52,5 @@ def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str,
     for i in tqdm(range(trials), desc=f"{world.name} {operator}", unit="trial", disable=quiet, leave=False):
         trial = protocol_trial(world, operator, seed, i, lidar=not no_scan)
         path = write_trial_bag(trial, out / names[i], scan=not no_scan)
-        tqdm.write(f"{path}  {trial.duration:.1f} s  goals {'->'.join(trial.goal_sequence)}  ({trial.meta['end']})")
+        with tqdm.external_write_mode():  # the line above the bar, by click.echo like every command's output
+            click.echo(f"{path}  {trial.duration:.1f} s  goals {'->'.join(trial.goal_sequence)}  ({trial.meta['end']})")
