@@ -91,6 +91,9 @@ def test_drive_without_a_display_exits_2(tmp_path):
         "testbed: error: drive: no display ($DISPLAY is not set): the PyBullet GUI needs one "
         "(use 'testbed record' for synthetic operators)"]
     assert list(tmp_path.iterdir()) == []
+    proc = subprocess.run([sys.executable, "-m", "testbed", "drive", "--world", "nowhere"], capture_output=True,
+                          text=True, env=env)
+    assert (proc.returncode, proc.stderr.split(" (known")[0]) == (2, "testbed: error: --world: unknown world 'nowhere'")
 
 
 def test_drive_with_a_display_nobody_serves_exits_2(tmp_path):

@@ -85,16 +85,16 @@ def free_bag_path(out: Path, world: str, seed: int) -> Path:
 @click.option("--no-scan", is_flag=True, help="Do not simulate or record the lidar.")
 def drive(world_name: str, out_dir: str | None, seed: int, no_scan: bool) -> None:
     """Drive the Husky with the arrow keys in the PyBullet GUI (q or Esc stops)."""
-    problem = display_problem()
-    if problem:
-        raise InputError(f"drive: {problem}: the PyBullet GUI needs one (use 'testbed record' for synthetic "
-                         "operators)")
     from bridges.bag import write_trial_bag
     from testbed.driving import plan_trial
     from testbed.files import output_folders
     from testbed.world import load_world
 
-    world = load_world(world_name)
+    world = load_world(world_name)  # a bad world is named first: it fails with a display too
+    problem = display_problem()
+    if problem:
+        raise InputError(f"drive: {problem}: the PyBullet GUI needs one (use 'testbed record' for synthetic "
+                         "operators)")
     maps, start, sequence = plan_trial(world, seed)
     with output_folders(out_dir):  # checked before the drive, and removed again if it fails
         rec = _drive(world, maps, start, sequence, seed, lidar=not no_scan)
