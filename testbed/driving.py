@@ -222,7 +222,7 @@ def check_drivable(world: World) -> None:
         # the reach disc is convex: the jitter box lies in it when its corners do
         if goal in world.goals and all(math.dist(c, world.goals[goal]) < REACH_RADIUS for c in corners):
             jitter = f" (+- {[dx, dy]})" if dx or dy else ""
-            raise InputError(f"{world.source or world.name}: start.pose: {[x, y]}{jitter} lies within the reach "
+            raise InputError(f"{world.where}: start.pose: {[x, y]}{jitter} lies within the reach "
                              f"radius ({REACH_RADIUS:g} m) of goal {goal}, which a trial can begin with: it would "
                              "end before it began")
 
@@ -252,7 +252,7 @@ def plan_trial(
             if first is None or math.dist(start[:2], first) >= REACH_RADIUS:
                 break
         else:
-            raise InputError(f"{world.source or world.name}: start: every drawn pose lies within {REACH_RADIUS:g} m "
+            raise InputError(f"{world.where}: start: every drawn pose lies within {REACH_RADIUS:g} m "
                              f"(the reach radius) of goal {sequence[0]}")
     return maps, start, sequence
 

@@ -579,13 +579,12 @@ def check_free(maps: WorldMaps, xy: Sequence[float], field: str, radius: float =
 def check_world(world: World, maps: WorldMaps, radius: float = ROBOT_RADIUS) -> None:
     """InputError naming the field unless the start and every goal lie in free space and every
     goal is reachable from the start: otherwise a trial drives until its time runs out."""
-    where = world.source or world.name
     start = list(world.start.pose[:2])
-    check_free(maps, start, f"{where}: start.pose", radius)
+    check_free(maps, start, f"{world.where}: start.pose", radius)
     for goal, xy in world.goals.items():
-        check_free(maps, xy, f"{where}: goals.{goal}", radius)
+        check_free(maps, xy, f"{world.where}: goals.{goal}", radius)
         if not maps.reachable(goal, *start):
-            raise InputError(f"{where}: goals.{goal}: {list(xy)} is not reachable from the start {start}")
+            raise InputError(f"{world.where}: goals.{goal}: {list(xy)} is not reachable from the start {start}")
 
 
 def clear_memory_cache() -> None:

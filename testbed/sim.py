@@ -326,7 +326,7 @@ def build_world(client: int, world: World) -> None:
         elif isinstance(o, Cylinder):
             _cylinder(client, o.center[0], o.center[1], o.radius, o.height)
         elif isinstance(o, UrdfObstacle):
-            load_urdf_obstacle(client, o, f"{world.source or world.name}: obstacles[{i}].path")
+            load_urdf_obstacle(client, o, f"{world.where}: obstacles[{i}].path")
 
 
 def load_urdf_obstacle(client: int, o: UrdfObstacle, where: str) -> int:
@@ -385,7 +385,7 @@ def sample_start(world: World, rng: np.random.Generator, maps: WorldMaps | None 
         if free(float(x), float(y)):
             return float(x), float(y), math.remainder(float(yaw), 2 * math.pi)
     where = "collision-free pose from which every goal is reachable" if maps is not None else "collision-free pose"
-    raise InputError(f"{world.source or world.name}: start: no {where} in {START_DRAWS} draws "
+    raise InputError(f"{world.where}: start: no {where} in {START_DRAWS} draws "
                      f"from start.pose {list(world.start.pose)} +- start.jitter {list(world.start.jitter)}")
 
 
@@ -438,7 +438,7 @@ def urdf_footprints(world: World) -> list[tuple[float, float, float, float, floa
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
         out = []
         for i, o in urdfs:
-            where = f"{world.source or world.name}: obstacles[{i}].path"
+            where = f"{world.where}: obstacles[{i}].path"
             body = load_urdf_obstacle(client, o, where)
             lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
             for link in range(-1, p.getNumJoints(body, physicsClientId=client)):

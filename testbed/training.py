@@ -98,22 +98,21 @@ class TrainingTrial:
 def uniform_start(world: World, maps: WorldMaps, goal: int, rng: np.random.Generator) -> tuple[float, float, float]:
     """A start pose uniform over the free space from which every goal is reachable, heading
     uniform, at least MIN_START_PATH (geodesic) from `goal` (InputError naming the world's file)."""
-    where = world.source or world.name
     reachable = np.all(maps.reached, axis=0)
     rows, cols = np.nonzero(reachable)
     if rows.size == 0:
-        raise InputError(f"{where}: no free space from which every goal is reachable")
+        raise InputError(f"{world.where}: no free space from which every goal is reachable")
     centres = maps.nav.centre(rows, cols)
     far = maps.path_lengths_at(centres)[:, goal] >= MIN_START_PATH
     if not far.any():
-        raise InputError(f"{where}: no free start {MIN_START_PATH} m or more from goal {maps.goal_names[goal]}")
+        raise InputError(f"{world.where}: no free start {MIN_START_PATH} m or more from goal {maps.goal_names[goal]}")
     centres = centres[far]
     half = 0.5 * maps.nav.resolution
     for _ in range(100):
         x, y = centres[rng.integers(len(centres))] + rng.uniform(-half, half, size=2)
         if maps.grid.is_free(x, y):
             return float(x), float(y), float(rng.uniform(-math.pi, math.pi))
-    raise InputError(f"{where}: could not draw a free start pose")
+    raise InputError(f"{world.where}: could not draw a free start pose")
 
 
 def check_plan(trials: int, operators: Sequence[str], seed: int) -> None:
@@ -140,7 +139,7 @@ def jittered_start(world: World, maps: WorldMaps, goal: int, rng: np.random.Gene
         start = sample_start(world, rng, maps)
         if maps.path_lengths(start[0], start[1])[goal] >= MIN_START_PATH:
             return start
-    raise InputError(f"{world.source or world.name}: start.jitter: no start in it is {MIN_START_PATH} m or more "
+    raise InputError(f"{world.where}: start.jitter: no start in it is {MIN_START_PATH} m or more "
                      f"from goal {maps.goal_names[goal]} (100 draws)")
 
 

@@ -115,6 +115,11 @@ class World:
         return list(self.goals)
 
     @property
+    def where(self) -> str:
+        """What an error about this world names: its file, or its name when it was built in memory."""
+        return self.source or self.name
+
+    @property
     def goal_array(self) -> "np.ndarray":
         """The goal positions (n_goals, 2), in goal order."""
         import numpy as np
