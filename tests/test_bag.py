@@ -936,6 +936,12 @@ def test_a_bags_folder_holding_one_recording_twice_is_refused(tmp_path):
         assert (done.returncode, done.stderr) == (2, f"testbed: error: {bags / second}: the same recording as a.bag "
                                                      "(each bag is one trial)\n")
         (bags / second).unlink()
+    data = bytearray((bags / "a.bag").read_bytes())
+    data[-1] ^= 1  # the same size, another recording: read through, and kept
+    (bags / "c.bag").write_bytes(bytes(data))
+    from testbed.commands.run import recorded_bags
+
+    assert [p.name for p in recorded_bags(str(bags))] == ["a.bag", "c.bag"]
 
 
 def test_replay_of_an_empty_path_says_so():

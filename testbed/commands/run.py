@@ -295,16 +295,21 @@ def recorded_bags(folder: str) -> list[Path]:
     is in it, a folder there is named like one, or two are one recording (a link or a copy: it
     would count as two trials)."""
     import hashlib
+    from collections import Counter
 
     if not Path(folder).is_dir():
         raise InputError(f"{folder}: no such folder")
     paths = sorted(Path(folder).glob("*.bag"))
     if not paths:
         raise InputError(f"{folder}: no .bag files in this folder")
+    sizes = [path.stat().st_size if path.is_file() else None for path in paths]
+    shared = Counter(sizes)
     seen: dict[str, Path] = {}
-    for path in paths:
-        if not path.is_file():
+    for path, size in zip(paths, sizes):
+        if size is None:
             raise InputError(f"{path}: not a file")
+        if shared[size] == 1:  # a bag of its own size has no copy: no need to read it through
+            continue
         with open(path, "rb") as f:
             digest = hashlib.file_digest(f, "sha256").hexdigest()
         if digest in seen:
