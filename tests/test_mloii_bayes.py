@@ -81,12 +81,16 @@ def test_training_seeds_never_meet_evaluation_seeds():
                                                (5, ["p1", "p2"]), (3, ["p2", "p2", "p4"])])
 def test_the_filter_is_fitted_on_scores_for_drivers_the_half_forest_never_saw(trials, operators):
     """The out-of-fold halves split the operators whatever the trial count (index parity put
-    p1-p3 in both halves with 3 trials per world); one operator, as with one trial per world,
-    alternately; only a single trial cannot be split."""
+    p1-p3 in both halves with 3 trials per world)."""
     plan = goal_training.plan_goal_training(trials, operators, seed=0)
     halves = [{plan[i].operator for i in half} for half in goal_training.out_of_fold_halves(plan)]
     assert halves[0] and halves[1] and not halves[0] & halves[1]
     assert halves[0] | halves[1] == {t.operator for t in plan}
+
+
+def test_one_operator_splits_alternately_and_only_a_single_trial_is_refused():
+    """One operator, as with one trial per world (all the first operator's), alternates in plan
+    order; only a single trial cannot be split."""
     alone = goal_training.plan_goal_training(2, ["p1"], seed=0)
     assert [[alone[i].index for i in half] for half in goal_training.out_of_fold_halves(alone)] == [[0, 0, 0], [1, 1, 1]]
     single = goal_training.plan_goal_training(1, ["p1", "p2", "p3", "p4"], seed=0)
