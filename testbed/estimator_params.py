@@ -38,9 +38,25 @@ def _typed(where: str, raw: str, default: Any) -> Any:
     if isinstance(default, str):
         return raw
     try:  # no default, None or another type: a JSON value, else the text itself
-        return json.loads(raw)
-    except ValueError:
+        value = json.loads(raw)
+    except (ValueError, RecursionError):
         return raw
+    if not _all_finite(value):  # Python's NaN and Infinity, and 1e999 (infinity), are no JSON numbers
+        raise InputError(f"{where}: expected finite numbers in the JSON value, got {raw!r}")
+    return value
+
+
+def _all_finite(value: Any) -> bool:
+    """Whether every number in a parsed JSON value is finite (a loop: JSON nests deeper than
+    Python's recursion goes)."""
+    pending = [value]
+    while pending:
+        item = pending.pop()
+        if isinstance(item, float) and not math.isfinite(item):
+            return False
+        if isinstance(item, (list, dict)):
+            pending.extend(item.values() if isinstance(item, dict) else item)
+    return True
 
 
 def parse_params(values: Sequence[str], names: Sequence[str], verb: str = "run") -> dict[str, dict[str, Any]]:
@@ -49,8 +65,10 @@ def parse_params(values: Sequence[str], names: Sequence[str], verb: str = "run")
 
     Raises InputError for a value not of the form ESTIMATOR.NAME=VALUE, an estimator not among
     `names`, a parameter it does not take or one given twice, a value that is not of the
-    default's type, and values the estimator cannot be built with or its `check_params()`
-    refuses: all before any work.
+    default's type, and values its `check_params()` refuses (InputError): all before any work.
+    An estimator that cannot be built for a fault of its own (a plugin that failed to load, a
+    constructor or `check_params()` that raises anything else) is no bad input: its values are
+    kept as given, and the command reports it and drops it as it would without them.
     """
     from testbed.plugins import EstimatorFailure, make_estimator, parameter_defaults
 
@@ -64,21 +82,21 @@ def parse_params(values: Sequence[str], names: Sequence[str], verb: str = "run")
             hint = f"add --estimator {estimator}; running" if verb == "run" else "checking"
             raise InputError(f"{OPTION} {key}: estimator {estimator!r} is not {verb} here "
                              f"({hint}: {', '.join(names)})")
-        try:
-            defaults = parameter_defaults(estimator)
-        except EstimatorFailure as failure:
-            raise InputError(f"{OPTION} {key}: {failure}") from None
-        if name not in defaults:
-            known = ", ".join(defaults) or "none"
-            raise InputError(f"{OPTION} {key}: {estimator} has no parameter {name!r} (parameters: {known})")
         given = params.setdefault(estimator, {})
         if name in given:
             raise InputError(f"{OPTION} {key}: given twice")
+        try:
+            defaults = parameter_defaults(estimator)
+        except EstimatorFailure:  # it will fail to build, and be dropped, whatever the value
+            given[name] = raw
+            continue
+        if name not in defaults:
+            known = ", ".join(defaults) or "none"
+            raise InputError(f"{OPTION} {key}: {estimator} has no parameter {name!r} (parameters: {known})")
         given[name] = _typed(f"{OPTION} {key}", raw, defaults[name])
     for estimator, given in params.items():
         try:
             make_estimator(estimator, **given)  # check_params() raises InputError itself
-        except EstimatorFailure as failure:
-            keys = ", ".join(f"{estimator}.{name}" for name in given)
-            raise InputError(f"{OPTION} {keys}: {failure}") from None
+        except EstimatorFailure:  # the plugin's fault: reported and dropped where it is built
+            pass
     return params

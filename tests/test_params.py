@@ -2,11 +2,12 @@
 
 import json
 import math
+import os
 from pathlib import Path
 
 import pytest
 
-from fakeplugins import install_plugin
+from fakeplugins import fake_distribution, install_plugin
 from testbed import plugins
 from testbed.errors import InputError
 from testbed.estimator_params import parse_params
@@ -128,14 +129,17 @@ def test_a_parameter_given_twice_is_refused():
         parse_params(["boir.w_path=0.1", "boir.w_path=0.2"], ["boir"])
 
 
-def test_a_broken_plugins_estimator_cannot_take_parameters(tmp_path, monkeypatch):
+def test_a_broken_plugins_parameters_are_kept_as_given_for_the_run_to_drop_it(tmp_path, monkeypatch):
     install_plugin(tmp_path, monkeypatch, "tb_gone", "raise RuntimeError('broken on purpose')\n")
     plugins.clear_cache()
     try:
-        with pytest.raises(InputError, match=r"^--param tb_gone.x: estimator 'tb_gone' is unavailable \(tb-gone: "):
-            parse_params(["tb_gone.x=1"], ["tb_gone"])
+        assert parse_params(["tb_gone.x=1"], ["tb_gone"]) == {"tb_gone": {"x": "1"}}
+        with pytest.raises(InputError, match=r"^--param tb_gone.x: given twice$"):
+            parse_params(["tb_gone.x=1", "tb_gone.x=2"], ["tb_gone"])
+        built = prepare_estimators(["tb_gone"], None, params={"tb_gone": {"x": "1"}})
     finally:
         plugins.clear_cache()
+    assert isinstance(built["tb_gone"], Unavailable) and "is unavailable (tb-gone: " in built["tb_gone"].problem
 
 
 @pytest.mark.parametrize("name, params, message", [
@@ -181,10 +185,6 @@ def test_a_value_out_of_range_is_refused_before_any_estimator_prepares(monkeypat
 def test_values_the_estimator_refuses_stop_the_command_before_any_work(typed_plugin, tmp_path):
     with pytest.raises(InputError, match=r"^estimator 'checked': parameter weight: expected a number >= 0, got -1.0$"):
         parse_params(["checked.weight=-1"], ["checked"])
-    with pytest.raises(InputError) as raised:
-        parse_params(["checked.count=13", "checked.flag=no"], ["checked"])
-    assert str(raised.value) == ("--param checked.count, checked.flag: estimator 'checked' cannot check its "
-                                 "parameters (check_params): RuntimeError: unlucky")
     out = tmp_path / "results"
     done = run_testbed("run", *SHORT_RUN, "-e", "boir", "--param", "boir.airm_radius=-2", "--out", str(out), cwd=ROOT)
     assert done.returncode == 2 and not out.exists()  # refused before the output folder is made
@@ -192,9 +192,23 @@ def test_values_the_estimator_refuses_stop_the_command_before_any_work(typed_plu
 
 
 def test_a_plugin_whose_check_raises_is_that_estimators_failure(typed_plugin):
-    built = prepare_estimators(["checked", "uniform"], None, params={"checked": {"count": 13}})
+    """Not bad input, even for values given: the plugin's bug drops it, and the others run."""
+    params = parse_params(["checked.count=13", "checked.flag=no"], ["checked", "uniform"])
+    assert params == {"checked": {"count": 13, "flag": False}}
+    built = prepare_estimators(["checked", "uniform"], None, params=params)
     assert built["checked"] == Unavailable("cannot check its parameters (check_params): RuntimeError: unlucky")
     assert not isinstance(built["uniform"], Unavailable)
+
+
+def test_score_drops_an_estimator_whose_plugin_fails_on_the_values_given(tmp_path):
+    site = fake_distribution(tmp_path / "site", "tb-typed", {"tb_typed": TYPED})
+    env = dict(os.environ, PYTHONPATH=str(site))
+    done = run_testbed("score", "--features", str(EXAMPLE_LOG), "-e", "checked", "-e", "nearest",
+                       "--param", "checked.count=13", "--json", cwd=ROOT, env=env)
+    assert done.returncode == 1
+    assert done.stderr == ("testbed: estimator 'checked' cannot check its parameters (check_params): "
+                           "RuntimeError: unlucky\ntestbed: 1 estimator(s) failed: checked\n")
+    assert json.loads(done.stdout)["estimators"]["nearest"]["accuracy"]["mean"] > 0
 
 
 def test_a_plugin_whose_defaults_fail_its_check_is_listed_with_the_error(tmp_path, monkeypatch):
