@@ -596,6 +596,47 @@ def test_what_a_plugin_prints_goes_to_stderr_and_json_stays_json(tmp_path):
     assert "chatty: update" in ran.stderr
 
 
+def strict_json(text: str):
+    """`text` parsed as JSON proper: Python's NaN and Infinity refused."""
+    def refuse(constant):
+        raise ValueError(f"{constant} is not JSON")
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_every_json_output_is_strict_json_with_non_finite_defaults(tmp_path):
+    fake_distribution(tmp_path, "tb-unbounded", {"tb_unbounded": """
+        import numpy as np
+        from testbed.estimator import Estimator
+        from testbed.hookspecs import hookimpl
+
+        class Unbounded(Estimator):
+            "No horizon and no cap by default."
+            def __init__(self, horizon=float("nan"), cap=float("inf"), weights=None):
+                self.horizon, self.cap, self.weights = horizon, cap, weights
+            def reset(self, goals, context):
+                self.n_ = len(goals)
+            def update(self, step):
+                return np.full(self.n_, 1.0 / self.n_)
+
+        @hookimpl
+        def register_estimators(register):
+            register("unbounded", Unbounded)
+    """})
+    env = {"PYTHONPATH": str(tmp_path)}
+    listed = run_cli("estimators", "--json", env_extra=env)
+    info = next(i for i in strict_json(listed.stdout)["estimators"] if i["name"] == "unbounded")
+    assert info["parameters"] == {"horizon": None, "cap": None, "weights": None}
+    scored = run_cli("score", "--features", str(EXAMPLE_LOG), "-e", "unbounded", "--json", env_extra=env)
+    assert strict_json(scored.stdout)["parameters"] == {"unbounded": {"horizon": None, "cap": None, "weights": None}}
+    checked = run_cli("check", "unbounded", "--json", "--quiet", env_extra=env)
+    assert checked.returncode == 0, checked.stderr
+    strict_json(checked.stdout)
+    refused = run_cli("score", "--features", str(EXAMPLE_LOG), "-e", "unbounded", "--param",
+                      "unbounded.weights=[1, NaN]", env_extra=env)
+    assert refused.returncode == 2 and refused.stderr == (
+        "testbed: error: --param unbounded.weights: expected finite numbers in the JSON value, got '[1, NaN]'\n")
+
+
 def test_an_estimator_that_cannot_be_unpickled_is_kept_out_of_the_workers():
     from pickle import loads
 

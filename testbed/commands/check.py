@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 
 import click
@@ -28,6 +27,7 @@ def check(name: str, param_values: tuple[str, ...], world_name: str, timeout: fl
     from testbed.checks import RATE, check_estimator
     from testbed.estimator_params import parse_params
     from testbed.plugins import is_known_estimator, unknown_estimator
+    from testbed.report import to_json
 
     check_timeout_option(timeout)
     if not is_known_estimator(name):
@@ -35,7 +35,7 @@ def check(name: str, param_values: tuple[str, ...], world_name: str, timeout: fl
     params = parse_params(param_values, [name], verb="checked").get(name, {})
     report = check_estimator(name, params, world_name, quiet=quiet, timeout=timeout)
     if as_json:
-        click.echo(json.dumps(report.as_dict(), indent=2))
+        click.echo(to_json(report.as_dict()).rstrip())
     else:
         failed = sum(not c.ok for c in report.checks)
         click.echo(f"{name} in {report.world}: " + (f"{failed} of {len(report.checks)} checks failed" if failed

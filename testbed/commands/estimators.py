@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from testbed.commands.command import Command
@@ -14,10 +12,11 @@ from testbed.commands.command import Command
 def estimators(as_json: bool) -> None:
     """List estimators: name, distribution and version, summary, parameters, status."""
     from testbed.plugins import BUILTIN_DISTRIBUTION, estimator_infos
+    from testbed.report import to_json
 
     infos = sorted(estimator_infos().values(), key=lambda i: (i.distribution != BUILTIN_DISTRIBUTION, i.distribution, i.name))
     if as_json:
-        click.echo(json.dumps({"estimators": [i.as_dict() for i in infos]}, indent=2))
+        click.echo(to_json({"estimators": [i.as_dict() for i in infos]}).rstrip())
         return
     for info in infos:
         click.echo(f"{info.name}  ({info.distribution} {info.version})  {info.status}")

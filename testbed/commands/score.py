@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from typing import TYPE_CHECKING, Any
@@ -104,7 +103,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
     from testbed.errors import InputError
     from testbed.estimator_params import parse_params
     from testbed.featurelog import read_feature_log
-    from testbed.report import fmt, params_note
+    from testbed.report import fmt, params_note, to_json
     from testbed.runner import resolve_estimators
 
     check_timeout_option(timeout)
@@ -134,7 +133,7 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
     prepare_options: dict[str, Any] = {"quiet": quiet, "model_path": model_path, "retrain": retrain}
     results, parameters = score_logs(logs, list(names), loaded, maps, prepare_options, params, timeout)
     if as_json:
-        click.echo(json.dumps({"estimators": results, "parameters": parameters}, indent=2))
+        click.echo(to_json({"estimators": results, "parameters": parameters}).rstrip())
     else:
         for name, result in results.items():
             click.echo(name)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import click
 
 from testbed.commands.command import Command
@@ -27,12 +25,13 @@ def worlds(as_json: bool) -> None:
     load), then any plugin that failed to load."""
     from testbed.plugins import errors
     from testbed.world import world_files
+    from testbed.report import to_json
 
     found = [_summary(name) for name in sorted(world_files())]
     failed = [{"entry_point": e.source.entry_point, "distribution": e.source.distribution,
                "version": e.source.version, "error": e.error} for e in errors()]
     if as_json:
-        click.echo(json.dumps({"worlds": found, "failed_plugins": failed}, indent=2))
+        click.echo(to_json({"worlds": found, "failed_plugins": failed}).rstrip())
         return
     for w in found:
         if "error" in w:
