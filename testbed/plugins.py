@@ -103,8 +103,8 @@ def describe_error(exc: BaseException) -> str:
 
 
 def prints_to_stderr() -> redirect_stdout:
-    """A block in which what plugin code prints goes to stderr: stdout holds the command's
-    output (--json)."""
+    """A block in which what plugin code prints through `sys.stdout` goes to stderr: stdout
+    holds the command's output (--json). File descriptor 1 itself is left alone."""
     return redirect_stdout(sys.stderr)
 
 
