@@ -477,6 +477,15 @@ def test_estimators_failing_in_reset_update_construction_or_pickling_are_reporte
 
 
 
+def test_compare_names_the_world_of_each_failure(tmp_path):
+    r = run_testbed("compare", "--world", "scenario1", "--world", "scenario3", "-e", "reset-raises", "-e", "nearest",
+                    "--operators", "p1", "--trials-per-operator", "1", "--quiet", env=_misbehaving(tmp_path))
+    assert r.returncode == 1
+    assert r.stderr.splitlines() == [
+        f"testbed: estimator 'reset-raises' failed in reset: KeyError: 'no such goal' (trial p1-00 in {world})"
+        for world in ("scenario1", "scenario3")]
+
+
 def test_an_estimator_that_cannot_be_pickled_runs_in_process_and_stderr_says_its_trials_share_it(tmp_path):
     """With --jobs 1 (and in score) it runs every trial on one instance; that used to be silent,
     although each trial is meant to have a copy of its own."""

@@ -70,7 +70,7 @@ def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: 
                                timeout=timeout)
             result.provenance = provenance([world], rate=rate, seed=seed, operators=ops,
                                            trials_per_operator=trials_per_operator, model_path=model_path)
-            report_failures(result)
+            report_failures(result, name_world=True)
             report_trial_notes(result)
             results.append(result)
         compared = compare_results(results)

@@ -266,15 +266,18 @@ def report_left_out(left_out: list[str]) -> None:
                    "(see 'testbed estimators')", err=True)
 
 
-def report_failures(result: RunResult) -> None:
-    """One line per estimator and error (`report_grouped_failures`) over the run's trials."""
-    report_grouped_failures(result.failures(), len(result.trials), "trial")
+def report_failures(result: RunResult, name_world: bool = False) -> None:
+    """One line per estimator and error (`report_grouped_failures`) over the run's trials,
+    naming the world when several are run (compare)."""
+    report_grouped_failures(result.failures(), len(result.trials), "trial",
+                            f" in {result.world}" if name_world else "")
 
 
-def report_grouped_failures(failures: Iterable[tuple[str, str, str]], total: int, unit: str) -> None:
+def report_grouped_failures(failures: Iterable[tuple[str, str, str]], total: int, unit: str, scope: str = "") -> None:
     """One line per estimator and error, from (estimator, trial or file, error): the same failure
     in several of the `total` trials or files (`unit`; the same message but for its time) is
-    listed once, as in its first; the other estimators' results stand."""
+    listed once, as in its first, followed by `scope` (where they ran); the other estimators' results
+    stand."""
     runs: dict[tuple[str, str], list[tuple[str, str]]] = {}  # (where, error) by (estimator, error less time)
     for name, where, error in failures:
         runs.setdefault((name, re.sub(r" at t=[^: ]+", "", error, count=1)), []).append((where, error))
@@ -287,7 +290,7 @@ def report_grouped_failures(failures: Iterable[tuple[str, str, str]], total: int
             which = f"all {total} {unit}s"
         else:
             which = f"{len(places)} of {total} {unit}s, first {places[0]}"
-        click.echo(f"testbed: estimator {name!r} {error} ({which})", err=True)
+        click.echo(f"testbed: estimator {name!r} {error} ({which}{scope})", err=True)
 
 
 def recorded_bags(folder: str) -> list[Path]:
