@@ -331,6 +331,11 @@ def unknown_estimator(name: str, where: str = "--estimator") -> InputError:
     return InputError(f"{where}: unknown estimator {name!r} (known estimators: {known}{failed_plugins_note()})")
 
 
+def is_registered(name: str) -> bool:
+    """Whether a plugin registered an estimator called `name` (not a failed entry point's name)."""
+    return name in registry().estimators
+
+
 def is_known_estimator(name: str) -> bool:
     """Whether `name` is a registered estimator or a plugin's that failed to load."""
     reg = registry()

@@ -448,7 +448,7 @@ def resolve_estimators(requested: tuple[str, ...]) -> tuple[list[str], list[str]
     is bad input; a registered one that cannot load stays in, to be reported in the results
     (`prepare_estimators`) while the others run. Returns the names and, when `all` was asked
     for, the estimators (and failed entry points) it leaves out, whose status is not ok."""
-    from testbed.plugins import ALL, estimator_infos, is_known_estimator, unknown_estimator
+    from testbed.plugins import ALL, estimator_infos, is_known_estimator, is_registered, unknown_estimator
 
     requested = requested or (ALL,)
     # Only `all` builds every estimator to learn which are ok: a plugin nobody asked for
@@ -462,5 +462,6 @@ def resolve_estimators(requested: tuple[str, ...]) -> tuple[list[str], list[str]
                 raise unknown_estimator(n)
             if n not in names:
                 names.append(n)
-    left_out = [n for n, info in infos.items() if info.status != "ok"]
+    left_out = [n if is_registered(n) else f"{info.name} ({info.distribution})"  # a failed entry point: whose
+                for n, info in infos.items() if info.status != "ok"]
     return names, left_out

@@ -414,7 +414,7 @@ def test_estimator_all_says_what_it_leaves_out(tmp_path):
     for command in ("run", "compare"):  # an unknown world stops the command before any model trains
         r = run_testbed(command, "--world", "nowhere", "-e", "boir", "-e", "all", "--quiet", env=env, timeout=120)
         assert r.returncode == 2 and r.stderr.splitlines()[0] == (
-            "testbed: --estimator all leaves out tb_broken, whose status is not ok (see 'testbed estimators')"), r.stderr
+            "testbed: --estimator all leaves out tb_broken (broken-plugin), whose status is not ok (see 'testbed estimators')"), r.stderr
         assert "unknown world 'nowhere'" in r.stderr.splitlines()[1]
         r = run_testbed(command, "--world", "nowhere", "-e", "boir", env=env, timeout=120)
         assert r.returncode == 2 and "leaves out" not in r.stderr
