@@ -71,10 +71,21 @@ class _TimeoutTransport(xmlrpc.client.Transport):
         return connection
 
 
+def check_master_uri(uri: str) -> None:
+    """InputError unless `uri` is an http://HOST[:PORT] address (a malformed one made the URL
+    parsers raise in the first getPid)."""
+    try:
+        parts = urlparse(uri)
+        good = parts.scheme == "http" and bool(parts.hostname) and parts.port != 0
+    except ValueError:  # a bad IPv6 bracket, a port that is not a number or out of range
+        good = False
+    if not good or not uri.isprintable() or " " in uri:
+        raise InputError(f"ROS master URI (ROS_MASTER_URI or __master:=): expected http://HOST:PORT, got {uri!r}")
+
+
 def wait_for_master(uri: str, timeout: float) -> None:
     """Return once the master at `uri` answers getPid; InputError after `timeout` seconds."""
-    if urlparse(uri).scheme != "http" or not urlparse(uri).hostname:
-        raise InputError(f"ROS_MASTER_URI: expected http://HOST:PORT, got {uri!r}")
+    check_master_uri(uri)
     deadline = time.monotonic() + timeout
     problem = "no answer"
     while True:

@@ -30,11 +30,19 @@ def check_remapping(arg: str) -> None:
         if not _BASE_NAME.fullmatch(value):
             raise InputError(f"{arg}: {value!r} is not a ROS node name (a letter first, then letters, digits and '_')")
     elif key == "__ns":
-        if value != "/":
-            check_topic(arg, value.removesuffix("/"))
+        check_namespace(arg, value)
     elif not key.startswith("__"):
         for name in (key, value):
             check_topic(arg, name)
+
+
+def check_namespace(where: str, namespace: str) -> None:
+    """InputError naming `where` unless rospy can put the node in `namespace` (`__ns:=` or
+    ROS_NAMESPACE): empty or "/", or a topic name that is not private ("~")."""
+    if namespace not in ("", "/"):
+        if namespace.startswith("~"):
+            raise InputError(f"{where}: {namespace!r} is not a ROS namespace (a private name, '~' first)")
+        check_topic(where, namespace.removesuffix("/"))
 
 
 def check_frame(option: str, frame: str) -> str:

@@ -121,6 +121,7 @@ def test_remappings_and_frames_rospy_or_tf2_would_refuse():
     for arg, message in ((":=x", ":=x: '' is not a ROS topic name"), ("odom:=", "odom:=: '' is not a ROS topic name"),
                          ("1bad:=x", "1bad:=x: '1bad' is not a ROS topic name"),
                          ("__ns:=1bad", "__ns:=1bad: '1bad' is not a ROS topic name"),
+                         ("__ns:=~private", "__ns:=~private: '~private' is not a ROS namespace"),
                          ("__name:=a/b", "__name:=a/b: 'a/b' is not a ROS node name"),
                          ("__name:=", "__name:=: '' is not a ROS node name")):
         with pytest.raises(InputError, match="^" + re.escape(message)):
@@ -194,6 +195,26 @@ def test_unreachable_master_is_a_clear_error_after_the_timeout(tmp_path):
     assert f"ROS master {uri} unreachable after 1 s" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
     assert elapsed < 30
+
+
+@pytest.mark.parametrize("env, args, message", [
+    ({"ROS_MASTER_URI": "http://[::1"}, [], "ROS master URI (ROS_MASTER_URI or __master:=): expected http://HOST:PORT, "
+                                            "got 'http://[::1'"),
+    ({"ROS_MASTER_URI": "http://localhost:1x"}, [], "got 'http://localhost:1x'"),
+    ({"ROS_MASTER_URI": "http://local host:11311"}, [], "got 'http://local host:11311'"),
+    ({"ROS_MASTER_URI": "http://[zz]:11311"}, [], "got 'http://[zz]:11311'"),
+    ({}, ["__master:=http://localhost:1x"], "got 'http://localhost:1x'"),
+    ({"ROS_NAMESPACE": "bad ns"}, [], "ROS_NAMESPACE: 'bad ns' is not a ROS topic name"),
+    ({}, ["a:=b:=c"], "a:=b:=c: 'b:=c' is not a ROS topic name"),
+])
+def test_a_malformed_master_uri_namespace_or_remapping_is_one_line(tmp_path, env, args, message):
+    """They made the URL parsers raise (a traceback), let the node run with nothing registered,
+    or had rospy print a line of its own at import before testbed's."""
+    done = run_cli("bridge", "--world", WORLD, "--master-timeout", "1", *args,
+                   env={**ros_env(f"http://127.0.0.1:{free_port()}/", tmp_path), **env})
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.startswith("testbed: error: ") and message in done.stderr
+    assert len(done.stderr.splitlines()) == 1, done.stderr
 
 
 @pytest.mark.parametrize("mode", [[], ["--no-sim"]])

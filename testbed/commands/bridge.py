@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import click
 
@@ -64,18 +65,20 @@ def bridge(world_name: str | None, estimators: tuple[str, ...], param_values: tu
     from bridges.ros import RosMissing, require_ros
     from testbed.estimator_params import parse_params
 
-    try:
-        require_ros()
-    except RosMissing as exc:
-        raise InputError(str(exc)) from None
-    from bridges.ros_names import check_remapping
+    from bridges.ros_names import check_namespace, check_remapping
 
-    for arg in ros_args:
+    for arg in ros_args:  # before rospy is imported, which reads them and complains on stderr
         if ":=" not in arg:
             raise InputError(f"{arg}: unexpected argument (ROS remappings look like NAME:=VALUE)")
         if arg.startswith("_") and not arg.startswith("__"):  # rospy would set it on the master, unread
             raise InputError(f"{arg}: the bridge reads no private parameters; use its options (testbed bridge --help)")
         check_remapping(arg)
+    if not any(arg.startswith("__ns:=") for arg in ros_args):  # which overrides it
+        check_namespace("ROS_NAMESPACE", os.environ.get("ROS_NAMESPACE", ""))
+    try:
+        require_ros()
+    except RosMissing as exc:
+        raise InputError(str(exc)) from None
     _positive("--master-timeout", master_timeout)
     if model_path is not None:  # now, not once the master answers
         from testbed.forest import require_model_file
