@@ -230,12 +230,26 @@ def check_output_names(folder: str | Path, names: Iterable[str]) -> None:
     """InputError unless files `names` can replace their namesakes in `folder`: no folder, pipe
     or device in the way, and none of them an input of the command. Commands check the names
     they will write before the work, and `staged_output` again before it replaces them."""
+    longest = _name_max(Path(folder))
     for name in names:
         path = Path(folder) / name
+        if len(os.fsencode(name)) > longest:
+            raise InputError(f"{path}: file name too long for this file system ({len(os.fsencode(name))} bytes, "
+                             f"at most {longest}); nothing was written")
         if path.is_dir():
             raise InputError(f"{path}: a folder is in the way of this output file; nothing was written")
         _refuse_special(path)
         _refuse_input(path)
+
+
+def _name_max(folder: Path) -> int:
+    """The longest file name, in bytes, the file system of `folder` (or of its nearest existing
+    parent) takes."""
+    existing = next((p for p in (folder, *folder.absolute().parents) if p.is_dir()), Path("/"))
+    try:
+        return os.pathconf(existing, "PC_NAME_MAX")
+    except (OSError, ValueError):  # no such limit to ask for
+        return 255
 
 
 STAGE_MARKER = ".testbed-stage"

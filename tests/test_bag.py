@@ -809,6 +809,18 @@ def test_unknown_operator_profile(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_bag_name_too_long_is_refused_before_any_trial_and_no_folder_is_left(tmp_path):
+    """A seed of 241 digits made a name over 255 bytes: the trial was driven, then writing it
+    failed, and the folder made for it stayed behind, empty."""
+    out = tmp_path / "new"
+    proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--seed", "1" + "0" * 240,
+                           "--quiet", "--out", str(out)], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1
+    assert proc.stderr.endswith("-000.bag: file name too long for this file system (263 bytes, at most 255); "
+                                "nothing was written\n")
+    assert not out.exists()
+
+
 def test_metadata_json_is_complete(tmp_path):
     from rosbags.rosbag1 import Reader
 

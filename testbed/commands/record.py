@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from testbed.commands.command import Command
@@ -29,7 +31,7 @@ def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str,
     """Drive --trials trials with a synthetic operator and write one bag per trial."""
     from testbed.commands.run import check_count
     from testbed.driving import check_drivable
-    from testbed.files import check_output_names, output_folder
+    from testbed.files import check_output_names, output_folders
     from testbed.maps import maps_for
     from testbed.operators import get_profile
     from testbed.world import load_world
@@ -42,15 +44,16 @@ def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str,
     check_drivable(world)
     names = [bag_name(world.name, operator, seed, i) for i in range(trials)]
     check_output_names(out_dir, names)  # a folder where a later bag goes is found before the first is driven
-    out = output_folder(out_dir)
 
     from tqdm import tqdm
 
     from bridges.bag import write_trial_bag
     from testbed.runner import protocol_trial
 
-    for i in tqdm(range(trials), desc=f"{world.name} {operator}", unit="trial", disable=quiet, leave=False):
-        trial = protocol_trial(world, operator, seed, i, lidar=not no_scan)
-        path = write_trial_bag(trial, out / names[i], scan=not no_scan)
-        with tqdm.external_write_mode():  # the line above the bar, by click.echo like every command's output
-            click.echo(f"{path}  {trial.duration:.1f} s  goals {'->'.join(trial.goal_sequence)}  ({trial.meta['end']})")
+    with output_folders(out_dir):  # made now, and removed again if it is still empty when the command fails
+        for i in tqdm(range(trials), desc=f"{world.name} {operator}", unit="trial", disable=quiet, leave=False):
+            trial = protocol_trial(world, operator, seed, i, lidar=not no_scan)
+            path = write_trial_bag(trial, Path(out_dir) / names[i], scan=not no_scan)
+            with tqdm.external_write_mode():  # the line above the bar, by click.echo like every command's output
+                click.echo(f"{path}  {trial.duration:.1f} s  goals {'->'.join(trial.goal_sequence)}  "
+                           f"({trial.meta['end']})")
