@@ -3,7 +3,8 @@ and the intent topics every mode publishes.
 
 rospy is imported lazily, here only: ``require_ros()`` first, then everything else. The two
 modes live in ``bridges.ros_sim`` (the PyBullet simulation as a ROS node) and
-``bridges.ros_live`` (estimators for odometry from a real robot or a bag).
+``bridges.ros_live`` (estimators for odometry from a real robot or a bag); ``bridges.ros_watch``
+looks at the master while either runs.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def require_ros() -> None:
             raise RosMissing(install_hint(f"cannot import {module} ({exc})")) from None
 
 
-class _TimeoutTransport(xmlrpc.client.Transport):
+class TimeoutTransport(xmlrpc.client.Transport):
     def __init__(self, timeout: float):
         super().__init__()
         self.timeout = timeout
@@ -91,7 +92,7 @@ def wait_for_master(uri: str, timeout: float) -> None:
     while True:
         remaining = deadline - time.monotonic()
         try:
-            proxy = xmlrpc.client.ServerProxy(uri, transport=_TimeoutTransport(max(0.1, min(remaining, 1.0))))
+            proxy = xmlrpc.client.ServerProxy(uri, transport=TimeoutTransport(max(0.1, min(remaining, 1.0))))
             reply: Any = proxy.getPid(f"/{NODE_NAME}")  # the master's [code, status message, pid]
             code, _, _ = reply
             if code == 1:

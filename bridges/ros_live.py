@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from bridges.ros import IntentTopics, RateGate, check_first_reset, make_estimators, master_ready, publish, ros_node
+from bridges.ros_watch import watch_master
 from testbed.operators import wrap
 
 
@@ -51,7 +52,8 @@ class LiveBridge:
         self.events: list[Any] = []
         self.previous: tuple[int, tuple[float, float, float]] | None = None
         self.updates = 0
-        self.topic = ""  # the resolved name of the pose or odometry topic, for warnings
+        self.topic = ""  # the resolved names of the pose or odometry topic and of the goal topic, for warnings
+        self.goal_topic = ""
         self.warned_frames: set[tuple[str, str]] = set()
 
     def _time_ns(self, header: Any) -> int:
@@ -69,11 +71,12 @@ class LiveBridge:
         """The odometry subscriber: pose and velocity to the estimators; a message with a bad value is ignored."""
         import rospy
 
-        from bridges.ros_messages import odometry_state
+        from bridges.ros_messages import BadMessage, odometry_state
 
-        state = odometry_state(msg)
-        if state is None:
-            rospy.logwarn_throttle(5.0, "%s: odometry with NaN, inf, a value beyond ±1e9 or a non-unit orientation ignored", self.topic)
+        try:
+            state = odometry_state(msg)
+        except BadMessage as bad:
+            rospy.logwarn_throttle(5.0, "%s: odometry ignored: %s", self.topic, bad)
             return
         self._check_frame(self.topic, msg.header.frame_id)
         self._observe(self._time_ns(msg.header), *state)
@@ -82,11 +85,12 @@ class LiveBridge:
         """The pose subscriber, as `on_odometry`; the velocity by finite differences from the previous pose."""
         import rospy
 
-        from bridges.ros_messages import pose_state
+        from bridges.ros_messages import BadMessage, pose_state
 
-        pose = pose_state(msg)
-        if pose is None:
-            rospy.logwarn_throttle(5.0, "%s: pose with NaN, inf, a value beyond ±1e9 or a non-unit orientation ignored", self.topic)
+        try:
+            pose = pose_state(msg)
+        except BadMessage as bad:
+            rospy.logwarn_throttle(5.0, "%s: pose ignored: %s", self.topic, bad)
             return
         self._check_frame(self.topic, msg.header.frame_id)
         ns = self._time_ns(msg.header)
@@ -113,14 +117,15 @@ class LiveBridge:
         """The move_base_simple/goal subscriber: an explicit indication, echoed on intent/indication."""
         import rospy
 
-        from bridges.ros_messages import IGNORED_GOAL, indication, indication_point
+        from bridges.ros_messages import BadMessage, indication, indication_point
         from testbed.features import Indication
 
-        point = indication(msg)
-        if point is None:
-            rospy.logwarn_throttle(5.0, IGNORED_GOAL)
+        try:
+            point = indication(msg)
+        except BadMessage as bad:
+            rospy.logwarn_throttle(5.0, "%s: goal ignored: %s", self.goal_topic, bad)
             return
-        self._check_frame("move_base_simple/goal", msg.header.frame_id)
+        self._check_frame(self.goal_topic, msg.header.frame_id)
         publish(self.indication_pub, indication_point(self._time_ns(msg.header), *point, self.frame))
         with self.lock:
             self.events.append(Indication(*point))
@@ -133,10 +138,10 @@ class LiveBridge:
             due = self.gate.admit(ns)
             if due == "restart":
                 assert last_ns is not None  # time went back from an earlier update
-                rospy.logwarn_throttle(5.0, "message time went backwards by %.3f s (from %.3f s to %.3f s): the "
-                                       "estimators start afresh (said at most every 5 s: two sources on one topic "
-                                       "restart them at every message)", (last_ns - ns) * 1e-9, last_ns * 1e-9,
-                                       ns * 1e-9)
+                rospy.logwarn_throttle(5.0, "%s: message time went backwards by %.3f s (from %.3f s to %.3f s): "
+                                       "the estimators start afresh (said at most every 5 s: two sources on one "
+                                       "topic restart them at every message)", self.topic, (last_ns - ns) * 1e-9,
+                                       last_ns * 1e-9, ns * 1e-9)
                 self.intents.reset()
             if not due:
                 return
@@ -181,7 +186,9 @@ def run_live_bridge(
             sub = rospy.Subscriber(options.odom_topic, Odometry, bridge.on_odometry, queue_size=10)
             rospy.loginfo("listening to %s (Odometry)", sub.resolved_name)
         bridge.topic = sub.resolved_name
-        rospy.Subscriber("move_base_simple/goal", PoseStamped, bridge.on_indication, queue_size=10)
+        goal_sub = rospy.Subscriber("move_base_simple/goal", PoseStamped, bridge.on_indication, queue_size=10)
+        bridge.goal_topic = goal_sub.resolved_name
+        watch_master([sub, goal_sub], stop)
         while not stop.wait(0.1):
             pass
         rospy.loginfo("testbed bridge stopping after %d estimator updates", bridge.updates)

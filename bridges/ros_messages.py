@@ -20,7 +20,7 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from bridges.ros_names import goals_label
-from testbed.trial import BASE_FRAME, LASER_FRAME, ODOM_FRAME, in_range, unit_quaternions
+from testbed.trial import BASE_FRAME, LASER_FRAME, MAX_MAGNITUDE, ODOM_FRAME, in_range, unit_quaternions
 
 
 def ros_time(ns: int) -> rospy.Time:
@@ -153,37 +153,51 @@ def stamp_ns(header: Header) -> int:
     return int(header.stamp.secs) * 1_000_000_000 + int(header.stamp.nsecs)
 
 
-def odometry_state(msg: Odometry) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
-    """Pose (x, y, yaw) and world-frame velocity (vx, vy, omega) from Odometry, None if a value
-    is not finite or beyond testbed.trial.MAX_MAGNITUDE, or the orientation is no unit quaternion.
+MAX_SHOWN = f"{MAX_MAGNITUDE:.0e}".replace("e+0", "e")  # 1e9
+
+
+class BadMessage(ValueError):
+    """A message with a value the bridge cannot use; the text names the field and the value."""
+
+
+def _checked(values: dict[str, float], orientation: Quaternion | None = None) -> None:
+    """BadMessage naming the first of `values` that is not finite or beyond
+    testbed.trial.MAX_MAGNITUDE, or `orientation` (pose.pose.orientation) if it is no unit quaternion."""
+    for name, value in values.items():
+        if not in_range(value):
+            raise BadMessage(f"{name} is {value:g} (expected a finite number within ±{MAX_SHOWN})")
+    if orientation is not None and not _unit(orientation):
+        q = orientation
+        raise BadMessage(f"pose.pose.orientation (x {q.x:g}, y {q.y:g}, z {q.z:g}, w {q.w:g}) is no unit quaternion")
+
+
+def odometry_state(msg: Odometry) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Pose (x, y, yaw) and world-frame velocity (vx, vy, omega) from Odometry; BadMessage if a
+    value is not finite or beyond MAX_MAGNITUDE, or the orientation is no unit quaternion.
 
     The Odometry twist is in the child frame (base_link); it is rotated by the yaw into the
     pose's frame.
     """
     p, q, tw = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
-    values = (p.x, p.y, tw.linear.x, tw.linear.y, tw.angular.z)
-    if not (all(map(in_range, values)) and _unit(q)):
-        return None
+    _checked({"pose.pose.position.x": p.x, "pose.pose.position.y": p.y, "twist.twist.linear.x": tw.linear.x,
+              "twist.twist.linear.y": tw.linear.y, "twist.twist.angular.z": tw.angular.z}, q)
     yaw = quaternion_yaw(q)
     c, s = math.cos(yaw), math.sin(yaw)
     velocity = (c * tw.linear.x - s * tw.linear.y, s * tw.linear.x + c * tw.linear.y, tw.angular.z)
     return (p.x, p.y, yaw), velocity
 
 
-def pose_state(msg: PoseWithCovarianceStamped) -> tuple[float, float, float] | None:
-    """Pose (x, y, yaw) from a PoseWithCovarianceStamped, None if x or y is not finite or beyond
-    MAX_MAGNITUDE, or the orientation is no unit quaternion."""
+def pose_state(msg: PoseWithCovarianceStamped) -> tuple[float, float, float]:
+    """Pose (x, y, yaw) from a PoseWithCovarianceStamped; BadMessage if x or y is not finite or
+    beyond MAX_MAGNITUDE, or the orientation is no unit quaternion (the covariance is not read)."""
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
-    if not (in_range(p.x) and in_range(p.y) and _unit(q)):
-        return None
+    _checked({"pose.pose.position.x": p.x, "pose.pose.position.y": p.y}, q)
     return p.x, p.y, quaternion_yaw(q)
 
 
-IGNORED_GOAL = "move_base_simple/goal: a goal with NaN, inf or a value beyond ±1e9 ignored"
-
-
-def indication(msg: PoseStamped) -> tuple[float, float] | None:
-    """The (x, y) an operator pointed at with RViz's goal tool, None if not finite or beyond
-    MAX_MAGNITUDE."""
+def indication(msg: PoseStamped) -> tuple[float, float]:
+    """The (x, y) an operator pointed at with RViz's goal tool; BadMessage if not finite or
+    beyond MAX_MAGNITUDE (the orientation is not read)."""
     x, y = msg.pose.position.x, msg.pose.position.y
-    return (x, y) if in_range(x) and in_range(y) else None
+    _checked({"pose.position.x": x, "pose.position.y": y})
+    return x, y

@@ -18,6 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from bridges.ros import IntentTopics, RateGate, check_first_reset, make_estimators, master_ready, ros_node
+from bridges.ros_watch import watch_master
 
 REANCHOR_S = 0.25
 
@@ -42,7 +43,8 @@ class Inbox:
         self.command: tuple[float, float] | None = None
         self.events: list[Any] = []
         self.ignored = 0
-        self.topic = "cmd_vel"  # its resolved name once subscribed, for warnings
+        self.topic = "cmd_vel"  # the resolved names once subscribed, for warnings
+        self.goal_topic = "move_base_simple/goal"
 
     def on_twist(self, msg: Any) -> None:
         """The cmd_vel subscriber: keeps the latest valid command; one with NaN or inf is counted and ignored."""
@@ -65,12 +67,13 @@ class Inbox:
         ignored, with a warning)."""
         import rospy
 
-        from bridges.ros_messages import IGNORED_GOAL, indication
+        from bridges.ros_messages import BadMessage, indication
         from testbed.features import Indication
 
-        point = indication(msg)
-        if point is None:
-            rospy.logwarn_throttle(5.0, IGNORED_GOAL)
+        try:
+            point = indication(msg)
+        except BadMessage as bad:
+            rospy.logwarn_throttle(5.0, "%s: goal ignored: %s", self.goal_topic, bad)
             return
         with self.lock:
             self.events.append(Indication(*point))
@@ -137,10 +140,12 @@ def run_sim_bridge(world: Any, estimator_names: Sequence[str], options: SimOptio
             cmd_sub = rospy.Subscriber("cmd_vel", Twist, inbox.on_twist, queue_size=10)
             inbox.topic = cmd_sub.resolved_name
             goal_sub = rospy.Subscriber("move_base_simple/goal", PoseStamped, inbox.on_indication, queue_size=10)
+            inbox.goal_topic = goal_sub.resolved_name
             rospy.loginfo("driven by %s (Twist); indications from %s", cmd_sub.resolved_name, goal_sub.resolved_name)
             scan = _as_recorded(sim.scan())
             events: tuple[Any, ...] = ()
             anchor_wall, anchor_tick = time.monotonic(), sim.tick
+            watch_master([cmd_sub, goal_sub], stop)
             while not stop.is_set():
                 command, fresh = inbox.take()
                 if command is not None:

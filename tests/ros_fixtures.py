@@ -89,9 +89,10 @@ def ros_env(uri: str, home: Path) -> dict[str, str]:
 
 
 @contextlib.contextmanager
-def running_master(home: Path) -> Iterator[tuple[RosMaster, subprocess.Popen]]:
-    """`rosmaster --core -p PORT` with its files in `home`; stopped (and waited for) afterwards."""
-    port = free_port()
+def running_master(home: Path, port: int | None = None) -> Iterator[tuple[RosMaster, subprocess.Popen]]:
+    """`rosmaster --core -p PORT` (a free port unless given) with its files in `home`; stopped
+    (and waited for) afterwards."""
+    port = port or free_port()
     uri = f"http://127.0.0.1:{port}/"
     env = ros_env(uri, home)
     with open(home / "master.log", "wb") as log:

@@ -248,17 +248,69 @@ def test_messages_with_values_no_robot_has_are_ignored():
     import rospy
     from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 
-    from bridges.ros_messages import indication, odometry_state, pose_state
+    from bridges.ros_messages import BadMessage, indication, odometry_state, pose_state
 
-    assert odometry_state(odometry(rospy, 1.0, 3.0, 4.0, 0.5, 0.8)) is not None
-    assert odometry_state(odometry(rospy, 1.0, 3e300, 4.0, 0.5, 0.8)) is None
-    assert odometry_state(odometry(rospy, 1.0, 3.0, 4.0, 0.5, -2e9)) is None
+    assert odometry_state(odometry(rospy, 1.0, 3.0, 4.0, 0.5, 0.8))[0] == (3.0, 4.0, pytest.approx(0.5))
+    beyond = "(expected a finite number within ±1e9)"
+    with pytest.raises(BadMessage, match=re.escape(f"pose.pose.position.x is 3e+300 {beyond}")):
+        odometry_state(odometry(rospy, 1.0, 3e300, 4.0, 0.5, 0.8))
+    with pytest.raises(BadMessage, match=re.escape(f"twist.twist.linear.x is -2e+09 {beyond}")):
+        odometry_state(odometry(rospy, 1.0, 3.0, 4.0, 0.5, -2e9))
     pose, point = PoseWithCovarianceStamped(), PoseStamped()
     pose.pose.pose.orientation.w = 1.0
     pose.pose.pose.position.y = point.pose.position.y = 1e9
-    assert pose_state(pose) is not None and indication(point) is not None
+    pose.pose.covariance = [math.nan] * 36  # not read
+    assert pose_state(pose) == (0.0, 1e9, 0.0) and indication(point) == (0.0, 1e9)
     pose.pose.pose.position.y = point.pose.position.y = -1.5e9
-    assert pose_state(pose) is None and indication(point) is None
+    with pytest.raises(BadMessage, match=re.escape(f"pose.pose.position.y is -1.5e+09 {beyond}")):
+        pose_state(pose)
+    with pytest.raises(BadMessage, match=re.escape(f"pose.position.y is -1.5e+09 {beyond}")):
+        indication(point)
+    pose.pose.pose.position.y, pose.pose.pose.orientation.w = 0.0, 2.0
+    with pytest.raises(BadMessage, match=re.escape("pose.pose.orientation (x 0, y 0, z 0, w 2) is no unit quaternion")):
+        pose_state(pose)
+
+
+def test_a_publisher_of_another_type_on_an_input_topic_is_named(ros_master, ros_node):
+    """rospy refuses the connection and says so only in its log file: the bridge waited for ever."""
+    from nav_msgs.msg import Odometry
+
+    pub = ros_node.Publisher("/typo/odom", Odometry, queue_size=1)
+    bridge = Bridge(ros_master, "--no-sim", "--world", WORLD, "--pose-topic", "/typo/odom", "__name:=typo_bridge")
+    try:
+        wait_until(lambda: "testbed: /typo/odom: published as nav_msgs/Odometry, but the bridge takes "
+                           "geometry_msgs/PoseWithCovarianceStamped there" in bridge.output()
+                   or bridge.proc.poll() is not None, STARTUP_S + 10, "the type warning")
+        assert bridge.proc.poll() is None, bridge.output()
+    finally:
+        assert bridge.stop() == 0, bridge.output()
+        pub.unregister()
+    assert bridge.output().count("published as") == 1
+
+
+def test_a_master_that_goes_away_or_restarts_is_said_once_each(tmp_path):
+    for home in ("first", "second"):
+        (tmp_path / home).mkdir()
+    with running_master(tmp_path / "first") as (master, proc):
+        bridge = Bridge(master, "--no-sim", "--world", WORLD)
+        try:
+            wait_until(lambda: master.node_registered("/testbed_bridge") or bridge.proc.poll() is not None,
+                       STARTUP_S, "the bridge")
+            time.sleep(2.5)  # one look at the master while it knows the node
+            proc.send_signal(signal.SIGINT)
+            proc.wait(10)
+            wait_until(lambda: "testbed: the ROS master at " in bridge.output(), 10, "the lost-master warning")
+            assert "stopped answering (ConnectionRefusedError" in bridge.output()
+            port = int(master.uri.rstrip("/").rsplit(":", 1)[1])
+            with running_master(tmp_path / "second", port=port):
+                wait_until(lambda: "no longer knows this node" in bridge.output(), 10, "the restarted-master warning")
+                assert bridge.proc.poll() is None, bridge.output()
+                time.sleep(2.5)  # a further look says nothing new
+        finally:
+            code = bridge.stop()
+    output = bridge.output()
+    assert code == 0, output
+    assert output.count("stopped answering") == 1 and output.count("no longer knows this node") == 1, output
 
 
 def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
@@ -291,12 +343,12 @@ def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
         unset = odometry(rospy, 103.5, x0, y0, yaw, 0.8)  # an orientation never filled in: no yaw
         unset.pose.pose.orientation.z = unset.pose.pose.orientation.w = 0.0
         pub.publish(unset)
-        wait_until(lambda: "/robot/odom: odometry with NaN, inf, a value beyond ±1e9 or a non-unit orientation "
-                           "ignored" in bridge.output(),
+        wait_until(lambda: "/robot/odom: odometry ignored: pose.pose.orientation (x 0, y 0, z 0, w 0) is no unit "
+                           "quaternion" in bridge.output(),
                    5, "the orientation warning")
         pub.publish(odometry(rospy, 50.0, x0, y0, yaw, 0.0))  # a bag restarting: time goes backwards
-        wait_until(lambda: "time went backwards by 52.900 s (from 102.900 s to 50.000 s): the estimators start "
-                           "afresh" in bridge.output(), 5, "the restart warning")
+        wait_until(lambda: "/robot/odom: message time went backwards by 52.900 s (from 102.900 s to 50.000 s): the "
+                           "estimators start afresh" in bridge.output(), 5, "the restart warning")
         assert "is not the goals' frame" not in bridge.output()
         pub.publish(odometry(rospy, 40.0, x0, y0, yaw, 0.0))  # again within 5 s: no second warning
         in_map = odometry(rospy, 51.0, x0, y0, yaw, 0.0)
@@ -313,7 +365,7 @@ def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):
         clicked.header.frame_id = "base_link"
         clicked.pose.orientation.w = 1.0
         goal_pub.publish(clicked)
-        wait_until(lambda: "move_base_simple/goal: header.frame_id 'base_link' is not the goals' frame 'odom'"
+        wait_until(lambda: "/move_base_simple/goal: header.frame_id 'base_link' is not the goals' frame 'odom'"
                    in bridge.output(), 5, "the goal frame warning")
     finally:
         assert bridge.stop() == 0, bridge.output()
@@ -653,8 +705,8 @@ class TestSimBridge:
         assert round(point.header.stamp.to_sec() / 0.02, 6) == round(point.header.stamp.to_sec() / 0.02)
         goal.pose.position.x = float("nan")
         pub.publish(goal)
-        wait_until(lambda: "move_base_simple/goal: a goal with NaN, inf or a value beyond ±1e9 ignored"
-                           in sim_bridge.output(), 5, "the ignored-goal warning")
+        wait_until(lambda: "/move_base_simple/goal: goal ignored: pose.position.x is nan (expected a finite number "
+                           "within ±1e9)" in sim_bridge.output(), 5, "the ignored-goal warning")
         assert echoed.count() == 1
         probs.sub.unregister()
         echoed.sub.unregister()
