@@ -129,7 +129,7 @@ def check_backend(backend: str, scheduler: str | None) -> None:
     try:
         from distributed.comm.addressing import get_address_host_port, normalize_address
     except ImportError:
-        raise InputError("--backend dask: dask is not installed (pip install 'testbed[dask]')") from None
+        raise InputError("--backend dask: dask is not installed (pip install '.[dask]' in testbed's clone; docs/scaling.md)") from None
     if not scheduler:
         raise InputError("--backend dask: give the scheduler address with --scheduler tcp://HOST:PORT")
     scheme = scheduler.split("://", 1)[0] if "://" in scheduler else "tcp"
