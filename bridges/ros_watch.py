@@ -9,6 +9,7 @@ every node started later. The watch says so on stderr, once each.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import threading
 import xmlrpc.client
@@ -73,7 +74,8 @@ def watch_master(subscribers: Sequence[Any], stop: threading.Event) -> MasterWat
 
     def loop() -> None:
         while not stop.wait(PERIOD):
-            watch.look()
+            with contextlib.suppress(OSError):  # stderr gone with a closed terminal: nobody to tell
+                watch.look()
 
     threading.Thread(target=loop, name="testbed-master-watch", daemon=True).start()
     return watch
