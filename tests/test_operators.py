@@ -360,3 +360,14 @@ def test_the_calibration_tool_refuses_what_it_cannot_drive(args, message):
     done = subprocess.run([sys.executable, "tools/calibrate_operators.py", *args], capture_output=True, text=True,
                           timeout=60, cwd=Path(__file__).parent.parent)
     assert done.returncode == 2 and done.stderr.splitlines()[-1] == f"calibrate_operators.py: error: {message}"
+
+
+def test_the_training_backups_tool_counts_the_plans_back_ups():
+    """docs/operators.md quotes its full-size table; at 4 trials per world, training2's second
+    trial (p2's, as p1-p4 take turns) backs up 4 times."""
+    done = subprocess.run([sys.executable, "tools/training_backups.py", "--trials", "4", "--jobs", "1"],
+                          capture_output=True, text=True, timeout=300, cwd=Path(__file__).parent.parent)
+    assert done.returncode == 0, done.stderr
+    rows = done.stdout.splitlines()
+    assert rows[0].startswith("| mloii-bayes, seed 0 | trials | backing up |") and len(rows) == 5
+    assert rows[3] == "| training2 | 4 | 1 | 1 | 1 p2 4x 64 s |"
