@@ -1083,9 +1083,10 @@ def test_an_estimator_that_hangs_is_dropped_at_the_timeout(tmp_path, command, jo
                     "--trials-per-operator", "2", "--jobs", jobs, "--timeout", "0.5", "--json", "--quiet",
                     env=_misbehaving(tmp_path), timeout=120)
     assert r.returncode == 1, r.stderr
+    scope = " in scenario1" if command == "compare" else ""
     assert r.stderr.strip().splitlines() == [
-        "testbed: estimator 'sleeps' ran over its 0.5 s time limit in update at t=1 (all 2 trials)",
-        "testbed: estimator 'spins' ran over its 0.5 s time limit in reset (all 2 trials)",
+        f"testbed: estimator 'sleeps' ran over its 0.5 s time limit in update at t=1 (all 2 trials{scope})",
+        f"testbed: estimator 'spins' ran over its 0.5 s time limit in reset (all 2 trials{scope})",
     ], r.stderr
     data = json.loads(r.stdout)
     boir = data["estimators"]["boir"] if command == "run" else data["scenarios"]["scenario1"]["estimators"]["boir"]
