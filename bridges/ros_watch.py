@@ -18,7 +18,8 @@ from typing import Any, Sequence
 from bridges.ros import TimeoutTransport
 
 PERIOD = 2.0  # s between two looks at the master
-CALL_TIMEOUT = 1.0  # s: a master that takes longer counts as not answering
+CALL_TIMEOUT = 2.0  # s: a master that takes longer has not answered this look
+SILENT_LOOKS = 3  # looks in a row without an answer before the master counts as gone (about 10 s)
 
 
 class MasterWatch:
@@ -30,23 +31,28 @@ class MasterWatch:
         self.expected = {sub.resolved_name: sub.type for sub in subscribers}
         self.warned_types: set[tuple[str, str]] = set()
         self.seen = False  # the master has listed the node (it registers as it starts)
+        self.unanswered = 0  # looks in a row the master did not answer
         self.state = "ok"  # or "silent" (the master does not answer), "unknown" (it does not know the node)
 
     def look(self) -> None:
-        """One look at the master; warns of what is newly wrong."""
+        """One look at the master; warns of what is newly wrong, and says when the master is back."""
         proxy = xmlrpc.client.ServerProxy(self.uri, transport=TimeoutTransport(CALL_TIMEOUT))
         try:
             node: Any = proxy.lookupNode(self.node, self.node)  # the master's [code, status message, value]
             known = node[0] == 1
             topics: Any = proxy.getPublishedTopics(self.node, "") if known else [1, "", []]
-            published: list[tuple[str, str]] = topics[2]  # [topic, type] pairs
-        except (OSError, xmlrpc.client.Error) as exc:
-            self._now("silent", f"the ROS master at {self.uri} stopped answering ({type(exc).__name__}: {exc}); "
-                                "the bridge goes on with the connections it has, and nodes started now cannot find it")
+            published = [(str(topic), str(msg_type)) for topic, msg_type in topics[2]]
+        except Exception as exc:  # noqa: BLE001 - whatever a master that is gone, or is no master, gives
+            self.unanswered += 1
+            if self.unanswered >= SILENT_LOOKS:
+                self._now("silent", f"the ROS master at {self.uri} stopped answering ({type(exc).__name__}: {exc}); "
+                                    "the bridge goes on with the connections it has, and nodes started now cannot "
+                                    "find it")
             return
+        self.unanswered = 0
         if known or not self.seen:
             self.seen = self.seen or known
-            self._now("ok")
+            self._now("ok", f"the ROS master at {self.uri} answers again" if self.state == "silent" else "")
         else:
             self._now("unknown", f"the ROS master at {self.uri} no longer knows this node (it was restarted, and "
                                  "rospy does not register again): nodes started now cannot find the bridge; restart it")

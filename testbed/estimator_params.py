@@ -41,22 +41,29 @@ def _typed(where: str, raw: str, default: Any) -> Any:
         value = json.loads(raw)
     except (ValueError, RecursionError):
         return raw
-    if not _all_finite(value):  # Python's NaN and Infinity, and 1e999 (infinity), are no JSON numbers
-        raise InputError(f"{where}: expected finite numbers in the JSON value, got {raw!r}")
+    problem = _json_problem(value)
+    if problem:
+        raise InputError(f"{where}: expected {problem} in the JSON value, got {raw!r}")
     return value
 
 
-def _all_finite(value: Any) -> bool:
-    """Whether every number in a parsed JSON value is finite (a loop: JSON nests deeper than
-    Python's recursion goes)."""
-    pending = [value]
+MAX_JSON_DEPTH = 100  # the results' writers recurse through a parameter's value
+
+
+def _json_problem(value: Any) -> str:
+    """What a parsed JSON value may not hold, or "": a number that is not finite (Python's NaN
+    and Infinity, and 1e999, are no JSON numbers) or nesting deeper than MAX_JSON_DEPTH. A loop,
+    not a recursion, as json.loads nests deeper than Python's recursion goes."""
+    pending = [(value, 0)]
     while pending:
-        item = pending.pop()
+        item, depth = pending.pop()
         if isinstance(item, float) and not math.isfinite(item):
-            return False
+            return "finite numbers"
         if isinstance(item, (list, dict)):
-            pending.extend(item.values() if isinstance(item, dict) else item)
-    return True
+            if depth == MAX_JSON_DEPTH:
+                return f"at most {MAX_JSON_DEPTH} levels of nesting"
+            pending.extend((child, depth + 1) for child in (item.values() if isinstance(item, dict) else item))
+    return ""
 
 
 def parse_params(values: Sequence[str], names: Sequence[str], verb: str = "run") -> dict[str, dict[str, Any]]:
@@ -68,7 +75,8 @@ def parse_params(values: Sequence[str], names: Sequence[str], verb: str = "run")
     default's type, and values its `check_params()` refuses (InputError): all before any work.
     An estimator that cannot be built for a fault of its own (a plugin that failed to load, a
     constructor or `check_params()` that raises anything else) is no bad input: its values are
-    kept as given, and the command reports it and drops it as it would without them.
+    kept (typed as for a parameter without a default when not even its defaults can be read),
+    and the command reports it and drops it as it would without them.
     """
     from testbed.plugins import EstimatorFailure, make_estimator, parameter_defaults
 
@@ -87,8 +95,8 @@ def parse_params(values: Sequence[str], names: Sequence[str], verb: str = "run")
             raise InputError(f"{OPTION} {key}: given twice")
         try:
             defaults = parameter_defaults(estimator)
-        except EstimatorFailure:  # it will fail to build, and be dropped, whatever the value
-            given[name] = raw
+        except EstimatorFailure:  # no defaults to type it by: typed as a parameter without one
+            given[name] = _typed(f"{OPTION} {key}", raw, None)
             continue
         if name not in defaults:
             known = ", ".join(defaults) or "none"

@@ -95,6 +95,11 @@ def _refuse_special(path: Path) -> None:
         raise InputError(f"{path}: is a device, pipe or socket, not a file; expected a file name")
 
 
+# How much longer than its file's name the temporary name `atomic_path` writes it under can be:
+# "." + name + "." + a process id (pid_max is at most 2**22) + "." + 8 hex digits + ".partial".
+TEMPORARY_EXTRA = len(f"..{2**22}.{'0' * 8}.partial")
+
+
 @contextmanager
 def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     """A hidden temporary path beside `path` (not yet created) for the block to write; renamed
@@ -105,7 +110,7 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     _refuse_special(path)
     _refuse_input(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{suffix}")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{suffix}")  # TEMPORARY_EXTRA more
     try:
         yield tmp
         os.chmod(tmp, 0o666 & ~_umask())
@@ -230,12 +235,13 @@ def check_output_names(folder: str | Path, names: Iterable[str]) -> None:
     """InputError unless files `names` can replace their namesakes in `folder`: no folder, pipe
     or device in the way, and none of them an input of the command. Commands check the names
     they will write before the work, and `staged_output` again before it replaces them."""
-    longest = _name_max(Path(folder))
+    longest = _name_max(Path(folder)) - TEMPORARY_EXTRA
     for name in names:
         path = Path(folder) / name
         if len(os.fsencode(name)) > longest:
             raise InputError(f"{path}: file name too long for this file system ({len(os.fsencode(name))} bytes, "
-                             f"at most {longest}); nothing was written")
+                             f"at most {longest}, as it is written under a temporary name first); nothing was "
+                             "written")
         if path.is_dir():
             raise InputError(f"{path}: a folder is in the way of this output file; nothing was written")
         _refuse_special(path)

@@ -809,16 +809,29 @@ def test_unknown_operator_profile(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_bag_name_too_long_is_refused_before_any_trial_and_no_folder_is_left(tmp_path):
+@pytest.mark.parametrize("digits, length", [(241, 263), (218, 240)])
+def test_a_bag_name_too_long_is_refused_before_any_trial_and_no_folder_is_left(tmp_path, digits, length):
     """A seed of 241 digits made a name over 255 bytes: the trial was driven, then writing it
-    failed, and the folder made for it stayed behind, empty."""
+    failed, and the folder made for it stayed behind, empty. A name of 240 bytes is too long
+    for the temporary name the bag is written under first."""
     out = tmp_path / "new"
-    proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--seed", "1" + "0" * 240,
-                           "--quiet", "--out", str(out)], capture_output=True, text=True, timeout=60)
+    proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--seed",
+                           "1" + "0" * (digits - 1), "--quiet", "--out", str(out)], capture_output=True, text=True,
+                          timeout=60)
     assert proc.returncode == 2 and len(proc.stderr.splitlines()) == 1
-    assert proc.stderr.endswith("-000.bag: file name too long for this file system (263 bytes, at most 255); "
-                                "nothing was written\n")
+    assert proc.stderr.endswith(f"-000.bag: file name too long for this file system ({length} bytes, at most 229, "
+                                "as it is written under a temporary name first); nothing was written\n")
     assert not out.exists()
+
+
+def test_the_longest_bag_name_the_check_lets_through_is_written(tmp_path):
+    """229 bytes: the temporary name beside it is at most 255."""
+    seed = "1" + "0" * 206  # scenario1-p1-s<207 digits>-000.bag
+    proc = subprocess.run([sys.executable, "-m", "testbed", "record", "--world", "scenario1", "--seed", seed,
+                           "--no-scan", "--quiet", "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    (bag,) = tmp_path.glob("*.bag")
+    assert len(bag.name) == 229
 
 
 def test_metadata_json_is_complete(tmp_path):

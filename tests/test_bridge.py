@@ -288,18 +288,26 @@ def test_a_publisher_of_another_type_on_an_input_topic_is_named(ros_master, ros_
     assert bridge.output().count("published as") == 1
 
 
-def test_a_master_that_goes_away_or_restarts_is_said_once_each(tmp_path):
+def test_a_master_that_stops_answering_or_restarts_is_said_once_each_time(tmp_path):
+    """A suspended master (SIGSTOP: calls time out), one that answers again, one killed and one
+    restarted on the same port, which no longer knows the node: a line each, no more."""
     for home in ("first", "second"):
         (tmp_path / home).mkdir()
+    lost = "stopped answering"
     with running_master(tmp_path / "first") as (master, proc):
         bridge = Bridge(master, "--no-sim", "--world", WORLD)
         try:
             wait_until(lambda: master.node_registered("/testbed_bridge") or bridge.proc.poll() is not None,
                        STARTUP_S, "the bridge")
             time.sleep(2.5)  # one look at the master while it knows the node
+            proc.send_signal(signal.SIGSTOP)
+            wait_until(lambda: lost in bridge.output(), 30, "the silent-master warning")
+            assert "stopped answering (TimeoutError" in bridge.output()
+            proc.send_signal(signal.SIGCONT)
+            wait_until(lambda: "answers again" in bridge.output(), 10, "the master back")
             proc.send_signal(signal.SIGINT)
             proc.wait(10)
-            wait_until(lambda: "testbed: the ROS master at " in bridge.output(), 10, "the lost-master warning")
+            wait_until(lambda: bridge.output().count(lost) == 2, 20, "the lost-master warning")
             assert "stopped answering (ConnectionRefusedError" in bridge.output()
             port = int(master.uri.rstrip("/").rsplit(":", 1)[1])
             with running_master(tmp_path / "second", port=port):
@@ -310,7 +318,8 @@ def test_a_master_that_goes_away_or_restarts_is_said_once_each(tmp_path):
             code = bridge.stop()
     output = bridge.output()
     assert code == 0, output
-    assert output.count("stopped answering") == 1 and output.count("no longer knows this node") == 1, output
+    assert output.count(lost) == 2 and output.count("answers again") == 1, output
+    assert output.count("no longer knows this node") == 1, output
 
 
 def test_no_sim_reads_odometry_and_publishes_intent(ros_master, ros_node):

@@ -55,9 +55,19 @@ TYPED = """
         '''A factory that passes everything on.'''
         return Typed(**kwargs)
 
+    class Gained(Typed):
+        '''A gain with no default.'''
+        def __init__(self, gain):
+            self.gain = gain
+
+    def make_gained(**kwargs):
+        '''A factory that cannot be built without its gain.'''
+        return Gained(**kwargs)
+
     @hookimpl
     def register_estimators(register):
         register("typed", Typed)
+        register("gained", make_gained)
         register("checked", Checked)
         register("made", made)
         register("made-kw", made_kw)
@@ -133,10 +143,10 @@ def test_a_broken_plugins_parameters_are_kept_as_given_for_the_run_to_drop_it(tm
     install_plugin(tmp_path, monkeypatch, "tb_gone", "raise RuntimeError('broken on purpose')\n")
     plugins.clear_cache()
     try:
-        assert parse_params(["tb_gone.x=1"], ["tb_gone"]) == {"tb_gone": {"x": "1"}}
+        assert parse_params(["tb_gone.x=1", "tb_gone.y=a b"], ["tb_gone"]) == {"tb_gone": {"x": 1, "y": "a b"}}
         with pytest.raises(InputError, match=r"^--param tb_gone.x: given twice$"):
             parse_params(["tb_gone.x=1", "tb_gone.x=2"], ["tb_gone"])
-        built = prepare_estimators(["tb_gone"], None, params={"tb_gone": {"x": "1"}})
+        built = prepare_estimators(["tb_gone"], None, params={"tb_gone": {"x": 1}})
     finally:
         plugins.clear_cache()
     assert isinstance(built["tb_gone"], Unavailable) and "is unavailable (tb-gone: " in built["tb_gone"].problem
@@ -189,6 +199,15 @@ def test_values_the_estimator_refuses_stop_the_command_before_any_work(typed_plu
     done = run_testbed("run", *SHORT_RUN, "-e", "boir", "--param", "boir.airm_radius=-2", "--out", str(out), cwd=ROOT)
     assert done.returncode == 2 and not out.exists()  # refused before the output folder is made
     assert done.stderr == "testbed: error: estimator 'boir': parameter airm_radius: expected a number >= 0, got -2.0\n"
+
+
+def test_values_for_a_factory_without_readable_defaults_are_typed_as_json(typed_plugin):
+    """Its defaults cannot be read (it cannot be built without a value), so a number given
+    reached it as the text "2.5"."""
+    params = parse_params(["gained.gain=2.5"], ["gained"])
+    assert params == {"gained": {"gain": 2.5}}
+    built = prepare_estimators(["gained"], None, params=params)
+    assert built["gained"].gain == 2.5
 
 
 def test_a_plugin_whose_check_raises_is_that_estimators_failure(typed_plugin):

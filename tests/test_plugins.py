@@ -635,6 +635,17 @@ def test_every_json_output_is_strict_json_with_non_finite_defaults(tmp_path):
                       "unbounded.weights=[1, NaN]", env_extra=env)
     assert refused.returncode == 2 and refused.stderr == (
         "testbed: error: --param unbounded.weights: expected finite numbers in the JSON value, got '[1, NaN]'\n")
+    deep = run_cli("score", "--features", str(EXAMPLE_LOG), "-e", "unbounded", "--param",
+                   f"unbounded.weights={'[' * 100}{']' * 100}", "--json", env_extra=env)  # the writers recurse
+    assert deep.returncode == 0, deep.stderr[-500:]
+    nested: list = []
+    for _ in range(99):
+        nested = [nested]
+    assert strict_json(deep.stdout)["parameters"]["unbounded"]["weights"] == nested
+    deeper = run_cli("score", "--features", str(EXAMPLE_LOG), "-e", "unbounded", "--param",
+                     f"unbounded.weights={'[' * 101}{']' * 101}", env_extra=env)
+    assert deeper.returncode == 2 and deeper.stderr.startswith(
+        "testbed: error: --param unbounded.weights: expected at most 100 levels of nesting in the JSON value")
 
 
 def test_an_estimator_that_cannot_be_unpickled_is_kept_out_of_the_workers():
