@@ -106,13 +106,21 @@ class Estimator:
 
     def set_params(self, **params: Any) -> "Estimator":
         """Set constructor parameters (as scikit-learn does) and return the estimator; a name
-        `__init__` does not take is a ValueError. Call `check_params()` after."""
+        `__init__` does not take is a ValueError, values `check_params()` refuses its InputError,
+        and either leaves every parameter as it was."""
         known = constructor_params(type(self))
         for name in params:
             if name not in known:
                 raise ValueError(f"{type(self).__name__} has no parameter {name!r} (parameters: {', '.join(known)})")
+        before = {name: getattr(self, name) for name in params}
         for name, value in params.items():
             setattr(self, name, value)
+        try:
+            self.check_params()
+        except BaseException:
+            for name, value in before.items():
+                setattr(self, name, value)
+            raise
         return self
 
     def check_params(self) -> None:

@@ -297,6 +297,9 @@ def test_set_params_and_clone_as_scikit_learn_has_them():
     with pytest.raises(ValueError, match=r"BOIR has no parameter 'nope' \(parameters: "):
         boir.set_params(switch_prob=0.3, nope=1)
     assert boir.get_params()["switch_prob"] == 0.1  # nothing set when one name is wrong
+    with pytest.raises(InputError, match=r"^parameter switch_prob: expected a number in \[0, 1\], got 5.0$"):
+        boir.set_params(w_path=0.5, switch_prob=5.0)  # it gave negative "probabilities" unchecked
+    assert boir.get_params()["switch_prob"] == 0.1 and boir.get_params()["w_path"] != 0.5
     copy = clone(boir)
     assert type(copy) is type(boir) and copy is not boir and copy.get_params() == boir.get_params()
 
