@@ -12,6 +12,7 @@ All randomness comes from the numpy Generator handed in, so a seed fixes the who
 
 from __future__ import annotations
 
+import json
 import math
 from bisect import bisect_right
 from collections import deque
@@ -55,8 +56,9 @@ class Profile:
     stuck_time: float = 1.5  # backs up and re-plans after pushing this long without getting anywhere
 
     def params(self) -> dict:
-        """The parameters as a JSON-ready dict (recorded in every bag)."""
-        return asdict(self)
+        """The parameters as JSON has them (ranges as lists), recorded in every bag: a trial
+        read back from its bag has the same `meta` as the one driven."""
+        return json.loads(json.dumps(asdict(self)))
 
 
 PROFILES: dict[str, Profile] = {

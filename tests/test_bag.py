@@ -60,6 +60,16 @@ def test_round_trip_is_bit_identical(tmp_path):
     assert back.meta["lidar"] == LIDAR
 
 
+def test_a_driven_trials_metadata_reads_back_equal(tmp_path):
+    """The profile's ranges were tuples in the driven trial and lists in the one read back."""
+    from testbed.driving import simulate_trial
+
+    trial = simulate_trial(load_world("scenario1"), "p1", 3, lidar=False)
+    back = read_trial_bag(write_trial_bag(trial, tmp_path / "a.bag"))
+    assert back.meta == trial.meta and back.meta["profile"]["start_delay"] == trial.meta["profile"]["start_delay"]
+    assert type(back.meta["profile"]["start_delay"]) is type(trial.meta["profile"]["start_delay"])
+
+
 def test_goals_keep_their_order_whatever_their_names(tmp_path):
     """The metadata's keys are sorted, the goals' are not: their order is the estimators'."""
     world = load_world("scenario1")

@@ -1,5 +1,6 @@
 """Synthetic operators: seeded, distinct, following the world's task, driving like the joystick allows."""
 
+import json
 import math
 import subprocess
 import sys
@@ -29,7 +30,7 @@ def trials(scenario1):
 
 def test_at_least_four_named_profiles():
     assert {"p1", "p2", "p3", "p4"} <= set(PROFILES)
-    params = [tuple(sorted((k, v) for k, v in p.params().items() if k not in ("name", "description")))
+    params = [json.dumps({k: v for k, v in p.params().items() if k not in ("name", "description")}, sort_keys=True)
               for p in PROFILES.values()]
     assert len(set(params)) == len(params)
 
