@@ -56,7 +56,7 @@ class FeatureLog:
     velocity: np.ndarray | None
     events: tuple[tuple[Indication, ...], ...]
 
-    def steps(self) -> Iterator[Step]:
+    def iter_steps(self) -> Iterator[Step]:
         """The rows as feature steps, in order."""
         f = self.features
         for i in range(len(self.t)):

@@ -1,4 +1,4 @@
-"""The README's Python example runs and gives what the CLI gives for the same bag."""
+"""The docs' Python examples and APIs run and give what the CLI gives for the same trial or bag."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import io
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from testbed.metrics import TrialScore
@@ -50,3 +51,43 @@ def test_the_feature_log_example_scores_as_run_bag_does(tmp_path, monkeypatch):
         assert r.returncode == 0, r.stderr
         figures.append({name: (e["accuracy"], e["log_loss"]) for name, e in json.loads(r.stdout)["estimators"].items()})
     assert figures[0] == figures[1]
+
+
+def test_the_report_and_the_feature_log_stages_used_from_python_give_what_the_cli_prints(tmp_path):
+    """docs/architecture.md's results and feature-log APIs, with no CLI module: a run's table
+    built from Python is the one `testbed run` prints, and a feature log read back scores alike."""
+    from testbed.driving import simulate_trial
+    from testbed.estimator import Context
+    from testbed.featurelog import read_feature_log, write_feature_log
+    from testbed.maps import maps_for
+    from testbed.observe import observe
+    from testbed.plugins import make_estimator
+    from testbed.report import run_table, write_run
+    from testbed.runner import EstimatorOutcome, RunResult, TrialResult, trial_seed
+    from testbed.world import load_world
+
+    world = load_world("scenario1")
+    maps = maps_for(world)
+    seed = trial_seed(0, "p1", 0)
+    observed = observe(simulate_trial(world, "p1", seed), maps)
+    context = Context(positions=dict(world.goals), world=world, maps=maps)
+
+    def probabilities(steps):
+        boir = make_estimator("boir")
+        boir.reset(world.goal_names, context)
+        return np.array([boir.update(step) for step in steps])
+
+    probs = probabilities(observed.steps)
+    trial = TrialResult("p1-00", "p1", seed, list(world.goal_names), observed.t, observed.labels, world.digest,
+                        {"boir": EstimatorOutcome(probs)}, duration=0.0)
+    result = RunResult("scenario1", ["boir"], [trial])
+    cli = run_testbed("run", "--world", "scenario1", "-e", "boir", "--operators", "p1", "--trials-per-operator", "1",
+                      "--quiet")
+    assert cli.returncode == 0, cli.stderr
+    assert run_table(result) + "\n" == cli.stdout
+    assert {p.name for p in write_run(result, tmp_path / "out")} >= {"results.json", "trial-p1-00.csv"}
+    names = list(world.goal_names)
+    write_feature_log(tmp_path / "p1.csv", observed.steps, [names[k] if k >= 0 else None for k in observed.labels])
+    log = read_feature_log(tmp_path / "p1.csv")
+    assert np.array_equal(log.labels, observed.labels)
+    assert np.allclose(probabilities(list(log.iter_steps())), probs, atol=1e-9)

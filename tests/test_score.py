@@ -46,7 +46,7 @@ def test_written_logs_read_back_exactly(tmp_path):
     write_feature_log(path, steps, ["a", "a", "b", "b", "a"])
     log = read_feature_log(path)
     assert log.goals == ("a", "b") and list(log.labels) == [0, 0, 1, 1, 0]
-    for original, read in zip(steps, log.steps(), strict=True):
+    for original, read in zip(steps, log.iter_steps(), strict=True):
         assert read.t == original.t and read.pose == original.pose and read.velocity == original.velocity
         assert read.events == original.events
         for name in ("distance", "bearing", "angle", "approach_speed", "path_length"):
@@ -56,7 +56,7 @@ def test_written_logs_read_back_exactly(tmp_path):
     assert positions["a"] == pytest.approx((3.0, 4.0)) and positions["b"] == pytest.approx((-1.0, 2.0))
     assert [p.name for p in tmp_path.iterdir()] == ["log.csv"]  # no temp file left behind
     with pytest.raises(ValueError):
-        next(log.steps()).distance[0] = 0.0  # shared by every estimator: read-only
+        next(log.iter_steps()).distance[0] = 0.0  # shared by every estimator: read-only
 
 
 @pytest.mark.parametrize("labels", [[0, 0, 1, 1, 0], ["a", "a", "zz", "b", "a"]])
@@ -86,7 +86,7 @@ def test_logs_without_optional_columns(tmp_path):
                     "h.distance,h.bearing,h.angle,h.approach_speed,h.path_length\n"
                     "0,h,1,0.5,0.5,0.1,inf,2,-0.1,0.1,0.3,2.5\n")
     log = read_feature_log(path)
-    step = next(log.steps())
+    step = next(log.iter_steps())
     assert step.pose is None and step.velocity is None and log.positions() is None
     assert math.isinf(step.path_length[0])
 
@@ -223,13 +223,13 @@ def test_rows_without_a_label_are_fed_to_the_estimators_but_not_scored(tmp_path)
     path = rewrite(EXAMPLE, tmp_path / "late.csv", lambda rows: [r.__setitem__(1, "") for r in rows[1:11]])
     log, example = read_feature_log(path), read_feature_log(EXAMPLE)
     assert (log.labels[:10] == -1).all() and np.array_equal(log.labels[10:], example.labels[10:])
-    probs = run_estimator("boir", make_estimator("boir"), list(example.steps()), list(example.goals),
+    probs = run_estimator("boir", make_estimator("boir"), list(example.iter_steps()), list(example.goals),
                           Context(positions=example.positions())).probabilities
     expected = score_trial(probs[10:], example.labels[10:])
     scored = score_logs([log], ["boir"])[0]["boir"]["trials"][0]
     assert scored["accuracy"] == 100.0 * expected.accuracy and scored["log_loss"] == expected.log_loss
     # written back with None (or "") for the unknown labels, it reads the same
-    write_feature_log(tmp_path / "again.csv", list(log.steps()), [None] * 10 + [log.goals[k] for k in log.labels[10:]])
+    write_feature_log(tmp_path / "again.csv", list(log.iter_steps()), [None] * 10 + [log.goals[k] for k in log.labels[10:]])
     assert np.array_equal(read_feature_log(tmp_path / "again.csv").labels, log.labels)
 
 
@@ -362,7 +362,7 @@ def test_an_input_error_in_reset_is_bad_input_and_other_failures_stay_the_estima
             raise self.error
 
     example = read_feature_log(EXAMPLE)
-    steps, goals = list(example.steps()), list(example.goals)
+    steps, goals = list(example.iter_steps()), list(example.goals)
     with pytest.raises(InputError) as err:
         run_estimator("m", Refuses(InputError("m.npz: metadata.classes: for goals x, y")), steps, goals, Context())
     assert str(err.value) == "estimator 'm': m.npz: metadata.classes: for goals x, y"

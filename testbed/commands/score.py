@@ -36,7 +36,7 @@ def score_logs(logs: list, names: list[str], world: World | None = None, maps: W
     from testbed.plugins import EstimatorFailure
     from testbed.runner import Unavailable, parameters_of, prepare_estimators, run_estimator, shippable, unshipped
 
-    steps = [list(log.steps()) for log in logs]
+    steps = [list(log.iter_steps()) for log in logs]
     results: dict[str, dict] = {}
     built = prepare_estimators(list(names), world, params=params, **(prepare_options or {}))
     for name, estimator in built.items():
