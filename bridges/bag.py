@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import struct
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterator, Sequence
@@ -21,7 +22,7 @@ from testbed.files import atomic_path, note_input, output_folder, remove_tempora
 from testbed.errors import InputError
 from testbed.trial import (BASE_FRAME, LASER_FRAME, MAX_MAGNITUDE, ODOM_FRAME, UNKNOWN_GOAL, Trial, in_range,
                            states_from_odometry, unit_quaternions)
-from testbed.world import World, finite_number, show_value
+from testbed.world import World, as_world, finite_number, show_value
 
 if TYPE_CHECKING:
     from rosbags.interfaces import Connection
@@ -629,14 +630,15 @@ def rerecorded(stamps: np.ndarray, received: np.ndarray) -> bool:
     return bool(np.abs(received - stamps).max() > RECORD_CLOCK_TOLERANCE_NS)
 
 
-def read_any_bag(path: str | Path, *, world: World, odom_topic: str = ODOM) -> Trial:
+def read_any_bag(path: str | Path, *, world: World | str | os.PathLike, odom_topic: str = ODOM) -> Trial:
     """Read a bag for scoring in `world`: a testbed bag (its goals must be the world's), or a
     bag recorded elsewhere: odometry (nav_msgs/Odometry) from `odom_topic`, the true goal
     from /intent/true_goal when present (else UNKNOWN_GOAL), scans from /scan when present.
     A testbed bag re-recorded on another clock (`rerecorded`) is read as one recorded
     elsewhere. In a bag recorded elsewhere, an optional topic (/cmd_vel, /scan,
     /intent/indication) of another type, or scans of different lengths, are left out;
-    Trial.meta["notes"] says so."""
+    Trial.meta["notes"] says so. `world` may be a name or path to load."""
+    world = as_world(world)
     with _Bag(path) as bag:
         odometry = _odometry(bag, odom_topic)
         stamps, received, xy, quat, twist = odometry

@@ -269,15 +269,13 @@ def simulate_trial(world: World | str | os.PathLike, operator: str | Profile, se
     must be an int >= 0, `max_time` (s) finite and positive and `start_pose` free space, else
     InputError."""
     from testbed import sim as simulation
-    from testbed.world import load_world
+    from testbed.world import as_world
 
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
-        raise InputError(f"seed: expected an integer >= 0, got {seed!r}")
+    simulation.check_seed(seed)
     if max_time is not None and (isinstance(max_time, bool) or not isinstance(max_time, numbers.Real)
                                  or not (math.isfinite(max_time) and max_time > 0)):
         raise InputError(f"max_time: expected a finite number of seconds > 0, got {max_time!r}")
-    if isinstance(world, (str, os.PathLike)):
-        world = load_world(os.fspath(world))
+    world = as_world(world)
     profile = get_profile(operator, "operator") if isinstance(operator, str) else operator
     maps, start, sequence = plan_trial(world, seed, start_pose, goal_sequence)
     _, _, rng_operator = seed_streams(seed)

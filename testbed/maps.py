@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -33,7 +34,7 @@ import numpy as np
 from testbed.files import atomic_path, cache_folder
 from testbed.errors import InputError
 from testbed.readonly import ReadOnlyDict
-from testbed.world import Box, Cylinder, UrdfObstacle, World, file_sha256
+from testbed.world import Box, Cylinder, UrdfObstacle, World, as_world, file_sha256
 
 # The Husky's footprint is 0.99 m x 0.67 m. The robot drives forward through gaps, so the
 # inflation uses its half-width (0.335 m) plus a 0.115 m margin rather than the 0.60 m
@@ -548,11 +549,13 @@ def cache_key(world: World, resolution: float, field_resolution: float, radius: 
     return f"{world.name}-{maps_digest(world, resolution, field_resolution, radius)}"
 
 
-def maps_for(world: World, *, resolution: float = DEFAULT_RESOLUTION,
+def maps_for(world: World | str | os.PathLike, *, resolution: float = DEFAULT_RESOLUTION,
              field_resolution: float = DEFAULT_FIELD_RESOLUTION, radius: float = ROBOT_RADIUS,
              use_disk: bool = True, check: bool = True) -> WorldMaps:
     """The maps of `world`, from the in-memory cache, the disk cache or built (and cached).
-    With `check`, a world no trial can be driven in is refused (`check_world`)."""
+    With `check`, a world no trial can be driven in is refused (`check_world`). A world name or
+    path is loaded first."""
+    world = as_world(world)
     key = cache_key(world, resolution, field_resolution, radius)
     maps = _MEMORY.get(key)
     if maps is None:

@@ -189,17 +189,13 @@ def protocol_trial(world: World, operator: str, base_seed: int, index: int, lida
     return trial
 
 
-def _loaded(world: World | str) -> World:
-    from testbed.world import World, load_world
-
-    return world if isinstance(world, World) else load_world(world)
-
-
 def protocol_specs(world: World | str, operators: Iterable[str], trials_per_operator: int,
                    seed: int) -> list[TrialSpec]:
     """The published protocol: every operator drives `trials_per_operator` trials in `world`
     (a World, or a name or path to load once)."""
-    world = _loaded(world)
+    from testbed.world import as_world
+
+    world = as_world(world)
     return [
         TrialSpec(world=world, label=f"{op}-{k:02d}", operator=op, index=k, base_seed=seed)
         for op in operators
@@ -209,7 +205,9 @@ def protocol_specs(world: World | str, operators: Iterable[str], trials_per_oper
 
 def bag_specs(world: World | str, paths: Iterable[str | Path], odom_topic: str = "/odom") -> list[TrialSpec]:
     """One trial per recorded bag, labelled by the file's name, its odometry read from `odom_topic`."""
-    world = _loaded(world)
+    from testbed.world import as_world
+
+    world = as_world(world)
     return [TrialSpec(world=world, label=Path(p).stem, bag=str(p), odom_topic=odom_topic) for p in paths]
 
 

@@ -9,6 +9,7 @@ docs/simulation.md for the model, its calibration and the evidence for the step.
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import weakref
 from typing import TYPE_CHECKING, Sequence
@@ -20,7 +21,7 @@ from testbed.errors import InputError
 from testbed.lidar import Lidar, LidarConfig
 from testbed.robot import (CHASSIS_GROUP, GROUND_GROUP, OBSTACLE_GROUP, RAY_GROUP, WALL_GROUP, WHEEL_GROUP, Husky,
                            SkidSteerController)
-from testbed.world import MAX_OBSTACLE_SIZE, Box, Cylinder, UrdfObstacle, World, urdf_file
+from testbed.world import MAX_OBSTACLE_SIZE, Box, Cylinder, UrdfObstacle, World, as_world, urdf_file
 
 if TYPE_CHECKING:
     from testbed.maps import WorldMaps
@@ -56,14 +57,21 @@ def scan_every(lidar: LidarConfig) -> int:
     return int(round(every))
 
 
+def check_seed(seed: object) -> None:
+    """InputError unless `seed` is an integer >= 0 (a float or a text one was taken as given)."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise InputError(f"seed: expected an integer >= 0, got {seed!r}")
+
+
 class Simulation:
     """One world with one Husky. `step()` advances one control tick of CONTROL_DT."""
 
-    def __init__(self, world: World, *, seed: int = 0, lidar: LidarConfig | None = LidarConfig(),
+    def __init__(self, world: World | str | os.PathLike, *, seed: int = 0, lidar: LidarConfig | None = LidarConfig(),
                  physics_dt: float = PHYSICS_DT):
         if not (math.isfinite(physics_dt) and 0 < physics_dt <= CONTROL_DT):
             raise ValueError(f"physics_dt: expected 0 < physics_dt <= {CONTROL_DT}, got {physics_dt!r}")
-        self.world = world
+        check_seed(seed)
+        self.world = world = as_world(world)
         self.seed = int(seed)
         self.physics_dt = float(physics_dt)
         self._steps_per_tick = CONTROL_DT / self.physics_dt

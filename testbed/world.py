@@ -6,6 +6,7 @@ import hashlib
 import json
 import math
 import numbers
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -566,6 +567,16 @@ def world_files() -> dict[str, Path]:
     found = packaged_world_files()
     found.update(plugins.registered_worlds())
     return found
+
+
+def as_world(world: World | str | os.PathLike) -> World:
+    """`world` itself, or the world a name or path loads (`load_world`): what every stage that
+    takes a world accepts from Python."""
+    if isinstance(world, World):
+        return world
+    if isinstance(world, (str, os.PathLike)):
+        return load_world(os.fspath(world))
+    raise InputError(f"world: expected a World, a world name or a file path, got {type(world).__name__}")
 
 
 def load_world(name_or_path: str | Path) -> World:

@@ -332,3 +332,28 @@ def test_a_damaged_cached_robot_file_is_written_again(monkeypatch, tmp_path):
         assert R.husky_urdf() == path and path.read_text() == good
     sim = Simulation(load_world("scenario1"))
     sim.close()
+
+
+def test_every_stage_takes_a_world_by_name_and_refuses_what_is_no_world_or_seed(tmp_path):
+    """Simulation, maps_for and read_any_bag took only a World: a name was an AttributeError from
+    deep inside, and Simulation took a seed of -1 (numpy's error) or 1.5 (truncated) as given."""
+    from bridges.bag import read_any_bag, write_trial_bag
+    from testbed.driving import simulate_trial
+    from testbed.errors import InputError
+    from testbed.maps import maps_for
+    from testbed.sim import Simulation
+    from testbed.world import as_world
+
+    world = as_world("scenario1")
+    assert as_world(world) is world and maps_for("scenario1") is maps_for(world)
+    sim = Simulation("scenario1", seed=2, lidar=None)
+    assert sim.world.digest == world.digest
+    sim.close()
+    path = write_trial_bag(simulate_trial("scenario1", "p1", 3, lidar=False), tmp_path / "a.bag")
+    assert read_any_bag(path, world="scenario1").world == "scenario1"
+    for bad, message in ((-1, "seed: expected an integer >= 0, got -1"), (1.5, "seed: expected an integer >= 0, got 1.5"),
+                         ("7", "seed: expected an integer >= 0, got '7'")):
+        with pytest.raises(InputError, match=f"^{message}$"):
+            Simulation(world, seed=bad)
+    with pytest.raises(InputError, match="^world: expected a World, a world name or a file path, got int$"):
+        maps_for(3)
