@@ -240,6 +240,8 @@ def plan_trial(
     rng_start, rng_task, _ = seed_streams(seed)
     sequence = tuple(goal_sequence) if goal_sequence is not None else intent_sequence(world, rng_task)
     if start_pose is not None:
+        if len(start_pose) != 3:
+            raise InputError(f"start_pose: expected (x, y, yaw), got {list(start_pose)}")
         x, y, yaw = (float(v) for v in start_pose)
         start = (x, y, yaw)
         check_start_pose(world, maps, start, sequence)

@@ -241,6 +241,9 @@ def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[
     """
     if not steps or len(steps) != len(labels):
         raise ValueError("need one label per step and at least one step")
+    if precision is not None and (isinstance(precision, bool) or not isinstance(precision, int)
+                                  or not 1 <= precision <= 17):
+        raise ValueError(f"precision: expected significant digits from 1 to 17 (or None: exact), got {precision!r}")
     if any(b.t <= a.t for a, b in zip(steps, steps[1:])):
         raise ValueError("steps must be in time order (the reader refuses a log that is not)")
     if all(label is None or label == "" for label in labels):

@@ -107,6 +107,8 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     removed when it raises or is interrupted. The folder is created if needed; a device, pipe
     or socket at `path` is refused (InputError) before the block runs."""
     path = Path(path)
+    if not path.name:  # "." or "/": the name of no file
+        raise InputError(f"{path}: is a folder; expected a file name")
     _refuse_special(path)
     _refuse_input(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -91,6 +91,8 @@ def score_labelled(probs: np.ndarray, labels: np.ndarray) -> TrialScore | None:
     """`score_trial` over the steps whose true goal is known (label >= 0; -1 is unknown), or
     None when no step's is."""
     labels = np.asarray(labels)
+    if np.shape(probs)[:1] != labels.shape:  # before the mask, which would say less
+        raise ValueError(f"need probs (N, n) and labels (N,), got {np.shape(probs)} and {labels.shape}")
     known = labels >= 0
     return score_trial(np.asarray(probs)[known], labels[known]) if known.any() else None
 

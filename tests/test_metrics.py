@@ -74,3 +74,11 @@ def test_summarise_of_no_trials_is_null_means():
     """An estimator that scored no trial (run) or log (score): every mean and SD is null."""
     nothing = {"mean": None, "sd": None}
     assert summarise([]) == {"accuracy": nothing, "log_loss": nothing}
+
+
+def test_score_labelled_names_a_shape_mismatch():
+    """The label mask met the probabilities first: numpy's "boolean index did not match"."""
+    from testbed.metrics import score_labelled
+
+    with pytest.raises(ValueError, match=r"^need probs \(N, n\) and labels \(N,\), got \(5, 3\) and \(4,\)$"):
+        score_labelled(np.full((5, 3), 1 / 3), np.zeros(4, int))

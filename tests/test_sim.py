@@ -357,3 +357,22 @@ def test_every_stage_takes_a_world_by_name_and_refuses_what_is_no_world_or_seed(
             Simulation(world, seed=bad)
     with pytest.raises(InputError, match="^world: expected a World, a world name or a file path, got int$"):
         maps_for(3)
+
+
+def test_bad_start_poses_and_feature_log_arguments_name_themselves(tmp_path):
+    from testbed.driving import simulate_trial
+    from testbed.errors import InputError
+    from testbed.featurelog import write_feature_log
+    from testbed.maps import maps_for
+    from testbed.observe import observe
+
+    with pytest.raises(InputError, match=r"^start_pose: expected \(x, y, yaw\), got \[25, 5\]$"):
+        simulate_trial("scenario1", "p1", 1, start_pose=(25, 5))
+    observed = observe(simulate_trial("scenario1", "p1", 3, lidar=False), maps_for("scenario1"))
+    labels = ["a"] * len(observed.steps)
+    for precision in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match=r"^precision: expected significant digits from 1 to 17"):
+            write_feature_log(tmp_path / "x.csv", observed.steps, labels, precision=precision)
+    with pytest.raises(InputError, match=r"^\.: is a folder; expected a file name$"):
+        write_feature_log(".", observed.steps, labels)
+    assert not list(tmp_path.iterdir())
