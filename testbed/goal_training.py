@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from testbed.forest import ForestModel
     from testbed.maps import WorldMaps
     from testbed.trial import Trial
+    from testbed.world import World
 
 TRAINING_WORLDS = ("training1", "training2", "training3")
 DEFAULT_OPERATORS = PROTOCOL_OPERATORS
@@ -128,16 +129,23 @@ def trial_rows(trial: Trial, maps: WorldMaps, rate: float) -> tuple[np.ndarray, 
     return rows, obs.labels.astype(np.int64)
 
 
+def drive_trial(item: GoalTrial, world: World) -> Trial:
+    """Drive one planned training trial in its `world` (loaded), with the trial's own
+    switching rule and no lidar."""
+    from testbed.driving import simulate_trial
+
+    world = dataclasses.replace(world, task=dataclasses.replace(world.task, switch=item.switch))
+    return simulate_trial(world, item.operator, item.seed, lidar=False, start_pose=item.start,
+                          goal_sequence=item.sequence, trial_index=item.index)
+
+
 def drive(item: GoalTrial, rate: float) -> tuple[np.ndarray, np.ndarray, float]:
     """Drive one training trial: its rows, its labels and the simulated duration."""
-    from testbed.driving import simulate_trial
     from testbed.maps import maps_for
     from testbed.world import load_world
 
     world = load_world(item.world)
-    world = dataclasses.replace(world, task=dataclasses.replace(world.task, switch=item.switch))
-    driven = simulate_trial(world, item.operator, item.seed, lidar=False, start_pose=item.start,
-                            goal_sequence=item.sequence, trial_index=item.index)
+    driven = drive_trial(item, world)
     rows, labels = trial_rows(driven, maps_for(world), rate)
     return rows, labels, driven.duration
 

@@ -42,6 +42,7 @@ if TYPE_CHECKING:
     from testbed.features import Step
     from testbed.forest import ForestModel
     from testbed.maps import WorldMaps
+    from testbed.trial import Trial
     from testbed.world import World
 
 FEATURE_KINDS = ("distance", "bearing", "approach_speed")
@@ -163,15 +164,21 @@ def plan_training(world: World, maps: WorldMaps, trials: int, operators: Sequenc
     return plan
 
 
+def drive_trial(world: World, trial: TrainingTrial) -> Trial:
+    """Drive one planned training trial (no lidar) to its goal."""
+    from testbed.driving import simulate_trial
+
+    return simulate_trial(world, trial.operator, trial.seed, lidar=False, start_pose=trial.start,
+                          goal_sequence=(trial.goal,), trial_index=trial.index)
+
+
 def drive(world: World, trial: TrainingTrial, rate: float) -> tuple[np.ndarray, np.ndarray, float]:
     """Drive one training trial: its feature rows, their labels (the goal's index) and the
     simulated duration."""
-    from testbed.driving import simulate_trial
     from testbed.maps import maps_for
     from testbed.observe import observe
 
-    driven = simulate_trial(world, trial.operator, trial.seed, lidar=False, start_pose=trial.start,
-                            goal_sequence=(trial.goal,), trial_index=trial.index)
+    driven = drive_trial(world, trial)
     obs = observe(driven, maps_for(world), rate)
     X = feature_rows(obs.steps)
     y = np.full(len(X), list(world.goals).index(trial.goal), dtype=np.int64)

@@ -13,31 +13,28 @@ trial without the lidar and prints, per world, how many back up at all and twice
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from collections import defaultdict
 from typing import Any
 
-from joblib import Parallel, delayed
-
-from testbed.driving import simulate_trial
+from testbed.parallel import ordered_map
 from testbed.world import load_world
 
 SCENARIOS = ("scenario1", "scenario2", "scenario3", "scenario4")
 
 
-def mloii_trial(world_name: str, planned: Any) -> tuple[str, int, str, int, float]:
+def mloii_trial(world: Any, planned: Any) -> tuple[str, int, str, int, float]:
     """Drive one of MLOII's training trials: (world, index, operator, back-ups, duration)."""
-    driven = simulate_trial(load_world(world_name), planned.operator, planned.seed, lidar=False, start_pose=planned.start,
-                            goal_sequence=(planned.goal,), trial_index=planned.index)
-    return world_name, planned.index, planned.operator, driven.meta["backups"], driven.duration
+    from testbed.training import drive_trial
+
+    driven = drive_trial(world, planned)
+    return world.name, planned.index, planned.operator, driven.meta["backups"], driven.duration
 
 
 def bayes_trial(planned: Any) -> tuple[str, int, str, int, float]:
-    """Drive one of mloii-bayes's training trials, with its own switching rule, as training does."""
-    world = load_world(planned.world)
-    world = dataclasses.replace(world, task=dataclasses.replace(world.task, switch=planned.switch))
-    driven = simulate_trial(world, planned.operator, planned.seed, lidar=False, start_pose=planned.start,
-                            goal_sequence=planned.sequence, trial_index=planned.index)
+    """Drive one of mloii-bayes's training trials, as its training does."""
+    from testbed.goal_training import drive_trial
+
+    driven = drive_trial(planned, load_world(planned.world))
     return planned.world, planned.index, planned.operator, driven.meta["backups"], driven.duration
 
 
@@ -51,17 +48,18 @@ def main() -> None:
         from testbed.maps import maps_for
         from testbed.training import DEFAULT_OPERATORS, DEFAULT_TRIALS, plan_training
 
-        work = [delayed(mloii_trial)(name, planned) for name in SCENARIOS
-                for planned in plan_training(load_world(name), maps_for(load_world(name)),
-                                             args.trials or DEFAULT_TRIALS, DEFAULT_OPERATORS, 0)]
+        worlds = [load_world(name) for name in SCENARIOS]
+        calls: list[tuple] = [(world, planned) for world in worlds for planned in
+                              plan_training(world, maps_for(world), args.trials or DEFAULT_TRIALS, DEFAULT_OPERATORS, 0)]
+        drive: Any = mloii_trial
     else:
         from testbed import goal_training
 
-        plan = goal_training.plan_goal_training(args.trials or goal_training.DEFAULT_TRIALS,
-                                                goal_training.DEFAULT_OPERATORS, 0)
-        work = [delayed(bayes_trial)(planned) for planned in plan]
+        calls = [(planned,) for planned in goal_training.plan_goal_training(
+            args.trials or goal_training.DEFAULT_TRIALS, goal_training.DEFAULT_OPERATORS, 0)]
+        drive = bayes_trial
     by_world: dict[str, list[tuple[str, int, str, int, float]]] = defaultdict(list)
-    for row in Parallel(n_jobs=args.jobs)(work):
+    for row in ordered_map(drive, calls, args.jobs):
         by_world[row[0]].append(row)
     print(f"| {args.estimator}, seed 0 | trials | backing up | twice or more | most (trial, operator, times, s) |")
     print("|---|---|---|---|---|")
