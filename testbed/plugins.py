@@ -338,8 +338,7 @@ def is_registered(name: str) -> bool:
 
 def is_known_estimator(name: str) -> bool:
     """Whether `name` is a registered estimator or a plugin's that failed to load."""
-    reg = registry()
-    return name in reg.estimators or any(failure.name == name for failure in reg.errors)
+    return is_registered(name) or any(failure.name == name for failure in registry().errors)
 
 
 def make_estimator(name: str, /, **params: Any) -> Estimator:

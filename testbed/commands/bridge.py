@@ -63,9 +63,8 @@ def bridge(world_name: str | None, estimators: tuple[str, ...], param_values: tu
     remappings (e.g. cmd_vel:=/husky_velocity_controller/cmd_vel). See docs/ros.md.
     """
     from bridges.ros import RosMissing, require_ros
-    from testbed.estimator_params import parse_params
-
     from bridges.ros_names import check_namespace, check_remapping
+    from testbed.estimator_params import parse_params
 
     for arg in ros_args:  # before rospy is imported, which reads them and complains on stderr
         if ":=" not in arg:

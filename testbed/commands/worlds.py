@@ -24,8 +24,8 @@ def worlds(as_json: bool) -> None:
     """List every known world: name, goals and description (or why a plugin's world does not
     load), then any plugin that failed to load."""
     from testbed.plugins import errors
-    from testbed.world import world_files
     from testbed.report import to_json
+    from testbed.world import world_files
 
     found = [_summary(name) for name in sorted(world_files())]
     failed = [{"entry_point": e.source.entry_point, "distribution": e.source.distribution,
