@@ -20,9 +20,10 @@ import numpy as np
 from bridges.bag_header import stock_bag_header
 from testbed.files import atomic_path, note_input, output_folder, remove_temporaries
 from testbed.errors import InputError
-from testbed.trial import (BASE_FRAME, LASER_FRAME, MAX_MAGNITUDE, ODOM_FRAME, UNKNOWN_GOAL, Trial, in_range,
-                           states_from_odometry, unit_quaternions)
-from testbed.world import World, as_world, finite_number, show_value
+from testbed.frames import BASE_FRAME, LASER_FRAME, ODOM_FRAME
+from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry, unit_quaternions
+from testbed.values import MAX_MAGNITUDE, finite_number, in_range, show_value
+from testbed.world import World, as_world
 
 if TYPE_CHECKING:
     from rosbags.interfaces import Connection

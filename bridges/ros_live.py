@@ -16,7 +16,7 @@ from typing import Any, Sequence
 
 from bridges.ros import IntentTopics, RateGate, check_first_reset, make_estimators, master_ready, publish, ros_node
 from bridges.ros_watch import watch_master
-from testbed.operators import wrap
+from testbed.geometry import wrap
 
 
 @dataclass

@@ -20,7 +20,9 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from bridges.ros_names import goals_label
-from testbed.trial import BASE_FRAME, LASER_FRAME, MAX_MAGNITUDE, ODOM_FRAME, in_range, unit_quaternions
+from testbed.frames import BASE_FRAME, LASER_FRAME, ODOM_FRAME
+from testbed.trial import unit_quaternions
+from testbed.values import MAX_MAGNITUDE, in_range
 
 
 def ros_time(ns: int) -> rospy.Time:
@@ -162,7 +164,7 @@ class BadMessage(ValueError):
 
 def _checked(values: dict[str, float], orientation: Quaternion | None = None) -> None:
     """BadMessage naming the first of `values` that is not finite or beyond
-    testbed.trial.MAX_MAGNITUDE, or `orientation` (pose.pose.orientation) if it is no unit quaternion."""
+    testbed.values.MAX_MAGNITUDE, or `orientation` (pose.pose.orientation) if it is no unit quaternion."""
     for name, value in values.items():
         if not in_range(value):
             raise BadMessage(f"{name} is {value:g} (expected a finite number within ±{MAX_SHOWN})")

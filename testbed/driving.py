@@ -21,9 +21,11 @@ import numpy as np
 from testbed import __version__
 from testbed.errors import InputError
 from testbed.joystick import Joystick
-from testbed.operators import Profile, SyntheticOperator, get_profile, wrap
+from testbed.geometry import wrap
+from testbed.operators import Profile, SyntheticOperator, get_profile
 from testbed.trial import Trial, odometry_from_states, states_from_odometry
-from testbed.world import finite_number, shown
+from testbed.values import finite_number, shown
+from testbed.world import REACH_RADIUS
 
 if TYPE_CHECKING:
     from testbed.lidar import LidarConfig
@@ -32,7 +34,6 @@ if TYPE_CHECKING:
     from testbed.world import World
 
 COMMAND_EVERY = 2
-REACH_RADIUS = 0.7
 NOMINAL_SPEED = 0.5
 
 

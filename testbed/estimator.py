@@ -21,7 +21,8 @@ import numpy as np
 
 from testbed.errors import InputError
 from testbed.readonly import ReadOnlyDict
-from testbed.world import World, finite_number, shown
+from testbed.values import finite_number, shown
+from testbed.world import World
 
 if TYPE_CHECKING:
     from testbed.features import Step

@@ -25,7 +25,8 @@ import numpy as np
 from testbed.files import atomic_path, read_input
 from testbed.errors import InputError
 from testbed.features import MAX_TIME, Indication, Step, goal_positions
-from testbed.trial import MAX_MAGNITUDE, UNKNOWN_GOAL
+from testbed.trial import UNKNOWN_GOAL
+from testbed.values import MAX_MAGNITUDE
 
 FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
 # The values each feature can take (metres, radians) and how the error says it; a value outside

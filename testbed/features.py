@@ -50,11 +50,6 @@ class Step:
     events: tuple[Indication, ...] = ()
 
 
-def world_velocity(yaw: float, v: float, omega: float) -> tuple[float, float, float]:
-    """Body-frame twist (forward speed v, yaw rate omega) -> world velocity (vx, vy, omega)."""
-    return (v * math.cos(yaw), v * math.sin(yaw), omega)
-
-
 def goal_positions(pose: Sequence[float] | np.ndarray, distance: np.ndarray, bearing: np.ndarray) -> np.ndarray:
     """(n, 2) goal positions implied by a robot pose (x, y, yaw) and the goals' distances and
     bearings: what a feature log or an API caller without the world has of them."""
@@ -99,6 +94,7 @@ class FeatureStage:
         distance = np.hypot(dx, dy)
         bearing = (np.arctan2(dy, dx) - (yaw - math.pi)) % TWO_PI - math.pi
         bearing[bearing >= math.pi] -= TWO_PI  # % gives 2 pi for tiny negative numbers
+        # geometry.wrap's rule, in place; rounded as the shipped models' training features were
         # At a goal dx = dy = 0, so the projection is 0 whatever the floor on the divisor.
         approach = (dx * vx + dy * vy) / np.maximum(distance, 1e-12)
         path_length = distance if self.maps is None else self.maps.path_lengths(x, y)

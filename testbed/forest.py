@@ -41,7 +41,7 @@ import numpy as np
 
 from testbed.files import atomic_path, is_file
 from testbed.errors import InputError
-from testbed.world import finite_number, show_value
+from testbed.values import finite_number, show_value
 
 if TYPE_CHECKING:
     from sklearn.ensemble import RandomForestClassifier

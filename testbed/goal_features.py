@@ -16,7 +16,7 @@ and radians:
   `progress`: covered since the first step; `progress_fraction`: that over max(1 m, the first
   step's path length).
 - `closest`: the smallest distance to g so far; `reached`: 1 once it is below
-  `driving.REACH_RADIUS` (the radius at which a trial counts a goal as reached);
+  `world.REACH_RADIUS` (the radius at which a trial counts a goal as reached);
   `retreat`: distance minus closest; `others_closest`, `others_distance`: the smallest
   `closest` and `distance` over the other goals.
 - `via`: how much longer a path to g through another goal h is than the shortest (about 0 when
@@ -49,9 +49,9 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
-from testbed.driving import REACH_RADIUS
 from testbed.features import goal_positions
 from testbed.jit import compiled
+from testbed.world import REACH_RADIUS
 
 if TYPE_CHECKING:
     from testbed.features import Step

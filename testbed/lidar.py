@@ -20,7 +20,7 @@ import numpy as np
 from testbed.bullet import p
 
 from testbed.robot import BASE_LINK_HEIGHT, OBSTACLE_GROUP
-from testbed.trial import LASER_FRAME
+from testbed.frames import LASER_FRAME
 
 BEAMS = 720
 ANGLE_MIN = -0.75 * math.pi

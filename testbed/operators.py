@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.geometry import wrap
 from testbed.joystick import StickConfig
 
 if TYPE_CHECKING:
@@ -100,12 +101,6 @@ def get_profile(name: str, option: str = "--operator") -> Profile:
         return PROFILES[name]
     except KeyError:
         raise InputError(f"{option}: unknown operator profile {name!r} (known: {', '.join(PROFILES)})") from None
-
-
-def wrap(angle: float) -> float:
-    """An angle (or an array of them) in [-pi, pi)."""
-    wrapped = (angle + math.pi) % (2.0 * math.pi) - math.pi
-    return wrapped - 2.0 * math.pi * (wrapped >= math.pi)  # % gives 2 pi for tiny negative numbers
 
 
 CUT_MARGIN = 0.15

@@ -110,7 +110,8 @@ def prints_to_stderr() -> redirect_stdout:
 
 def check_name(kind: str, name: Any) -> None:
     """ValueError unless `name` can name a world or an estimator (it is part of file names)."""
-    from testbed.world import NAME_PATTERN, NAME_RULE, show_value
+    from testbed.values import show_value
+    from testbed.world import NAME_PATTERN, NAME_RULE
 
     if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
         raise ValueError(f"{kind} name {show_value(name)}: expected {NAME_RULE}")

@@ -19,6 +19,7 @@ from testbed.bullet import p, pybullet_data, quiet_fd
 
 from testbed.errors import InputError
 from testbed.lidar import Lidar, LidarConfig
+from testbed.maps import ROBOT_RADIUS
 from testbed.robot import (CHASSIS_GROUP, GROUND_GROUP, OBSTACLE_GROUP, RAY_GROUP, WALL_GROUP, WHEEL_GROUP, Husky,
                            SkidSteerController)
 from testbed.world import MAX_OBSTACLE_SIZE, Box, Cylinder, UrdfObstacle, World, as_world, urdf_file
@@ -40,8 +41,8 @@ SETTLE_TIME = 0.3
 CYLINDER_SIDES = 64
 WALL_THICKNESS = 0.2
 WALL_HEIGHT = 1.0
-START_CLEARANCE = 0.45
-"""Clearance (m) a sampled start keeps from obstacles and walls without maps (as maps.ROBOT_RADIUS)."""
+START_CLEARANCE = ROBOT_RADIUS
+"""Clearance (m) a sampled start keeps from obstacles and walls without maps: the maps' inflation."""
 START_DRAWS = 1000
 IDLE_CLIENTS = 2
 """Emptied physics clients a process keeps for its next Simulations (see Simulation.close)."""

@@ -17,19 +17,6 @@ UNKNOWN_GOAL = -1
 # How far an orientation's norm may be from 1 (RViz's tolerance): (0, 0, 0, 0), an orientation
 # never set, has no yaw, and a far larger one is garbage.
 QUATERNION_NORM_TOLERANCE = 0.01
-# No robot's position (m), speed (m/s, rad/s) or feature comes near this: a larger value is
-# garbage, and the products and squares the features and estimators take of it could overflow.
-MAX_MAGNITUDE = 1e9
-# The tf frames of a trial's odometry (ODOM_FRAME -> BASE_FRAME) and lidar (BASE_FRAME ->
-# LASER_FRAME), in bags and on the bridge's topics alike.
-ODOM_FRAME = "odom"
-BASE_FRAME = "base_link"
-LASER_FRAME = "base_laser"
-
-
-def in_range(value: float) -> bool:
-    """Whether `value` is finite and within MAX_MAGNITUDE of zero."""
-    return abs(value) <= MAX_MAGNITUDE  # False for NaN too
 
 
 def unit_quaternions(quat: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from testbed.features import FeatureStage, Indication, Step, world_velocity
+from testbed.features import FeatureStage, Indication, Step
 
 GOALS = {"ahead": (10.0, 0.0), "left": (0.0, 5.0), "behind_right": (-3.0, -4.0)}
 
@@ -35,7 +35,7 @@ def test_a_goal_straight_behind_has_bearing_minus_pi_not_pi():
     pose = (2.13, 4.59, math.atan2(4.59, 2.13))  # the origin, goal a, straight behind
     step = FeatureStage({"a": (0.0, 0.0), "b": (9.0, 9.0)}).step(0.0, pose, (0.0, 0.0, 0.0))
     assert step.bearing[0] == -math.pi and step.angle[0] == math.pi
-    from testbed.operators import wrap
+    from testbed.geometry import wrap
 
     below = math.nextafter(-math.pi, -4.0)  # the operators' wrap gave +pi for it
     assert wrap(below) == -math.pi and wrap(math.pi) == -math.pi and wrap(0.5) == 0.5
@@ -88,11 +88,6 @@ def test_scan_and_events_are_carried_through():
     assert step.scan is scan and step.events == (Indication(1.0, 2.0),)
     with pytest.raises(AttributeError):
         step.t = 3.0  # frozen
-
-
-def test_world_velocity_rotates_the_body_twist():
-    vx, vy, omega = world_velocity(math.pi / 2, 2.0, 0.5)
-    assert (vx, vy, omega) == (pytest.approx(0.0, abs=1e-12), pytest.approx(2.0), 0.5)
 
 
 def test_step_arrays_are_float_and_in_goal_order():

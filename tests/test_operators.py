@@ -11,10 +11,10 @@ import pytest
 from click.testing import CliRunner
 
 from testbed.cli import cli
-from testbed.driving import COMMAND_EVERY, REACH_RADIUS, intent_sequence, seed_streams, simulate_trial
+from testbed.driving import COMMAND_EVERY, intent_sequence, seed_streams, simulate_trial
 from testbed.errors import InputError
 from testbed.operators import PROFILES, Clearance, SyntheticOperator, get_profile
-from testbed.world import load_world
+from testbed.world import REACH_RADIUS, load_world
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from testbed.featurelog import write_feature_log
-from testbed.features import FeatureStage, world_velocity
+from testbed.features import FeatureStage
 from testbed.maps import maps_for
 from testbed.world import load_world
 
@@ -46,7 +46,7 @@ def drive(seed: int = 1) -> tuple[list, list[str]]:
         error = (math.atan2(gy - y, gx - x) - yaw + math.pi) % (2 * math.pi) - math.pi
         omega = max(-MAX_TURN, min(MAX_TURN, GAIN * error + rng.normal(0.0, 0.05)))
         v = SPEED * max(0.2, math.cos(error)) * (1.0 + rng.normal(0.0, 0.03))
-        steps.append(stage.step(tick * dt, (x, y, yaw), world_velocity(yaw, v, omega)))
+        steps.append(stage.step(tick * dt, (x, y, yaw), (v * math.cos(yaw), v * math.sin(yaw), omega)))
         labels.append(intent)
         if intent == second and math.hypot(gx - x, gy - y) < REACHED:
             break
