@@ -211,9 +211,15 @@ def bag_specs(world: World | str, paths: Iterable[str | Path], odom_topic: str =
     return [TrialSpec(world=world, label=Path(p).stem, bag=str(p), odom_topic=odom_topic) for p in paths]
 
 
-def saved_bag(folder: str | Path, world: str, label: str) -> Path:
-    """Where `execute_trial` keeps trial `label` of `world` as a bag (`--save-bags folder`)."""
-    return Path(folder) / f"{world}-{label}.bag"
+def bag_name(world: str, operator: str, seed: int, index: int) -> str:
+    """The file name of trial `index` of `operator` under base seed `seed`, as `record` and
+    `run --save-bags` write it: one folder can hold the trials of several seeds."""
+    return f"{world}-{operator}-s{seed}-{index:03d}.bag"
+
+
+def saved_bag(folder: str | Path, spec: TrialSpec) -> Path:
+    """Where `execute_trial` keeps the simulated trial `spec` as a bag (`--save-bags folder`)."""
+    return Path(folder) / bag_name(spec.world.name, spec.operator, spec.base_seed, spec.index)
 
 
 def run_estimator(name: str, estimator: Estimator | Unavailable, steps: list[Step], goals: list[str], context: Context,
@@ -251,7 +257,7 @@ def execute_trial(spec: TrialSpec, estimators: dict, rate: float, lidar: bool = 
         if save_bags:
             from bridges.bag import write_trial_bag
 
-            write_trial_bag(trial, saved_bag(save_bags, world.name, spec.label), scan=lidar)
+            write_trial_bag(trial, saved_bag(save_bags, spec), scan=lidar)
     else:
         from bridges.bag import read_any_bag
 

@@ -401,13 +401,13 @@ def test_ctrl_c_while_the_workers_start_prints_one_line(tmp_path):
 def test_run_save_bags_refuses_a_folder_in_the_way(tmp_path):
     """A folder where a trial's bag goes is bad input found before any trial runs (it used to
     fail that trial and leave the other workers' partial bags)."""
-    (tmp_path / "scenario1-p1-01.bag").mkdir()
+    (tmp_path / "scenario1-p1-s0-001.bag").mkdir()
     proc = run_cli("run", "--world", "scenario1", "-e", "nearest", "--operators", "p1", "--trials-per-operator", 3,
                    "--save-bags", tmp_path, "--jobs", 2, "--quiet")
     assert proc.returncode == 2
-    assert proc.stderr == (f"testbed: error: {tmp_path / 'scenario1-p1-01.bag'}: a folder is in the way of this output "
+    assert proc.stderr == (f"testbed: error: {tmp_path / 'scenario1-p1-s0-001.bag'}: a folder is in the way of this output "
                            "file; nothing was written\n")
-    assert [p.name for p in tmp_path.iterdir()] == ["scenario1-p1-01.bag"]
+    assert [p.name for p in tmp_path.iterdir()] == ["scenario1-p1-s0-001.bag"]
 
 
 def test_record_refuses_a_folder_in_the_way_before_the_first_trial(tmp_path):

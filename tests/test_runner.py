@@ -182,10 +182,26 @@ def test_saved_bags_score_like_the_live_run(tmp_path):
     recorded = run_testbed("record", "--world", "scenario1", "--operator", "p1", "--trials", "2", "--seed", "5",
                            "--out", str(tmp_path / "recorded"), "--quiet")
     assert recorded.returncode == 0, recorded.stderr
+    # under the same names, as the same files
+    assert sorted(p.name for p in (tmp_path / "bags").iterdir()) == sorted(p.name for p in (tmp_path / "recorded").iterdir())
     for k in range(2):
-        saved = tmp_path / "bags" / f"scenario1-p1-{k:02d}.bag"
-        assert saved.read_bytes() == (tmp_path / "recorded" / f"scenario1-p1-s5-{k:03d}.bag").read_bytes()
+        saved = tmp_path / "bags" / f"scenario1-p1-s5-{k:03d}.bag"
+        assert saved.read_bytes() == (tmp_path / "recorded" / saved.name).read_bytes()
         assert (read_trial_bag(saved).trial_index, read_trial_bag(saved).meta["base_seed"]) == (k, 5)
+
+
+def test_save_bags_keeps_each_seed_apart_in_one_folder(tmp_path):
+    """The names carry the seed: a second seed saved into the folder leaves the first's bags as
+    they were (they used to be `<world>-<operator>-NN.bag`, and the second run replaced them)."""
+    bags = tmp_path / "bags"
+    for seed in (7, 8):
+        r = run_testbed("run", "--world", "scenario1", "-e", "nearest", "--operators", "p1", "--trials-per-operator", "1",
+                        "--seed", str(seed), "--save-bags", str(bags), "--jobs", "1", "--quiet")
+        assert r.returncode == 0, r.stderr
+        if seed == 7:
+            first = (bags / "scenario1-p1-s7-000.bag").read_bytes()
+    assert sorted(p.name for p in bags.iterdir()) == ["scenario1-p1-s7-000.bag", "scenario1-p1-s8-000.bag"]
+    assert (bags / "scenario1-p1-s7-000.bag").read_bytes() == first
 
 
 def test_out_folder_has_results_csvs_and_plots(tmp_path):

@@ -67,7 +67,7 @@ def x_display_problem(display: str) -> str | None:
 
 def free_bag_path(out: Path, world: str, seed: int) -> Path:
     """The first unused `<world>-keyboard-s<seed>-NNN.bag` in `out`."""
-    from testbed.commands.record import bag_name
+    from testbed.runner import bag_name
 
     index = 0
     while (out / bag_name(world, "keyboard", seed, index)).exists():

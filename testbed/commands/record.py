@@ -11,11 +11,6 @@ from testbed.commands.completion import complete_operator, complete_world
 from testbed.commands.paths import PathOption
 
 
-def bag_name(world: str, operator: str, seed: int, index: int) -> str:
-    """The file name of trial `index` recorded with base seed `seed`."""
-    return f"{world}-{operator}-s{seed}-{index:03d}.bag"
-
-
 @click.command(cls=Command)
 @click.option("--world", "world_name", required=True, help="World name or YAML file.",
               metavar="NAME_OR_PATH", shell_complete=complete_world)
@@ -34,6 +29,7 @@ def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str,
     from testbed.files import check_output_names, output_folders
     from testbed.maps import maps_for
     from testbed.operators import get_profile
+    from testbed.runner import bag_name
     from testbed.world import load_world
 
     # everything that can be wrong with the options is reported before anything is simulated
