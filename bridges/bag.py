@@ -23,7 +23,7 @@ from testbed.errors import InputError
 from testbed.frames import BASE_FRAME, LASER_FRAME, ODOM_FRAME
 from testbed.trial import UNKNOWN_GOAL, Trial, states_from_odometry, unit_quaternions
 from testbed.values import MAX_MAGNITUDE, finite_number, in_range, show_value
-from testbed.world import World, as_world
+from testbed.world import REACH_RADIUS, World, as_world
 
 if TYPE_CHECKING:
     from rosbags.interfaces import Connection
@@ -66,6 +66,7 @@ MAX_STAMP_BACK_NS = 1_000_000_000
 # How far a testbed bag's record times may lie from its odometry stamps and still be its own
 # clock: a bag played with --clock and recorded under /use_sim_time lags by a few ticks.
 RECORD_CLOCK_TOLERANCE_NS = 1_000_000_000
+REACH_TOLERANCE = 1e-6  # m: the pose read back from /odom may differ from the simulated one in its last bits
 INT64_MAX = 2**63 - 1  # bag times are int64 ns in the readers
 PARTIAL = ".partial"  # suffix of a bag being written (.<name>.<pid>.<token>.partial)
 
@@ -316,15 +317,17 @@ class _Bag:
         for c in conns:
             if expected is not None and c.msgtype != expected:
                 raise InputError(f"{self.path}: {topic}: expected {_ros1(expected)}, found {_ros1(c.msgtype)}")
+        index = 0
         try:
-            for c, t_ns, raw in self.reader.messages(connections=conns):
+            for index, (c, t_ns, raw) in enumerate(self.reader.messages(connections=conns)):
                 if c.topic != topic:  # a damaged connection id: the index leads to another topic's message
                     raise self._error(f"a {topic} index entry leads to a {c.topic} message")
                 yield t_ns, self.store.deserialize_ros1(raw, c.msgtype)
         except self._error as exc:
             raise InputError(f"{self.path}: damaged bag ({_reason(exc)})") from None
         except Exception as exc:  # a message that does not decode as its declared type
-            raise InputError(f"{self.path}: {topic}: cannot decode a message ({exc.__class__.__name__})") from None
+            raise InputError(f"{self.path}: {topic}: message {index} (counting from 0, in record time order) does "
+                             f"not decode as {_ros1(conns[0].msgtype)} ({exc.__class__.__name__})") from None
 
 
 def _reason(exc: Exception) -> str:
@@ -352,16 +355,35 @@ def _require_odometry(bag: _Bag, topic: str) -> None:
                          f"(topics: {', '.join(sorted(bag.topics)) or 'none'})")
 
 
-def check_recorded_bag(path: str | Path, world: World, odom_topic: str = ODOM) -> None:
+def check_recorded_bag(path: str | Path, world: World, odom_topic: str = ODOM) -> str:
     """InputError unless `path` opens as a bag whose odometry on `odom_topic` reads (`_odometry`:
     finite, unit quaternions, stamps in order and within 24 h) and, when `read_any_bag` would
-    read it as a testbed bag (not re-recorded on another clock), has `world`'s goals: the
-    index, the odometry and a testbed bag's metadata, so a command checks them before any
-    model is trained."""
+    read it as a testbed bag (not re-recorded on another clock), has `world`'s goals and is
+    whole (`_check_whole`): the index, the odometry and a testbed bag's metadata, so a command
+    checks them before any model is trained. Returns the digest of its odometry
+    (`odometry_digest`), the same for every copy of one recording."""
     with _Bag(path) as bag:
-        if _read_as_own(bag, odom_topic, _odometry(bag, odom_topic)):
+        odometry = _odometry(bag, odom_topic)
+        if _read_as_own(bag, odom_topic, odometry):
             meta = _metadata(bag)
             _check_goals(path, meta["world"], meta["goals"], world)
+            origin = int(meta.get("time_origin_ns", 0))
+            cmd_ns = _commands(bag, skip_invalid=True)[0] if bag.has(CMD_VEL) else np.zeros(0, np.int64)
+            _check_whole(bag.path, meta, odometry[0] - origin, odometry[2], cmd_ns - origin)
+    return odometry_digest(odometry)
+
+
+def odometry_digest(odometry: tuple) -> str:
+    """A digest of `_odometry`'s header stamps, positions, orientations and twists: the same
+    for every copy of one recording, however it is encoded (compressed, reindexed) or filtered
+    (other topics left out), and different for any other drive."""
+    import hashlib
+
+    stamps, _, xy, quat, twist = odometry
+    digest = hashlib.sha256()
+    for part in (stamps, xy, quat, twist):
+        digest.update(np.ascontiguousarray(part).tobytes())
+    return digest.hexdigest()
 
 
 def _read_as_own(bag: _Bag, odom_topic: str, odometry: tuple | None = None) -> bool:
@@ -553,6 +575,7 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
          "a list of goal names"),
         ("time_origin_ns", lambda v: _count(v) and v <= INT64_MAX, "an integer from 0 to 2**63 - 1 (ns)"),
         ("end", lambda v: isinstance(v, str), "a string (why the drive ended)"),
+        ("max_time", lambda v: finite_number(v) and v > 0, "a positive number of seconds"),  # type: ignore[operator]
     ]
     for key, ok, expected in fields:
         if key in meta and not ok(meta[key]):
@@ -598,6 +621,7 @@ def _own_trial(bag: _Bag, odometry: tuple | None = None) -> Trial:
     pose, velocity = states_from_odometry(xy, quat, twist)
     times, goals = _goal_changes(bag, names)
     cmd_ns, cmd = _commands(bag)
+    _check_whole(bag.path, meta, stamps, xy, cmd_ns - origin)
     scan_ns, scans, _ = _scans(bag)
     times, cmd_ns = times - origin, cmd_ns - origin
     early = np.flatnonzero(cmd_ns < 0)
@@ -621,6 +645,33 @@ def _own_trial(bag: _Bag, odometry: tuple | None = None) -> Trial:
         scans=scans, events=_events(bag, origin), orientation=quat, twist=twist,
         meta={k: v for k, v in meta.items() if k not in known},
     )
+
+
+def _check_whole(path: Path, meta: dict[str, Any], stamps: np.ndarray, xy: np.ndarray, cmd_ns: np.ndarray) -> None:
+    """InputError when a testbed bag's odometry (header stamps from its time origin, ns) stops
+    before its trial did: a command recorded after the last odometry, or a last pose that is
+    not where the drive ended (`end` in /testbed/trial: at the last goal of `goal_sequence`, or
+    at `max_time`). So a bag cut short, e.g. one repaired by rosbag reindex, is not scored or
+    re-driven as if it were the whole trial."""
+    last = int(stamps[-1])
+    where = f"{path}: {ODOM}: ends at {last / 1e9:.2f} s"
+    cut = "the bag was cut short (and repaired by rosbag reindex?), so it is not the whole trial"
+    if cmd_ns.size and int(cmd_ns[-1]) > last:
+        raise InputError(f"{where}, but {CMD_VEL} runs to {int(cmd_ns[-1]) / 1e9:.2f} s: {cut}")
+    sequence = meta.get("goal_sequence") or []
+    if meta.get("end") == "reached" and sequence:
+        goal = sequence[-1]
+        radius = meta.get("task", {}).get("reach_radius") if isinstance(meta.get("task"), dict) else None
+        radius = float(radius) if finite_number(radius) else REACH_RADIUS
+        gap = math.dist(xy[-1], meta["goals"][goal])
+        if gap > radius + REACH_TOLERANCE:
+            raise InputError(f"{where} {gap:.2f} m from goal {goal}, which the trial reached (end: reached in "
+                             f"{TRIAL}): {cut}")
+    elif meta.get("end") == "max_time" and "max_time" in meta:
+        dt_ns = ns(float(meta["control_dt"]))
+        if last // dt_ns < round(float(meta["max_time"]) / float(meta["control_dt"])):
+            raise InputError(f"{where}, before the trial's max_time ({float(meta['max_time']):.2f} s, end: max_time "
+                             f"in {TRIAL}): {cut}")
 
 
 def rerecorded(stamps: np.ndarray, received: np.ndarray) -> bool:
@@ -714,7 +765,7 @@ def bags_world(paths: Sequence[str | Path]) -> World:
             world = this
         elif this.name != world.name:
             raise InputError(f"{path}: recorded in world {this.name!r}, the bags before it in {world.name!r} "
-                             "(give each world's bags their own folder, or --world)")
+                             "(give each world's bags their own folder)")
     if world is None:
         raise InputError("no bags given")
     return world

@@ -537,6 +537,26 @@ def _without(tmp_path, source, drop: str):
     return _edited(source, tmp_path / f"no{drop.replace('/', '_')}.bag", drop)
 
 
+def _undecodable(source, out, topic: str, k: int):
+    """A copy of the bag `source` whose k-th message on `topic` holds a std_msgs/String."""
+    from rosbags.rosbag1 import Reader, Writer
+    from rosbags.typesys.stores.ros1_noetic import std_msgs__msg__String as String
+
+    store, seen = typestore(), 0
+    with Reader(source) as reader, Writer(out) as writer:
+        conns = {}
+        for c, t, raw in reader.messages():
+            if c.topic == topic:
+                if seen == k:
+                    raw = store.serialize_ros1(String(data="x"), "std_msgs/msg/String")
+                seen += 1
+            if c.topic not in conns:
+                conns[c.topic] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest,
+                                                       latching=c.ext.latching)
+            writer.write(conns[c.topic], t, raw)
+    return out
+
+
 def _bad_inputs(tmp_path):
     good = write_trial_bag(make_trial(), tmp_path / "good.bag")
     text = tmp_path / "notes.bag"
@@ -559,6 +579,8 @@ def _bad_inputs(tmp_path):
         "unindexed": (unindexed, "not a readable ROS 1 bag (Bag is not indexed, reindex before reading)"),
         "no cmd_vel": (_without(tmp_path, good, "/cmd_vel"), "no /cmd_vel commands"),
         "no metadata": (_without(tmp_path, good, "/testbed/trial"), "no /testbed/trial metadata"),
+        "undecodable": (_undecodable(good, tmp_path / "undecodable.bag", "/odom", 4),
+                        "/odom: message 4 (counting from 0, in record time order) does not decode as nav_msgs/Odometry"),
         "missing": (tmp_path / "nowhere.bag", "no such bag file"),
         "device": ("/dev/null", "is a device, pipe or socket, not a bag file"),
     }
@@ -959,7 +981,8 @@ def test_record_quiet_hides_the_bar_not_the_bags_it_wrote(tmp_path):
 
 
 def test_a_bags_folder_holding_one_recording_twice_is_refused(tmp_path):
-    """A link or a copy of a bag in a --bags folder counted as one more trial (n 3, SD 0.00)."""
+    """A link or a copy of a bag in a --bags folder counted as one more trial (n 3, SD 0.00); so
+    did a copy in other bytes (filtered, compressed), which the file's digest did not catch."""
     bags = tmp_path / "bags"
     bags.mkdir()
     write_trial_bag(make_trial(), bags / "a.bag")
@@ -969,14 +992,60 @@ def test_a_bags_folder_holding_one_recording_twice_is_refused(tmp_path):
         done = subprocess.run([sys.executable, "-m", "testbed", "run", "-e", "uniform", "--bags", str(bags), "--quiet"],
                               capture_output=True, text=True, timeout=120)
         assert (done.returncode, done.stderr) == (2, f"testbed: error: {bags / second}: the same recording as a.bag "
-                                                     "(each bag is one trial)\n")
+                                                     "(its odometry is identical; each bag is one trial)\n")
         (bags / second).unlink()
-    data = bytearray((bags / "a.bag").read_bytes())
-    data[-1] ^= 1  # the same size, another recording: read through, and kept
-    (bags / "c.bag").write_bytes(bytes(data))
-    from testbed.commands.run import recorded_bags
+    # the same recording in other bytes: its scans left out, as rosbag filter or compress would
+    write_trial_bag(make_trial(), bags / "b-filtered.bag", scan=False)
+    done = subprocess.run([sys.executable, "-m", "testbed", "run", "-e", "uniform", "--bags", str(bags), "--quiet"],
+                          capture_output=True, text=True, timeout=120)
+    assert (done.returncode, done.stderr) == (2, f"testbed: error: {bags / 'b-filtered.bag'}: the same recording as "
+                                                 "a.bag (its odometry is identical; each bag is one trial)\n")
+    (bags / "b-filtered.bag").unlink()
+    write_trial_bag(make_trial(seed=1), bags / "c.bag")  # another recording: kept
+    (bags / "._c.bag").write_bytes(b"\0\5\x16\7" + bytes(60))  # macOS's AppleDouble file for it: not a bag
+    done = subprocess.run([sys.executable, "-m", "testbed", "run", "-e", "uniform", "--bags", str(bags), "--json",
+                           "--quiet"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["trials"] == 2
 
-    assert [p.name for p in recorded_bags(str(bags))] == ["a.bag", "c.bag"]
+
+def _cut(trial: Trial, ticks: int, commands: bool = False) -> Trial:
+    """`trial` with its odometry (and with `commands`, its commands) cut after `ticks` ticks."""
+    states = {name: getattr(trial, name)[:ticks] for name in ("t", "pose", "velocity", "true_goal", "orientation", "twist")}
+    if commands:
+        keep = trial.cmd_t < trial.t[ticks]
+        states.update(cmd_t=trial.cmd_t[keep], cmd=trial.cmd[keep])
+    return dataclasses.replace(trial, **states)
+
+
+@pytest.mark.parametrize("end", [None, "reached", "max_time"])
+def test_a_bag_cut_short_is_refused_not_scored_as_the_whole_trial(tmp_path, end):
+    """A bag cut short and repaired with rosbag reindex (as the error for a damaged index
+    suggests) replayed "bit-identically" and was scored as a complete trial: its odometry
+    stopped before its commands (None), or before where its metadata says the drive ended."""
+    trial = make_trial()
+    if end is None:
+        problem = "ends at 3.98 s, but /cmd_vel runs to 5.96 s"
+    elif end == "reached":
+        trial.pose[-1, :2] = trial.goals["a"]  # whole, the drive ends at its last goal
+        trial = dataclasses.replace(trial, meta=dict(trial.meta, end="reached", task={"reach_radius": 0.7}))
+        gap = float(np.hypot(*(trial.pose[199, :2] - trial.goals["a"])))
+        problem = f"ends at 3.98 s {gap:.2f} m from goal a, which the trial reached (end: reached in /testbed/trial)"
+    else:
+        trial = dataclasses.replace(trial, meta=dict(trial.meta, end="max_time", max_time=5.98))
+        problem = "ends at 3.98 s, before the trial's max_time (5.98 s, end: max_time in /testbed/trial)"
+    whole = write_trial_bag(trial, tmp_path / "whole.bag")
+    read_trial_bag(whole)  # whole, it reads
+    check_recorded_bag(whole, load_world("scenario1"))
+    cut = write_trial_bag(_cut(trial, 200, commands=end is not None), tmp_path / "cut.bag")
+    message = f"{cut}: /odom: {problem}: the bag was cut short (and repaired by rosbag reindex?), so it is not the whole trial"
+    for read in (read_trial_bag, lambda p: check_recorded_bag(p, load_world("scenario1"))):
+        with pytest.raises(InputError) as err:
+            read(cut)
+        assert str(err.value) == message
+    for args in (["replay", "--check", str(cut)], ["run", "--bag", str(cut), "-e", "uniform", "--quiet"]):
+        done = subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True, timeout=120)
+        assert (done.returncode, done.stderr) == (2, f"testbed: error: {message}\n"), args
 
 
 def test_replay_of_an_empty_path_says_so():

@@ -169,7 +169,7 @@ def run_world(world_name: str, names: list[str], specs: list[TrialSpec], *, rate
     from testbed.world import load_world
 
     world = world or load_world(world_name)
-    bags = [saved_bag(save_bags, world.name, s.label) for s in specs if s.bag is None] if save_bags else []
+    bags = [saved_bag(save_bags, s) for s in specs if s.bag is None] if save_bags else []
     if save_bags and bags:
         check_output_names(save_bags, [path.name for path in bags])
     try:
@@ -294,31 +294,34 @@ def report_grouped_failures(failures: Iterable[tuple[str, str, str]], total: int
 
 
 def recorded_bags(folder: str) -> list[Path]:
-    """The .bag files of a --bags folder, sorted; InputError when there is no such folder, none
-    is in it, a folder there is named like one, or two are one recording (a link or a copy: it
-    would count as two trials)."""
-    import hashlib
-    from collections import Counter
-
+    """The .bag files of a --bags folder but hidden ones, sorted; InputError when there is no
+    such folder, none is in it, or a folder there is named like one. (Two files of one
+    recording are found when their odometry is checked: `checked_bags`.)"""
     if not Path(folder).is_dir():
         raise InputError(f"{folder}: no such folder")
-    paths = sorted(Path(folder).glob("*.bag"))
+    paths = sorted(p for p in Path(folder).glob("*.bag") if not p.name.startswith("."))  # (macOS's ._ files)
     if not paths:
         raise InputError(f"{folder}: no .bag files in this folder")
-    sizes = [path.stat().st_size if path.is_file() else None for path in paths]
-    shared = Counter(sizes)
-    seen: dict[str, Path] = {}
-    for path, size in zip(paths, sizes):
-        if size is None:
+    for path in paths:
+        if not path.is_file():
             raise InputError(f"{path}: not a file")
-        if shared[size] == 1:  # a bag of its own size has no copy: no need to read it through
-            continue
-        with open(path, "rb") as f:
-            digest = hashlib.file_digest(f, "sha256").hexdigest()
-        if digest in seen:
-            raise InputError(f"{path}: the same recording as {seen[digest].name} (each bag is one trial)")
-        seen[digest] = path
     return paths
+
+
+def checked_bags(specs: list[TrialSpec], world: World) -> None:
+    """Each recorded trial's bag checked before any estimator trains (`check_recorded_bag`);
+    InputError when two hold one recording (a link, a copy, or one compressed, reindexed or
+    filtered: it would count as two trials)."""
+    from bridges.bag import check_recorded_bag
+
+    seen: dict[str, str] = {}
+    for spec in specs:
+        assert spec.bag is not None  # bag_specs gives each spec its bag
+        digest = check_recorded_bag(spec.bag, world, spec.odom_topic)
+        if digest in seen:
+            raise InputError(f"{spec.bag}: the same recording as {Path(seen[digest]).name} (its odometry is "
+                             "identical; each bag is one trial)")
+        seen[digest] = spec.bag
 
 
 def _refuse_simulation_options(source: str) -> None:
@@ -401,11 +404,7 @@ def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple
         specs = protocol_specs(world, ops, trials_per_operator, seed)
     maps_for(world)  # a world no trial can be driven in is refused before any folder is made
     if recorded:
-        from bridges.bag import check_recorded_bag
-
-        for spec in specs:  # before any estimator trains
-            assert spec.bag is not None  # bag_specs gives each spec its bag
-            check_recorded_bag(spec.bag, world, spec.odom_topic)
+        checked_bags(specs, world)  # before any estimator trains
     else:
         check_drivable(world)
     if out_dir:  # a folder in the way of an output file, or an input, is found before the work, not after it
