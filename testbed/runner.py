@@ -409,10 +409,14 @@ def check_out_folder(out_dir: str | Path, names: Iterable[str], model_path: str 
 
 
 def prepare_estimators(names: list[str], world: World | None, *, params: dict[str, dict] | None = None,
-                       model_path: str | None = None, retrain: bool = False, quiet: bool = False) -> dict:
+                       model_path: str | None = None, retrain: bool = False, quiet: bool = False,
+                       implied: Iterable[str] = ()) -> dict:
     """Build every estimator by name, with its `params` if any, and let learned ones load or
     train what they need; one that fails here stays in the result as Unavailable, reported in
-    every trial."""
+    every trial. So does one of the `implied` (brought in by `--estimator all`, not named) that
+    refuses the input in `prepare` (e.g. MLOII without a world to train in), which is bad input
+    (InputError) for one named."""
+    from testbed.errors import InputError
     from testbed.plugins import EstimatorFailure, check_model_options, make_estimator, run_prepare
 
     check_model_file(model_path, retrain)
@@ -430,6 +434,10 @@ def prepare_estimators(names: list[str], world: World | None, *, params: dict[st
             run_prepare(name, est, world, model_path=model_path, retrain=retrain, quiet=quiet)
         except EstimatorFailure as failure:
             built[name] = Unavailable(failure.problem)
+        except InputError as exc:
+            if name not in implied:
+                raise
+            built[name] = Unavailable(str(exc).removeprefix(f"estimator {name!r}: "))
     return built
 
 

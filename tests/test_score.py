@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import TOY_BAYES_TREES, TOY_BAYES_TRIALS
 from testbed.cli import main
 from testbed.errors import InputError
 from testbed.featurelog import read_feature_log, write_feature_log
@@ -431,10 +432,21 @@ def test_mloii_retrain_without_a_world_is_bad_input(capsys, tmp_path):
     assert err == "testbed: error: estimator 'mloii': --retrain trains in a world: give it with --world\n"
 
 
-def test_all_is_every_estimator_as_in_run():
-    """`-e all` was an unknown estimator here. Without --world it reaches mloii, which needs one
-    (the timeout keeps a change of order from training mloii-bayes's model instead)."""
-    r = subprocess.run([sys.executable, "-m", "testbed", "score", "--features", str(EXAMPLE), "-e", "all"],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and r.stderr == (
+def test_all_is_every_estimator_as_in_run(toy_bayes_model):
+    """`-e all` was an unknown estimator here. Without --world it reaches mloii, which needs one:
+    that stopped the whole command (exit 2), though mloii was not asked for by name; now mloii is
+    reported and the others are scored (exit 1). Named, it is still bad input. (mloii-bayes's
+    parameters pick the session's toy model, so that no test trains the full one.)"""
+    toy = ["--param", f"mloii-bayes.trials={TOY_BAYES_TRIALS}", "--param", f"mloii-bayes.n_estimators={TOY_BAYES_TREES}"]
+    r = subprocess.run([sys.executable, "-m", "testbed", "score", "--features", str(EXAMPLE), "-e", "all", *toy,
+                        "--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 1, r.stderr
+    results = json.loads(r.stdout)["estimators"]
+    assert results["mloii"] == {"error": "estimator 'mloii' needs a world (--world) or a model file (--model)"}
+    assert {"boir", "mloii-bayes", "nearest", "uniform"} <= set(results)
+    assert all(results[n]["n"] == 1 for n in results if n != "mloii")
+    assert r.stderr.splitlines()[-1] == "testbed: 1 estimator(s) failed: mloii"
+    named = subprocess.run([sys.executable, "-m", "testbed", "score", "--features", str(EXAMPLE), "-e", "all", "-e",
+                            "mloii", *toy], capture_output=True, text=True, timeout=300)
+    assert named.returncode == 2 and named.stderr == (
         "testbed: error: estimator 'mloii': needs a world (--world) or a model file (--model)\n")
