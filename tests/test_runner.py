@@ -329,6 +329,35 @@ def test_compare_json_has_table_layout(tmp_path):
             assert t["ci_low"] < t["difference"] < t["ci_high"] and t["effect_size"] is not None
 
 
+def test_compare_bags_gives_the_table_of_the_same_trials_simulated(tmp_path):
+    """A colleague with only the bags could get means from `run --bags` but not the paired
+    tests: `compare --bags` takes a folder per world and gives what compare gives for the
+    simulated trials."""
+    trial_options = ["--operators", "p1,p2", "--trials-per-operator", "2", "--seed", "3", "--jobs", "1"]
+    for world in ("scenario1", "scenario2"):
+        r = run_testbed("run", "--world", world, "-e", "nearest", *trial_options, "--save-bags", str(tmp_path / world),
+                        "--quiet")
+        assert r.returncode == 0, r.stderr
+    live = run_testbed("compare", "--world", "scenario1", "--world", "scenario2", "-e", "boir", "-e", "nearest",
+                       *trial_options, "--json", "--quiet")
+    kept = run_testbed("compare", "--bags", str(tmp_path / "scenario1"), "--bags", str(tmp_path / "scenario2"),
+                       "-e", "boir", "-e", "nearest", "--json", "--quiet")
+    assert live.returncode == kept.returncode == 0, kept.stderr
+    a, b = json.loads(live.stdout)["scenarios"], json.loads(kept.stdout)["scenarios"]
+    assert list(a) == list(b) == ["scenario1", "scenario2"]
+    for world in a:
+        assert b[world]["trials"] == 4 and b[world]["estimators"] == a[world]["estimators"]
+        assert b[world]["tests"] == a[world]["tests"]
+    for args, message in [
+            (["--bags", str(tmp_path / "scenario1"), "--seed", "2"], "--seed: for simulated trials only; --bags gives recorded ones"),
+            (["--bags", str(tmp_path / "scenario1"), "--world", "scenario1"],
+             "--world: testbed bags name their world; give --bags folders or --world, not both"),
+            (["--bags", str(tmp_path / "scenario1"), "--bags", str(tmp_path / "scenario1")],
+             f"--bags: {tmp_path / 'scenario1'} and {tmp_path / 'scenario1'} are both world 'scenario1'; give each world once")]:
+        r = run_testbed("compare", *args, "-e", "nearest", "--quiet")
+        assert (r.returncode, r.stderr) == (2, f"testbed: error: {message}\n"), args
+
+
 def test_compare_without_world_compares_the_four_scenarios():
     r = run_testbed("compare", "--estimator", "uniform", "--operators", "p1", "--trials-per-operator", "1",
                     "--json", "--quiet")

@@ -10,7 +10,8 @@ from testbed.commands.command import Command
 from testbed.commands.completion import complete_estimator_or_all, complete_world
 from testbed.commands.paths import PathOption
 from testbed.commands.run import (check_backend, check_timeout_option, check_trial_options, param_option,
-                                  report_failures, report_left_out, report_trial_notes, run_world, trial_options)
+                                  recorded_bags, recorded_trials, refuse_simulation_options, report_failures,
+                                  report_left_out, report_trial_notes, run_world, trial_options)
 from testbed.errors import InputError
 
 DEFAULT_WORLDS = ("scenario1", "scenario2", "scenario3", "scenario4")
@@ -25,12 +26,14 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
               shell_complete=complete_estimator_or_all)
 @param_option
 @trial_options
+@click.option("--bags", "bags_dirs", type=PathOption(file_okay=False), multiple=True,
+              help="A folder of one world's recorded bags, scored instead of simulating (repeatable: a world each).")
 @click.option("--out", "out_dir", type=PathOption(readable=False, file_okay=False), default=None,
               help="Write compare.md, compare.json, compare-trials.csv and the two figures here.")
 def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: tuple[str, ...], operators: str,
             trials_per_operator: int, seed: int, rate: float, timeout: float | None, jobs: int | None, backend: str,
             scheduler: str | None, model_path: str | None, retrain: bool, as_json: bool, quiet: bool,
-            out_dir: str | None) -> None:
+            bags_dirs: tuple[str, ...], out_dir: str | None) -> None:
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
     from testbed.compare import compare_results, comparison_dict, markdown_table, write_comparison
     from testbed.files import output_folders
@@ -47,15 +50,27 @@ def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: 
     names, left_out = resolve_estimators(estimators or DEFAULT_ESTIMATORS)
     report_left_out(left_out)
     params = parse_params(param_values, names)
-    loaded = [load_world(w) for w in (worlds or DEFAULT_WORLDS)]
+    if bags_dirs:  # each folder one world's trials, every bag checked before the first world runs
+        refuse_simulation_options("--bags")
+        if worlds:
+            raise InputError("--world: testbed bags name their world; give --bags folders or --world, not both")
+        recorded = [recorded_trials(recorded_bags(folder)) for folder in bags_dirs]
+        refs, loaded = list(bags_dirs), [world for world, _ in recorded]
+        trials = [specs for _, specs in recorded]
+    else:
+        refs = list(worlds or DEFAULT_WORLDS)
+        loaded = [load_world(w) for w in refs]
+        for world in loaded:
+            maps_for(world)  # refuses a world no trial can be driven in before the first world runs
+            check_drivable(world)
+        trials = [protocol_specs(world, ops, trials_per_operator, seed) for world in loaded]
     seen: dict[str, str] = {}
-    for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):
+    for ref, world in zip(refs, loaded):
         if world.name in seen:
-            raise InputError(f"--world: {seen[world.name]} and {ref} are both world {world.name!r}; "
+            option = "--bags" if bags_dirs else "--world"
+            raise InputError(f"{option}: {seen[world.name]} and {ref} are both world {world.name!r}; "
                              "give each world once")
         seen[world.name] = ref
-        maps_for(world)  # refuses a world no trial can be driven in before the first world runs
-        check_drivable(world)
     if out_dir:  # a folder in the way of an output file, or an input, is found before the work, not after it
         from testbed.compare import COMPARISON_OUTPUTS
         from testbed.runner import check_out_folder
@@ -63,13 +78,15 @@ def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: 
         check_out_folder(out_dir, COMPARISON_OUTPUTS, model_path, retrain)
     results = []
     with output_folders(out_dir):
-        for ref, world in zip(worlds or DEFAULT_WORLDS, loaded):
-            specs = protocol_specs(world, ops, trials_per_operator, seed)
-            result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
-                               model_path=model_path, retrain=retrain, quiet=quiet, world=world, params=params,
-                               timeout=timeout)
-            result.provenance = provenance([world], rate=rate, seed=seed, operators=ops,
-                                           trials_per_operator=trials_per_operator, model_path=model_path)
+        for world, specs in zip(loaded, trials):
+            result = run_world(world, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
+                               model_path=model_path, retrain=retrain, quiet=quiet, params=params, timeout=timeout)
+            if bags_dirs:
+                result.provenance = provenance([world], rate=rate, bags=[s.bag for s in specs if s.bag],
+                                               model_path=model_path)
+            else:
+                result.provenance = provenance([world], rate=rate, seed=seed, operators=ops,
+                                               trials_per_operator=trials_per_operator, model_path=model_path)
             report_failures(result, name_world=True)
             report_trial_notes(result)
             results.append(result)

@@ -154,21 +154,22 @@ def progress_bar(total: int, desc: str, quiet: bool) -> tqdm:
     return tqdm(total=total, desc=desc, unit="trial", disable=quiet, leave=False, dynamic_ncols=True)
 
 
-def run_world(world_name: str, names: list[str], specs: list[TrialSpec], *, rate: float, jobs: int, backend: str,
+def run_world(world: World | str, names: list[str], specs: list[TrialSpec], *, rate: float, jobs: int, backend: str,
               scheduler: str | None, model_path: str | None, retrain: bool, quiet: bool,
-              save_bags: str | None = None, world: World | None = None, params: dict[str, dict] | None = None,
+              save_bags: str | None = None, params: dict[str, dict] | None = None,
               timeout: float | None = None) -> RunResult:
-    """Prepare the estimators for one world and run its trials; returns a RunResult. With
-    `save_bags`, no partial bag is left there, whatever stops the run."""
+    """Prepare the estimators for one world (a World, or a name or path to load) and run its
+    trials; returns a RunResult. With `save_bags`, no partial bag is left there, whatever stops
+    the run."""
     from concurrent.futures.process import BrokenProcessPool
 
     from bridges.bag import remove_partial_bags
     from testbed.files import check_output_names
     from testbed.plugins import describe_error
     from testbed.runner import RunResult, parameters_of, prepare_estimators, run_trials, saved_bag
-    from testbed.world import load_world
+    from testbed.world import as_world
 
-    world = world or load_world(world_name)
+    world = as_world(world)
     bags = [saved_bag(save_bags, s) for s in specs if s.bag is None] if save_bags else []
     if save_bags and bags:
         check_output_names(save_bags, [path.name for path in bags])
@@ -308,6 +309,24 @@ def recorded_bags(folder: str) -> list[Path]:
     return paths
 
 
+def recorded_trials(paths: list[str] | list[Path], world: World | None = None,
+                    odom_topic: str = "/odom") -> tuple[World, list[TrialSpec]]:
+    """The world and trials of recorded bags, checked before any estimator trains: `world`, or
+    the one testbed bags name (a foreign bag is refused, asking for --world), whose maps are
+    built, and every bag (`checked_bags`)."""
+    from testbed.maps import maps_for
+    from testbed.runner import bag_specs
+
+    if world is None:
+        from bridges.bag import bags_world
+
+        world = bags_world(paths)
+    specs = bag_specs(world, paths, odom_topic)
+    maps_for(world)  # a world no trial can be driven in is refused before any folder is made
+    checked_bags(specs, world)
+    return world, specs
+
+
 def checked_bags(specs: list[TrialSpec], world: World) -> None:
     """Each recorded trial's bag checked before any estimator trains (`check_recorded_bag`);
     InputError when two hold one recording (a link, a copy, or one compressed, reindexed or
@@ -324,7 +343,7 @@ def checked_bags(specs: list[TrialSpec], world: World) -> None:
         seen[digest] = spec.bag
 
 
-def _refuse_simulation_options(source: str) -> None:
+def refuse_simulation_options(source: str) -> None:
     """The options that only shape simulated trials, given with recorded ones: they would be
     ignored, so they are refused."""
     ctx = click.get_current_context()
@@ -368,7 +387,7 @@ def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple
     from testbed.estimator_params import parse_params
     from testbed.maps import maps_for
     from testbed.report import run_table, to_json, write_run
-    from testbed.runner import bag_specs, protocol_specs, provenance, resolve_estimators
+    from testbed.runner import protocol_specs, provenance, resolve_estimators
     from testbed.world import load_world
 
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
@@ -381,31 +400,18 @@ def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple
         raise InputError("--bags and --bag: give one or the other")
     recorded = bool(bags_dir or bag_file)  # trials from bags, not simulated
     if recorded:
-        _refuse_simulation_options("--bags" if bags_dir else "--bag")
+        refuse_simulation_options("--bags" if bags_dir else "--bag")
     elif _given(click.get_current_context(), "odom_topic"):
         raise InputError("--odom-topic: for recorded trials only (--bag, --bags); simulated ones have no topics")
     if world_name is None and not recorded:
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")
     world = load_world(world_name) if world_name is not None else None
     if recorded:
-        if bag_file:
-            paths: list[str] | list[Path] = [bag_file]
-        else:
-            assert bags_dir is not None  # recorded, and not --bag: --bags
-            paths = recorded_bags(bags_dir)
-        if world is None:  # testbed bags name their world; a foreign bag is refused, asking for --world
-            from bridges.bag import bags_world
-
-            world = bags_world(paths)
-            world_name = world.name
-        specs = bag_specs(world, paths, odom_topic)
+        world, specs = recorded_trials([bag_file] if bag_file else recorded_bags(str(bags_dir)), world, odom_topic)
     else:
         assert world is not None  # --world is required above for simulated trials
         specs = protocol_specs(world, ops, trials_per_operator, seed)
-    maps_for(world)  # a world no trial can be driven in is refused before any folder is made
-    if recorded:
-        checked_bags(specs, world)  # before any estimator trains
-    else:
+        maps_for(world)  # a world no trial can be driven in is refused before any folder is made
         check_drivable(world)
     if out_dir:  # a folder in the way of an output file, or an input, is found before the work, not after it
         from testbed.report import run_output_names
@@ -414,8 +420,8 @@ def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple
         check_out_folder(out_dir, run_output_names([s.label for s in specs]), model_path, retrain)
     # made once the input is known good, before the work; removed again if still empty when it fails
     with output_folders(out_dir, save_bags):
-        result = run_world(world.name, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
-                           model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags, world=world,
+        result = run_world(world, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
+                           model_path=model_path, retrain=retrain, quiet=quiet, save_bags=save_bags,
                            params=params, timeout=timeout)
         result.provenance = provenance([world], rate=rate, seed=seed, operators=ops,
                                        trials_per_operator=trials_per_operator, bags=[s.bag for s in specs if s.bag],
