@@ -17,6 +17,7 @@ from typing import Any, Sequence
 from bridges.ros import IntentTopics, RateGate, check_first_reset, make_estimators, master_ready, publish, ros_node
 from bridges.ros_watch import watch_master
 from testbed.geometry import wrap
+from testbed.protocol import DEFAULT_RATE
 
 
 @dataclass
@@ -25,7 +26,7 @@ class LiveOptions:
 
     odom_topic: str | None = "odom"  # relative: under the node's namespace
     pose_topic: str | None = None
-    rate: float = 10.0
+    rate: float = DEFAULT_RATE
     goals_frame: str = "odom"
     master_timeout: float = 5.0
     model_path: str | None = None  # for learned estimators, instead of the world's cached model

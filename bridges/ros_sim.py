@@ -19,6 +19,7 @@ import numpy as np
 
 from bridges.ros import IntentTopics, RateGate, check_first_reset, make_estimators, master_ready, ros_node
 from bridges.ros_watch import watch_master
+from testbed.protocol import DEFAULT_RATE
 
 REANCHOR_S = 0.25
 
@@ -28,7 +29,7 @@ class SimOptions:
     """Pacing and rates of the simulation node."""
 
     speed: float = 1.0
-    rate: float = 10.0
+    rate: float = DEFAULT_RATE
     seed: int = 0
     master_timeout: float = 5.0
     model_path: str | None = None  # for learned estimators, instead of the world's cached model

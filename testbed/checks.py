@@ -18,13 +18,13 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.protocol import DEFAULT_RATE
 
 if TYPE_CHECKING:
     from testbed.world import World
 
 OPERATOR = "p1"
 SEEDS = (0, 1)  # two trials: one instance running both must give the second as a fresh copy does
-RATE = 10.0  # the steps' rate (Hz), run's default: an update slower than 1 / RATE falls behind
 
 
 # Each check's id (in --json) and what it checks.
@@ -99,7 +99,7 @@ def _trial(world: World, index: int, scans: bool) -> tuple[list, list[str], Any]
         start = uniform_start(world, maps, goals.index(tour[0]), np.random.default_rng(SEEDS[1]))
         trial = simulate_trial(world, OPERATOR, SEEDS[1], start_pose=start, goal_sequence=tour, indications=True,
                                lidar=scans)
-    return observe(trial, maps, RATE).steps, list(trial.goals), Context(positions=trial.goals, world=world, maps=maps)
+    return observe(trial, maps, DEFAULT_RATE).steps, list(trial.goals), Context(positions=trial.goals, world=world, maps=maps)
 
 
 def _plugin_call(call: Callable[[], Any]) -> tuple[Any, str]:

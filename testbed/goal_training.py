@@ -36,7 +36,7 @@ import numpy as np
 
 from testbed.errors import InputError
 from testbed.metrics import CLIP
-from testbed.protocol import PROTOCOL_OPERATORS
+from testbed.protocol import DEFAULT_RATE, PROTOCOL_OPERATORS
 
 if TYPE_CHECKING:
     from sklearn.ensemble import RandomForestClassifier
@@ -50,7 +50,6 @@ TRAINING_WORLDS = ("training1", "training2", "training3")
 DEFAULT_OPERATORS = PROTOCOL_OPERATORS
 DEFAULT_TRIALS = 300
 DEFAULT_TREES = 25
-DEFAULT_RATE = 10.0
 SEQUENCE_LENGTHS = (1, 2, 3)
 SEQUENCE_WEIGHTS = (0.40, 0.35, 0.25)
 SCORE_CLIP = 1e-3

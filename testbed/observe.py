@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from testbed.errors import InputError
+from testbed.protocol import DEFAULT_RATE
 from testbed.featurelog import FEATURES
 from testbed.features import FeatureStage, Indication, Step
 
@@ -38,7 +39,7 @@ def update_indices(t: np.ndarray, rate: float) -> np.ndarray:
     """Indices of the samples at which estimators update: the latest sample at or before each
     multiple of 1/rate from the first sample on."""
     if not 1e-9 <= rate <= 1e9:  # a period of at least the grid's 1 ns, and one that fits its int64
-        raise InputError(f"--rate: expected a rate from 1e-9 to 1e9 Hz, got {rate}")
+        raise InputError(f"rate: expected a rate from 1e-9 to 1e9 Hz, got {rate}")
     if t.size == 0:
         return np.zeros(0, dtype=int)
     # Integer nanoseconds keep the grid exact, whatever the sample rate of the source. A sample
@@ -50,7 +51,7 @@ def update_indices(t: np.ndarray, rate: float) -> np.ndarray:
     return np.flatnonzero(first_tick < np.append(ns[1:], ns[-1] + 1))
 
 
-def observe(trial: Trial, maps: WorldMaps | None, rate: float = 10.0) -> Observations:
+def observe(trial: Trial, maps: WorldMaps | None, rate: float = DEFAULT_RATE) -> Observations:
     """Run the shared feature stage over a trial at `rate` Hz."""
     stage = FeatureStage(trial.goals, maps)
     idx = update_indices(trial.t, rate)

@@ -12,3 +12,9 @@ MAX_TREES = 10_000
 # A training seed is the forest's random_state, which scikit-learn takes up to 2**32 - 1
 # (evaluation seeds are hashed, so any size serves them).
 MAX_SEED = 2**32 - 1
+# Estimators update at DEFAULT_RATE (Hz) unless --rate says otherwise (the papers give no rate),
+# and learned estimators' training rows are taken at it. A rate below MIN_RATE has no update
+# period to speak of; simulated trials have a state every control tick, SIM_RATE (1 / sim.CONTROL_DT).
+DEFAULT_RATE = 10.0
+MIN_RATE = 0.01
+SIM_RATE = 50.0

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any, Callable, Iterable, Iterator
 import numpy as np
 
 from testbed.metrics import TrialScore, score_labelled, summarise
+from testbed.protocol import DEFAULT_RATE
 
 if TYPE_CHECKING:
     from testbed.estimator import Context, Estimator
@@ -355,7 +356,7 @@ def reads_scans(estimators: dict) -> bool:
     return any(getattr(e, "uses_scan", True) for e in estimators.values() if not isinstance(e, Unavailable))
 
 
-def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = 10.0, jobs: int = 1,
+def run_trials(specs: list[TrialSpec], estimators: dict, *, rate: float = DEFAULT_RATE, jobs: int = 1,
                lidar: bool | None = None, save_bags: str | None = None, backend: str = "loky",
                timeout: float | None = None,
                progress: Callable[[TrialResult], None] | None = None) -> Iterator[TrialResult]:

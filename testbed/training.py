@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 
 from testbed.errors import InputError
-from testbed.protocol import MAX_SEED, PROTOCOL_OPERATORS
+from testbed.protocol import DEFAULT_RATE, MAX_SEED, PROTOCOL_OPERATORS
 
 if TYPE_CHECKING:
     from sklearn.ensemble import RandomForestClassifier
@@ -51,7 +51,6 @@ DEFAULT_TREES = 50
 FOREST_PARAMS = {"criterion": "gini", "max_features": "sqrt", "bootstrap": True}
 DEFAULT_OPERATORS = PROTOCOL_OPERATORS
 DEFAULT_TRIALS = 160
-DEFAULT_RATE = 10.0
 MIN_START_PATH = 2.5
 TEST_FRACTION = 0.3
 

@@ -18,6 +18,7 @@ from ros_fixtures import Bridge, free_port, ros_env, ros_master, ros_node, runni
 from bridges.goals_file import parse_goals_document
 from bridges.ros_names import intent_namespaces, ros_name
 from testbed.errors import InputError
+from testbed_cli import run_testbed
 
 WORLD = "scenario1"
 GOALS = ["a", "b", "c"]  # scenario1's goals, in order
@@ -56,9 +57,6 @@ def connected(*endpoints) -> bool:
     return all(e.get_num_connections() > 0 for e in endpoints)
 
 
-def run_cli(*args: str, env: dict[str, str] | None = None, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "testbed", *args], env=env, capture_output=True, text=True,
-                          timeout=timeout)
 
 
 # --- without ROS, and without a master -------------------------------------------------------
@@ -102,11 +100,11 @@ def test_without_rospy_the_bridge_says_how_to_install_ros_in_one_line(tmp_path):
 def test_bad_goals_file_is_one_line_exit_2(tmp_path):
     path = tmp_path / "goals.yaml"
     path.write_text("goals:\n  a: [0, 0]\n  b: [1, oops]\n")
-    done = run_cli("bridge", "--no-sim", "--goals", str(path))
+    done = run_testbed("bridge", "--no-sim", "--goals", str(path))
     assert done.returncode == 2
     assert done.stderr.strip() == f'testbed: error: {path}: goals.b: expected [x, y] numbers, got [1, "oops"]'
     path.write_text("goals: " + "[" * 5000 + "]" * 5000 + "\n")  # was a RecursionError
-    done = run_cli("bridge", "--no-sim", "--goals", str(path))
+    done = run_testbed("bridge", "--no-sim", "--goals", str(path))
     assert done.returncode == 2
     assert done.stderr.strip() == f"testbed: error: {path}: document: invalid YAML (nested too deeply)"
 
@@ -162,7 +160,7 @@ def test_remappings_and_frames_rospy_or_tf2_would_refuse():
     (["--world", WORLD, "-e", "mloii", "--model", "absent.npz"], "absent.npz: no such model file"),  # as run says it
 ])
 def test_bad_options_are_one_line_exit_2(args, message):
-    done = run_cli("bridge", *args)
+    done = run_testbed("bridge", *args)
     assert done.returncode == 2
     assert done.stderr.startswith("testbed: error: ") and message in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
@@ -174,22 +172,22 @@ def test_without_rospy_bridge_says_how_to_install_and_every_other_command_works(
         (shim / module).mkdir(parents=True)
         (shim / module / "__init__.py").write_text(f"raise ImportError('no module named {module} (test shim)')\n")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(shim), os.environ.get("PYTHONPATH", "")])}
-    done = run_cli("bridge", "--world", WORLD, env=env)
+    done = run_testbed("bridge", "--world", WORLD, env=env)
     assert done.returncode == 2, done.stderr
     assert "cannot import rospy" in done.stderr
     assert "apt-get install ros-core python3-rospy python3-std-msgs" in done.stderr
     assert "--system-site-packages" in done.stderr
     assert "Traceback" not in done.stderr
-    assert run_cli("--help", env=env).returncode == 0
-    listed = run_cli("worlds", env=env)
+    assert run_testbed("--help", env=env).returncode == 0
+    listed = run_testbed("worlds", env=env)
     assert listed.returncode == 0 and WORLD in listed.stdout
-    assert "rospy" not in run_cli("bridge", "--help", env=env).stderr
+    assert "rospy" not in run_testbed("bridge", "--help", env=env).stderr
 
 
 def test_unreachable_master_is_a_clear_error_after_the_timeout(tmp_path):
     uri = f"http://127.0.0.1:{free_port()}/"
     started = time.monotonic()
-    done = run_cli("bridge", "--no-sim", "--world", WORLD, "--master-timeout", "1", env=ros_env(uri, tmp_path))
+    done = run_testbed("bridge", "--no-sim", "--world", WORLD, "--master-timeout", "1", env=ros_env(uri, tmp_path))
     elapsed = time.monotonic() - started
     assert done.returncode == 2
     assert f"ROS master {uri} unreachable after 1 s" in done.stderr
@@ -210,7 +208,7 @@ def test_unreachable_master_is_a_clear_error_after_the_timeout(tmp_path):
 def test_a_malformed_master_uri_namespace_or_remapping_is_one_line(tmp_path, env, args, message):
     """They made the URL parsers raise (a traceback), let the node run with nothing registered,
     or had rospy print a line of its own at import before testbed's."""
-    done = run_cli("bridge", "--world", WORLD, "--master-timeout", "1", *args,
+    done = run_testbed("bridge", "--world", WORLD, "--master-timeout", "1", *args,
                    env={**ros_env(f"http://127.0.0.1:{free_port()}/", tmp_path), **env})
     assert done.returncode == 2, done.stderr
     assert done.stderr.startswith("testbed: error: ") and message in done.stderr
@@ -221,7 +219,7 @@ def test_a_malformed_master_uri_namespace_or_remapping_is_one_line(tmp_path, env
 def test_an_unreachable_master_is_found_before_a_model_trains(tmp_path, mode):
     """Training first (minutes, for a real model) and then finding no master wasted the wait."""
     uri = f"http://127.0.0.1:{free_port()}/"
-    done = run_cli("bridge", *mode, "--world", WORLD, "-e", "mloii", "--param", "mloii.trials=6", "--master-timeout",
+    done = run_testbed("bridge", *mode, "--world", WORLD, "-e", "mloii", "--param", "mloii.trials=6", "--master-timeout",
                    "1", env={**ros_env(uri, tmp_path), "XDG_CACHE_HOME": str(tmp_path / "cache")})
     assert done.returncode == 2 and done.stderr.startswith(f"testbed: error: ROS master {uri} unreachable after 1 s")
     assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "cache" / "testbed" / "models").exists()
@@ -392,7 +390,7 @@ def test_no_sim_learned_estimator_from_a_model_file_with_a_goals_file(ros_master
     model = toy_mloii_model
     goals = tmp_path / "goals.yaml"
     goals.write_text("goals:\n" + "".join(f"  {g}: [{x}, {y}]\n" for g, (x, y) in load_world(WORLD).goals.items()))
-    refused = run_cli("bridge", "--no-sim", "--goals", str(goals), "-e", "mloii")
+    refused = run_testbed("bridge", "--no-sim", "--goals", str(goals), "-e", "mloii")
     assert refused.returncode == 2 and "estimator 'mloii': needs a world (--world) or a model file (--model)" in refused.stderr
     other = tmp_path / "other.yaml"
     other.write_text("goals:\n  dock: [1.0, 1.0]\n  bench: [5.0, 1.0]\n  door: [3.0, 6.0]\n")

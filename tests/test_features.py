@@ -135,7 +135,7 @@ def test_an_update_rate_without_a_grid_is_bad_input(rate):
     from testbed.errors import InputError
     from testbed.observe import update_indices
 
-    with pytest.raises(InputError, match=r"--rate: expected a rate from 1e-9 to 1e9 Hz, got "):
+    with pytest.raises(InputError, match=r"rate: expected a rate from 1e-9 to 1e9 Hz, got "):
         update_indices(np.arange(5) * 0.02, rate)
     assert list(update_indices(np.arange(5) * 1e-9, 1e9)) == [0, 1, 2, 3, 4]  # one sample per 1 ns
 

@@ -7,7 +7,7 @@ from testbed.joystick import (KEY_DOWN, KEY_LEFT, KEY_RIGHT, KEY_UP, Joystick, S
 
 
 def test_key_codes_are_pybullets():
-    p = pytest.importorskip("pybullet")
+    import pybullet as p
     assert (KEY_LEFT, KEY_RIGHT, KEY_UP, KEY_DOWN) == (p.B3G_LEFT_ARROW, p.B3G_RIGHT_ARROW,
                                                        p.B3G_UP_ARROW, p.B3G_DOWN_ARROW)
 

@@ -15,6 +15,7 @@ import pytest
 
 from testbed import hookspecs, plugins
 from testbed.errors import InputError, Terminated
+from testbed_cli import run_testbed
 from testbed.estimator import Context, Estimator
 from testbed.features import Step
 from testbed.world import load_world
@@ -50,9 +51,8 @@ def plugin_dir(tmp_path, monkeypatch):
 
 
 def run_cli(*args, env_extra=None):
-    env = dict(os.environ, **(env_extra or {}))
-    return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True,
-                          env=env, cwd=ROOT, timeout=120)
+    """`run_testbed` from the repository's root, with `env_extra` in its environment."""
+    return run_testbed(*args, env=dict(os.environ, **(env_extra or {})), cwd=ROOT, timeout=120)
 
 
 def test_builtins_are_listed_ok_from_this_distribution():

@@ -6,7 +6,6 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -14,13 +13,8 @@ import numpy as np
 import pytest
 
 from bridges.bag import TIME_ORIGIN_NS, read_trial_bag, write_trial_bag
-from testbed_cli import default_sigint
+from testbed_cli import TESTBED, default_sigint, run_testbed
 
-TESTBED = [sys.executable, "-m", "testbed"]
-
-
-def run_cli(*args, **kw):
-    return subprocess.run([*TESTBED, *map(str, args)], capture_output=True, text=True, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +22,7 @@ def recorded(tmp_path_factory):
     """The issue's example twice: two scenario1 trials of p1 with seed 7, into two folders."""
     out = [tmp_path_factory.mktemp(f"rec{i}") for i in range(2)]
     for d in out:
-        proc = run_cli("record", "--world", "scenario1", "--operator", "p1", "--trials", 2, "--seed", 7,
+        proc = run_testbed("record", "--world", "scenario1", "--operator", "p1", "--trials", 2, "--seed", 7,
                        "--out", d, "--quiet")
         assert proc.returncode == 0, proc.stderr
     return out
@@ -70,7 +64,7 @@ def test_recording_again_gives_byte_identical_odometry(recorded):
 
 def test_replay_check_is_bit_identical(recorded):
     bag = recorded[0] / "scenario1-p1-s7-000.bag"
-    proc = run_cli("replay", bag, "--check")
+    proc = run_testbed("replay", bag, "--check")
     assert proc.returncode == 0, proc.stderr
     scans = len(read_trial_bag(bag).scan_t)
     assert ("max position deviation 0 m, max yaw deviation 0 rad, max speed deviation 0 m/s, "
@@ -79,7 +73,7 @@ def test_replay_check_is_bit_identical(recorded):
 
 def test_replay_refuses_an_empty_world_option(recorded):
     """--world '' was taken for no --world, and the bag replayed in its recorded world."""
-    proc = run_cli("replay", recorded[0] / "scenario1-p1-s7-000.bag", "--world", "")
+    proc = run_testbed("replay", recorded[0] / "scenario1-p1-s7-000.bag", "--world", "")
     assert proc.returncode == 2 and proc.stderr == "testbed: error: --world: expected a world name or file path, got ''\n"
 
 
@@ -98,16 +92,16 @@ def test_replay_check_fails_on_a_changed_scan(recorded, tmp_path):
 
     source = recorded[0] / "scenario1-p1-s7-000.bag"
     bag = _edited(source, tmp_path / "scan.bag", "/scan", nearer)
-    proc = run_cli("replay", bag, "--check")
+    proc = run_testbed("replay", bag, "--check")
     assert proc.returncode == 1 and "max yaw-rate deviation 0 rad/s, max range deviation 0.25 m over " in proc.stdout
     assert "(NOT bit-identical)" in proc.stdout
     quiet = _with_metadata(tmp_path, source, "noiseless",
                            lambda meta: json.dumps({**meta, "lidar": {**meta["lidar"], "noise": 0.0}}))
-    proc = run_cli("replay", quiet, "--check")
+    proc = run_testbed("replay", quiet, "--check")
     assert proc.returncode == 1 and "max position deviation 0 m," in proc.stdout and "(NOT bit-identical)" in proc.stdout
     bad = _with_metadata(tmp_path, source, "badrate",
                          lambda meta: json.dumps({**meta, "lidar": {**meta["lidar"], "rate": 7}}))
-    proc = run_cli("replay", bad, "--check")
+    proc = run_testbed("replay", bad, "--check")
     assert proc.returncode == 2 and proc.stderr == (
         f"testbed: error: {bad}: /testbed/trial: lidar: rate and noise: expected a rate the simulation can scan at "
         "and a noise >= 0, got 7 and 0.01\n"), proc.stderr
@@ -125,7 +119,7 @@ def test_replay_refuses_unusable_lidar_metadata_in_one_line(recorded, tmp_path, 
     source = recorded[0] / "scenario1-p1-s7-000.bag"
     bad = _with_metadata(tmp_path, source, f"bad{field}",
                          lambda meta: json.dumps({**meta, "lidar": {**meta["lidar"], field: value}}))
-    proc = run_cli("replay", bad)
+    proc = run_testbed("replay", bad)
     assert proc.returncode == 2 and proc.stderr.startswith(
         f"testbed: error: {bad}: /testbed/trial: lidar: rate and noise: expected ") and proc.stderr.count("\n") == 1, proc.stderr
     assert str(10**400) not in proc.stderr  # the value named, not its 401 digits
@@ -141,7 +135,7 @@ def test_replay_reports_a_changed_odometry_twist(recorded, tmp_path):
         return m
 
     bag = _edited(recorded[0] / "scenario1-p1-s7-000.bag", tmp_path / "twist.bag", "/odom", faster)
-    proc = run_cli("replay", bag, "--check")
+    proc = run_testbed("replay", bag, "--check")
     assert proc.returncode == 1
     assert ("max position deviation 0 m, max yaw deviation 0 rad, max speed deviation 1.5 m/s, "
             "max yaw-rate deviation 0 rad/s, max range deviation 0 m over 229 scans (NOT bit-identical)") in proc.stdout
@@ -154,7 +148,7 @@ def test_replay_without_a_start_pose_names_the_bag(recorded, tmp_path):
 
     bag = _with_metadata(tmp_path, recorded[0] / "scenario1-p1-s7-000.bag", "nostart",
                          lambda meta: json.dumps({k: v for k, v in meta.items() if k != "start_pose"}))
-    proc = run_cli("replay", bag)
+    proc = run_testbed("replay", bag)
     assert proc.returncode == 2 and proc.stderr == (f"testbed: error: {bag}: /testbed/trial: no start_pose "
                                                     "recorded: cannot re-drive it\n"), proc.stderr
 
@@ -173,7 +167,7 @@ def test_replay_refuses_a_start_pose_outside_the_arena_or_in_an_obstacle(recorde
     for name, (start, message) in cases.items():
         bag = _with_metadata(tmp_path, recorded[0] / "scenario1-p1-s7-000.bag", name,
                              lambda meta: json.dumps({**meta, "start_pose": start}))
-        proc = run_cli("replay", bag, "--check")
+        proc = run_testbed("replay", bag, "--check")
         assert proc.returncode == 2 and proc.stderr == f"testbed: error: {bag}: /testbed/trial: {message}\n", \
             proc.stderr
 
@@ -181,7 +175,7 @@ def test_replay_check_fails_on_a_changed_command(recorded, tmp_path):
     trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
     trial.cmd[100, 1] += 0.3
     bag = write_trial_bag(trial, tmp_path / "changed.bag")
-    proc = run_cli("replay", bag, "--check")
+    proc = run_testbed("replay", bag, "--check")
     assert proc.returncode == 1
     deviation = float(proc.stdout.split("max position deviation ")[1].split(" m")[0])
     assert deviation > 0.01 and "NOT bit-identical" in proc.stdout
@@ -191,7 +185,7 @@ def test_replay_without_true_goal(recorded, tmp_path):
     """The true goal is not needed to re-drive a trial: a bag without it replays bit-identically."""
     from test_bag import _without
 
-    proc = run_cli("replay", _without(tmp_path, recorded[0] / "scenario1-p1-s7-000.bag", "/intent/true_goal"),
+    proc = run_testbed("replay", _without(tmp_path, recorded[0] / "scenario1-p1-s7-000.bag", "/intent/true_goal"),
                    "--check")
     assert proc.returncode == 0 and "(bit-identical)" in proc.stdout, proc.stderr
 
@@ -199,11 +193,11 @@ def test_replay_without_true_goal(recorded, tmp_path):
 def test_replay_names_an_unknown_world(recorded, tmp_path):
     trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
     trial.world = "atlantis"
-    proc = run_cli("replay", write_trial_bag(trial, tmp_path / "x.bag"))
+    proc = run_testbed("replay", write_trial_bag(trial, tmp_path / "x.bag"))
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "recorded in world 'atlantis', which is not known here" in proc.stderr
     # and so does scoring a folder of such bags, which takes the world from the first one
-    proc = run_cli("run", "--bags", tmp_path, "-e", "nearest", "--quiet")
+    proc = run_testbed("run", "--bags", tmp_path, "-e", "nearest", "--quiet")
     assert proc.returncode == 2 and proc.stderr.startswith(f"testbed: error: {tmp_path / 'x.bag'}: recorded in "
                                                            "world 'atlantis', which is not known here"), proc.stderr
     assert "give its file with --world" in proc.stderr
@@ -216,9 +210,9 @@ def test_replay_takes_the_world_from_world_when_the_bag_names_an_unknown_one(rec
     trial.world = "atlantis"
     bag = write_trial_bag(trial, tmp_path / "x.bag")
     world_file = Path(__file__).resolve().parent.parent / "worlds/scenario1.yaml"
-    proc = run_cli("replay", bag, "--world", world_file, "--check")
+    proc = run_testbed("replay", bag, "--world", world_file, "--check")
     assert proc.returncode == 0 and "(bit-identical)" in proc.stdout, proc.stderr
-    proc = run_cli("replay", bag, "--world", "scenario2", "--check")
+    proc = run_testbed("replay", bag, "--world", "scenario2", "--check")
     assert proc.returncode == 2 and proc.stderr == (
         f"testbed: error: {bag}: world 'scenario2' differs from the one recorded (digest 2ecb02eefc1802f6 here, "
         "5a19d330094eac97 in the bag)\n"), proc.stderr
@@ -227,19 +221,19 @@ def test_replay_takes_the_world_from_world_when_the_bag_names_an_unknown_one(rec
 def test_replay_detects_a_changed_world(recorded, tmp_path):
     trial = read_trial_bag(recorded[0] / "scenario1-p1-s7-000.bag")
     trial.world_digest = "0" * 16
-    proc = run_cli("replay", write_trial_bag(trial, tmp_path / "x.bag"))
+    proc = run_testbed("replay", write_trial_bag(trial, tmp_path / "x.bag"))
     assert proc.returncode == 2 and "differs from the one recorded" in proc.stderr
     # scoring a folder of such bags takes the world from them: the same check, of every bag
     import shutil
 
     shutil.copy(recorded[0] / "scenario1-p1-s7-000.bag", tmp_path / "a.bag")  # sorts first, and is good
-    proc = run_cli("run", "--bags", tmp_path, "-e", "nearest", "--quiet")
+    proc = run_testbed("run", "--bags", tmp_path, "-e", "nearest", "--quiet")
     assert proc.returncode == 2 and proc.stderr.startswith(f"testbed: error: {tmp_path / 'x.bag'}: world "
                                                            "'scenario1' differs from the one recorded"), proc.stderr
 
 
 def test_no_scan(tmp_path):
-    proc = run_cli("record", "--world", "scenario2", "--operator", "p2", "--seed", 1, "--out", tmp_path,
+    proc = run_testbed("record", "--world", "scenario2", "--operator", "p2", "--seed", 1, "--out", tmp_path,
                    "--no-scan", "--quiet")
     assert proc.returncode == 0, proc.stderr
     trial = read_trial_bag(tmp_path / "scenario2-p2-s1-000.bag")
@@ -293,7 +287,7 @@ def test_a_closed_terminal_leaves_no_partial_results(tmp_path):
     """SIGHUP (the terminal closed, ssh dropped) killed the command by its default action,
     leaving a staging folder with half the results in --out for good."""
     bags = tmp_path / "bags"
-    assert run_cli("record", "--world", "scenario1", "--trials", "2", "--out", bags, "--quiet").returncode == 0
+    assert run_testbed("record", "--world", "scenario1", "--trials", "2", "--out", bags, "--quiet").returncode == 0
     out = tmp_path / "out"
     out.mkdir()
     _interrupt_when(["run", "--bags", str(bags), "-e", "boir", "-e", "nearest", "--jobs", "1", "--out", str(out),
@@ -402,7 +396,7 @@ def test_run_save_bags_refuses_a_folder_in_the_way(tmp_path):
     """A folder where a trial's bag goes is bad input found before any trial runs (it used to
     fail that trial and leave the other workers' partial bags)."""
     (tmp_path / "scenario1-p1-s0-001.bag").mkdir()
-    proc = run_cli("run", "--world", "scenario1", "-e", "nearest", "--operators", "p1", "--trials-per-operator", 3,
+    proc = run_testbed("run", "--world", "scenario1", "-e", "nearest", "--operators", "p1", "--trials-per-operator", 3,
                    "--save-bags", tmp_path, "--jobs", 2, "--quiet")
     assert proc.returncode == 2
     assert proc.stderr == (f"testbed: error: {tmp_path / 'scenario1-p1-s0-001.bag'}: a folder is in the way of this output "
@@ -413,7 +407,7 @@ def test_run_save_bags_refuses_a_folder_in_the_way(tmp_path):
 def test_record_refuses_a_folder_in_the_way_before_the_first_trial(tmp_path):
     """It drove and wrote the first bag, then stopped at the second."""
     (tmp_path / "scenario1-p1-s0-001.bag").mkdir()
-    proc = run_cli("record", "--world", "scenario1", "--operator", "p1", "--trials", 2, "--out", tmp_path, "--quiet")
+    proc = run_testbed("record", "--world", "scenario1", "--operator", "p1", "--trials", 2, "--out", tmp_path, "--quiet")
     assert proc.returncode == 2
     assert proc.stderr == (f"testbed: error: {tmp_path / 'scenario1-p1-s0-001.bag'}: a folder is in the way of this "
                            "output file; nothing was written\n")

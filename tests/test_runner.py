@@ -959,7 +959,7 @@ def test_compare_trials_csv_holds_the_values_behind_every_figure():
 def test_trials_that_end_at_the_time_limit_are_reported(capsys):
     """An operator stuck at a gap too narrow for the robot drove until the time limit, and the
     trial was scored like any other without a word."""
-    from testbed.commands.run import report_trial_notes
+    from testbed.commands.reporting import report_trial_notes
     from testbed.plugins import make_estimator
 
     specs = protocol_specs("scenario1", ["p1", "p2"], 1, seed=0)

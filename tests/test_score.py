@@ -215,7 +215,7 @@ def test_the_writer_refuses_what_the_reader_would(tmp_path):
 
 def test_rows_without_a_label_are_fed_to_the_estimators_but_not_scored(tmp_path):
     """As the runner does with the steps of a bag before its first /intent/true_goal."""
-    from testbed.commands.score import score_logs
+    from testbed.scoring import score_logs
     from testbed.estimator import Context
     from testbed.metrics import score_trial
     from testbed.plugins import make_estimator

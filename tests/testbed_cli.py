@@ -7,9 +7,14 @@ import subprocess
 import sys
 
 
-def run_testbed(*args: str, **kw) -> subprocess.CompletedProcess:
-    """`python -m testbed ARGS`, output captured as text; `kw` goes to subprocess.run."""
-    return subprocess.run([sys.executable, "-m", "testbed", *args], capture_output=True, text=True, **kw)
+TESTBED = [sys.executable, "-m", "testbed"]
+
+
+def run_testbed(*args: object, **kw) -> subprocess.CompletedProcess:
+    """`python -m testbed ARGS` (each as str), output captured as text; `kw` goes to
+    subprocess.run, with a timeout of 10 minutes unless it gives one."""
+    kw.setdefault("timeout", 600)
+    return subprocess.run([*TESTBED, *map(str, args)], capture_output=True, text=True, **kw)
 
 
 def default_sigint() -> None:

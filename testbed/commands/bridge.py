@@ -10,21 +10,12 @@ import click
 from testbed.commands.command import Command
 from testbed.commands.completion import complete_estimator, complete_world
 from testbed.commands.paths import PathOption
-from testbed.commands.run import param_option
+from testbed.commands.options import check_rate, param_option
 from testbed.errors import InputError
-
+from testbed.protocol import DEFAULT_RATE
 
 MIN_SPEED, MAX_SPEED = 0.01, 1000.0
 MAX_LIVE_RATE = 1000.0  # Hz: a real robot's odometry may come faster than the simulation's 50 Hz
-
-
-def _rate(rate: float, upper: float) -> float:
-    """`--rate` from MIN_RATE to `upper` Hz (a tiny rate has no update period to speak of)."""
-    from testbed.commands.run import MIN_RATE
-
-    if not (math.isfinite(rate) and MIN_RATE <= rate <= upper):
-        raise InputError(f"--rate: expected a rate from {MIN_RATE:g} to {upper:g} Hz, got {rate:g}")
-    return rate
 
 
 def _positive(option: str, value: float) -> float:
@@ -43,7 +34,7 @@ def _positive(option: str, value: float) -> float:
 @click.option("--goals", "goals_file", type=PathOption(dir_okay=False), default=None,
               help="--no-sim: goals YAML file (goals: {a: [x, y], ...}) instead of --world.")
 @click.option("--speed", type=float, default=None, help="Simulation speed relative to real time [default: 1.0].")
-@click.option("--rate", type=float, default=10.0, show_default=True, help="Estimator update rate, Hz.")
+@click.option("--rate", type=float, default=DEFAULT_RATE, show_default=True, help="Estimator update rate, Hz.")
 @click.option("--seed", type=click.IntRange(min=0), default=None,
               help="Simulation seed (start-pose jitter, lidar noise) [default: 0].")
 @click.option("--odom-topic", default=None, help="--no-sim: nav_msgs/Odometry topic [default: odom, /odom without __ns:=].")
@@ -119,7 +110,7 @@ def _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_
     speed = 1.0 if speed is None else speed
     if not (math.isfinite(speed) and MIN_SPEED <= speed <= MAX_SPEED):  # beyond, the loop's sleeps overflow
         raise InputError(f"--speed: expected {MIN_SPEED:g} to {MAX_SPEED:g} times real time, got {speed:g}")
-    options = SimOptions(speed=speed, rate=_rate(rate, 50.0),
+    options = SimOptions(speed=speed, rate=check_rate(rate),
                          seed=0 if seed is None else seed, master_timeout=master_timeout, model_path=model_path,
                          params=params)
     _estimator_errors(run_sim_bridge, world, names, options, ros_args)
@@ -132,7 +123,7 @@ def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose
             raise InputError(f"{option}: only without --no-sim (there is no simulation)")
     if (world_name is None) == (goals_file is None):
         raise InputError("--no-sim: give either --world or --goals FILE.yaml")
-    _rate(rate, MAX_LIVE_RATE)
+    check_rate(rate, MAX_LIVE_RATE)
     if odom_topic is not None and pose_topic is not None:
         raise InputError("--odom-topic and --pose-topic: give one or the other")
     from bridges.ros_live import LiveOptions, run_live_bridge

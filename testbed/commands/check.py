@@ -8,7 +8,7 @@ import click
 
 from testbed.commands.command import Command
 from testbed.commands.completion import complete_estimator, complete_world
-from testbed.commands.run import check_timeout_option, param_option, timeout_option
+from testbed.commands.options import check_timeout_option, param_option, timeout_option
 
 
 @click.command(cls=Command)
@@ -24,7 +24,8 @@ def check(name: str, param_values: tuple[str, ...], world_name: str, timeout: fl
           quiet: bool) -> None:
     """Check that an estimator behaves as testbed needs: parameters, pickling, valid output,
     determinism and a reset that starts afresh. Exit 1 if a check fails."""
-    from testbed.checks import RATE, check_estimator
+    from testbed.checks import check_estimator
+    from testbed.protocol import DEFAULT_RATE
     from testbed.estimator_params import parse_params
     from testbed.plugins import is_known_estimator, unknown_estimator
     from testbed.report import to_json
@@ -43,8 +44,8 @@ def check(name: str, param_values: tuple[str, ...], world_name: str, timeout: fl
         for c in report.checks:
             click.echo(f"  {'ok  ' if c.ok else 'FAIL'}  {c.name}" + (f": {c.detail}" if c.detail else ""))
         if report.update_us is not None:
-            slow = (f" (slower than the {RATE:g} Hz steps: run and the bridge would fall behind)"
-                    if report.update_us > 1e6 / RATE else "")
+            slow = (f" (slower than the {DEFAULT_RATE:g} Hz steps: run and the bridge would fall behind)"
+                    if report.update_us > 1e6 / DEFAULT_RATE else "")
             click.echo(f"  update: {report.update_us:.1f} us on average over the first trial{slow}")
     if not report.ok:
         sys.exit(1)

@@ -9,9 +9,10 @@ import click
 from testbed.commands.command import Command
 from testbed.commands.completion import complete_estimator_or_all, complete_world
 from testbed.commands.paths import PathOption
-from testbed.commands.run import (check_backend, check_timeout_option, check_trial_options, param_option,
-                                  recorded_bags, recorded_trials, refuse_simulation_options, report_failures,
-                                  report_left_out, report_trial_notes, run_world, trial_options)
+from testbed.commands.options import (check_backend, check_timeout_option, check_trial_options, param_option,
+                                      refuse_simulation_options, trial_options)
+from testbed.commands.reporting import report_failures, report_left_out, report_trial_notes
+from testbed.commands.run import recorded_bags, recorded_trials, run_world
 from testbed.errors import InputError
 
 DEFAULT_WORLDS = ("scenario1", "scenario2", "scenario3", "scenario4")

@@ -24,7 +24,7 @@ from testbed.commands.paths import PathOption
 @click.option("--quiet", is_flag=True, help="No progress bar (each bag's line is still printed).")
 def record(world_name: str, operator: str, trials: int, seed: int, out_dir: str, no_scan: bool, quiet: bool) -> None:
     """Drive --trials trials with a synthetic operator and write one bag per trial."""
-    from testbed.commands.run import check_count
+    from testbed.commands.options import check_count
     from testbed.driving import check_drivable
     from testbed.files import check_output_names, output_folders
     from testbed.maps import maps_for

@@ -2,156 +2,23 @@
 
 from __future__ import annotations
 
-import functools
-import os
-import re
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterable
+from typing import TYPE_CHECKING
 
 import click
 
 from testbed.commands.command import Command
-from testbed.commands.completion import complete_estimator_or_all, complete_operators, complete_world
+from testbed.commands.completion import complete_estimator_or_all, complete_world
+from testbed.commands.options import (check_backend, check_timeout_option, check_trial_options, given_option, param_option,
+                                      refuse_simulation_options, trial_options)
 from testbed.commands.paths import PathOption
+from testbed.commands.reporting import progress_bar, report_failures, report_left_out, report_trial_notes
 from testbed.errors import InputError, RunFailed
-from testbed.protocol import MAX_TRIALS, PROTOCOL_OPERATORS, PROTOCOL_TRIALS_PER_OPERATOR
 
 if TYPE_CHECKING:
-    from tqdm import tqdm
-
     from testbed.runner import RunResult, TrialSpec
     from testbed.world import World
-
-MIN_RATE = 0.01  # Hz: a rate of 1e-300 Hz has no update period
-PRESSED_BACKUPS = 2  # back-ups from an obstacle that make a trial worth a note
-
-
-def parse_operators(value: str) -> list[str]:
-    """The profile names of an --operators value (comma-separated); InputError when there are
-    none, one is empty or one is given twice (its trials would be counted twice)."""
-    names = [v.strip() for v in value.split(",")]
-    if not any(names):
-        raise InputError("--operators: expected a comma-separated list of operator profiles")
-    if not all(names):
-        raise InputError(f"--operators: an empty name in {value!r}")
-    twice = next((n for i, n in enumerate(names) if n in names[:i]), None)
-    if twice is not None:
-        raise InputError(f"--operators: {twice} is given twice (each operator drives its trials once)")
-    return names
-
-
-def check_count(option: str, value: int) -> None:
-    """A number of trials: 1 to MAX_TRIALS; InputError naming the option if not."""
-    if not 1 <= value <= MAX_TRIALS:
-        raise InputError(f"{option}: expected 1 to {MAX_TRIALS:,}, got {value}")
-
-
-param_option = click.option(
-    "--param", "param_values", multiple=True, metavar="ESTIMATOR.NAME=VALUE",
-    help="Set a parameter of an estimator, e.g. boir.switch_prob=0.1 (repeatable; see 'testbed estimators').")
-
-
-timeout_option = click.option(
-    "--timeout", type=float, default=None, metavar="SECONDS",
-    help="Drop an estimator from a trial when one call of it (reset or update) takes longer than this.")
-
-
-def check_timeout_option(timeout: float | None, backend: str = "loky") -> None:
-    """Validate --timeout before any work: a positive number of seconds, and a backend whose
-    trials run in a main thread (the limit is kept with SIGALRM)."""
-    from testbed.time_limit import check_timeout
-
-    if timeout is not None and backend == "dask":
-        raise InputError("--timeout: not with --backend dask, whose workers run trials in threads "
-                         "(the limit needs a main thread)")
-    try:
-        check_timeout(timeout)
-    except ValueError as exc:
-        raise InputError(f"--timeout: {exc}") from None
-
-
-def trial_options(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """The trial options `run` and `compare` share."""
-    options = [
-        click.option("--operators", default=",".join(PROTOCOL_OPERATORS), show_default=True,
-                     help="Comma-separated synthetic operator profiles.", shell_complete=complete_operators),
-        click.option("--trials-per-operator", type=int, default=PROTOCOL_TRIALS_PER_OPERATOR, show_default=True,
-                     help="Trials each operator drives (the published protocol: 4 x 5)."),
-        click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
-                     help="Seed of the evaluation trials."),
-        click.option("--rate", type=float, default=10.0, show_default=True, help="Estimator update rate (Hz)."),
-        timeout_option,
-        click.option("--jobs", type=int, default=None, help="Trials run in parallel (default: all cores)."),
-        click.option("--backend", type=click.Choice(["loky", "dask"]), default="loky", show_default=True,
-                     help="joblib backend; dask runs trials on a Dask cluster."),
-        click.option("--scheduler", default=None, help="Dask scheduler address (with --backend dask)."),
-        click.option("--model", "model_path", type=PathOption(dir_okay=False), default=None,
-                     help="Use this model file for learned estimators."),
-        click.option("--retrain", is_flag=True, help="Retrain learned estimators' models."),
-        click.option("--json", "as_json", is_flag=True, help="Print the results as JSON."),
-        click.option("--quiet", is_flag=True, help="No progress bars."),
-    ]
-    return functools.reduce(lambda f, opt: opt(f), reversed(options), fn)
-
-
-MAX_JOBS = 1024
-"""The most trials in flight at once that --jobs may ask for (worker processes, or a Dask
-cluster's tasks); a typo such as --jobs 1000000 would start a process per trial."""
-
-
-def check_trial_options(operators: str, trials_per_operator: int, rate: float, jobs: int | None) -> tuple[list[str], int]:
-    """Validate the shared options; returns (operator names, jobs)."""
-    from testbed.operators import get_profile
-
-    names = parse_operators(operators)
-    for name in names:
-        get_profile(name, "--operators")
-    check_count("--trials-per-operator", trials_per_operator)
-    if not MIN_RATE <= rate <= 50:
-        raise InputError(f"--rate: expected a rate from {MIN_RATE:g} to 50 Hz, got {rate:g}")
-    if jobs is None:
-        jobs = min(os.cpu_count() or 1, MAX_JOBS)
-    if not 1 <= jobs <= MAX_JOBS:
-        raise InputError(f"--jobs: expected 1 to {MAX_JOBS:,}, got {jobs}")
-    return names, jobs
-
-
-DASK_SCHEMES = ("tcp", "tls", "ws", "wss")  # the ones whose host and port can be read before connecting
-
-
-def check_backend(backend: str, scheduler: str | None) -> None:
-    """Validate --backend and --scheduler before any work (a model may train first)."""
-    if backend != "dask":
-        if scheduler:
-            raise InputError("--scheduler: only used with --backend dask")
-        return
-    try:
-        from distributed.comm.addressing import get_address_host_port, normalize_address
-    except ImportError:
-        raise InputError("--backend dask: dask is not installed (pip install '.[dask]' in testbed's clone; docs/scaling.md)") from None
-    if not scheduler:
-        raise InputError("--backend dask: give the scheduler address with --scheduler tcp://HOST:PORT")
-    scheme = scheduler.split("://", 1)[0] if "://" in scheduler else "tcp"
-    if scheme == "ucx":  # read by its own backend, if installed, when connecting
-        return
-    if scheme not in DASK_SCHEMES:
-        raise InputError(f"--scheduler: unknown address scheme {scheme!r} in {scheduler!r} "
-                         f"(expected {', '.join(DASK_SCHEMES)} or ucx, e.g. tcp://HOST:PORT)")
-    try:
-        _, port = get_address_host_port(normalize_address(scheduler))
-    except ValueError as exc:
-        raise InputError(f"--scheduler: {scheduler!r} is not a scheduler address ({exc}); "
-                         "expected e.g. tcp://HOST:PORT") from None
-    if not 1 <= port <= 65535:
-        raise InputError(f"--scheduler: port {port} in {scheduler!r} is not from 1 to 65535")
-
-
-def progress_bar(total: int, desc: str, quiet: bool) -> tqdm:
-    """A tqdm bar over `total` trials on stderr, gone when done; nothing with `quiet`."""
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, unit="trial", disable=quiet, leave=False, dynamic_ncols=True)
 
 
 def run_world(world: World | str, names: list[str], specs: list[TrialSpec], *, rate: float, jobs: int, backend: str,
@@ -174,7 +41,7 @@ def run_world(world: World | str, names: list[str], specs: list[TrialSpec], *, r
     if save_bags and bags:
         check_output_names(save_bags, [path.name for path in bags])
     try:
-        with _backend(backend, scheduler) as cluster:  # a scheduler that cannot be reached is told first
+        with TrialBackend(backend, scheduler) as cluster:  # a scheduler that cannot be reached is told first
             estimators = prepare_estimators(names, world, params=params, model_path=model_path, retrain=retrain,
                                             quiet=quiet)
             result = RunResult(world=world.name, estimators=names, parameters=parameters_of(estimators, params),
@@ -194,7 +61,7 @@ def run_world(world: World | str, names: list[str], specs: list[TrialSpec], *, r
     return result
 
 
-class _backend:
+class TrialBackend:
     """A Dask cluster when asked for one: connected on entering (an unreachable scheduler is
     bad input before any work), joblib routed through it only within `trials()` (training in
     `prepare` keeps to this machine)."""
@@ -230,68 +97,6 @@ class _backend:
         if self.client is not None:
             self.client.close()
         return False
-
-
-def _first_five(items: list[str]) -> str:
-    return ", ".join(items[:5]) + (", ..." if len(items) > 5 else "")
-
-
-def report_trial_notes(result: RunResult) -> None:
-    """Warnings about the trials themselves: what reading a bag left out, drives that ended at
-    the time limit (an operator stuck, e.g. at a gap too narrow for the robot) and runs where
-    no step has a true goal."""
-    for tr in result.trials:
-        for note in tr.notes:
-            click.echo(f"testbed: {tr.bag}: {note}", err=True)
-    pressed = sorted((tr for tr in result.trials if tr.backups >= PRESSED_BACKUPS), key=lambda tr: -tr.backups)
-    if pressed:
-        shown = _first_five([f"{tr.label} {tr.backups}x" for tr in pressed])
-        click.echo(f"testbed: {result.world}: in {len(pressed)} of {len(result.trials)} trials the operator backed "
-                   f"up from an obstacle it was pressed against {PRESSED_BACKUPS} or more times ({shown}); see "
-                   "docs/operators.md", err=True)
-    stuck = [tr.label for tr in result.trials if tr.end == "max_time"]
-    if stuck:
-        shown = _first_five(stuck)
-        click.echo(f"testbed: {result.world}: {len(stuck)} of {len(result.trials)} trials ended at the time limit "
-                   f"before the operator reached its goal ({shown}): stuck, e.g. at a gap too narrow for the "
-                   "robot?", err=True)
-    if not any((tr.labels >= 0).any() for tr in result.trials):
-        click.echo("testbed: no step of any trial has a true goal (a bag without /intent/true_goal?), so "
-                   "nothing was scored", err=True)
-
-
-def report_left_out(left_out: list[str]) -> None:
-    """Say which estimators `--estimator all` leaves out, as their status is not ok."""
-    if left_out:
-        click.echo(f"testbed: --estimator all leaves out {', '.join(left_out)}, whose status is not ok "
-                   "(see 'testbed estimators')", err=True)
-
-
-def report_failures(result: RunResult, name_world: bool = False) -> None:
-    """One line per estimator and error (`report_grouped_failures`) over the run's trials,
-    naming the world when several are run (compare)."""
-    report_grouped_failures(result.failures(), len(result.trials), "trial",
-                            f" in {result.world}" if name_world else "")
-
-
-def report_grouped_failures(failures: Iterable[tuple[str, str, str]], total: int, unit: str, scope: str = "") -> None:
-    """One line per estimator and error, from (estimator, trial or file, error): the same failure
-    in several of the `total` trials or files (`unit`; the same message but for its time) is
-    listed once, as in its first, followed by `scope` (where they ran); the other estimators' results
-    stand."""
-    runs: dict[tuple[str, str], list[tuple[str, str]]] = {}  # (where, error) by (estimator, error less time)
-    for name, where, error in failures:
-        runs.setdefault((name, re.sub(r" at t=[^: ]+", "", error, count=1)), []).append((where, error))
-    for (name, _), failed in runs.items():
-        places = [w for w, _ in failed]
-        error = failed[0][1]
-        if len(places) == 1:
-            which = f"{unit} {places[0]}"
-        elif len(places) == total:
-            which = f"all {total} {unit}s"
-        else:
-            which = f"{len(places)} of {total} {unit}s, first {places[0]}"
-        click.echo(f"testbed: estimator {name!r} {error} ({which}{scope})", err=True)
 
 
 def recorded_bags(folder: str) -> list[Path]:
@@ -343,21 +148,6 @@ def checked_bags(specs: list[TrialSpec], world: World) -> None:
         seen[digest] = spec.bag
 
 
-def refuse_simulation_options(source: str) -> None:
-    """The options that only shape simulated trials, given with recorded ones: they would be
-    ignored, so they are refused."""
-    ctx = click.get_current_context()
-    for param in ("operators", "trials_per_operator", "seed", "save_bags"):
-        if _given(ctx, param):
-            option = "--" + param.replace("_", "-")
-            raise InputError(f"{option}: for simulated trials only; {source} gives recorded ones")
-
-
-def _given(ctx: click.Context, param: str) -> bool:
-    """Whether the user gave option `param` (not left it at its default)."""
-    return ctx.get_parameter_source(param) not in (None, click.core.ParameterSource.DEFAULT)
-
-
 @click.command(cls=Command)
 @click.option("--world", "world_name", default=None, help="World name or path to a YAML world file.",
               metavar="NAME_OR_PATH", shell_complete=complete_world)
@@ -401,7 +191,7 @@ def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple
     recorded = bool(bags_dir or bag_file)  # trials from bags, not simulated
     if recorded:
         refuse_simulation_options("--bags" if bags_dir else "--bag")
-    elif _given(click.get_current_context(), "odom_topic"):
+    elif given_option(click.get_current_context(), "odom_topic"):
         raise InputError("--odom-topic: for recorded trials only (--bag, --bags); simulated ones have no topics")
     if world_name is None and not recorded:
         raise InputError("--world: required (a world name or a YAML path; see 'testbed worlds')")

@@ -33,7 +33,7 @@ def train(estimator: str, world_name: str | None, trials: int | None, operators:
     import time
     from pathlib import Path
 
-    from testbed.commands.run import check_count, parse_operators
+    from testbed.commands.options import check_count, parse_operators
     from testbed.errors import InputError
     from testbed.files import output_file
 
