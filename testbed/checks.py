@@ -88,7 +88,7 @@ def _trial(world: World, index: int, scans: bool) -> tuple[list, list[str], Any]
     from testbed.estimator import Context
     from testbed.maps import maps_for
     from testbed.observe import observe
-    from testbed.training import uniform_start
+    from testbed.training_plan import uniform_start
 
     maps = maps_for(world)
     if index == 0:

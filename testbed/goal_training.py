@@ -2,7 +2,7 @@
 per-goal forest, then fit the filter's parameters on predictions for trials it did not see.
 
 Trials: in each training world (`TRAINING_WORLDS`), operators p1-p4 in turn drive from a start
-drawn from the world's start and jitter (`training.jittered_start`: at least MIN_START_PATH of
+drawn from the world's start and jitter (`training_plan.jittered_start`: at least MIN_START_PATH of
 path from the first goal) through a task drawn per trial: one goal (40 %), or two (35 %) or
 three (25 %) distinct goals, the intent moving on when a goal is reached (half of the
 multi-goal trials) or once a fraction uniform in [0.3, 0.7] of the path is covered. Every
@@ -63,7 +63,7 @@ FILTER_START = {"alpha": 0.5, "path_weight": 0.02, "angle_weight": 0.1, "switch_
 
 def goal_training_seed(seed: int, world: str, index: int) -> int:
     """The simulation seed of training trial `index` in `world`: in [2**31, 2**32)."""
-    from testbed.training import namespace_seed
+    from testbed.training_plan import namespace_seed
 
     return namespace_seed(f"mloii-bayes:{seed}:{world}:{index}")
 
@@ -85,7 +85,7 @@ def plan_goal_training(trials: int, operators: Sequence[str], seed: int,
                        worlds: Sequence[str] = TRAINING_WORLDS) -> list[GoalTrial]:
     """`trials` trials per training world, as the module docstring says."""
     from testbed.maps import maps_for
-    from testbed.training import check_plan, jittered_start
+    from testbed.training_plan import check_plan, jittered_start
     from testbed.world import load_world
 
     check_plan(trials, operators, seed)
@@ -128,7 +128,7 @@ def trial_rows(trial: Trial, maps: WorldMaps, rate: float) -> tuple[np.ndarray, 
     return rows, obs.labels.astype(np.int64)
 
 
-def drive_trial(item: GoalTrial, world: World) -> Trial:
+def drive_trial(world: World, item: GoalTrial) -> Trial:
     """Drive one planned training trial in its `world` (loaded), with the trial's own
     switching rule and no lidar."""
     from testbed.driving import simulate_trial
@@ -144,7 +144,7 @@ def drive(item: GoalTrial, rate: float) -> tuple[np.ndarray, np.ndarray, float]:
     from testbed.world import load_world
 
     world = load_world(item.world)
-    driven = drive_trial(item, world)
+    driven = drive_trial(world, item)
     rows, labels = trial_rows(driven, maps_for(world), rate)
     return rows, labels, driven.duration
 

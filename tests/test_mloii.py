@@ -16,7 +16,7 @@ from click.testing import CliRunner
 
 from estimators import mloii
 from estimators.mloii import MLOII, cache_path
-from testbed import model_cache, training
+from testbed import model_cache, training, training_plan
 from testbed.cli import cli
 from testbed.errors import InputError
 from testbed.estimator import Context
@@ -24,7 +24,8 @@ from testbed.features import FeatureStage
 from testbed.forest import load_model, save_model
 from testbed.maps import maps_for
 from testbed.runner import trial_seed
-from testbed.training import balance, feature_names, plan_training, training_seed, uniform_start
+from testbed.training import balance, feature_names, plan_training, training_seed
+from testbed.training_plan import uniform_start
 from testbed.world import load_world
 from testbed_cli import run_testbed
 
@@ -335,7 +336,7 @@ def test_fixed_start_worlds_draw_starts_over_free_reachable_space(world):
     assert np.ptp(starts[:, 0]) > 5.0 and np.ptp(starts[:, 1]) > 5.0 and np.ptp(starts[:, 2]) > 3.0
     for t in plan:
         g = ["a", "b", "c"].index(t.goal)
-        assert maps.path_lengths(t.start[0], t.start[1])[g] >= training.MIN_START_PATH
+        assert maps.path_lengths(t.start[0], t.start[1])[g] >= training_plan.MIN_START_PATH
     again = plan_training(world, maps, 12, ["p1", "p2"], seed=3)
     assert again == plan
     rng = np.random.default_rng(0)
@@ -376,7 +377,7 @@ def test_train_bad_options():
     result = runner.invoke(cli, ["train", "--world", "scenario1", "--seed", str(2**32)])
     assert result.exit_code == 2 and "--seed" in result.output and "4294967295" in result.output
     with pytest.raises(InputError, match=r"^--seed: expected 0 to 4294967295, got 4294967296$"):
-        training.check_plan(1, ["p1"], 2**32)
+        training_plan.check_plan(1, ["p1"], 2**32)
 
 
 def test_an_unwritable_model_file_is_refused_before_training(tmp_path):

@@ -34,7 +34,7 @@ def bayes_trial(planned: Any) -> tuple[str, int, str, int, float]:
     """Drive one of mloii-bayes's training trials, as its training does."""
     from testbed.goal_training import drive_trial
 
-    driven = drive_trial(planned, load_world(planned.world))
+    driven = drive_trial(load_world(planned.world), planned)
     return planned.world, planned.index, planned.operator, driven.meta["backups"], driven.duration
 
 
