@@ -62,11 +62,15 @@ def require_ros() -> None:
 
 
 class TimeoutTransport(xmlrpc.client.Transport):
+    """An XML-RPC transport whose connections give up after `timeout` seconds (a master that
+    accepts the connection and never answers would hang the call)."""
+
     def __init__(self, timeout: float):
         super().__init__()
         self.timeout = timeout
 
-    def make_connection(self, host):
+    def make_connection(self, host: Any) -> Any:
+        """The transport's connection to `host`, with the timeout set."""
         connection = super().make_connection(host)
         connection.timeout = self.timeout
         return connection

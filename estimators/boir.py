@@ -36,19 +36,19 @@ import numpy as np
 
 from testbed.estimator import Context, Estimator, check_flag, check_number
 from testbed.features import Indication, Step
-from testbed.features import goal_positions as positions_from_pose
+from testbed.features import goal_positions
 from testbed.hookspecs import RegisterEstimator, hookimpl
 from testbed.intent_filter import update as filter_update
 
 
-def goal_positions(step: Step, context_positions: Mapping[str, tuple[float, float]] | None) -> np.ndarray:
+def step_goal_positions(step: Step, context_positions: Mapping[str, tuple[float, float]] | None) -> np.ndarray:
     """(n, 2) goal positions: from the context, else from the robot pose, distance and bearing."""
     if context_positions is not None:
         return np.array([context_positions[g] for g in step.goals], dtype=float)
     if step.pose is None:
         raise ValueError("an indication is a point in the world, and nothing places the goals there: score the "
                          "feature log with --world, or give it pose columns (x, y, yaw)")
-    return positions_from_pose(step.pose, step.distance, step.bearing)
+    return goal_positions(step.pose, step.distance, step.bearing)
 
 
 class BOIR(Estimator):
@@ -102,7 +102,7 @@ class BOIR(Estimator):
         self.airm_k_ = 0
 
     def _indicated_goal(self, step: Step, event: Indication) -> int | None:
-        positions = goal_positions(step, self.positions_)
+        positions = step_goal_positions(step, self.positions_)
         gaps = np.hypot(positions[:, 0] - event.x, positions[:, 1] - event.y)
         nearest = int(np.argmin(gaps))
         return nearest if gaps[nearest] <= self.airm_radius else None

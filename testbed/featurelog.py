@@ -24,11 +24,10 @@ import numpy as np
 
 from testbed.files import atomic_path, read_input
 from testbed.errors import InputError
-from testbed.features import MAX_TIME, Indication, Step, goal_positions
+from testbed.features import MAX_TIME, STEP_FEATURES, Indication, Step, goal_positions
 from testbed.trial import UNKNOWN_GOAL
 from testbed.values import MAX_MAGNITUDE
 
-FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
 # The values each feature can take (metres, radians) and how the error says it; a value outside
 # is a unit or sign mistake. SLACK lets a log written with few digits (pi as 3.142) through.
 RANGES = {"distance": (0.0, math.inf, ">= 0 m"), "bearing": (-math.pi, math.pi, "in [-pi, pi] rad"),
@@ -88,14 +87,14 @@ def _header(path: str, row: int, header: list[str]) -> tuple[tuple[str, ...], di
         if name in PLAIN:
             continue
         goal, dot, feature = name.rpartition(".")
-        if not dot or not goal or feature not in FEATURES:
+        if not dot or not goal or feature not in STEP_FEATURES:
             raise InputError(f"{where}: column {name!r}: unknown column (expected t, label, "
-                             f"GOAL.{{{','.join(FEATURES)}}} or {', '.join(PLAIN[2:])})")
+                             f"GOAL.{{{','.join(STEP_FEATURES)}}} or {', '.join(PLAIN[2:])})")
         if goal != goal.strip():  # labels are read stripped: 'a' would be no goal of 'a '
             raise InputError(f"{where}: column {name!r}: goal name {goal!r} has spaces at its ends")
         if goal not in goals:
             goals.append(goal)
-    required = ["t", "label"] + [f"{g}.{f}" for g in goals for f in FEATURES]
+    required = ["t", "label"] + [f"{g}.{f}" for g in goals for f in STEP_FEATURES]
     groups = [POSE, VELOCITY, INDICATION] + ([(OMEGA, *VELOCITY)] if OMEGA in index else [])
     for group in groups:
         if any(c in index for c in group):
@@ -161,7 +160,7 @@ def read_feature_log(path: str | Path) -> FeatureLog:
     n, m = len(body), len(goals)
     t = np.empty(n)
     labels = np.empty(n, dtype=int)
-    features = {f: np.empty((n, m)) for f in FEATURES}
+    features = {f: np.empty((n, m)) for f in STEP_FEATURES}
     pose = np.empty((n, 3)) if "x" in index else None
     velocity = np.empty((n, 3)) if "vx" in index else None
     events: list[tuple[Indication, ...]] = []
@@ -179,7 +178,7 @@ def read_feature_log(path: str | Path) -> FeatureLog:
         if label and label not in goal_index:
             raise InputError(f"{name}: row {r}: column 'label': {label!r} is no goal (goals: {', '.join(goals)})")
         labels[i] = goal_index[label] if label else UNKNOWN_GOAL
-        for f in FEATURES:
+        for f in STEP_FEATURES:
             for k, g in enumerate(goals):
                 column = f"{g}.{f}"
                 value = features[f][i, k] = _number(name, r, column, cell[index[column]], allow_inf=f == "path_length")
@@ -258,7 +257,7 @@ def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[
     with_events = any(s.events for s in steps)
     header = ["t", "label"] + (list(POSE) if with_pose else []) + (list(VELOCITY) if with_velocity else [])
     header += [OMEGA] if with_omega else []
-    header += [f"{g}.{f}" for g in goals for f in FEATURES] + (list(INDICATION) if with_events else [])
+    header += [f"{g}.{f}" for g in goals for f in STEP_FEATURES] + (list(INDICATION) if with_events else [])
     rows = []
     for step, label, t in zip(steps, labels, _times(steps, precision)):
         if step.goals != goals:
@@ -271,7 +270,7 @@ def write_feature_log(path: str | Path, steps: Sequence[Step], labels: Sequence[
         row += [_format(v, precision) for v in step.velocity[:2]] if with_velocity and step.velocity is not None else []
         row += [_format(step.velocity[2], precision)] if with_omega and step.velocity is not None else []
         for k in range(len(goals)):
-            row += [_format(getattr(step, f)[k], precision) for f in FEATURES]
+            row += [_format(getattr(step, f)[k], precision) for f in STEP_FEATURES]
         if with_events:
             last = step.events[-1] if step.events else None
             row += [_format(last.x, precision), _format(last.y, precision)] if last else ["", ""]

@@ -32,6 +32,10 @@ class Indication:
     y: float
 
 
+STEP_FEATURES = ("distance", "bearing", "angle", "approach_speed", "path_length")
+"""The per-goal arrays of a Step, in a feature log's column order."""
+
+
 @dataclass(frozen=True, slots=True)
 class Step:
     """The features of one update step; per-goal arrays are float64, in goal order, read-only

@@ -10,8 +10,7 @@ import numpy as np
 
 from testbed.errors import InputError
 from testbed.protocol import DEFAULT_RATE
-from testbed.featurelog import FEATURES
-from testbed.features import FeatureStage, Indication, Step
+from testbed.features import STEP_FEATURES, FeatureStage, Indication, Step
 
 if TYPE_CHECKING:
     from testbed.maps import WorldMaps
@@ -84,7 +83,7 @@ def stream_digest(steps: list[Step]) -> str:
     h = hashlib.sha256()
     for s in steps:
         h.update(np.float64(s.t).tobytes())
-        for name in FEATURES:
+        for name in STEP_FEATURES:
             h.update(np.ascontiguousarray(getattr(s, name), dtype=np.float64).tobytes())
         for part in (s.pose, s.velocity, s.scan):  # a marker byte keeps absent parts apart
             h.update(b"\0" if part is None else b"\1" + np.ascontiguousarray(part, dtype=np.float64).tobytes())

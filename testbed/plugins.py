@@ -27,7 +27,7 @@ from contextlib import redirect_stdout
 from dataclasses import asdict, dataclass, field
 from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 import pluggy
@@ -37,6 +37,10 @@ from testbed.errors import STOPS, InputError
 from testbed.estimator import Context, Estimator, constructor_params
 from testbed.metrics import SUM_TOLERANCE
 from testbed.time_limit import TimedOut, time_limit
+
+if TYPE_CHECKING:
+    from testbed.features import Step
+    from testbed.world import World
 
 ENTRY_POINT_GROUP = "testbed.estimators"
 BUILTIN_DISTRIBUTION = "testbed"
@@ -451,7 +455,7 @@ def check_model_options(estimators: dict[str, Any], model_path: str | None, retr
         raise InputError(f"{option}: none of the estimators asked for ({', '.join(estimators)}) loads or trains a model")
 
 
-def run_prepare(name: str, estimator: Estimator, world: Any, **options: Any) -> None:
+def run_prepare(name: str, estimator: Estimator, world: World | None, **options: Any) -> None:
     """`estimator.prepare(world, **options)`; bad input (e.g. a model file) -> InputError naming
     the estimator, any other failure -> EstimatorFailure."""
     try:
@@ -483,7 +487,7 @@ def run_reset(name: str, estimator: Estimator, goals: Sequence[str], context: Co
         raise EstimatorFailure(name, f"failed in reset: {describe_error(exc)}") from exc
 
 
-def run_update(name: str, estimator: Estimator, step: Any, timeout: float | None = None) -> np.ndarray:
+def run_update(name: str, estimator: Estimator, step: Step, timeout: float | None = None) -> np.ndarray:
     """`estimator.update(step)`, in at most `timeout` seconds if given, checked; a raise, an
     overrun or an invalid output -> EstimatorFailure."""
     try:

@@ -16,6 +16,7 @@ from testbed.files import staged_output, write_atomic
 from testbed.runner import RunResult, TrialResult
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
 
@@ -39,7 +40,7 @@ def wrapped(text: str, width_in: float, fontsize: float = 10.0) -> str:
     return textwrap.fill(text, max(int(width_in * 72 / (0.6 * fontsize)), 8))
 
 
-def percent_ticks(ax) -> None:
+def percent_ticks(ax: Axes) -> None:
     """Ticks of a percentage axis at 100 % at most, however much room above the bars holds."""
     ax.set_yticks([t for t in ax.get_yticks() if 0 <= t <= 100])
 

@@ -50,6 +50,7 @@ class EstimatorOutcome:
 
     @property
     def ok(self) -> bool:
+        """Whether the estimator ran the trial through (its probabilities are set)."""
         return self.error is None
 
 

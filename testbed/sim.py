@@ -356,9 +356,6 @@ def load_urdf_obstacle(client: int, o: UrdfObstacle, where: str) -> int:
     return body
 
 
-# -------------------------------------------------------------------- start poses
-
-
 def settled_twist(sim: Simulation, v: float, omega: float, seconds: float = 5.0,
                   settle: float = 2.5) -> tuple[float, float]:
     """Mean body twist (v, omega) over the settled part (after `settle` s) of a `seconds` s
@@ -372,6 +369,9 @@ def settled_twist(sim: Simulation, v: float, omega: float, seconds: float = 5.0,
             samples.append(sim.body_twist)
     mean = np.mean(samples, axis=0)
     return float(mean[0]), float(mean[1])
+
+
+# -------------------------------------------------------------------- start poses
 
 
 def sample_start(world: World, rng: np.random.Generator, maps: WorldMaps | None = None) -> tuple[float, float, float]:

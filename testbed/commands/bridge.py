@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+from typing import Any, Callable
 
 import click
 
@@ -76,15 +77,14 @@ def bridge(world_name: str | None, estimators: tuple[str, ...], param_values: tu
         require_model_file(model_path)
     names = list(dict.fromkeys(estimators)) or ["boir"]
     params = parse_params(param_values, names)
-    if no_sim:
-        _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
-                  model_path, params, ros_args)
-    else:
-        _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_topic, goals_frame,
-                 master_timeout, model_path, params, ros_args)
+    run = _run_live if no_sim else _run_sim  # each refuses the options of the other
+    run(world_name=world_name, goals_file=goals_file, names=names, speed=speed, rate=rate, seed=seed,
+        odom_topic=odom_topic, pose_topic=pose_topic, goals_frame=goals_frame, master_timeout=master_timeout,
+        model_path=model_path, params=params, ros_args=ros_args)
 
 
-def _estimator_errors(run, *args) -> None:
+def _estimator_errors(run: Callable[..., None], *args: Any) -> None:
+    """`run(*args)`, with an estimator that cannot be built or prepared as bad input."""
     from testbed.plugins import EstimatorFailure
 
     try:
@@ -93,8 +93,10 @@ def _estimator_errors(run, *args) -> None:
         raise InputError(f"--estimator: {exc}") from None
 
 
-def _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_topic, goals_frame, master_timeout,
-             model_path, params, ros_args) -> None:
+def _run_sim(*, world_name: str | None, goals_file: str | None, names: list[str], speed: float | None, rate: float,
+             seed: int | None, odom_topic: str | None, pose_topic: str | None, goals_frame: str | None,
+             master_timeout: float, model_path: str | None, params: dict[str, dict], ros_args: tuple[str, ...]) -> None:
+    """The simulation as a node (`bridges.ros_sim`), once its options are checked."""
     for option, value, why in (("--goals", goals_file, "the simulation's goals are its world's"),
                                ("--odom-topic", odom_topic, "the simulation publishes odom itself"),
                                ("--pose-topic", pose_topic, "the simulation publishes odom itself"),
@@ -116,8 +118,11 @@ def _run_sim(world_name, goals_file, names, speed, rate, seed, odom_topic, pose_
     _estimator_errors(run_sim_bridge, world, names, options, ros_args)
 
 
-def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose_topic, goals_frame, master_timeout,
-              model_path, params, ros_args) -> None:
+def _run_live(*, world_name: str | None, goals_file: str | None, names: list[str], speed: float | None, rate: float,
+              seed: int | None, odom_topic: str | None, pose_topic: str | None, goals_frame: str | None,
+              master_timeout: float, model_path: str | None, params: dict[str, dict], ros_args: tuple[str, ...]) -> None:
+    """The estimators as a node on odometry or poses published by others (`bridges.ros_live`),
+    once its options are checked."""
     for option, value in (("--speed", speed), ("--seed", seed)):
         if value is not None:
             raise InputError(f"{option}: only without --no-sim (there is no simulation)")
@@ -145,6 +150,7 @@ def _run_live(world_name, goals_file, names, speed, seed, rate, odom_topic, pose
     else:
         from bridges.goals_file import load_goals_file
 
+        assert goals_file is not None  # --world or --goals, checked above
         goals = load_goals_file(goals_file)
     options = LiveOptions(odom_topic=None if pose_topic else (odom_topic or "odom"), pose_topic=pose_topic, rate=rate,
                           goals_frame=goals_frame or ("map" if pose_topic else "odom"), master_timeout=master_timeout,
