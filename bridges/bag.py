@@ -66,6 +66,9 @@ MAX_STAMP_BACK_NS = 1_000_000_000
 # How far a testbed bag's record times may lie from its odometry stamps and still be its own
 # clock: a bag played with --clock and recorded under /use_sim_time lags by a few ticks.
 RECORD_CLOCK_TOLERANCE_NS = 1_000_000_000
+# ns: how much earlier than its trial a topic of a whole bag may end (a copy re-recorded on the
+# bag's clock gets record times within a few ticks of the original's, mostly later)
+CUT_TOLERANCE_NS = 100_000_000
 REACH_TOLERANCE = 1e-6  # m: the pose read back from /odom may differ from the simulated one in its last bits
 INT64_MAX = 2**63 - 1  # bag times are int64 ns in the readers
 PARTIAL = ".partial"  # suffix of a bag being written (.<name>.<pid>.<token>.partial)
@@ -119,7 +122,21 @@ def trial_metadata(trial: Trial, scans: bool = True) -> dict[str, Any]:
     }
     if not scans:
         meta["lidar"] = None
+    meta["last_ns"] = _last_times(trial, scans and trial.scans is not None)
     return meta
+
+
+def _last_times(trial: Trial, scans: bool) -> dict[str, int]:
+    """Each topic's last record time (ns from the time origin) as `_write` writes it: what a
+    reader checks that a bag still reaches (`_check_whole`)."""
+    last = {ODOM: int(round(trial.t[-1] / trial.control_dt)) * ns(trial.control_dt)} if len(trial.t) else {}
+    if len(trial.cmd_t):
+        last[CMD_VEL] = ns(trial.cmd_t[-1])
+    if scans and trial.scan_t is not None and len(trial.scan_t):
+        last[SCAN] = ns(trial.scan_t[-1])
+    if trial.events:
+        last[INDICATION] = ns(trial.events[-1][0])
+    return last
 
 
 def write_trial_bag(trial: Trial, path: str | Path, scan: bool = True) -> Path:
@@ -306,6 +323,12 @@ class _Bag:
     def has(self, topic: str) -> bool:
         return topic in self.topics
 
+    def last_time(self, topic: str) -> int | None:
+        """The latest record time (ns) of `topic`'s messages, from the index; None without any."""
+        times = [entry.time for c in self.reader.connections if c.topic == topic
+                 for entry in self.reader.indexes.get(c.id, ())]
+        return max(times) if times else None
+
     def wrong_type(self, topic: str, expected: str) -> str | None:
         """The message type of `topic` when it is not `expected` (None when it is, or absent)."""
         found = {c.msgtype for c in self.reader.connections if c.topic == topic} - {expected}
@@ -355,35 +378,41 @@ def _require_odometry(bag: _Bag, topic: str) -> None:
                          f"(topics: {', '.join(sorted(bag.topics)) or 'none'})")
 
 
-def check_recorded_bag(path: str | Path, world: World, odom_topic: str = ODOM) -> str:
+def check_recorded_bag(path: str | Path, world: World, odom_topic: str = ODOM) -> tuple[str, str | None]:
     """InputError unless `path` opens as a bag whose odometry on `odom_topic` reads (`_odometry`:
     finite, unit quaternions, stamps in order and within 24 h) and, when `read_any_bag` would
     read it as a testbed bag (not re-recorded on another clock), has `world`'s goals and is
     whole (`_check_whole`): the index, the odometry and a testbed bag's metadata, so a command
     checks them before any model is trained. Returns the digest of its odometry
-    (`odometry_digest`), the same for every copy of one recording."""
+    (`odometry_digest`), the same for every copy of one recording, and, for a testbed bag, the
+    digest of the world it was recorded in (None for a bag recorded elsewhere)."""
+    recorded = None
     with _Bag(path) as bag:
         odometry = _odometry(bag, odom_topic)
         if _read_as_own(bag, odom_topic, odometry):
             meta = _metadata(bag)
             _check_goals(path, meta["world"], meta["goals"], world)
-            origin = int(meta.get("time_origin_ns", 0))
-            cmd_ns = _commands(bag, skip_invalid=True)[0] if bag.has(CMD_VEL) else np.zeros(0, np.int64)
-            _check_whole(bag.path, meta, odometry[0] - origin, odometry[2], cmd_ns - origin)
-    return odometry_digest(odometry)
+            _check_whole(bag, meta, odometry[0], odometry[2])
+            recorded = meta["world_digest"]
+    return odometry_digest(odometry), recorded
+
+
+DIGEST_MESSAGES = 10
 
 
 def odometry_digest(odometry: tuple) -> str:
-    """A digest of `_odometry`'s header stamps, positions, orientations and twists: the same
-    for every copy of one recording, however it is encoded (compressed, reindexed) or filtered
-    (other topics left out), and different for any other drive."""
+    """A digest of the last DIGEST_MESSAGES of `_odometry`'s header stamps, positions,
+    orientations and twists: the same for every copy of one recording, however it is encoded
+    (compressed, reindexed), filtered (other topics left out) or re-recorded late (its first
+    messages missed), and different for any other drive."""
     import hashlib
 
     stamps, _, xy, quat, twist = odometry
     digest = hashlib.sha256()
     for part in (stamps, xy, quat, twist):
-        digest.update(np.ascontiguousarray(part).tobytes())
+        digest.update(np.ascontiguousarray(part[-DIGEST_MESSAGES:]).tobytes())
     return digest.hexdigest()
+
 
 
 def _read_as_own(bag: _Bag, odom_topic: str, odometry: tuple | None = None) -> bool:
@@ -576,6 +605,9 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
         ("time_origin_ns", lambda v: _count(v) and v <= INT64_MAX, "an integer from 0 to 2**63 - 1 (ns)"),
         ("end", lambda v: isinstance(v, str), "a string (why the drive ended)"),
         ("max_time", lambda v: finite_number(v) and v > 0, "a positive number of seconds"),  # type: ignore[operator]
+        ("last_ns", lambda v: isinstance(v, dict) and all(isinstance(k, str) and _count(t) and t <= INT64_MAX
+                                                          for k, t in v.items()),
+         "an object of topic -> its last record time (ns, an integer >= 0)"),
     ]
     for key, ok, expected in fields:
         if key in meta and not ok(meta[key]):
@@ -606,22 +638,19 @@ def _own_trial(bag: _Bag, odometry: tuple | None = None) -> Trial:
     names = list(meta["goals"])
     dt = float(meta["control_dt"])
     dt_ns = ns(dt)
-    origin = int(meta.get("time_origin_ns", 0))
     stamps, received, xy, quat, twist = _odometry(bag, ODOM) if odometry is None else odometry
     if rerecorded(stamps, received):
         raise InputError(f"{bag.path}: {ODOM}: recorded on another clock than its header stamps (re-recorded "
                          "by rosbag record without rosbag play --clock and /use_sim_time?): a testbed bag "
                          "places its commands and true goal by record time, so it cannot be re-driven")
-    if origin > stamps[0]:  # tick 0 is at the origin: no odometry comes before it
-        raise InputError(f"{bag.path}: {TRIAL}: time_origin_ns: {origin} lies after the first {ODOM} "
-                         f"header.stamp ({stamps[0]} ns)")
+    origin = _time_origin(bag, meta, stamps)
     stamps = stamps - origin
     if np.any(stamps % dt_ns):
         raise InputError(f"{bag.path}: {ODOM}: stamps are not on the {dt} s control tick")
     pose, velocity = states_from_odometry(xy, quat, twist)
     times, goals = _goal_changes(bag, names)
     cmd_ns, cmd = _commands(bag)
-    _check_whole(bag.path, meta, stamps, xy, cmd_ns - origin)
+    _check_whole(bag, meta, stamps + origin, xy)
     scan_ns, scans, _ = _scans(bag)
     times, cmd_ns = times - origin, cmd_ns - origin
     early = np.flatnonzero(cmd_ns < 0)
@@ -630,7 +659,7 @@ def _own_trial(bag: _Bag, odometry: tuple | None = None) -> Trial:
                          f"{-cmd_ns[early[0]] / 1e9:g} s before time_origin_ns")
     scan_ns = None if scan_ns is None else scan_ns - origin
     known = {"format", "world", "world_digest", "goals", "operator", "seed", "trial_index", "version",
-             "control_dt", "start_pose", "goal_sequence", "time_origin_ns"}
+             "control_dt", "start_pose", "goal_sequence", "time_origin_ns", "last_ns"}
     return Trial(
         world=meta["world"], world_digest=meta["world_digest"],
         goals={k: (float(v[0]), float(v[1])) for k, v in meta["goals"].items()},
@@ -647,17 +676,37 @@ def _own_trial(bag: _Bag, odometry: tuple | None = None) -> Trial:
     )
 
 
-def _check_whole(path: Path, meta: dict[str, Any], stamps: np.ndarray, xy: np.ndarray, cmd_ns: np.ndarray) -> None:
-    """InputError when a testbed bag's odometry (header stamps from its time origin, ns) stops
-    before its trial did: a command recorded after the last odometry, or a last pose that is
-    not where the drive ended (`end` in /testbed/trial: at the last goal of `goal_sequence`, or
-    at `max_time`). So a bag cut short, e.g. one repaired by rosbag reindex, is not scored or
-    re-driven as if it were the whole trial."""
-    last = int(stamps[-1])
-    where = f"{path}: {ODOM}: ends at {last / 1e9:.2f} s"
+def _time_origin(bag: _Bag, meta: dict[str, Any], stamps: np.ndarray) -> int:
+    """A testbed bag's `time_origin_ns` (tick 0), InputError when it lies after the first
+    odometry header stamp (no odometry comes before tick 0)."""
+    origin = int(meta.get("time_origin_ns", 0))
+    if origin > stamps[0]:
+        raise InputError(f"{bag.path}: {TRIAL}: time_origin_ns: {origin} lies after the first {ODOM} "
+                         f"header.stamp ({stamps[0]} ns)")
+    return origin
+
+
+def _check_whole(bag: _Bag, meta: dict[str, Any], stamps: np.ndarray, xy: np.ndarray) -> None:
+    """InputError when a testbed bag stops before its trial did, as a bag cut short and repaired
+    by rosbag reindex does, so it is not scored or re-driven as if it were the whole trial: a
+    topic whose last message is gone (`last_ns` in /testbed/trial, which bags written since
+    2026-12-25 have; a copy re-recorded on the bag's clock only runs later), a command recorded
+    after the last odometry, or odometry (header stamps from the time origin, ns) whose last pose
+    is not where the drive ended (`end`: at the last goal of `goal_sequence`, or at `max_time`).
+    `stamps` are the odometry's header stamps (ns), `xy` its positions."""
+    origin = _time_origin(bag, meta, stamps)
+    stamps = stamps - origin
     cut = "the bag was cut short (and repaired by rosbag reindex?), so it is not the whole trial"
-    if cmd_ns.size and int(cmd_ns[-1]) > last:
-        raise InputError(f"{where}, but {CMD_VEL} runs to {int(cmd_ns[-1]) / 1e9:.2f} s: {cut}")
+    for topic, last in meta.get("last_ns", {}).items():
+        found = bag.last_time(topic)
+        if found is not None and found - origin < last - CUT_TOLERANCE_NS:
+            raise InputError(f"{bag.path}: {topic}: ends at {(found - origin) / 1e9:.2f} s, but the trial's ran to "
+                             f"{last / 1e9:.2f} s (last_ns in {TRIAL}): {cut}")
+    odom, cmd = bag.last_time(ODOM), bag.last_time(CMD_VEL)
+    if odom is not None and cmd is not None and cmd > odom + CUT_TOLERANCE_NS:
+        raise InputError(f"{bag.path}: {ODOM}: ends at {(odom - origin) / 1e9:.2f} s, but {CMD_VEL} runs to "
+                         f"{(cmd - origin) / 1e9:.2f} s: {cut}")
+    where = f"{bag.path}: {ODOM}: ends at {int(stamps[-1]) / 1e9:.2f} s"
     sequence = meta.get("goal_sequence") or []
     if meta.get("end") == "reached" and sequence:
         goal = sequence[-1]
@@ -669,7 +718,7 @@ def _check_whole(path: Path, meta: dict[str, Any], stamps: np.ndarray, xy: np.nd
                              f"{TRIAL}): {cut}")
     elif meta.get("end") == "max_time" and "max_time" in meta:
         dt_ns = ns(float(meta["control_dt"]))
-        if last // dt_ns < round(float(meta["max_time"]) / float(meta["control_dt"])):
+        if int(stamps[-1]) // dt_ns < round(float(meta["max_time"]) / float(meta["control_dt"])):
             raise InputError(f"{where}, before the trial's max_time ({float(meta['max_time']):.2f} s, end: max_time "
                              f"in {TRIAL}): {cut}")
 

@@ -55,8 +55,10 @@ def comparison_dict(compared: list[Compared]) -> dict:
         }
     first = compared[0].result if compared else None
     run = dict(first.provenance) if first else {}
-    if run:  # one entry for the whole comparison, with every scenario's world
+    if run:  # one entry for the whole comparison, with every scenario's world (and bags, if read)
         run["worlds"] = {w: d for c in compared for w, d in c.result.provenance.get("worlds", {}).items()}
+        if "bags" in run:
+            run["bags"] = [b for c in compared for b in c.result.provenance.get("bags", [])]
     return {"scenarios": scenarios, "parameters": first.parameters if first else {}, "run": run}
 
 

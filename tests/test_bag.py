@@ -510,7 +510,8 @@ def test_a_testbed_bag_re_recorded_on_the_wall_clock_is_scored_as_one_from_elsew
 
 def _edited(source, out, topic: str, edit=None, retime=None):
     """A copy of the bag `source` at `out` in which the k-th message m on `topic` becomes
-    `edit(k, m)`, recorded at `retime(k, t)` (ns) if given; without either the topic is left out."""
+    `edit(k, m)` (a message of the topic's type, or serialised bytes as they are), recorded at
+    `retime(k, t)` (ns) if given; without either the topic is left out."""
     from rosbags.rosbag1 import Reader, Writer
 
     store = typestore()
@@ -522,7 +523,8 @@ def _edited(source, out, topic: str, edit=None, retime=None):
                 if edit is None and retime is None:
                     continue
                 if edit is not None:
-                    raw = store.serialize_ros1(edit(seen, store.deserialize_ros1(raw, c.msgtype)), c.msgtype)
+                    edited = edit(seen, store.deserialize_ros1(raw, c.msgtype))
+                    raw = edited if isinstance(edited, memoryview) else store.serialize_ros1(edited, c.msgtype)
                 t = t if retime is None else retime(seen, t)
                 seen += 1
             if c.topic not in conns:
@@ -539,22 +541,10 @@ def _without(tmp_path, source, drop: str):
 
 def _undecodable(source, out, topic: str, k: int):
     """A copy of the bag `source` whose k-th message on `topic` holds a std_msgs/String."""
-    from rosbags.rosbag1 import Reader, Writer
     from rosbags.typesys.stores.ros1_noetic import std_msgs__msg__String as String
 
-    store, seen = typestore(), 0
-    with Reader(source) as reader, Writer(out) as writer:
-        conns = {}
-        for c, t, raw in reader.messages():
-            if c.topic == topic:
-                if seen == k:
-                    raw = store.serialize_ros1(String(data="x"), "std_msgs/msg/String")
-                seen += 1
-            if c.topic not in conns:
-                conns[c.topic] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest,
-                                                       latching=c.ext.latching)
-            writer.write(conns[c.topic], t, raw)
-    return out
+    text = typestore().serialize_ros1(String(data="x"), "std_msgs/msg/String")
+    return _edited(source, out, topic, edit=lambda i, m: text if i == k else m)
 
 
 def _bad_inputs(tmp_path):
@@ -903,7 +893,8 @@ def test_stock_rosbag_reads_our_bag(tmp_path, stock_rosbag):
 def test_stock_rosbag_reindex_keeps_our_bag(tmp_path):
     """The bag header record is stock size (4104 bytes with its length fields), so `rosbag
     reindex`, which rewrites it in place, leaves every message; on a bag cut short (a copy
-    interrupted) it recovers the chunks before the cut, as bags.md says."""
+    interrupted) it recovers the chunks before the cut, as bags.md says, and the copy is then
+    refused as not the whole trial (it was read, and scored, as if it were)."""
     trial = make_trial(n=1000)  # two chunks
     path = write_trial_bag(trial, tmp_path / "a.bag")
     data = path.read_bytes()
@@ -918,10 +909,16 @@ def test_stock_rosbag_reindex_keeps_our_bag(tmp_path):
     back = read_trial_bag(path)
     for name in ARRAYS:
         assert np.array_equal(getattr(trial, name), getattr(back, name)), name
-    shorter = read_trial_bag(cut)
-    n = len(shorter.t)
-    assert n > 0 and np.array_equal(shorter.pose, trial.pose[:n])
-    assert len(shorter.scan_t) < len(trial.scan_t)  # the cut chunk's scans are gone
+    from rosbags.rosbag1 import Reader
+
+    with Reader(cut) as reader:  # the chunks before the cut, recovered
+        kept = {c.topic: len(reader.indexes[c.id]) for c in reader.connections}
+    assert kept["/odom"] == len(trial.t) and 0 < kept.get("/scan", 0) < len(trial.scan_t)
+    with pytest.raises(InputError) as err:
+        read_trial_bag(cut)
+    assert re.fullmatch(rf"{re.escape(str(cut))}: /scan: ends at \d+\.\d\d s, but the trial's ran to 19\.90 s "
+                        r"\(last_ns in /testbed/trial\): the bag was cut short \(and repaired by rosbag reindex\?\), so it "
+                        r"is not the whole trial", str(err.value)), str(err.value)
 
 
 def test_unwritable_output_folder(tmp_path):
@@ -992,14 +989,14 @@ def test_a_bags_folder_holding_one_recording_twice_is_refused(tmp_path):
         done = subprocess.run([sys.executable, "-m", "testbed", "run", "-e", "uniform", "--bags", str(bags), "--quiet"],
                               capture_output=True, text=True, timeout=120)
         assert (done.returncode, done.stderr) == (2, f"testbed: error: {bags / second}: the same recording as a.bag "
-                                                     "(its odometry is identical; each bag is one trial)\n")
+                                                     "(its odometry ends in the same messages; each bag is one trial)\n")
         (bags / second).unlink()
     # the same recording in other bytes: its scans left out, as rosbag filter or compress would
     write_trial_bag(make_trial(), bags / "b-filtered.bag", scan=False)
     done = subprocess.run([sys.executable, "-m", "testbed", "run", "-e", "uniform", "--bags", str(bags), "--quiet"],
                           capture_output=True, text=True, timeout=120)
     assert (done.returncode, done.stderr) == (2, f"testbed: error: {bags / 'b-filtered.bag'}: the same recording as "
-                                                 "a.bag (its odometry is identical; each bag is one trial)\n")
+                                                 "a.bag (its odometry ends in the same messages; each bag is one trial)\n")
     (bags / "b-filtered.bag").unlink()
     write_trial_bag(make_trial(seed=1), bags / "c.bag")  # another recording: kept
     (bags / "._c.bag").write_bytes(b"\0\5\x16\7" + bytes(60))  # macOS's AppleDouble file for it: not a bag
@@ -1007,6 +1004,64 @@ def test_a_bags_folder_holding_one_recording_twice_is_refused(tmp_path):
                            "--quiet"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["trials"] == 2
+
+
+def _re_recorded(source, out, lag_ns: int, skip_ns: int = 0):
+    """A copy of the bag `source` as `rosbag play --clock` into `rosbag record` under
+    /use_sim_time makes one: every record time `lag_ns` later, and the messages of the first
+    `skip_ns` missed (the recorder started late)."""
+    from rosbags.rosbag1 import Reader, Writer
+
+    with Reader(source) as reader, Writer(out) as writer:
+        start = reader.start_time
+        conns = {}
+        for c, t, raw in reader.messages():
+            if t - start < skip_ns and c.topic != "/testbed/trial":  # latched: a late recorder gets it too
+                continue
+            if c.topic not in conns:
+                conns[c.topic] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest,
+                                                       latching=c.ext.latching)
+            writer.write(conns[c.topic], t + lag_ns, raw)
+    return out
+
+
+def test_a_copy_re_recorded_on_the_bags_clock_is_whole_and_the_same_recording(tmp_path):
+    """Such a copy, its record times a few ticks late, was refused as cut short (its commands
+    were compared with the odometry's header stamps); one that missed its first ticks counted
+    as a second trial in a --bags folder (the odometry digest needed every message)."""
+    bags = tmp_path / "bags"
+    bags.mkdir()
+    original = write_trial_bag(make_trial(), bags / "a.bag")
+    for lag_ms in (20, 40, 400):
+        copy = _re_recorded(original, tmp_path / f"copy{lag_ms}.bag", lag_ms * 1_000_000)
+        check_recorded_bag(copy, load_world("scenario1"))
+        assert read_any_bag(copy, world="scenario1").meta.get("notes", []) == []  # read as a testbed bag
+    _re_recorded(original, bags / "b-late.bag", 40_000_000, skip_ns=60_000_000)
+    done = subprocess.run([sys.executable, "-m", "testbed", "run", "-e", "uniform", "--bags", str(bags), "--quiet"],
+                          capture_output=True, text=True, timeout=120)
+    assert (done.returncode, done.stderr) == (2, f"testbed: error: {bags / 'b-late.bag'}: the same recording as "
+                                                 "a.bag (its odometry ends in the same messages; each bag is one trial)\n")
+
+
+def test_bags_scored_in_an_edited_copy_of_their_world_say_so(tmp_path):
+    """`run --bags --world` checked only the goals: bags scored in a copy of their world with an
+    obstacle moved gave other figures with no word of it (replay refuses such a copy)."""
+    bags = tmp_path / "bags"
+    bags.mkdir()
+    write_trial_bag(make_trial(), bags / "a.bag", scan=False)
+    write_trial_bag(make_trial(seed=1), bags / "b.bag", scan=False)
+    edited = tmp_path / "scenario1.yaml"
+    text = (Path(load_world("scenario1").source)).read_text()
+    edited.write_text(text.replace("center: [35.5, 6.5], radius: 0.5", "center: [35.5, 7.5], radius: 0.5"))
+    assert load_world(edited).digest != load_world("scenario1").digest
+    for world, warned in (("scenario1", False), (str(edited), True)):
+        done = subprocess.run([sys.executable, "-m", "testbed", "run", "-e", "uniform", "--bags", str(bags), "--world",
+                               world, "--quiet"], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        line = (f"testbed: 2 of 2 bags (a.bag, b.bag) were recorded in another version of world 'scenario1' than "
+                f"{edited} (digest {load_world(edited).digest}): scored in its maps, so paths through walls or "
+                "obstacles it moved give other path features\n")
+        assert (line in done.stderr) == warned, done.stderr
 
 
 def _cut(trial: Trial, ticks: int, commands: bool = False) -> Trial:

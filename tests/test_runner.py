@@ -348,10 +348,23 @@ def test_compare_bags_gives_the_table_of_the_same_trials_simulated(tmp_path):
     for world in a:
         assert b[world]["trials"] == 4 and b[world]["estimators"] == a[world]["estimators"]
         assert b[world]["tests"] == a[world]["tests"]
+    assert len(json.loads(kept.stdout)["run"]["bags"]) == 8  # both folders' (it held the first one's)
+    named = run_testbed("compare", "--bags", str(tmp_path / "scenario1"), "--world", "scenario1", "-e", "nearest",
+                        "--json", "--quiet")  # a world named for the folder: e.g. a world file
+    assert named.returncode == 0, named.stderr
+    assert json.loads(named.stdout)["scenarios"]["scenario1"]["estimators"]["nearest"] == \
+        b["scenario1"]["estimators"]["nearest"]
     for args, message in [
             (["--bags", str(tmp_path / "scenario1"), "--seed", "2"], "--seed: for simulated trials only; --bags gives recorded ones"),
-            (["--bags", str(tmp_path / "scenario1"), "--world", "scenario1"],
-             "--world: testbed bags name their world; give --bags folders or --world, not both"),
+            (["--bags", str(tmp_path / "scenario1"), "--world", "scenario1", "--world", "scenario2"],
+             "--world: 2 given for 1 --bags folders; give none (testbed bags name their world) or one for each "
+             "folder, in the same order"),
+            (["--bags", str(tmp_path / "scenario1"), "--world", "scenario2"],
+             f"{tmp_path / 'scenario1' / 'scenario1-p1-s3-000.bag'}: recorded in world 'scenario1' with goals "
+             '{"a": [24.44, 12.73], "b": [29.08, 12.85], "c": [33.76, 12.6]}, which are not the goals of world '
+             "'scenario2' (in this order)"),
+            (["--world", "scenario1", "--odom-topic", "/x"], "--odom-topic: for recorded trials only (--bags); simulated "
+             "ones have no topics"),
             (["--bags", str(tmp_path / "scenario1"), "--bags", str(tmp_path / "scenario1")],
              f"--bags: {tmp_path / 'scenario1'} and {tmp_path / 'scenario1'} are both world 'scenario1'; give each world once")]:
         r = run_testbed("compare", *args, "-e", "nearest", "--quiet")

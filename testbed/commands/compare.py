@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
 import click
 
 from testbed.commands.command import Command
 from testbed.commands.completion import complete_estimator_or_all, complete_world
 from testbed.commands.paths import PathOption
-from testbed.commands.options import (check_backend, check_timeout_option, check_trial_options, param_option,
-                                      refuse_simulation_options, trial_options)
+from testbed.commands.options import (check_backend, check_timeout_option, check_trial_options, given_option,
+                                      param_option, refuse_simulation_options, trial_options)
 from testbed.commands.reporting import report_failures, report_left_out, report_trial_notes
 from testbed.commands.run import recorded_bags, recorded_trials, run_world
 from testbed.errors import InputError
+
+if TYPE_CHECKING:
+    from testbed.world import World
 
 DEFAULT_WORLDS = ("scenario1", "scenario2", "scenario3", "scenario4")
 DEFAULT_ESTIMATORS = ("mloii", "boir")
@@ -28,13 +32,15 @@ DEFAULT_ESTIMATORS = ("mloii", "boir")
 @param_option
 @trial_options
 @click.option("--bags", "bags_dirs", type=PathOption(file_okay=False), multiple=True,
-              help="A folder of one world's recorded bags, scored instead of simulating (repeatable: a world each).")
+              help="A folder of one world's recorded bags, scored instead of simulating (repeatable: a world each; "
+                   "--world, given as often, names each folder's world).")
+@click.option("--odom-topic", default="/odom", show_default=True, help="Odometry topic of the --bags.")
 @click.option("--out", "out_dir", type=PathOption(readable=False, file_okay=False), default=None,
               help="Write compare.md, compare.json, compare-trials.csv and the two figures here.")
 def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: tuple[str, ...], operators: str,
             trials_per_operator: int, seed: int, rate: float, timeout: float | None, jobs: int | None, backend: str,
             scheduler: str | None, model_path: str | None, retrain: bool, as_json: bool, quiet: bool,
-            bags_dirs: tuple[str, ...], out_dir: str | None) -> None:
+            bags_dirs: tuple[str, ...], odom_topic: str, out_dir: str | None) -> None:
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
     from testbed.compare import compare_results, comparison_dict, markdown_table, write_comparison
     from testbed.files import output_folders
@@ -53,12 +59,16 @@ def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: 
     params = parse_params(param_values, names)
     if bags_dirs:  # each folder one world's trials, every bag checked before the first world runs
         refuse_simulation_options("--bags")
-        if worlds:
-            raise InputError("--world: testbed bags name their world; give --bags folders or --world, not both")
-        recorded = [recorded_trials(recorded_bags(folder)) for folder in bags_dirs]
+        if worlds and len(worlds) != len(bags_dirs):
+            raise InputError(f"--world: {len(worlds)} given for {len(bags_dirs)} --bags folders; give none (testbed "
+                             "bags name their world) or one for each folder, in the same order")
+        given: list[World | None] = [load_world(w) for w in worlds] or [None] * len(bags_dirs)
+        recorded = [recorded_trials(recorded_bags(folder), world, odom_topic) for folder, world in zip(bags_dirs, given)]
         refs, loaded = list(bags_dirs), [world for world, _ in recorded]
         trials = [specs for _, specs in recorded]
     else:
+        if given_option(click.get_current_context(), "odom_topic"):
+            raise InputError("--odom-topic: for recorded trials only (--bags); simulated ones have no topics")
         refs = list(worlds or DEFAULT_WORLDS)
         loaded = [load_world(w) for w in refs]
         for world in loaded:

@@ -24,7 +24,8 @@ def progress_bar(total: int, desc: str, quiet: bool) -> tqdm:
     return tqdm(total=total, desc=desc, unit="trial", disable=quiet, leave=False, dynamic_ncols=True)
 
 
-def _first_five(items: list[str]) -> str:
+def first_five(items: list[str]) -> str:
+    """The first five of `items`, comma-separated, with "..." when there are more."""
     return ", ".join(items[:5]) + (", ..." if len(items) > 5 else "")
 
 
@@ -37,13 +38,13 @@ def report_trial_notes(result: RunResult) -> None:
             click.echo(f"testbed: {tr.bag}: {note}", err=True)
     pressed = sorted((tr for tr in result.trials if tr.backups >= PRESSED_BACKUPS), key=lambda tr: -tr.backups)
     if pressed:
-        shown = _first_five([f"{tr.label} {tr.backups}x" for tr in pressed])
+        shown = first_five([f"{tr.label} {tr.backups}x" for tr in pressed])
         click.echo(f"testbed: {result.world}: in {len(pressed)} of {len(result.trials)} trials the operator backed "
                    f"up from an obstacle it was pressed against {PRESSED_BACKUPS} or more times ({shown}); see "
                    "docs/operators.md", err=True)
     stuck = [tr.label for tr in result.trials if tr.end == "max_time"]
     if stuck:
-        shown = _first_five(stuck)
+        shown = first_five(stuck)
         click.echo(f"testbed: {result.world}: {len(stuck)} of {len(result.trials)} trials ended at the time limit "
                    f"before the operator reached its goal ({shown}): stuck, e.g. at a gap too narrow for the "
                    "robot?", err=True)

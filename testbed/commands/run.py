@@ -13,7 +13,8 @@ from testbed.commands.completion import complete_estimator_or_all, complete_worl
 from testbed.commands.options import (check_backend, check_timeout_option, check_trial_options, given_option, param_option,
                                       refuse_simulation_options, trial_options)
 from testbed.commands.paths import PathOption
-from testbed.commands.reporting import progress_bar, report_failures, report_left_out, report_trial_notes
+from testbed.commands.reporting import (first_five, progress_bar, report_failures, report_left_out,
+                                        report_trial_notes)
 from testbed.errors import InputError, RunFailed
 
 if TYPE_CHECKING:
@@ -134,18 +135,27 @@ def recorded_trials(paths: list[str] | list[Path], world: World | None = None,
 
 def checked_bags(specs: list[TrialSpec], world: World) -> None:
     """Each recorded trial's bag checked before any estimator trains (`check_recorded_bag`);
-    InputError when two hold one recording (a link, a copy, or one compressed, reindexed or
-    filtered: it would count as two trials)."""
+    InputError when two hold one recording (a link, a copy, or one compressed, reindexed,
+    filtered or re-recorded: it would count as two trials). Testbed bags recorded in another
+    version of `world` (the same goals, another digest: walls or obstacles edited) are scored
+    in `world`'s maps, and stderr says so."""
     from bridges.bag import check_recorded_bag
 
     seen: dict[str, str] = {}
+    other: list[str] = []
     for spec in specs:
         assert spec.bag is not None  # bag_specs gives each spec its bag
-        digest = check_recorded_bag(spec.bag, world, spec.odom_topic)
+        digest, recorded = check_recorded_bag(spec.bag, world, spec.odom_topic)
         if digest in seen:
-            raise InputError(f"{spec.bag}: the same recording as {Path(seen[digest]).name} (its odometry is "
-                             "identical; each bag is one trial)")
+            raise InputError(f"{spec.bag}: the same recording as {Path(seen[digest]).name} (its odometry ends in "
+                             "the same messages; each bag is one trial)")
         seen[digest] = spec.bag
+        if recorded is not None and recorded != world.digest:
+            other.append(Path(spec.bag).name)
+    if other:
+        click.echo(f"testbed: {len(other)} of {len(specs)} bags ({first_five(other)}) were recorded in another version of world "
+                   f"{world.name!r} than {world.where} (digest {world.digest}): scored in its maps, so paths through "
+                   "walls or obstacles it moved give other path features", err=True)
 
 
 @click.command(cls=Command)

@@ -44,7 +44,9 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
 
     check_timeout_option(timeout)
     resolved, left_out = resolve_estimators(names)  # `all` too, as in run
-    implied = [n for n in resolved if n not in names]  # brought in by `all`
+    # brought in by `all`: one that cannot prepare without a world or a model file (MLOII) is
+    # reported rather than stopping the rest, when neither is given
+    implied = [n for n in resolved if n not in names] if world is None and model_path is None else []
     names = tuple(resolved)
     report_left_out(left_out)
     params = parse_params(param_values, names)
@@ -67,8 +69,6 @@ def score(features: tuple[str, ...], more_features: tuple[str, ...], names: tupl
         maps = maps_for(loaded)
     # Learned estimators' options (model file, retraining) are passed to prepare() from here;
     # prepare_estimators checks that a model file to retrain into can be written, before training.
-    # One that `all` brings in and that cannot prepare for these logs (MLOII without --world) is
-    # reported, and the others are scored.
     prepare_options: dict[str, Any] = {"quiet": quiet, "model_path": model_path, "retrain": retrain,
                                        "implied": implied}
     results, parameters = score_logs(logs, list(names), loaded, maps, prepare_options, params, timeout)
