@@ -216,7 +216,8 @@ def check_drivable(world: World) -> None:
     """InputError naming start.pose when every start the world can draw (its pose, +- its x, y
     jitter) lies within REACH_RADIUS of a goal its task can begin with: such a trial would end
     before it began, and `plan_trial`, which redraws starts within reach, would refuse it only
-    once earlier trials were written."""
+    once earlier trials were written; or naming a goal within REACH_RADIUS of the one a trial
+    can go to it from (the task's next goal, or any two goals of a random task of two or more)."""
     (x, y), (dx, dy) = world.start.pose[:2], world.start.jitter[:2]
     corners = [(x + sx * dx, y + sy * dy) for sx in (-1, 1) for sy in (-1, 1)]
     for goal in world.task.goals[:1] or tuple(world.goals):
@@ -226,6 +227,14 @@ def check_drivable(world: World) -> None:
             raise InputError(f"{world.where}: start.pose: {[x, y]}{jitter} lies within the reach "
                              f"radius ({REACH_RADIUS:g} m) of goal {goal}, which a trial can begin with: it would "
                              "end before it began")
+    fixed = world.task.goals
+    pairs = (list(zip(fixed, fixed[1:])) if fixed else
+             [(a, b) for i, a in enumerate(world.goals) for b in list(world.goals)[i + 1:]] if world.task.random > 1 else [])
+    for a, b in pairs:
+        gap = math.dist(world.goals[a], world.goals[b])
+        if gap < REACH_RADIUS:
+            raise InputError(f"{world.where}: goals.{b}: {gap:.2f} m from goal {a}, within the reach radius "
+                             f"({REACH_RADIUS:g} m): a trial that goes from one to the other reaches both at once")
 
 
 def plan_trial(

@@ -81,6 +81,7 @@ class Registry:
 
     estimators: dict[str, Registered] = field(default_factory=dict)
     worlds: dict[str, Path] = field(default_factory=dict)
+    world_sources: dict[str, Source] = field(default_factory=dict)
     errors: list[PluginError] = field(default_factory=list)
 
 
@@ -183,8 +184,11 @@ def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: R
         if not path.is_absolute():  # relative to what? the current folder changes from run to run
             raise ValueError(f"world {name!r}: path {str(path)!r} is relative; "
                              "give an absolute one, e.g. Path(__file__).with_name(...)")
-        if name in registry.worlds or name in worlds or name in packaged_world_files():
-            raise ValueError(f"world name {name!r} already taken")
+        if name in packaged_world_files():
+            raise ValueError(f"world name {name!r} already taken by testbed's packaged worlds")
+        if name in registry.worlds or name in worlds:
+            owner = registry.world_sources.get(name, source).distribution
+            raise ValueError(f"world name {name!r} already registered by {owner}")
         if not path.is_file():
             raise FileNotFoundError(f"world {name!r}: no file {path}")
         worlds[name] = path
@@ -214,6 +218,7 @@ def _load_entry_point(ep: EntryPoint, manager: pluggy.PluginManager, registry: R
                 return
     registry.estimators.update(estimators)
     registry.worlds.update(worlds)
+    registry.world_sources.update((name, source) for name in worlds)
 
 
 def load_registry() -> Registry:

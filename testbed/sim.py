@@ -12,6 +12,7 @@ import math
 import numbers
 import os
 import weakref
+from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
@@ -341,7 +342,9 @@ def build_world(client: int, world: World) -> None:
 def load_urdf_obstacle(client: int, o: UrdfObstacle, where: str) -> int:
     """Load a URDF obstacle, fixed at its pose, in the obstacle collision group."""
     if urdf_file(o.path) is None:  # PyBullet aborts the process on a folder
-        raise InputError(f"{where}: cannot load URDF {o.path!r}: not a file")
+        why = ("a folder, not a file" if Path(o.path).is_dir() else
+               "no such file beside the world file, as given or in pybullet_data")
+        raise InputError(f"{where}: cannot load URDF {o.path!r}: {why}")
     orientation = p.getQuaternionFromEuler((0.0, 0.0, o.pose[2]))
     try:
         # PyBullet prints its URDF warnings (no inertial data, file not found) from C: they would
@@ -350,7 +353,7 @@ def load_urdf_obstacle(client: int, o: UrdfObstacle, where: str) -> int:
             body = p.loadURDF(o.path, (o.pose[0], o.pose[1], 0.0), orientation, useFixedBase=True,
                               globalScaling=o.scale, physicsClientId=client)
     except p.error:
-        raise InputError(f"{where}: cannot load URDF {o.path!r}") from None
+        raise InputError(f"{where}: cannot load URDF {o.path!r}: PyBullet cannot read it as a URDF") from None
     for link in range(-1, p.getNumJoints(body, physicsClientId=client)):
         p.setCollisionFilterGroupMask(body, link, OBSTACLE_GROUP, CHASSIS_GROUP | RAY_GROUP, physicsClientId=client)
     return body

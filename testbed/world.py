@@ -173,6 +173,13 @@ class _Fields:
             raise self.fail(where, f"expected [{names}] numbers, got {show_value(value)}{hint}")
         return tuple(float(v) for v in value)
 
+    def angle(self, value: float, where: str) -> float:
+        """An angle in radians: at most 2 pi either way (a larger one is degrees, by mistake)."""
+        if abs(value) > 2 * math.pi:
+            raise self.fail(where, f"expected radians, at most 2 pi either way, got {value:g} (degrees? {value:g} "
+                                   f"degrees is {math.radians(value):.4g} rad)")
+        return value
+
     def text(self, value: Any, where: str) -> str:
         if not isinstance(value, str) or not value.strip():
             raise self.fail(where, f"expected a non-empty string, got {show_value(value)}")
@@ -265,8 +272,10 @@ def parse_world(document: Any, source: str) -> World:
     if "pose" not in start_doc:
         raise f.fail("start.pose", "missing required field")
     pose = f.vector(start_doc["pose"], "start.pose", 3, "x, y, yaw")
+    f.angle(pose[2], "start.pose.yaw")
     _inside(f, pose[:2], amin, amax, "start.pose")
     jitter = f.vector(start_doc.get("jitter", [0, 0, 0]), "start.jitter", 3, "dx, dy, dyaw")
+    f.angle(jitter[2], "start.jitter.dyaw")
     if any(j < 0 for j in jitter):
         raise f.fail("start.jitter", f"expected non-negative ranges, got {list(jitter)}")
     size = (amax[0] - amin[0], amax[1] - amin[1])
@@ -345,7 +354,7 @@ def _parse_obstacle(f: _Fields, value: Any, where: str, source: str) -> Obstacle
         return Box(
             center=f.vector(o.get("center"), f"{where}.center", 2, "x, y"),  # type: ignore[arg-type]
             size=size,  # type: ignore[arg-type]
-            yaw=f.number(o.get("yaw", 0.0), f"{where}.yaw"),
+            yaw=f.angle(f.number(o.get("yaw", 0.0), f"{where}.yaw"), f"{where}.yaw"),
             height=f.size(o.get("height", 1.0), f"{where}.height"),
         )
     if kind == "cylinder":
@@ -362,9 +371,11 @@ def _parse_obstacle(f: _Fields, value: Any, where: str, source: str) -> Obstacle
             raise f.fail(f"{where}.path", f"expected a file path, got {show_value(path)}")
         if source and not Path(path).is_absolute() and (Path(source).parent / path).exists():
             path = str(Path(source).parent / path)
+        pose = f.vector(o.get("pose"), f"{where}.pose", 3, "x, y, yaw")
+        f.angle(pose[2], f"{where}.pose.yaw")
         return UrdfObstacle(
             path=path,
-            pose=f.vector(o.get("pose"), f"{where}.pose", 3, "x, y, yaw"),  # type: ignore[arg-type]
+            pose=pose,  # type: ignore[arg-type]
             scale=f.size(o.get("scale", 1.0), f"{where}.scale"),
         )
     raise f.fail(f"{where}.type", f"expected box, cylinder or urdf, got {show_value(kind)}")
@@ -406,6 +417,9 @@ def parse_goals(value: Any, source: str) -> dict[str, tuple[float, float]]:
         raise f.fail("goals", f"expected at least 2 goals, got {len(goals_doc)}")
     goals: dict[str, tuple[float, float]] = {}
     for key, xy in goals_doc.items():
+        if isinstance(key, bool):  # YAML 1.1 reads yes, no, on, off, y, n (and true, false) so
+            raise f.fail("goals", f"a goal name YAML reads as {str(key).lower()} (yes, no, on, off, y and n are "
+                                  "booleans in YAML 1.1): quote it, e.g. \"no\": [x, y]")
         if not isinstance(key, str) or not key.isidentifier():
             raise f.fail(f"goals.{_key(key)}", "goal names must be short identifiers such as a, b, c")
         goals[key] = f.vector(xy, f"goals.{key}", 2, "x, y")  # type: ignore[assignment]

@@ -192,14 +192,17 @@ def test_arena_walls_read_like_the_same_walls_as_obstacles(pose):
     assert np.max(np.abs(ra - rb)) < 1e-6
 
 
-@pytest.mark.parametrize("path", ["no/such/model.urdf", "/tmp"])
-def test_a_missing_urdf_or_a_folder_names_the_field(path):
-    """PyBullet aborts the whole process, without a word, when asked to load a folder."""
+@pytest.mark.parametrize("path, why", [("no/such/model.urdf", "no such file beside the world file, as given or in "
+                                                              "pybullet_data"), ("/tmp", "a folder, not a file")])
+def test_a_missing_urdf_or_a_folder_names_the_field_and_where_it_was_looked_for(path, why):
+    """PyBullet aborts the whole process, without a word, when asked to load a folder; a missing
+    file said "not a file", not where it was looked for."""
     from testbed.errors import InputError
 
     bad = {"type": "urdf", "path": path, "pose": [4.0, 0.0, 0.0]}
-    with pytest.raises(InputError, match=r"obstacles\[0\]\.path: cannot load URDF .*: not a file"):
+    with pytest.raises(InputError) as err:
         Simulation(world([bad]))
+    assert str(err.value).endswith(f"obstacles[0].path: cannot load URDF {path!r}: {why}")
 
 
 def test_an_empty_urdf_is_one_line_and_pybullets_chatter_stays_off_stdout(tmp_path):
@@ -215,4 +218,5 @@ def test_an_empty_urdf_is_one_line_and_pybullets_chatter_stays_off_stdout(tmp_pa
     r = subprocess.run([sys.executable, "-m", "testbed", "show", "--world", "w.yaml", "--out", "w.png"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stdout == ""
-    assert r.stderr == "testbed: error: w.yaml: obstacles[0].path: cannot load URDF 'empty.urdf'\n"
+    assert r.stderr == ("testbed: error: w.yaml: obstacles[0].path: cannot load URDF 'empty.urdf': PyBullet cannot "
+                        "read it as a URDF\n")

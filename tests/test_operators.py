@@ -301,6 +301,28 @@ def test_a_start_pose_override_cut_off_from_the_goal_is_refused():
         simulate_trial(split, "p1", 0, lidar=False, max_time=2.0, start_pose=(8.0, 4.0, 0.0))
 
 
+@pytest.mark.parametrize("task, refused", [({"goals": ["a", "b"]}, True), ({"goals": ["a", "c"]}, False),
+                                           ({"random": 2}, True), ({"random": 1}, False)])
+def test_goals_within_reach_of_each_other_are_refused_where_a_trial_goes_between_them(tmp_path, task, refused):
+    """A task [a, b] with b 0.36 m from a ran: the robot reached b as it reached a and spent its
+    "b" leg turning on the spot. Goals that no trial goes between may stay close."""
+    import yaml
+
+    doc = {"name": "close", "arena": {"min": [0, 0], "max": [10, 8]},
+           "goals": {"a": [5.0, 4.0], "b": [5.0, 4.36], "c": [8.0, 7.0]}, "start": {"pose": [1.0, 4.0, 0.0]},
+           "task": task}
+    path = tmp_path / "close.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--world", str(path), "-e", "uniform", "--operators",
+                           "p1", "--trials-per-operator", "1", "--quiet"], capture_output=True, text=True, timeout=300)
+    if refused:
+        assert (proc.returncode, proc.stderr) == (2, f"testbed: error: {path}: goals.b: 0.36 m from goal a, within "
+                                                     "the reach radius (0.7 m): a trial that goes from one to the "
+                                                     "other reaches both at once\n")
+    else:
+        assert proc.returncode == 0, proc.stderr
+
+
 def test_a_fixed_start_within_reach_of_a_first_goal_is_refused_before_any_trial(tmp_path):
     """`record --trials 6` wrote 4 bags, then stopped at the trial that began with that goal."""
     import subprocess

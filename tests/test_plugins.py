@@ -539,6 +539,32 @@ def test_a_name_or_path_that_cannot_be_used_is_the_plugins_error(tmp_path, monke
     assert plugins.registered_worlds() == {}
 
 
+def test_a_world_name_taken_says_by_whom(tmp_path, monkeypatch):
+    """"world name 'x' already taken" named no owner, where the estimators' message does."""
+    world = tmp_path / "w.yaml"
+    world.write_text("x")
+    for module in ("tb_first", "tb_second"):
+        install_plugin(tmp_path, monkeypatch, module, f"""
+            from testbed.hookspecs import hookimpl
+
+            @hookimpl
+            def register_worlds(register):
+                register("shared", {str(world)!r})
+        """)
+    install_plugin(tmp_path, monkeypatch, "tb_packaged", f"""
+        from testbed.hookspecs import hookimpl
+
+        @hookimpl
+        def register_worlds(register):
+            register("scenario1", {str(world)!r})
+    """)
+    infos = plugins.estimator_infos()
+    assert infos["tb_second"].status == "error: register_worlds raised ValueError: world name 'shared' already registered by tb-first"
+    assert infos["tb_packaged"].status == ("error: register_worlds raised ValueError: world name 'scenario1' already "
+                                           "taken by testbed's packaged worlds")
+    assert plugins.registered_worlds() == {"shared": world}
+
+
 def test_complex_probabilities_are_refused_not_cast():
     with pytest.raises(ValueError, match="complex values"):
         plugins.checked_probabilities(np.array([0.5 + 0.1j, 0.5 - 0.1j]), 2)

@@ -163,6 +163,16 @@ BAD = [
     (("goals",), {"a": [1, 1]}, "goals: expected at least 2 goals, got 1"),
     (("goals",), {"a": [8, 6], "b": [8.0, 6.0]}, "goals.b: [8.0, 6.0] is goal a's position too"),
     (("task", "goals"), ["a", "b", "b"], "task.goals[2]: b again right after b, which is reached already"),
+    # degrees by mistake: accepted as radians, silently
+    (("obstacles",), [{"type": "box", "center": [5, 4], "size": [1, 2], "yaw": 17}],
+     "obstacles[0].yaw: expected radians, at most 2 pi either way, got 17 (degrees? 17 degrees is 0.2967 rad)"),
+    (("obstacles",), [{"type": "urdf", "path": "table/table.urdf", "pose": [1, 1, -90]}],
+     "obstacles[0].pose.yaw: expected radians, at most 2 pi either way, got -90"),
+    (("start", "pose"), [1, 1, 90], "start.pose.yaw: expected radians, at most 2 pi either way, got 90"),
+    (("start", "jitter"), [0.3, 0.3, 45], "start.jitter.dyaw: expected radians, at most 2 pi either way, got 45"),
+    # YAML 1.1 reads `no:` as false: the error named a field "goals.false" the file does not have
+    (("goals",), {False: [8, 6], "b": [8, 2]}, 'goals: a goal name YAML reads as false (yes, no, on, off, y and n '
+                                               'are booleans in YAML 1.1): quote it, e.g. "no": [x, y]'),
 ]
 
 
