@@ -269,10 +269,14 @@ def staged_output(folder: str | Path) -> Iterator[Path]:
     block ends cleanly the files replace their namesakes in `folder` all together (Ctrl-C,
     SIGTERM and SIGHUP are held off for those renames); when it fails or is interrupted `folder` is left as it was."""
     out = output_folder(folder)
-    stage = Path(tempfile.mkdtemp(prefix=".testbed-staging-", dir=out))
-    marker = stage / STAGE_MARKER  # gone if the folder is removed, and made again by a write (atomic_path makes folders)
-    marker.touch()
+    stage: Path | None = None
     try:
+        # held off while the stage is made: a signal between making it and this block's
+        # cleanup taking charge of it left it behind (it comes once `stage` is set)
+        with interrupts_deferred():
+            stage = Path(tempfile.mkdtemp(prefix=".testbed-staging-", dir=out))
+            marker = stage / STAGE_MARKER  # gone if the folder is removed, and made again by a write (atomic_path makes folders)
+            marker.touch()
         yield stage
         if not marker.exists():
             raise OSError(errno.ENOENT, "the output folder was removed or replaced while the results were written; "
@@ -287,7 +291,8 @@ def staged_output(folder: str | Path) -> Iterator[Path]:
             raise
         raise OSError(exc.errno, exc.strerror or str(exc), str(out / Path(exc.filename).relative_to(stage))) from exc
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
 
 
 @contextmanager

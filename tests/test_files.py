@@ -35,6 +35,27 @@ def test_a_failed_or_interrupted_write_leaves_the_folder_as_it_was(tmp_path, sto
     assert _contents(tmp_path) == {"a.txt": "old a"}
 
 
+def test_a_signal_as_the_stage_is_made_leaves_no_stage(tmp_path, monkeypatch):
+    """SIGHUP as the staging folder appeared (which the SIGHUP test waits for) could land before
+    its cleanup took charge of it, and the folder stayed in --out for good: the signal is held
+    off until then, and delivered inside the block."""
+    import signal
+    from pathlib import Path
+
+    real_touch = Path.touch
+
+    def touch_and_hang_up(self, *args, **kwargs):
+        real_touch(self, *args, **kwargs)
+        if self.parent.name.startswith(".testbed-staging-"):
+            signal.raise_signal(signal.SIGINT)
+
+    monkeypatch.setattr(Path, "touch", touch_and_hang_up)
+    with pytest.raises(KeyboardInterrupt):
+        with staged_output(tmp_path):
+            pytest.fail("the block ran: the signal came after the stage was handed over")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_folder_in_the_way_is_refused_before_anything_is_replaced(tmp_path):
     (tmp_path / "a.txt").write_text("old a")
     (tmp_path / "b.txt").mkdir()
