@@ -66,9 +66,6 @@ MAX_STAMP_BACK_NS = 1_000_000_000
 # How far a testbed bag's record times may lie from its odometry stamps and still be its own
 # clock: a bag played with --clock and recorded under /use_sim_time lags by a few ticks.
 RECORD_CLOCK_TOLERANCE_NS = 1_000_000_000
-# ns: how much earlier than its trial a topic of a whole bag may end (a copy re-recorded on the
-# bag's clock gets record times within a few ticks of the original's, mostly later)
-CUT_TOLERANCE_NS = 100_000_000
 REACH_TOLERANCE = 1e-6  # m: the pose read back from /odom may differ from the simulated one in its last bits
 INT64_MAX = 2**63 - 1  # bag times are int64 ns in the readers
 PARTIAL = ".partial"  # suffix of a bag being written (.<name>.<pid>.<token>.partial)
@@ -123,6 +120,8 @@ def trial_metadata(trial: Trial, scans: bool = True) -> dict[str, Any]:
     if not scans:
         meta["lidar"] = None
     meta["last_ns"] = _last_times(trial, scans and trial.scans is not None)
+    if len(trial.t):
+        meta["first_ns"] = {ODOM: int(round(trial.t[0] / trial.control_dt)) * ns(trial.control_dt)}
     return meta
 
 
@@ -323,6 +322,14 @@ class _Bag:
     def has(self, topic: str) -> bool:
         return topic in self.topics
 
+    def last_stamp(self, topic: str) -> int | None:
+        """The latest header stamp (ns) of `topic`'s messages, reading only the last recorded
+        ones; None without any."""
+        last = self.last_time(topic)
+        if last is None:
+            return None
+        return max(_stamp_ns(m.header) for _, m in self.messages(topic, TYPES[topic], start=last))
+
     def last_time(self, topic: str) -> int | None:
         """The latest record time (ns) of `topic`'s messages, from the index; None without any."""
         times = [entry.time for c in self.reader.connections if c.topic == topic
@@ -334,15 +341,15 @@ class _Bag:
         found = {c.msgtype for c in self.reader.connections if c.topic == topic} - {expected}
         return _ros1(sorted(found)[0]) if found else None
 
-    def messages(self, topic: str, expected: str | None = None) -> Iterator[tuple[int, Any]]:
-        """(bag time ns, message) for every message on `topic`."""
+    def messages(self, topic: str, expected: str | None = None, start: int | None = None) -> Iterator[tuple[int, Any]]:
+        """(bag time ns, message) for every message on `topic` (recorded at `start` ns or later)."""
         conns = [c for c in self.reader.connections if c.topic == topic]
         for c in conns:
             if expected is not None and c.msgtype != expected:
                 raise InputError(f"{self.path}: {topic}: expected {_ros1(expected)}, found {_ros1(c.msgtype)}")
         index = 0
         try:
-            for index, (c, t_ns, raw) in enumerate(self.reader.messages(connections=conns)):
+            for index, (c, t_ns, raw) in enumerate(self.reader.messages(connections=conns, start=start)):
                 if c.topic != topic:  # a damaged connection id: the index leads to another topic's message
                     raise self._error(f"a {topic} index entry leads to a {c.topic} message")
                 yield t_ns, self.store.deserialize_ros1(raw, c.msgtype)
@@ -422,7 +429,19 @@ def _read_as_own(bag: _Bag, odom_topic: str, odometry: tuple | None = None) -> b
     if not (bag.has(TRIAL) and odom_topic == ODOM):
         return False
     stamps, received, *_ = odometry if odometry is not None else _odometry(bag, odom_topic)
-    return not rerecorded(stamps, received)
+    return not rerecorded(stamps, received) and _late_start(bag, stamps) == 0
+
+
+def _late_start(bag: _Bag, stamps: np.ndarray) -> int:
+    """How long (ns) after the trial's first tick a testbed bag's odometry starts (`first_ns`
+    in its metadata, which bags written since 2026-12-25 have): 0 for a bag as testbed wrote it
+    (and for older bags, which do not say), more for a copy that missed the trial's beginning
+    (re-recorded late, or filtered by time with the metadata kept), which is not the whole trial."""
+    meta = _metadata(bag)
+    first = meta.get("first_ns", {}).get(ODOM)
+    if first is None:
+        return 0
+    return max(0, int(stamps[0]) - int(meta.get("time_origin_ns", 0)) - first)
 
 
 def _check_goals(path: str | Path, recorded_world: str, goals: dict[str, Any], world: World) -> None:
@@ -608,6 +627,9 @@ def _check_metadata(path: Path, meta: dict[str, Any]) -> None:
         ("last_ns", lambda v: isinstance(v, dict) and all(isinstance(k, str) and _count(t) and t <= INT64_MAX
                                                           for k, t in v.items()),
          "an object of topic -> its last record time (ns, an integer >= 0)"),
+        ("first_ns", lambda v: isinstance(v, dict) and all(isinstance(k, str) and _count(t) and t <= INT64_MAX
+                                                           for k, t in v.items()),
+         "an object of topic -> its first record time (ns, an integer >= 0)"),
     ]
     for key, ok, expected in fields:
         if key in meta and not ok(meta[key]):
@@ -644,6 +666,10 @@ def _own_trial(bag: _Bag, odometry: tuple | None = None) -> Trial:
                          "by rosbag record without rosbag play --clock and /use_sim_time?): a testbed bag "
                          "places its commands and true goal by record time, so it cannot be re-driven")
     origin = _time_origin(bag, meta, stamps)
+    late = _late_start(bag, stamps)
+    if late:
+        raise InputError(f"{bag.path}: {ODOM}: starts {late / 1e9:.2f} s after the trial's tick 0 (a copy that missed "
+                         "its beginning, or filtered by time?): it is not the whole trial, so it cannot be re-driven")
     stamps = stamps - origin
     if np.any(stamps % dt_ns):
         raise InputError(f"{bag.path}: {ODOM}: stamps are not on the {dt} s control tick")
@@ -659,7 +685,7 @@ def _own_trial(bag: _Bag, odometry: tuple | None = None) -> Trial:
                          f"{-cmd_ns[early[0]] / 1e9:g} s before time_origin_ns")
     scan_ns = None if scan_ns is None else scan_ns - origin
     known = {"format", "world", "world_digest", "goals", "operator", "seed", "trial_index", "version",
-             "control_dt", "start_pose", "goal_sequence", "time_origin_ns", "last_ns"}
+             "control_dt", "start_pose", "goal_sequence", "time_origin_ns", "last_ns", "first_ns"}
     return Trial(
         world=meta["world"], world_digest=meta["world_digest"],
         goals={k: (float(v[0]), float(v[1])) for k, v in meta["goals"].items()},
@@ -690,20 +716,27 @@ def _check_whole(bag: _Bag, meta: dict[str, Any], stamps: np.ndarray, xy: np.nda
     """InputError when a testbed bag stops before its trial did, as a bag cut short and repaired
     by rosbag reindex does, so it is not scored or re-driven as if it were the whole trial: a
     topic whose last message is gone (`last_ns` in /testbed/trial, which bags written since
-    2026-12-25 have; a copy re-recorded on the bag's clock only runs later), a command recorded
-    after the last odometry, or odometry (header stamps from the time origin, ns) whose last pose
-    is not where the drive ended (`end`: at the last goal of `goal_sequence`, or at `max_time`).
-    `stamps` are the odometry's header stamps (ns), `xy` its positions."""
+    2026-12-25 have: compared with the header stamps of the topics that have them, which a copy
+    re-recorded on the bag's clock keeps, and with the record time of /cmd_vel, which such a copy
+    moves by up to RECORD_CLOCK_TOLERANCE_NS), a command recorded after the last odometry, or
+    odometry (header stamps from the time origin, ns) whose last pose is not where the drive
+    ended (`end`: at the last goal of `goal_sequence`, or at `max_time`). `stamps` are the
+    odometry's header stamps (ns), `xy` its positions."""
     origin = _time_origin(bag, meta, stamps)
     stamps = stamps - origin
     cut = "the bag was cut short (and repaired by rosbag reindex?), so it is not the whole trial"
     for topic, last in meta.get("last_ns", {}).items():
-        found = bag.last_time(topic)
-        if found is not None and found - origin < last - CUT_TOLERANCE_NS:
+        if topic == CMD_VEL:  # no header: its record time
+            found, slack = bag.last_time(topic), RECORD_CLOCK_TOLERANCE_NS
+        elif topic in (ODOM, SCAN, INDICATION):
+            found, slack = int(stamps[-1]) + origin if topic == ODOM else bag.last_stamp(topic), 0
+        else:
+            continue
+        if found is not None and found - origin < last - slack:
             raise InputError(f"{bag.path}: {topic}: ends at {(found - origin) / 1e9:.2f} s, but the trial's ran to "
                              f"{last / 1e9:.2f} s (last_ns in {TRIAL}): {cut}")
     odom, cmd = bag.last_time(ODOM), bag.last_time(CMD_VEL)
-    if odom is not None and cmd is not None and cmd > odom + CUT_TOLERANCE_NS:
+    if odom is not None and cmd is not None and cmd > odom + RECORD_CLOCK_TOLERANCE_NS:
         raise InputError(f"{bag.path}: {ODOM}: ends at {(odom - origin) / 1e9:.2f} s, but {CMD_VEL} runs to "
                          f"{(cmd - origin) / 1e9:.2f} s: {cut}")
     where = f"{bag.path}: {ODOM}: ends at {int(stamps[-1]) / 1e9:.2f} s"
@@ -735,8 +768,8 @@ def read_any_bag(path: str | Path, *, world: World | str | os.PathLike, odom_top
     """Read a bag for scoring in `world`: a testbed bag (its goals must be the world's), or a
     bag recorded elsewhere: odometry (nav_msgs/Odometry) from `odom_topic`, the true goal
     from /intent/true_goal when present (else UNKNOWN_GOAL), scans from /scan when present.
-    A testbed bag re-recorded on another clock (`rerecorded`) is read as one recorded
-    elsewhere. In a bag recorded elsewhere, an optional topic (/cmd_vel, /scan,
+    A testbed bag re-recorded on another clock (`rerecorded`), or whose odometry starts after
+    tick 0 (`_late_start`), is read as one recorded elsewhere. In a bag recorded elsewhere, an optional topic (/cmd_vel, /scan,
     /intent/indication) of another type, or scans of different lengths, are left out;
     Trial.meta["notes"] says so. `world` may be a name or path to load."""
     world = as_world(world)
@@ -750,8 +783,12 @@ def read_any_bag(path: str | Path, *, world: World | str | os.PathLike, odom_top
             names = list(world.goals)
             times, goals = _goal_changes(bag, names)
             unset = int(stamps[0]) - int(received[0])  # record time -> the odometry stamps' clock
-            notes = [f"{TRIAL}: recorded on another clock than its {ODOM} stamps (re-recorded without rosbag play "
-                     "--clock?): read as a bag recorded elsewhere"] if bag.has(TRIAL) and odom_topic == ODOM else []
+            notes = []
+            if bag.has(TRIAL) and odom_topic == ODOM:
+                notes.append(f"{TRIAL}: recorded on another clock than its {ODOM} stamps (re-recorded without rosbag "
+                             "play --clock?): read as a bag recorded elsewhere" if rerecorded(stamps, received) else
+                             f"{ODOM}: starts {_late_start(bag, stamps) / 1e9:.2f} s after the trial's tick 0 (a copy "
+                             "that missed its beginning, or filtered by time?): read as a bag recorded elsewhere")
             wrong = {topic: bag.wrong_type(topic, TYPES[topic]) for topic in (CMD_VEL, SCAN, INDICATION)}
             notes += [f"{topic} is {found}, not {_ros1(TYPES[topic])}: left out" for topic, found in wrong.items() if found]
             usable = {topic: bag.has(topic) and not found for topic, found in wrong.items()}

@@ -287,8 +287,8 @@ def staged_output(folder: str | Path) -> Iterator[Path]:
             for name in names:
                 os.replace(stage / name, out / name)
     except OSError as exc:  # e.g. disk full: name the output file, not its hidden stand-in
-        if exc.filename is None or not Path(exc.filename).is_relative_to(stage):
-            raise
+        if stage is None or exc.filename is None or not Path(exc.filename).is_relative_to(stage):
+            raise  # (making the stage itself failed: the error names it, in the output folder)
         raise OSError(exc.errno, exc.strerror or str(exc), str(out / Path(exc.filename).relative_to(stage))) from exc
     finally:
         if stage is not None:

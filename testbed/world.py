@@ -221,6 +221,9 @@ def _text_number_hint(values: Any) -> str:
     return ""
 
 
+BOOLEAN_HINT = " (yes, no, on and off are booleans in YAML 1.1: quote a name, e.g. \"no\")"
+
+
 def _key(key: Any) -> str:
     """A mapping key as part of a field path: plain words as they are, anything else quoted."""
     return key if isinstance(key, str) and re.fullmatch(r"[A-Za-z0-9_-]{1,40}", key) else show_value(key, 40)
@@ -398,7 +401,8 @@ def _parse_task(f: _Fields, value: Any, goals: dict) -> Task:
             raise f.fail("task.goals", f"expected a non-empty list of goal names, got {show_value(names)}")
         for i, g in enumerate(names):
             if not isinstance(g, str) or g not in goals:
-                raise f.fail(f"task.goals[{i}]", f"unknown goal {show_value(g)} (goals are {', '.join(goals)})")
+                hint = BOOLEAN_HINT if isinstance(g, bool) else ""
+                raise f.fail(f"task.goals[{i}]", f"unknown goal {show_value(g)} (goals are {', '.join(goals)}){hint}")
             if i and g == names[i - 1]:
                 raise f.fail(f"task.goals[{i}]", f"{g} again right after {g}, which is reached already")
         return Task(goals=tuple(names), switch=switch)
@@ -417,9 +421,8 @@ def parse_goals(value: Any, source: str) -> dict[str, tuple[float, float]]:
         raise f.fail("goals", f"expected at least 2 goals, got {len(goals_doc)}")
     goals: dict[str, tuple[float, float]] = {}
     for key, xy in goals_doc.items():
-        if isinstance(key, bool):  # YAML 1.1 reads yes, no, on, off, y, n (and true, false) so
-            raise f.fail("goals", f"a goal name YAML reads as {str(key).lower()} (yes, no, on, off, y and n are "
-                                  "booleans in YAML 1.1): quote it, e.g. \"no\": [x, y]")
+        if isinstance(key, bool):  # YAML 1.1 reads yes, no, on and off (and true, false) so
+            raise f.fail("goals", f"a goal name YAML reads as {str(key).lower()}{BOOLEAN_HINT}")
         if not isinstance(key, str) or not key.isidentifier():
             raise f.fail(f"goals.{_key(key)}", "goal names must be short identifiers such as a, b, c")
         goals[key] = f.vector(xy, f"goals.{key}", 2, "x, y")  # type: ignore[assignment]
@@ -457,7 +460,8 @@ class _UniqueKeyLoader(yaml.SafeLoader):
             except TypeError:  # an unhashable key: the base class says so
                 break
             if duplicate:
-                raise yaml.constructor.ConstructorError(None, None, f"duplicate key {shown(key)}", key_node.start_mark)
+                hint = BOOLEAN_HINT if isinstance(key, bool) else ""
+                raise yaml.constructor.ConstructorError(None, None, f"duplicate key {shown(key)}{hint}", key_node.start_mark)
             seen.add(key)
         return super().construct_mapping(node, deep)
 

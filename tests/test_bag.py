@@ -768,9 +768,16 @@ def test_time_origin_beyond_int64_or_after_the_odometry(tmp_path):
     _refused_by_replay_and_run(_with_metadata(tmp_path, good, "late", origin(10**18)),
                                f"/testbed/trial: time_origin_ns: {10**18} lies after the first /odom header.stamp "
                                f"({TIME_ORIGIN_NS} ns)")
-    # at or before the first stamp is a time origin (before it: the trial starts later than 0)
-    early = read_trial_bag(_with_metadata(tmp_path, good, "early", origin(TIME_ORIGIN_NS - 20_000_000)))
+    # at or before the first stamp is a time origin (before it: the trial starts later than 0,
+    # where first_ns says it does; an older bag, which does not say, is taken at its word)
+    def earlier(meta):
+        return json.dumps({**meta, "time_origin_ns": TIME_ORIGIN_NS - 20_000_000, "first_ns": {"/odom": 20_000_000}})
+
+    early = read_trial_bag(_with_metadata(tmp_path, good, "early", earlier))
     assert early.t[0] == 0.02
+    old = read_trial_bag(_with_metadata(tmp_path, good, "early-old", lambda meta: json.dumps(
+        {k: v for k, v in {**meta, "time_origin_ns": TIME_ORIGIN_NS - 20_000_000}.items() if k != "first_ns"})))
+    assert old.t[0] == 0.02
 
 
 def test_control_dt_replay_cannot_reproduce(tmp_path):
@@ -1006,14 +1013,15 @@ def test_a_bags_folder_holding_one_recording_twice_is_refused(tmp_path):
     assert json.loads(done.stdout)["trials"] == 2
 
 
-def _re_recorded(source, out, lag_ns: int, skip_ns: int = 0):
+def _re_recorded(source, out, lag_ns: int, skip_ns: int = 0, early_end_ns: int = 0):
     """A copy of the bag `source` as `rosbag play --clock` into `rosbag record` under
-    /use_sim_time makes one: every record time `lag_ns` later, and the messages of the first
-    `skip_ns` missed (the recorder started late)."""
+    /use_sim_time makes one: every record time `lag_ns` later (those of the last 0.5 s
+    `early_end_ns` earlier instead: played fast, a copy records up to a clock step early), and
+    the messages of the first `skip_ns` missed (the recorder started late)."""
     from rosbags.rosbag1 import Reader, Writer
 
     with Reader(source) as reader, Writer(out) as writer:
-        start = reader.start_time
+        start, end = reader.start_time, reader.end_time
         conns = {}
         for c, t, raw in reader.messages():
             if t - start < skip_ns and c.topic != "/testbed/trial":  # latched: a late recorder gets it too
@@ -1021,22 +1029,32 @@ def _re_recorded(source, out, lag_ns: int, skip_ns: int = 0):
             if c.topic not in conns:
                 conns[c.topic] = writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, md5sum=c.digest,
                                                        latching=c.ext.latching)
-            writer.write(conns[c.topic], t + lag_ns, raw)
+            writer.write(conns[c.topic], t - early_end_ns if early_end_ns and end - t < 500_000_000 else t + lag_ns,
+                         raw)
     return out
 
 
 def test_a_copy_re_recorded_on_the_bags_clock_is_whole_and_the_same_recording(tmp_path):
-    """Such a copy, its record times a few ticks late, was refused as cut short (its commands
-    were compared with the odometry's header stamps); one that missed its first ticks counted
-    as a second trial in a --bags folder (the odometry digest needed every message)."""
+    """Such a copy, its record times a few ticks late (or early), was refused as cut short (its
+    commands, then its topics' record times, were held to the original's); one that missed its
+    first ticks was scored and replayed as the whole trial, and counted as a second trial in a
+    --bags folder (the odometry digest needed every message)."""
     bags = tmp_path / "bags"
     bags.mkdir()
     original = write_trial_bag(make_trial(), bags / "a.bag")
-    for lag_ms in (20, 40, 400):
-        copy = _re_recorded(original, tmp_path / f"copy{lag_ms}.bag", lag_ms * 1_000_000)
+    for lag_ms, early_ms in ((20, 0), (40, 0), (400, 0), (20, 113)):  # played at -r 20: up to a clock step early
+        copy = _re_recorded(original, tmp_path / f"copy{lag_ms}-{early_ms}.bag", lag_ms * 1_000_000,
+                            early_end_ns=early_ms * 1_000_000)
         check_recorded_bag(copy, load_world("scenario1"))
         assert read_any_bag(copy, world="scenario1").meta.get("notes", []) == []  # read as a testbed bag
-    _re_recorded(original, bags / "b-late.bag", 40_000_000, skip_ns=60_000_000)
+    late = _re_recorded(original, bags / "b-late.bag", 40_000_000, skip_ns=60_000_000)
+    # not the whole trial: scored as a bag recorded elsewhere, and not re-driven
+    assert read_any_bag(late, world="scenario1").meta["notes"] == [
+        "/odom: starts 0.06 s after the trial's tick 0 (a copy that missed its beginning, or filtered by time?): read "
+        "as a bag recorded elsewhere"]
+    with pytest.raises(InputError, match=r"/odom: starts 0\.06 s after the trial's tick 0 .*: it is not the whole "
+                                         r"trial, so it cannot be re-driven"):
+        read_trial_bag(late)
     done = subprocess.run([sys.executable, "-m", "testbed", "run", "-e", "uniform", "--bags", str(bags), "--quiet"],
                           capture_output=True, text=True, timeout=120)
     assert (done.returncode, done.stderr) == (2, f"testbed: error: {bags / 'b-late.bag'}: the same recording as "

@@ -56,6 +56,23 @@ def test_a_signal_as_the_stage_is_made_leaves_no_stage(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_stage_that_cannot_be_made_is_the_error(tmp_path, monkeypatch):
+    """A full disk can fail the stage's mkdtemp: that OSError, naming it, is the error (it
+    became a TypeError on the stage not yet made, with a traceback)."""
+    import errno
+    import tempfile
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / ".testbed-staging-x"))
+
+    monkeypatch.setattr(tempfile, "mkdtemp", full)
+    with pytest.raises(OSError) as err:
+        with staged_output(tmp_path):
+            pytest.fail("the block ran without a stage")
+    assert err.value.errno == errno.ENOSPC and err.value.filename == str(tmp_path / ".testbed-staging-x")
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_folder_in_the_way_is_refused_before_anything_is_replaced(tmp_path):
     (tmp_path / "a.txt").write_text("old a")
     (tmp_path / "b.txt").mkdir()

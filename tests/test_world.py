@@ -171,8 +171,10 @@ BAD = [
     (("start", "pose"), [1, 1, 90], "start.pose.yaw: expected radians, at most 2 pi either way, got 90"),
     (("start", "jitter"), [0.3, 0.3, 45], "start.jitter.dyaw: expected radians, at most 2 pi either way, got 45"),
     # YAML 1.1 reads `no:` as false: the error named a field "goals.false" the file does not have
-    (("goals",), {False: [8, 6], "b": [8, 2]}, 'goals: a goal name YAML reads as false (yes, no, on, off, y and n '
-                                               'are booleans in YAML 1.1): quote it, e.g. "no": [x, y]'),
+    (("goals",), {False: [8, 6], "b": [8, 2]}, 'goals: a goal name YAML reads as false (yes, no, on and off are '
+                                               'booleans in YAML 1.1: quote a name, e.g. "no")'),
+    (("task", "goals"), ["a", True], 'task.goals[1]: unknown goal true (goals are a, b) (yes, no, on and off are '
+                                     'booleans in YAML 1.1: quote a name, e.g. "no")'),
 ]
 
 

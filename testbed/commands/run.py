@@ -153,7 +153,9 @@ def checked_bags(specs: list[TrialSpec], world: World) -> None:
         if recorded is not None and recorded != world.digest:
             other.append(Path(spec.bag).name)
     if other:
-        click.echo(f"testbed: {len(other)} of {len(specs)} bags ({first_five(other)}) were recorded in another version of world "
+        were = "were" if len(other) > 1 else "was"
+        click.echo(f"testbed: {len(other)} of {len(specs)} bag{'s' if len(specs) > 1 else ''} ({first_five(other)}) "
+                   f"{were} recorded in another version of world "
                    f"{world.name!r} than {world.where} (digest {world.digest}): scored in its maps, so paths through "
                    "walls or obstacles it moved give other path features", err=True)
 
