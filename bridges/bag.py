@@ -108,7 +108,7 @@ def trial_metadata(trial: Trial, scans: bool = True) -> dict[str, Any]:
         "world_digest": trial.world_digest,
         "goals": {k: [float(v[0]), float(v[1])] for k, v in trial.goals.items()},
         "operator": trial.operator,
-        "seed": int(trial.seed),
+        "seed": int(trial.seed or 0),  # (one without a seed is refused before: _check_writable)
         "trial_index": int(trial.trial_index),
         "version": trial.version,
         "control_dt": float(trial.control_dt),
@@ -169,6 +169,8 @@ def _check_writable(trial: Trial, path: Path) -> None:
         why = f"its times are not ticks of its control_dt ({dt:g} s)"
     elif len(trial.cmd_t) == 0:
         why = "it has no commands (nothing to re-drive it by)"
+    elif trial.seed is None:
+        why = "it has no seed (nothing to re-drive it with)"
     if why:
         raise InputError(f"{path}: cannot write this trial as a testbed bag: {why}; a simulated trial's are (a bag "
                          "recorded elsewhere is scored as it is, with testbed run --bag)")
@@ -809,7 +811,7 @@ def read_any_bag(path: str | Path, *, world: World | str | os.PathLike, odom_top
     pose, velocity = states_from_odometry(xy, quat, twist)
     return Trial(
         world=world.name, world_digest=world.digest, goals=dict(world.goals), operator="",
-        seed=0, control_dt=float(np.median(np.diff(stamps))) / 1e9 if len(stamps) > 1 else 0.0,
+        seed=None, control_dt=float(np.median(np.diff(stamps))) / 1e9 if len(stamps) > 1 else 0.0,
         t=(stamps - t0) / 1e9, pose=pose, velocity=velocity, true_goal=_labels(received, times, goals),
         cmd_t=(cmd_ns - r0) / 1e9, cmd=cmd,
         scan_t=None if scan_ns is None else (scan_ns - t0) / 1e9, scans=scans,

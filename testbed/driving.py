@@ -352,8 +352,9 @@ def replay_trial(world: World, trial: Trial) -> ReplayResult:
     from testbed import sim as simulation
 
     dt = trial.control_dt
-    if trial.start_pose is None:
-        raise InputError(f"trial of {trial.world!r}: no start pose recorded: cannot re-drive it")
+    if trial.start_pose is None or trial.seed is None:
+        what = "start pose" if trial.start_pose is None else "seed"
+        raise InputError(f"trial of {trial.world!r}: no {what} recorded: cannot re-drive it")
     ticks = np.round(np.asarray(trial.t) / dt).astype(np.int64)
     commands = dict(zip(np.round(np.asarray(trial.cmd_t) / dt).astype(np.int64).tolist(), trial.cmd.tolist()))
     lidar = recorded_lidar(trial)

@@ -67,7 +67,7 @@ class TrialResult:
 
     label: str
     operator: str
-    seed: int
+    seed: int | None  # None: a bag recorded elsewhere
     goals: list[str]
     t: np.ndarray
     labels: np.ndarray
@@ -115,7 +115,7 @@ class RunResult:
         rows = []
         for tr in self.trials:
             s = tr.score(name)
-            row = {"trial": tr.label, "operator": tr.operator, "seed": tr.seed}
+            row: dict[str, Any] = {"trial": tr.label, "operator": tr.operator, "seed": tr.seed}
             if tr.bag:
                 row["bag"] = tr.bag
             if s is not None:

@@ -34,14 +34,15 @@ class Trial:
     `true_goal[i]` is the index (in goal order) of the operator's intended goal at tick i, or
     `UNKNOWN_GOAL` (-1) when the source has no ground truth. `events` holds explicit operator
     indications as (t, x, y) tuples. `meta` keeps whatever else the source recorded (task,
-    operator profile parameters, rates).
+    operator profile parameters, rates). A trial read from a bag recorded elsewhere has no
+    `seed` (None) and no `operator` ("").
     """
 
     world: str
     world_digest: str
     goals: dict[str, tuple[float, float]]
     operator: str
-    seed: int
+    seed: int | None
     control_dt: float
     t: np.ndarray
     pose: np.ndarray

@@ -225,6 +225,23 @@ def test_read_a_bag_recorded_elsewhere(tmp_path):
     assert set(trial.true_goal[5:20]) == {2} and set(trial.true_goal[20:]) == {0}
 
 
+def test_a_trial_recorded_elsewhere_has_no_seed_in_the_results(tmp_path):
+    """It was given seed 0, which reads as a real seed; and it cannot be written as a testbed
+    bag, which needs a seed to re-drive it."""
+    robot = _foreign_bag(tmp_path / "robot.bag")
+    proc = subprocess.run([sys.executable, "-m", "testbed", "run", "--bag", str(robot), "--odom-topic",
+                           "/husky/odometry", "--world", "scenario1", "-e", "nearest", "--json", "--quiet"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    [row] = json.loads(proc.stdout)["estimators"]["nearest"]["trials"]
+    assert (row["seed"], row["operator"]) == (None, "")
+    trial = read_any_bag(robot, world="scenario1", odom_topic="/husky/odometry")
+    assert trial.seed is None
+    with_commands = dataclasses.replace(trial, cmd_t=trial.t[::2].copy(), cmd=np.zeros((len(trial.t[::2]), 2)))
+    with pytest.raises(InputError, match="cannot write this trial as a testbed bag: it has no seed"):
+        write_trial_bag(with_commands, tmp_path / "again.bag")
+
+
 def test_read_any_bag_checks_goals_of_testbed_bags(tmp_path):
     from testbed.errors import InputError
 
