@@ -260,6 +260,13 @@ def registered_worlds() -> dict[str, Path]:
     return dict(registry().worlds)
 
 
+def world_distribution(name: str) -> str:
+    """The distribution a known world comes from: testbed for a packaged one, else the plugin's
+    that registered it."""
+    source = registry().world_sources.get(name)
+    return BUILTIN_DISTRIBUTION if source is None else source.distribution
+
+
 def errors() -> list[PluginError]:
     """Entry points that failed to load or whose hooks raised."""
     return list(registry().errors)

@@ -90,11 +90,12 @@ def test_a_plugin_world_that_does_not_load_is_listed_with_its_error(plugin_dir):
     assert listed.returncode == 0, listed.stderr
     found = {w["name"]: w for w in json.loads(listed.stdout)["worlds"]}
     assert found["plugged"] == {"name": "plugged", "error": f"{plugin_dir / 'plugged.yaml'}: name: 'other', "
-                                "but the file is registered as world 'plugged'"}
-    assert found["scenario1"]["goals"]
+                                "but the file is registered as world 'plugged'", "distribution": "good-plugin"}
+    assert found["scenario1"]["goals"] and found["scenario1"]["distribution"] == "testbed"
     (plugin_dir / "plugged.yaml").write_text("name: [plugged\n")
     listed = run_cli("worlds", env_extra={"PYTHONPATH": str(plugin_dir)})
-    assert listed.returncode == 0 and "plugged\n  error: " in listed.stdout and "invalid YAML" in listed.stdout
+    assert listed.returncode == 0 and "plugged\n  from plugin good-plugin\n  error: " in listed.stdout
+    assert "invalid YAML" in listed.stdout
     refused = run_cli("run", "--world", "plugged", "-e", "boir", env_extra={"PYTHONPATH": str(plugin_dir)})
     assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
     assert "plugged.yaml" in refused.stderr and "invalid YAML" in refused.stderr
@@ -105,7 +106,8 @@ def test_worlds_lists_every_line_of_a_description_indented(plugin_dir):
     (plugin_dir / "plugged.yaml").write_text(two_lines)
     listed = run_cli("worlds", env_extra={"PYTHONPATH": str(plugin_dir)})
     entry = listed.stdout.split("plugged\n", 1)[1].split("\n\n", 1)[0]
-    assert entry.splitlines()[1:] == ["  First line.", "  Second line."], listed.stdout
+    assert entry.splitlines()[0] == "  from plugin good-plugin", listed.stdout
+    assert entry.splitlines()[2:] == ["  First line.", "  Second line."], listed.stdout
 
 
 def test_broken_plugins_are_reported_by_name_and_the_rest_still_load(plugin_dir):

@@ -8,14 +8,17 @@ from testbed.commands.command import Command
 
 
 def _summary(name: str) -> dict:
-    """A world's summary, or its name and the one-line error that keeps it from loading."""
+    """A world's summary, or its name and the one-line error that keeps it from loading, with
+    the distribution it comes from."""
     from testbed.errors import InputError
+    from testbed.plugins import world_distribution
     from testbed.world import load_world
 
     try:
-        return load_world(name).summary()
+        summary = load_world(name).summary()
     except InputError as exc:
-        return {"name": name, "error": str(exc)}
+        summary = {"name": name, "error": str(exc)}
+    return {**summary, "distribution": world_distribution(name)}
 
 
 @click.command(cls=Command)
@@ -34,12 +37,13 @@ def worlds(as_json: bool) -> None:
         click.echo(to_json({"worlds": found, "failed_plugins": failed}).rstrip())
         return
     for w in found:
+        origin = "" if w["distribution"] == "testbed" else f"  from plugin {w['distribution']}\n"
         if "error" in w:
-            click.echo(f"{w['name']}\n  error: {w['error']}\n")
+            click.echo(f"{w['name']}\n{origin}  error: {w['error']}\n")
             continue
         goals = ", ".join(f"{k} ({x:g}, {y:g})" for k, (x, y) in w["goals"].items())
         description = "".join(f"  {line}\n" for line in w["description"].splitlines() if line.strip())
-        click.echo(f"{w['name']}\n  goals: {goals}\n{description}")
+        click.echo(f"{w['name']}\n{origin}  goals: {goals}\n{description}")
     for f in failed:
         click.echo(f"plugin {f['distribution']} ({f['entry_point']}) did not load; any worlds it registers are missing:\n"
                    f"  error: {f['error']}\n")
