@@ -13,7 +13,7 @@ from testbed.commands.paths import PathOption
 from testbed.commands.options import (check_backend, check_timeout_option, check_trial_options, given_option,
                                       param_option, refuse_simulation_options, trial_options)
 from testbed.commands.reporting import report_failures, report_left_out, report_trial_notes
-from testbed.commands.run import recorded_bags, recorded_trials, run_world
+from testbed.commands.run import recorded_bags, recorded_trials, run_world, simulated_trials
 from testbed.errors import InputError
 
 if TYPE_CHECKING:
@@ -44,11 +44,9 @@ def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: 
     """Compare estimators per scenario with paired tests (Shapiro-Wilk, then t or Wilcoxon)."""
     from testbed.compare import compare_results, comparison_dict, markdown_table, write_comparison
     from testbed.files import output_folders
-    from testbed.driving import check_drivable
     from testbed.estimator_params import parse_params
-    from testbed.maps import maps_for
     from testbed.report import to_json
-    from testbed.runner import protocol_specs, provenance, resolve_estimators
+    from testbed.runner import provenance, resolve_estimators
     from testbed.world import load_world
 
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
@@ -71,10 +69,7 @@ def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: 
             raise InputError("--odom-topic: for recorded trials only (--bags); simulated ones have no topics")
         refs = list(worlds or DEFAULT_WORLDS)
         loaded = [load_world(w) for w in refs]
-        for world in loaded:
-            maps_for(world)  # refuses a world no trial can be driven in before the first world runs
-            check_drivable(world)
-        trials = [protocol_specs(world, ops, trials_per_operator, seed) for world in loaded]
+        trials = [simulated_trials(world, ops, trials_per_operator, seed) for world in loaded]  # before any runs
     seen: dict[str, str] = {}
     for ref, world in zip(refs, loaded):
         if world.name in seen:
@@ -92,12 +87,9 @@ def compare(worlds: tuple[str, ...], estimators: tuple[str, ...], param_values: 
         for world, specs in zip(loaded, trials):
             result = run_world(world, names, specs, rate=rate, jobs=jobs, backend=backend, scheduler=scheduler,
                                model_path=model_path, retrain=retrain, quiet=quiet, params=params, timeout=timeout)
-            if bags_dirs:
-                result.provenance = provenance([world], rate=rate, bags=[s.bag for s in specs if s.bag],
-                                               model_path=model_path)
-            else:
-                result.provenance = provenance([world], rate=rate, seed=seed, operators=ops,
-                                               trials_per_operator=trials_per_operator, model_path=model_path)
+            result.provenance = provenance([world], rate=rate, seed=seed, operators=ops,
+                                           trials_per_operator=trials_per_operator, bags=[s.bag for s in specs if s.bag],
+                                           model_path=model_path)
             report_failures(result, name_world=True)
             report_trial_notes(result)
             results.append(result)

@@ -115,6 +115,19 @@ def recorded_bags(folder: str) -> list[Path]:
     return paths
 
 
+def simulated_trials(world: World, operators: list[str], trials_per_operator: int, seed: int) -> list[TrialSpec]:
+    """The protocol's trials of `world` (`protocol_specs`), checked before any estimator trains
+    or any folder is made: its maps are built (a world no trial can be driven in is refused)
+    and a trial can start in it (`check_drivable`)."""
+    from testbed.driving import check_drivable
+    from testbed.maps import maps_for
+    from testbed.runner import protocol_specs
+
+    maps_for(world)
+    check_drivable(world)
+    return protocol_specs(world, operators, trials_per_operator, seed)
+
+
 def recorded_trials(paths: list[str] | list[Path], world: World | None = None,
                     odom_topic: str = "/odom") -> tuple[World, list[TrialSpec]]:
     """The world and trials of recorded bags, checked before any estimator trains: `world`, or
@@ -185,11 +198,9 @@ def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple
     Example: testbed run --world scenario2 --estimator mloii
     """
     from testbed.files import output_folders
-    from testbed.driving import check_drivable
     from testbed.estimator_params import parse_params
-    from testbed.maps import maps_for
     from testbed.report import run_table, to_json, write_run
-    from testbed.runner import protocol_specs, provenance, resolve_estimators
+    from testbed.runner import provenance, resolve_estimators
     from testbed.world import load_world
 
     ops, jobs = check_trial_options(operators, trials_per_operator, rate, jobs)
@@ -212,9 +223,7 @@ def run(world_name: str | None, estimators: tuple[str, ...], param_values: tuple
         world, specs = recorded_trials([bag_file] if bag_file else recorded_bags(str(bags_dir)), world, odom_topic)
     else:
         assert world is not None  # --world is required above for simulated trials
-        specs = protocol_specs(world, ops, trials_per_operator, seed)
-        maps_for(world)  # a world no trial can be driven in is refused before any folder is made
-        check_drivable(world)
+        specs = simulated_trials(world, ops, trials_per_operator, seed)
     if out_dir:  # a folder in the way of an output file, or an input, is found before the work, not after it
         from testbed.report import run_output_names
         from testbed.runner import check_out_folder
