@@ -121,14 +121,19 @@ def trial_metadata(trial: Trial, scans: bool = True) -> dict[str, Any]:
         meta["lidar"] = None
     meta["last_ns"] = _last_times(trial, scans and trial.scans is not None)
     if len(trial.t):
-        meta["first_ns"] = {ODOM: int(round(trial.t[0] / trial.control_dt)) * ns(trial.control_dt)}
+        meta["first_ns"] = {ODOM: _tick_ns(trial, trial.t[0])}
     return meta
+
+
+def _tick_ns(trial: Trial, t: float) -> int:
+    """Trial time `t` (s) on its control tick, in ns, as `_write` stamps the odometry."""
+    return int(round(t / trial.control_dt)) * ns(trial.control_dt)
 
 
 def _last_times(trial: Trial, scans: bool) -> dict[str, int]:
     """Each topic's last record time (ns from the time origin) as `_write` writes it: what a
     reader checks that a bag still reaches (`_check_whole`)."""
-    last = {ODOM: int(round(trial.t[-1] / trial.control_dt)) * ns(trial.control_dt)} if len(trial.t) else {}
+    last = {ODOM: _tick_ns(trial, trial.t[-1])} if len(trial.t) else {}
     if len(trial.cmd_t):
         last[CMD_VEL] = ns(trial.cmd_t[-1])
     if scans and trial.scan_t is not None and len(trial.scan_t):
@@ -313,6 +318,7 @@ class _Bag:
             raise InputError(f"{self.path}: not a readable ROS 1 bag (damaged: {_reason(exc)})") from None
         self.store = typestore()
         self.topics = {c.topic: c for c in self.reader.connections}
+        self.metadata: dict[str, Any] | None = None  # /testbed/trial, once `_metadata` has read it
         note_input(self.path)
 
     def __enter__(self) -> "_Bag":
@@ -401,7 +407,8 @@ def check_recorded_bag(path: str | Path, world: World, odom_topic: str = ODOM) -
         if _read_as_own(bag, odom_topic, odometry):
             meta = _metadata(bag)
             _check_goals(path, meta["world"], meta["goals"], world)
-            _check_whole(bag, meta, odometry[0], odometry[2])
+            origin = _time_origin(bag, meta, odometry[0])
+            _check_whole(bag, meta, origin, odometry[0] - origin, odometry[2])
             recorded = meta["world_digest"]
     return odometry_digest(odometry), recorded
 
@@ -431,15 +438,14 @@ def _read_as_own(bag: _Bag, odom_topic: str, odometry: tuple | None = None) -> b
     if not (bag.has(TRIAL) and odom_topic == ODOM):
         return False
     stamps, received, *_ = odometry if odometry is not None else _odometry(bag, odom_topic)
-    return not rerecorded(stamps, received) and _late_start(bag, stamps) == 0
+    return not rerecorded(stamps, received) and _late_start(_metadata(bag), stamps) == 0
 
 
-def _late_start(bag: _Bag, stamps: np.ndarray) -> int:
+def _late_start(meta: dict[str, Any], stamps: np.ndarray) -> int:
     """How long (ns) after the trial's first tick a testbed bag's odometry starts (`first_ns`
     in its metadata, which bags written since 2026-12-25 have): 0 for a bag as testbed wrote it
     (and for older bags, which do not say), more for a copy that missed the trial's beginning
     (re-recorded late, or filtered by time with the metadata kept), which is not the whole trial."""
-    meta = _metadata(bag)
     first = meta.get("first_ns", {}).get(ODOM)
     if first is None:
         return 0
@@ -583,6 +589,9 @@ def _events(bag: _Bag, origin_ns: int = 0, skip_invalid: bool = False,
 
 
 def _metadata(bag: _Bag) -> dict[str, Any]:
+    """The bag's checked /testbed/trial metadata, read once per open bag."""
+    if bag.metadata is not None:
+        return bag.metadata
     if not bag.has(TRIAL):
         raise InputError(f"{bag.path}: no {TRIAL} metadata: not a bag recorded by testbed "
                          f"(score it with 'testbed run --bag {bag.path} --world W')")
@@ -599,6 +608,7 @@ def _metadata(bag: _Bag) -> dict[str, Any]:
         if missing:
             raise InputError(f"{bag.path}: {TRIAL}: missing field(s) {', '.join(missing)}")
         _check_metadata(bag.path, meta)
+        bag.metadata = meta
         return meta
     raise InputError(f"{bag.path}: {TRIAL}: no message")
 
@@ -668,7 +678,7 @@ def _own_trial(bag: _Bag, odometry: tuple | None = None) -> Trial:
                          "by rosbag record without rosbag play --clock and /use_sim_time?): a testbed bag "
                          "places its commands and true goal by record time, so it cannot be re-driven")
     origin = _time_origin(bag, meta, stamps)
-    late = _late_start(bag, stamps)
+    late = _late_start(meta, stamps)
     if late:
         raise InputError(f"{bag.path}: {ODOM}: starts {late / 1e9:.2f} s after the trial's tick 0 (a copy that missed "
                          "its beginning, or filtered by time?): it is not the whole trial, so it cannot be re-driven")
@@ -678,7 +688,7 @@ def _own_trial(bag: _Bag, odometry: tuple | None = None) -> Trial:
     pose, velocity = states_from_odometry(xy, quat, twist)
     times, goals = _goal_changes(bag, names)
     cmd_ns, cmd = _commands(bag)
-    _check_whole(bag, meta, stamps + origin, xy)
+    _check_whole(bag, meta, origin, stamps, xy)
     scan_ns, scans, _ = _scans(bag)
     times, cmd_ns = times - origin, cmd_ns - origin
     early = np.flatnonzero(cmd_ns < 0)
@@ -714,7 +724,7 @@ def _time_origin(bag: _Bag, meta: dict[str, Any], stamps: np.ndarray) -> int:
     return origin
 
 
-def _check_whole(bag: _Bag, meta: dict[str, Any], stamps: np.ndarray, xy: np.ndarray) -> None:
+def _check_whole(bag: _Bag, meta: dict[str, Any], origin: int, stamps: np.ndarray, xy: np.ndarray) -> None:
     """InputError when a testbed bag stops before its trial did, as a bag cut short and repaired
     by rosbag reindex does, so it is not scored or re-driven as if it were the whole trial: a
     topic whose last message is gone (`last_ns` in /testbed/trial, which bags written since
@@ -723,15 +733,15 @@ def _check_whole(bag: _Bag, meta: dict[str, Any], stamps: np.ndarray, xy: np.nda
     moves by up to RECORD_CLOCK_TOLERANCE_NS), a command recorded after the last odometry, or
     odometry (header stamps from the time origin, ns) whose last pose is not where the drive
     ended (`end`: at the last goal of `goal_sequence`, or at `max_time`). `stamps` are the
-    odometry's header stamps (ns), `xy` its positions."""
-    origin = _time_origin(bag, meta, stamps)
-    stamps = stamps - origin
+    odometry's header stamps (ns from `origin`, the bag's `_time_origin`), `xy` its positions."""
     cut = "the bag was cut short (and repaired by rosbag reindex?), so it is not the whole trial"
     for topic, last in meta.get("last_ns", {}).items():
         if topic == CMD_VEL:  # no header: its record time
             found, slack = bag.last_time(topic), RECORD_CLOCK_TOLERANCE_NS
-        elif topic in (ODOM, SCAN, INDICATION):
-            found, slack = int(stamps[-1]) + origin if topic == ODOM else bag.last_stamp(topic), 0
+        elif topic in (SCAN, INDICATION):
+            found, slack = bag.last_stamp(topic), 0
+        elif topic == ODOM:
+            found, slack = int(stamps[-1]) + origin, 0  # (read already)
         else:
             continue
         if found is not None and found - origin < last - slack:
@@ -789,7 +799,7 @@ def read_any_bag(path: str | Path, *, world: World | str | os.PathLike, odom_top
             if bag.has(TRIAL) and odom_topic == ODOM:
                 notes.append(f"{TRIAL}: recorded on another clock than its {ODOM} stamps (re-recorded without rosbag "
                              "play --clock?): read as a bag recorded elsewhere" if rerecorded(stamps, received) else
-                             f"{ODOM}: starts {_late_start(bag, stamps) / 1e9:.2f} s after the trial's tick 0 (a copy "
+                             f"{ODOM}: starts {_late_start(_metadata(bag), stamps) / 1e9:.2f} s after the trial's tick 0 (a copy "
                              "that missed its beginning, or filtered by time?): read as a bag recorded elsewhere")
             wrong = {topic: bag.wrong_type(topic, TYPES[topic]) for topic in (CMD_VEL, SCAN, INDICATION)}
             notes += [f"{topic} is {found}, not {_ros1(TYPES[topic])}: left out" for topic, found in wrong.items() if found]
