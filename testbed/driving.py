@@ -10,6 +10,7 @@ within `REACH_RADIUS` of it; the trial ends when the last intended goal is reach
 
 from __future__ import annotations
 
+import itertools
 import math
 import numbers
 import os
@@ -228,8 +229,10 @@ def check_drivable(world: World) -> None:
                              f"radius ({REACH_RADIUS:g} m) of goal {goal}, which a trial can begin with: it would "
                              "end before it began")
     fixed = world.task.goals
-    pairs = (list(zip(fixed, fixed[1:])) if fixed else
-             [(a, b) for i, a in enumerate(world.goals) for b in list(world.goals)[i + 1:]] if world.task.random > 1 else [])
+    if fixed:
+        pairs = list(zip(fixed, fixed[1:]))
+    else:
+        pairs = list(itertools.combinations(world.goals, 2)) if world.task.random > 1 else []
     for a, b in pairs:
         gap = math.dist(world.goals[a], world.goals[b])
         if gap < REACH_RADIUS:
